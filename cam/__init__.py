@@ -1,0 +1,1 @@
+"""Planning on top of :mod:`geometry`: seeding, fitting, ordering, G-code, metrics, CLI."""
