@@ -1,0 +1,61 @@
+"""Strands: the ordered, printable roads that ordering hands to G-code and metrics."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+FIBER = "fiber"
+PLASTIC = "plastic"
+
+
+@dataclass
+class Strand:
+    """One continuous deposition, printed without a cut.
+
+    Attributes:
+        points: (M, 2) polyline in the part's XY, mm, in printing order.
+        kind: ``"fiber"`` (continuous fiber, ends with a cut) or ``"plastic"``
+            (matrix only, no cut).
+        closed: the polyline returns to its first point (the last point is not
+            repeated in ``points``).
+        connections: indices into ``points`` where the strand passes from one
+            offset to the next (turns), for reporting and previews.
+        source: free-form provenance, e.g. ``"family 3 offsets -2..2"`` or the
+            planner name; never parsed.
+        continues_to_next_layer: the strand carries on into the next layer
+            without a cut (a Z step while extruding).
+    """
+
+    points: np.ndarray
+    kind: str = FIBER
+    closed: bool = False
+    connections: list[int] = field(default_factory=list)
+    source: str = ""
+    continues_to_next_layer: bool = False
+
+    def __post_init__(self) -> None:
+        self.points = np.asarray(self.points, dtype=float).reshape(-1, 2)
+        if self.kind not in (FIBER, PLASTIC):
+            raise ValueError(f"strand kind must be {FIBER!r} or {PLASTIC!r}, not {self.kind!r}")
+
+    def path(self) -> np.ndarray:
+        """The polyline as printed, (M or M+1, 2) mm: closed strands repeat their start."""
+        if self.closed and len(self.points) > 1:
+            return np.vstack([self.points, self.points[:1]])
+        return self.points
+
+    @property
+    def length(self) -> float:
+        """Printed length in mm."""
+        p = self.path()
+        return float(np.linalg.norm(np.diff(p, axis=0), axis=1).sum()) if len(p) > 1 else 0.0
+
+    @property
+    def start(self) -> np.ndarray:
+        return self.points[0]
+
+    @property
+    def end(self) -> np.ndarray:
+        return self.points[0] if self.closed else self.points[-1]
