@@ -131,8 +131,8 @@ class ProcessSettings:
                             "((w-h)*h + pi*h^2/4)", choices=CROSS_SECTIONS)
     relative_e: bool = _p(False, "", "relative E (M83) instead of absolute E (M82 with G92 E0 at each layer)")
     arcs: bool = _p(False, "", "emit G2/G3 arcs fitted within chord_tolerance instead of only G1 polylines")
-    chord_tolerance: float = _p(0.01, "mm", "maximum distance between the emitted path and the planned polyline",
-                                gt=0, le=1)
+    chord_tolerance: float = _p(0.01, "mm", "maximum distance between the emitted path (as rounded to 0.001 mm) "
+                                "and the planned polyline", ge=0.002, le=1)
 
 
 @dataclass(frozen=True)

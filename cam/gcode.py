@@ -1,0 +1,690 @@
+"""G-code from ordered strands: a small, deterministic builder.
+
+Conventions (all lengths mm, speeds mm/s in parameters, F in mm/min in the output):
+
+- Coordinates: strands are in the part's XY; ``machine.placement_offset`` is added here and only
+  here. G-code Z is the *top* of each layer, ``z_top = layer.z + layer.height / 2`` (``layer.z`` is
+  mid-layer from the part's lowest point, so for contiguous layers ``z_top`` is the cumulative sum
+  of layer heights), plus the offset's Z.
+- E: a road of width ``process.road_width`` and the layer's height has cross-section A
+  (rectangle w·h or stadium (w − h)·h + π h²/4); a move of XY length L extrudes
+  ``A · L / (π d²/4) · extrusion_multiplier`` mm of filament. Absolute E (M82, ``G92 E0`` at each
+  layer) or relative E (M83); the writer emits exactly one of M82/M83 and templates may not.
+  Retraction is ``G1 E-r`` / ``G1 E+r`` around travels, so in absolute mode the E register only
+  goes back by a retraction that the next unretract restores.
+- Fiber cut: for each fiber run (a strand, or strands chained across layers by
+  ``continues_to_next_layer``) of length L the cut sequence is emitted at arc length
+  L − ``fiber.dead_length`` (the path is split exactly there), so the fiber, cut ``dead_length``
+  upstream of the nozzle, ends where the run ends. Runs shorter than
+  max(dead_length, min_strand_length) follow ``fiber.short_strand_policy``.
+- Paths: G1 polylines decimated so no dropped point is farther than ``chord_tolerance`` from the
+  emitted path, or with ``process.arcs`` circular arcs (G2/G3 with I J) fitted to runs of points
+  within the tolerance.
+- Travels: retract, lift, G0 XY, lower, unretract. Comments ``;LAYER_CHANGE``, ``;LAYER:n``,
+  ``;Z:z``, ``;HEIGHT:h``, ``;TYPE:Fiber|Plastic``, ``;WIDTH:w`` for PrusaSlicer/Cura viewers.
+- Formatting is fixed (X Y Z I J 3 decimals, E 5 decimals, F integer), so identical inputs give
+  identical bytes.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import tempfile
+from collections.abc import Callable, Sequence
+from dataclasses import asdict, dataclass, field
+from typing import Any
+
+import numpy as np
+import shapely
+
+from cam.process import Process
+from cam.strands import FIBER, PLASTIC, Strand
+from geometry.errors import InputError
+
+# Arcs flatter than this are emitted as G1: firmware arc code loses precision on huge radii.
+MAX_ARC_RADIUS = 500.0  # mm
+# Arcs sweeping more than this are split, keeping G2/G3 far from the full-circle ambiguity.
+MAX_ARC_SWEEP = 1.5 * math.pi  # rad
+_EPS = 1e-9
+# Output rounding (3 decimals) moves a vertex by up to 0.0007 mm and an arc, through its rounded start
+# and I J, by up to 0.0015 mm: the fits keep that much of chord_tolerance in reserve, so the path as
+# printed stays within chord_tolerance of the plan.
+LINE_ROUNDING = 0.0008  # mm
+ARC_ROUNDING = 0.0015   # mm
+_FLAVOR_NAMES = {"marlin": "Marlin", "klipper": "Klipper", "reprap": "RepRapFirmware"}
+
+
+@dataclass
+class LayerToolpath:
+    """One layer's ordered strands.
+
+    Attributes:
+        index: layer number (0 = first layer, printed at ``first_layer_speed``).
+        z: mid-layer height in mm from the part's lowest point (as in ``geometry.slicing.Layer``).
+        height: layer thickness in mm.
+        strands: strands in printing order (part XY, mm).
+    """
+
+    index: int
+    z: float
+    height: float
+    strands: list[Strand] = field(default_factory=list)
+
+    @property
+    def z_top(self) -> float:
+        """Top of the layer in mm from the part's lowest point: the nozzle height while printing it."""
+        return self.z + self.height / 2.0
+
+    @classmethod
+    def from_layer(cls, layer: Any, strands: Sequence[Strand]) -> LayerToolpath:
+        """From a ``geometry.slicing.Layer`` (index, z mid-layer mm, height mm) and its strands."""
+        return cls(int(layer.index), float(layer.z), float(layer.height), list(strands))
+
+
+@dataclass
+class LayerStats:
+    """What one layer's G-code contains (lengths mm, E mm of filament)."""
+
+    index: int
+    z_top: float
+    strands: int = 0
+    cuts: int = 0
+    extruded_length: float = 0.0
+    travel_length: float = 0.0
+    e: float = 0.0
+
+
+@dataclass
+class GcodeStats:
+    """Accounting of a written program (lengths mm, volume mm³, E mm of filament).
+
+    ``strands`` counts printed strands (a run chained across layers counts once per layer),
+    ``cuts`` the cut sequences emitted, ``plastic_fallback`` short fiber strands printed without
+    fiber, ``dropped`` strands not printed (short under the ``drop`` policy, or empty),
+    ``continuations`` layer changes made while extruding, ``continuations_refused`` requests that
+    were printed with a cut instead (machine disallows, no fiber strand to join, or the join longer
+    than 2·r_min). ``extruded_length`` includes continuation joins; ``e_total`` excludes
+    retract/unretract pairs (they cancel).
+    """
+
+    layers: int = 0
+    strands: int = 0
+    fiber_strands: int = 0
+    plastic_strands: int = 0
+    cuts: int = 0
+    plastic_fallback: int = 0
+    dropped: int = 0
+    dropped_length: float = 0.0
+    continuations: int = 0
+    continuations_refused: int = 0
+    extruded_length: float = 0.0
+    travel_length: float = 0.0
+    road_volume: float = 0.0
+    e_total: float = 0.0
+    per_layer: list[LayerStats] = field(default_factory=list)
+
+    def to_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+
+@dataclass
+class GcodeProgram:
+    """The G-code text and its accounting."""
+
+    text: str
+    stats: GcodeStats
+
+
+# ---------------------------------------------------------------------------------------------
+# polyline helpers
+
+
+def cumulative_length(points: np.ndarray) -> np.ndarray:
+    """(M,) arc length in mm at each vertex of an (M, 2) polyline, starting at 0."""
+    pts = np.asarray(points, dtype=float)
+    if len(pts) < 2:
+        return np.zeros(len(pts))
+    return np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(pts, axis=0), axis=1))])
+
+
+def split_polyline(points: np.ndarray, s: float) -> tuple[np.ndarray, np.ndarray]:
+    """Split an (M, 2) polyline at arc length ``s`` mm; both halves contain the split point."""
+    pts = np.asarray(points, dtype=float)
+    cum = cumulative_length(pts)
+    s = min(max(float(s), 0.0), float(cum[-1]))
+    k = int(np.searchsorted(cum, s, side="right")) - 1
+    k = min(max(k, 0), len(pts) - 2)
+    seg = cum[k + 1] - cum[k]
+    t = 0.0 if seg <= 0 else (s - cum[k]) / seg
+    q = pts[k] + t * (pts[k + 1] - pts[k])
+    before = np.vstack([pts[: k + 1], q[None]])
+    after = np.vstack([q[None], pts[k + 1:]])
+    # drop the duplicate when the split lands on a vertex
+    if np.allclose(before[-2], q, atol=1e-12, rtol=0):
+        before = before[:-1] if len(before) > 2 else before
+        before[-1] = q
+    if len(after) > 2 and np.allclose(after[1], q, atol=1e-12, rtol=0):
+        after = after[1:]
+    return before, after
+
+
+def simplify_polyline(points: np.ndarray, tol: float) -> np.ndarray:
+    """Drop vertices whose removal keeps every dropped vertex within ``tol`` mm of the result.
+
+    Douglas–Peucker (GEOS), so straight runs collapse to their ends while curved runs keep
+    vertices in proportion to curvature. End points are kept exactly.
+    """
+    pts = np.asarray(points, dtype=float)
+    if len(pts) <= 2:
+        return pts
+    out = np.asarray(shapely.simplify(shapely.LineString(pts), tol, preserve_topology=False).coords)
+    if len(out) < 2:  # a closed path collapsed onto its start: keep its farthest point
+        far = int(np.argmax(np.linalg.norm(pts - pts[0], axis=1)))
+        out = np.vstack([pts[0], pts[far], pts[-1]])
+    out[0], out[-1] = pts[0], pts[-1]
+    return out
+
+
+def polyline_from_curve(curve: Callable[[np.ndarray], np.ndarray], t0: float = 0.0, t1: float = 1.0,
+                        tol: float = 0.01, n0: int = 16, max_points: int = 200_000) -> np.ndarray:
+    """Sample a parametric curve into a polyline with chord error ≤ ``tol`` mm, adaptive to curvature.
+
+    ``curve(t)`` maps an (N,) parameter array to (N, 2) points in mm. Segments whose points at
+    1/4, 1/2 and 3/4 of their parameter span lie farther than ``tol`` from the chord are halved
+    until none do (probing three points, not one, catches S-shaped segments).
+    """
+    t = np.linspace(t0, t1, n0 + 1)
+    probes = np.array([0.25, 0.5, 0.75])
+    while True:
+        p = np.asarray(curve(t), dtype=float)
+        a, b = p[:-1], p[1:]
+        tm = t[:-1, None] + probes[None, :] * np.diff(t)[:, None]
+        pm = np.asarray(curve(tm.ravel()), dtype=float).reshape(len(a), len(probes), 2)
+        dev = _point_segment_distance(pm, a[:, None, :], b[:, None, :]).max(axis=1)
+        bad = dev > tol
+        if not bad.any() or len(t) >= max_points:
+            return p
+        t = np.sort(np.concatenate([t, 0.5 * (t[:-1] + t[1:])[bad]]))
+
+
+def _point_segment_distance(p: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    ab = b - a
+    den = np.maximum((ab * ab).sum(-1), 1e-300)
+    u = np.clip(((p - a) * ab).sum(-1) / den, 0.0, 1.0)
+    return np.linalg.norm(p - (a + u[..., None] * ab), axis=-1)
+
+
+@dataclass(frozen=True)
+class PathMove:
+    """One emitted extrusion move: a line (center None) or an arc (center, ccw), lengths mm."""
+
+    end: tuple[float, float]
+    length: float
+    center: tuple[float, float] | None = None
+    ccw: bool = False
+
+
+def _circle(a: np.ndarray, b: np.ndarray, c: np.ndarray) -> tuple[np.ndarray, float] | None:
+    d = 2.0 * (a[0] * (b[1] - c[1]) + b[0] * (c[1] - a[1]) + c[0] * (a[1] - b[1]))
+    scale = max(np.abs(np.concatenate([a - c, b - c])).max(), 1e-12)
+    if abs(d) < 1e-9 * scale * scale:
+        return None
+    aa, bb, cc = (a * a).sum(), (b * b).sum(), (c * c).sum()
+    ux = (aa * (b[1] - c[1]) + bb * (c[1] - a[1]) + cc * (a[1] - b[1])) / d
+    uy = (aa * (c[0] - b[0]) + bb * (a[0] - c[0]) + cc * (b[0] - a[0])) / d
+    center = np.array([ux, uy])
+    return center, float(np.linalg.norm(a - center))
+
+
+def _arc_through(pts: np.ndarray, tol: float) -> tuple[np.ndarray, float, float] | None:
+    """(center, radius, sweep) of a circle carrying all of ``pts`` within ``tol`` mm, or None.
+
+    The bound is |radial deviation| + largest sagitta between neighbouring points ≤ tol, so the arc
+    stays within tol of the polyline between vertices too; the sweep must be monotone.
+    """
+    fit = _circle(pts[0], pts[len(pts) // 2], pts[-1])
+    if fit is None:
+        return None
+    center, r = fit
+    if r > MAX_ARC_RADIUS:
+        return None
+    rel = pts - center
+    dev = np.abs(np.linalg.norm(rel, axis=1) - r).max()
+    phi = np.unwrap(np.arctan2(rel[:, 1], rel[:, 0]))
+    dphi = np.diff(phi)
+    sweep = float(phi[-1] - phi[0])
+    if not (np.all(dphi * np.sign(sweep) > 0) and abs(sweep) <= MAX_ARC_SWEEP):
+        return None
+    sag = r * (1.0 - math.cos(float(np.abs(dphi).max()) / 2.0))
+    if dev + sag > tol:
+        return None
+    return center, r, sweep
+
+
+def fit_arcs(points: np.ndarray, tol: float) -> list[PathMove]:
+    """Moves (G2/G3 arcs and G1 lines) reproducing an (M, 2) polyline within ``tol`` mm.
+
+    Greedy from the start: each arc is grown by doubling its point count, then bisected back to the
+    longest run that still fits (:func:`_arc_through`); points no arc of ≥ 3 points carries become
+    lines, decimated with :func:`simplify_polyline`.
+    """
+    pts = np.asarray(points, dtype=float)
+    n = len(pts)
+    moves: list[PathMove] = []
+    line_run = [0]  # vertex indices awaiting emission as G1
+
+    def flush_lines(upto: int) -> None:
+        idx = line_run + ([upto] if line_run[-1] != upto else [])
+        if len(idx) > 1:
+            seg = simplify_polyline(pts[idx], tol)
+            for p, q in zip(seg[:-1], seg[1:]):
+                moves.append(PathMove((float(q[0]), float(q[1])), float(np.linalg.norm(q - p))))
+        line_run[:] = [upto]
+
+    i = 0
+    while i < n - 1:
+        best, k = None, i + 2
+        while k <= n - 1:
+            fit = _arc_through(pts[i:k + 1], tol)
+            if fit is None:
+                break
+            best = (k, fit)
+            k = i + 2 * (k - i)
+        if best is not None:
+            lo, hi = best[0], min(k, n - 1) if k <= n - 1 else None
+            if hi is None and lo < n - 1:  # doubling overshot the end: try the end itself
+                fit = _arc_through(pts[i:n], tol)
+                if fit is not None:
+                    best, lo = (n - 1, fit), n - 1
+                else:
+                    hi = n - 1
+            if hi is not None:
+                while hi - lo > 1:
+                    mid = (lo + hi) // 2
+                    fit = _arc_through(pts[i:mid + 1], tol)
+                    if fit is not None:
+                        best, lo = (mid, fit), mid
+                    else:
+                        hi = mid
+        if best is None:
+            line_run.append(i + 1)
+            i += 1
+            continue
+        j, (center, r, sweep) = best
+        flush_lines(i)
+        moves.append(PathMove((float(pts[j, 0]), float(pts[j, 1])), r * abs(sweep),
+                              (float(center[0]), float(center[1])), sweep > 0))
+        line_run[:] = [j]
+        i = j
+    flush_lines(n - 1)
+    return moves
+
+
+def sample_arc(start: np.ndarray, end: np.ndarray, center: np.ndarray, ccw: bool, step: float = 0.05) -> np.ndarray:
+    """Points every ≤ ``step`` mm along the arc from ``start`` to ``end`` about ``center`` (G2 cw, G3 ccw)."""
+    a0 = math.atan2(start[1] - center[1], start[0] - center[0])
+    a1 = math.atan2(end[1] - center[1], end[0] - center[0])
+    sweep = (a1 - a0) % (2 * math.pi) if ccw else -((a0 - a1) % (2 * math.pi))
+    r = float(np.linalg.norm(np.asarray(start) - center))
+    n = max(2, int(math.ceil(abs(sweep) * r / step)) + 1)
+    ang = a0 + np.linspace(0.0, sweep, n)
+    return np.c_[center[0] + r * np.cos(ang), center[1] + r * np.sin(ang)]
+
+
+# ---------------------------------------------------------------------------------------------
+# planning what to print
+
+
+@dataclass(eq=False)
+class _Item:
+    layer: int       # position in the layers list
+    strand: Strand
+    kind: str        # as printed: fiber or plastic
+    cut_at: float | None = None   # arc length (mm) along this strand where the cut goes
+    joins_previous: bool = False  # continues the previous layer's last strand (Z step, no travel)
+
+
+def _plan(layers: Sequence[LayerToolpath], process: Process, stats: GcodeStats) -> list[list[_Item]]:
+    fib = process.fiber
+    per_layer: list[list[_Item]] = [[] for _ in layers]
+    threshold = max(fib.dead_length, fib.min_strand_length)
+    runs: list[list[_Item]] = []
+    joins: list[list[float]] = []  # XY join lengths between consecutive items of a run
+    open_run = False
+    for li, layer in enumerate(layers):
+        was_open, open_run = open_run, False
+        for si, s in enumerate(layer.strands):
+            if len(s.points) < 2 or s.length <= _EPS:
+                stats.dropped += 1
+                continue
+            kind = FIBER if (s.kind == FIBER and fib.enabled) else PLASTIC
+            item = _Item(li, s, kind)
+            per_layer[li].append(item)
+            if kind == PLASTIC:
+                continue
+            # the feasibility check below made strands[0] of this layer the continuation target
+            if was_open and si == 0:
+                item.joins_previous = True
+                joins[-1].append(float(np.linalg.norm(s.start - runs[-1][-1].strand.end)))
+                runs[-1].append(item)
+            else:
+                runs.append([item])
+                joins.append([])
+            if s.continues_to_next_layer:
+                ok = (fib.enabled and process.machine.allow_layer_continuation and si == len(layer.strands) - 1
+                      and li + 1 < len(layers))
+                if ok:
+                    nxt = next((t for t in layers[li + 1].strands if len(t.points) >= 2 and t.length > _EPS), None)
+                    ok = (nxt is layers[li + 1].strands[0] and nxt.kind == FIBER
+                          and float(np.linalg.norm(nxt.start - s.end)) <= 2.0 * fib.min_turning_radius)
+                if ok:
+                    open_run = True
+                else:
+                    stats.continuations_refused += 1
+
+    for run, jl in zip(runs, joins):
+        lengths = [it.strand.length for it in run]
+        total = sum(lengths) + sum(jl)
+        stats.continuations += len(run) - 1
+        if total < threshold:
+            if fib.short_strand_policy == "drop":
+                for it in run:
+                    per_layer[it.layer] = [o for o in per_layer[it.layer] if o is not it]
+                    stats.dropped += 1
+                    stats.dropped_length += it.strand.length
+            else:
+                for it in run:
+                    it.kind = PLASTIC
+                    stats.plastic_fallback += 1
+            continue
+        s_cut = total - fib.dead_length
+        start = 0.0
+        for k, (it, ln) in enumerate(zip(run, lengths)):
+            end = start + ln
+            gap = jl[k] if k < len(jl) else 0.0
+            # a cut point inside a layer-change join goes to the end of the strand before it
+            if s_cut <= end + gap + _EPS or k == len(run) - 1:
+                it.cut_at = min(max(s_cut - start, 0.0), ln)
+                break
+            start = end + gap
+    return per_layer
+
+
+# ---------------------------------------------------------------------------------------------
+# formatting
+
+
+def _f(v: float, nd: int) -> str:
+    s = f"{round(v, nd) + 0.0:.{nd}f}"
+    return "0." + "0" * nd if s == "-0." + "0" * nd else s
+
+
+def _xy(p: Sequence[float]) -> str:
+    return f"X{_f(p[0], 3)} Y{_f(p[1], 3)}"
+
+
+class _Writer:
+    def __init__(self, process: Process):
+        self.p = process
+        self.lines: list[str] = []
+        self.relative = process.process.relative_e
+        self.e = 0.0          # E register value (absolute mode) / running total (relative mode)
+        self.pos: np.ndarray | None = None   # last XY (placed), mm
+        self.z: float | None = None
+        self.feed: float | None = None
+        self.e_per_mm = 0.0
+
+    def emit(self, line: str) -> None:
+        self.lines.append(line)
+
+    def e_word(self, delta: float) -> str:
+        old, new = self.e, self.e + delta
+        self.e = new
+        if self.relative:
+            return f"E{_f(round(new, 5) - round(old, 5), 5)}"
+        return f"E{_f(new, 5)}"
+
+    def f_word(self, speed: float) -> str:
+        feed = round(speed * 60.0)
+        if feed == self.feed:
+            return ""
+        self.feed = feed
+        return f" F{feed:d}"
+
+    def g0_z(self, z: float) -> None:
+        self.emit(f"G0 Z{_f(z, 3)}{self.f_word(self.p.process.z_speed)}")
+        self.z = z
+
+
+def build_gcode(layers: Sequence[LayerToolpath], process: Process, summary: dict | None = None) -> GcodeProgram:
+    """G-code text and accounting for ordered layers (see the module docstring for conventions).
+
+    Raises :class:`InputError` (path None) naming the layer when a point falls outside the bed after
+    the placement offset, or when layer tops do not increase.
+    """
+    pp, mach, fib = process.process, process.machine, process.fiber
+    stats = GcodeStats(layers=len(layers))
+    off = np.asarray(mach.placement_offset, dtype=float)
+    _check_layers(layers, process)
+    plan = _plan(layers, process, stats)
+    w = _Writer(process)
+    fil_area = process.filament_area()
+
+    # header: every parameter and the plan summary, one `; key = json` line each
+    w.emit("; generated by fiberslice (cam.gcode)")
+    w.emit(f";FLAVOR:{_FLAVOR_NAMES[mach.flavor]}")
+    w.emit(f";LAYER_COUNT:{len(layers)}")
+    w.emit("; E mode: " + ("relative (M83)" if pp.relative_e else "absolute (M82, G92 E0 at each layer)"))
+    w.emit("; Z = layer top (layer.z + layer.height/2) + placement_offset z; XY = part XY + placement_offset")
+    for sec, vals in process.to_dict().items():
+        for key, val in vals.items():
+            w.emit(f"; {sec}.{key} = {json.dumps(val, sort_keys=True)}")
+    for key, val in _flatten(summary or {}):
+        w.emit(f"; summary.{key} = {json.dumps(val, sort_keys=True, default=_json_default)}")
+    w.emit(";END_HEADER")
+    w.emit(process.render(mach.start_template()).strip("\n"))
+    w.emit("G21")
+    w.emit("G90")
+    w.emit("M83" if pp.relative_e else "M82")
+    if not pp.relative_e:
+        w.emit("G92 E0")
+
+    retracted = False
+    for li, (layer, items) in enumerate(zip(layers, plan)):
+        h = layer.height
+        z_top = layer.z_top + off[2]
+        ls = LayerStats(index=layer.index, z_top=float(z_top))
+        w.e_per_mm = process.road_area(h) / fil_area * process.material.extrusion_multiplier
+        speed = pp.first_layer_speed if layer.index == 0 else pp.print_speed
+        w.emit(";LAYER_CHANGE")
+        w.emit(f";LAYER:{layer.index}")
+        w.emit(f";Z:{_f(z_top, 3)}")
+        w.emit(f";HEIGHT:{_f(h, 3)}")
+        if not pp.relative_e:
+            w.emit("G92 E0")
+            w.e = 0.0
+        for it in items:
+            path = it.strand.path() + off[:2]
+            e_before = w.e
+            if it.joins_previous and w.pos is not None:
+                # carry on from the previous layer's end: one extruding move with the Z step
+                w.emit(f";TYPE:{'Fiber' if it.kind == FIBER else 'Plastic'}")
+                w.emit(f";WIDTH:{_f(pp.road_width, 3)}")
+                d = float(np.linalg.norm(path[0] - w.pos))
+                if d > 5e-4:
+                    w.emit(f"G1 {_xy(path[0])} Z{_f(z_top, 3)} {w.e_word(d * w.e_per_mm)}{w.f_word(speed)}")
+                    ls.extruded_length += d
+                    stats.road_volume += d * process.road_area(h)
+                else:
+                    w.emit(f"G1 Z{_f(z_top, 3)}{w.f_word(speed)}")
+                w.pos, w.z = path[0], z_top
+            else:
+                ls.travel_length += _travel(w, path[0], z_top, retracted)
+                retracted = False
+                e_before = w.e  # after the unretract: only the road's own E counts
+                w.emit(f";TYPE:{'Fiber' if it.kind == FIBER else 'Plastic'}")
+                w.emit(f";WIDTH:{_f(pp.road_width, 3)}")
+            pieces = [path]
+            if it.kind == FIBER and it.cut_at is not None:
+                pieces = list(split_polyline(path, it.cut_at))
+            for k, piece in enumerate(pieces):
+                if k == 1:
+                    w.emit(f"; fiber cut {_f(fib.dead_length, 3)} mm before the strand end")
+                    w.emit(process.render(fib.cut_gcode).strip("\n"))
+                    w.feed = None  # the cut sequence may have changed the feed rate
+                    ls.cuts += 1
+                length = _emit_path(w, piece, pp.arcs, pp.chord_tolerance, speed)
+                ls.extruded_length += length
+                stats.road_volume += length * process.road_area(h)
+            ls.strands += 1
+            if it.kind == FIBER:
+                stats.fiber_strands += 1
+            else:
+                stats.plastic_strands += 1
+            ls.e += w.e - e_before
+            # retract at the end unless the next layer carries this strand on
+            nxt = plan[li + 1][0] if li + 1 < len(plan) and plan[li + 1] else None
+            if not (it is items[-1] and nxt is not None and nxt.joins_previous):
+                if pp.retraction_length > 0:
+                    w.emit(f"G1 {w.e_word(-pp.retraction_length)}{w.f_word(pp.retraction_speed)}")
+                    retracted = True
+        stats.per_layer.append(ls)
+        stats.strands += ls.strands
+        stats.cuts += ls.cuts
+        stats.extruded_length += ls.extruded_length
+        stats.travel_length += ls.travel_length
+        stats.e_total += ls.e
+    if w.z is not None and pp.travel_lift > 0:
+        w.g0_z(w.z + pp.travel_lift)
+    stats.e_total = float(stats.e_total)
+    w.emit(f"; filament used [mm] = {_f(stats.e_total, 3)}")
+    w.emit(f"; filament used [mm3] = {_f(stats.e_total * fil_area, 3)}")
+    for key in ("layers", "strands", "cuts", "plastic_fallback", "dropped", "continuations",
+                "continuations_refused", "extruded_length", "travel_length"):
+        val = getattr(stats, key)
+        w.emit(f"; stats.{key} = {val if isinstance(val, int) else _f(val, 3)}")
+    w.emit(process.render(mach.end_template()).strip("\n"))
+    return GcodeProgram("\n".join(w.lines) + "\n", stats)
+
+
+def write_gcode(layers: Sequence[LayerToolpath], process: Process, summary: dict | None = None) -> str:
+    """The G-code text for ordered layers; see :func:`build_gcode` for the accounting too."""
+    return build_gcode(layers, process, summary).text
+
+
+def write_gcode_file(path: str | os.PathLike, text: str) -> None:
+    """Write ``text`` to ``path`` atomically: a temp file in the same directory, then ``os.replace``."""
+    path = os.fspath(path)
+    directory = os.path.dirname(os.path.abspath(path))
+    fd, tmp = tempfile.mkstemp(prefix="." + os.path.basename(path) + ".", suffix=".tmp", dir=directory)
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8", newline="\n") as fh:
+            fh.write(text)
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+
+
+# ---------------------------------------------------------------------------------------------
+
+
+def _travel(w: _Writer, target: np.ndarray, z_top: float, retracted: bool) -> float:
+    """Retract (already done by the strand end when ``retracted``), lift, move, lower, unretract."""
+    pp = w.p.process
+    first = w.pos is None
+    d = 0.0 if first else float(np.linalg.norm(target - w.pos))
+    if first or d > 5e-4 or w.z != z_top:
+        up = max(z_top, w.z if w.z is not None else z_top) + pp.travel_lift
+        if first or pp.travel_lift > 0 or up != w.z:
+            w.g0_z(up)
+        w.emit(f"G0 {_xy(target)}{w.f_word(pp.travel_speed)}")
+        if w.z != z_top:
+            w.g0_z(z_top)
+    if retracted:
+        w.emit(f"G1 {w.e_word(pp.retraction_length)}{w.f_word(pp.retraction_speed)}")
+    w.pos = np.asarray(target, dtype=float)
+    return d
+
+
+def _emit_path(w: _Writer, pts: np.ndarray, arcs: bool, tol: float, speed: float) -> float:
+    """G1 (or G2/G3) moves along ``pts`` from the current position; returns the emitted XY length."""
+    if len(pts) < 2:
+        return 0.0
+    total = 0.0
+    if arcs:
+        moves = fit_arcs(pts, tol - ARC_ROUNDING)
+    else:
+        simple = simplify_polyline(pts, tol - LINE_ROUNDING)
+        seg = np.linalg.norm(np.diff(simple, axis=0), axis=1)
+        moves = [PathMove((float(q[0]), float(q[1])), float(ln)) for q, ln in zip(simple[1:], seg)]
+    start = np.asarray(w.pos if w.pos is not None else pts[0], dtype=float)
+    for mv in moves:
+        if mv.length <= 0.0:
+            continue
+        e = w.e_word(mv.length * w.e_per_mm)
+        if mv.center is None:
+            w.emit(f"G1 {_xy(mv.end)} {e}{w.f_word(speed)}")
+        else:
+            # I J relative to the start as printed (rounded), so firmware sees a consistent radius
+            sx, sy = round(float(start[0]), 3), round(float(start[1]), 3)
+            i, j = mv.center[0] - sx, mv.center[1] - sy
+            w.emit(f"{'G3' if mv.ccw else 'G2'} {_xy(mv.end)} I{_f(i, 3)} J{_f(j, 3)} {e}{w.f_word(speed)}")
+        start = np.asarray(mv.end)
+        total += mv.length
+    w.pos = np.asarray(pts[-1], dtype=float)
+    return total
+
+
+def _check_layers(layers: Sequence[LayerToolpath], process: Process) -> None:
+    mach = process.machine
+    off = np.asarray(mach.placement_offset, dtype=float)
+    bx, by = mach.bed_size
+    prev = -math.inf
+    for layer in layers:
+        if not layer.height > 0:
+            raise InputError(None, f"layer {layer.index}: height must be > 0 mm, not {layer.height:g}")
+        top = layer.z_top + off[2]
+        if top <= prev:
+            raise InputError(None, f"layer {layer.index}: top z {top:.3f} mm is not above the previous layer's")
+        if top - layer.height < -1e-6:
+            raise InputError(None, f"layer {layer.index}: bottom z {top - layer.height:.3f} mm is below the bed")
+        if top + process.process.travel_lift > mach.max_height + 1e-9:
+            raise InputError(None, f"layer {layer.index}: z {top:.3f} mm plus travel lift exceeds "
+                                   f"machine.max_height {mach.max_height:g} mm")
+        prev = top
+        pts = [s.points for s in layer.strands if len(s.points)]
+        if not pts:
+            continue
+        xy = np.vstack(pts) + off[:2]
+        out = (xy[:, 0] < -1e-9) | (xy[:, 0] > bx + 1e-9) | (xy[:, 1] < -1e-9) | (xy[:, 1] > by + 1e-9)
+        if out.any():
+            p = xy[int(np.argmax(out))]
+            raise InputError(None, f"layer {layer.index}: point ({p[0]:.3f}, {p[1]:.3f}) mm lies outside the bed "
+                                   f"[0, {bx:g}] x [0, {by:g}] after placement offset "
+                                   f"({off[0]:g}, {off[1]:g}, {off[2]:g}); adjust machine.placement_offset")
+
+
+def _flatten(d: dict, prefix: str = "") -> list[tuple[str, Any]]:
+    out = []
+    for key in d:
+        val = d[key]
+        name = f"{prefix}{key}"
+        if isinstance(val, dict):
+            out.extend(_flatten(val, name + "."))
+        else:
+            out.append((name, val))
+    return out
+
+
+def _json_default(o: Any) -> Any:
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    if isinstance(o, np.generic):
+        return o.item()
+    return str(o)
