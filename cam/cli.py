@@ -1,0 +1,182 @@
+"""The ``fiberslice`` command line.
+
+Heavy libraries (trimesh, shapely, build123d, matplotlib) are imported inside
+the commands, so ``fiberslice --help`` answers at once.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+EXIT_INPUT = 2
+
+
+def _add_part_options(p: argparse.ArgumentParser, layers: bool = True) -> None:
+    p.add_argument("part", help="part file: STL/OBJ/PLY/3MF mesh, STEP/STP solid, or TOO result .npz")
+    p.add_argument("--too-threshold", type=float, default=0.5, metavar="D",
+                   help="density iso-level of a TOO outline, in (0, 1) (default 0.5)")
+    if layers:
+        p.add_argument("--field", metavar="F", help="orientation field: .npz grid or .csv points (x,y,theta or x,y,sxx,syy,sxy [,z])")
+        p.add_argument("--layer-height", type=float, metavar="H", help="layer height, mm (default from the process profile)")
+        p.add_argument("--first-layer-height", type=float, metavar="H", help="first layer height, mm (default: the layer height)")
+        p.add_argument("--sliver-area", type=float, default=0.05, metavar="A",
+                       help="drop slice regions and holes smaller than A mm² (default 0.05)")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="fiberslice",
+        description="CAM for continuous-fiber material extrusion: Bézier spline families fitted to an orientation field.",
+    )
+    parser.add_argument("-q", "--quiet", action="store_true", help="no progress on stderr")
+    parser.add_argument("--debug", action="store_true", help="show tracebacks of internal errors")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+
+    p = sub.add_parser("slice", help="slice a part into layers; print a per-layer summary and draw the layers")
+    _add_part_options(p)
+    p.add_argument("-o", "--output", metavar="FILE", help="drawing of the layers (.svg, .png or .pdf)")
+    p.add_argument("--json", metavar="FILE", help="per-layer summary as JSON")
+    p.set_defaults(func=cmd_slice)
+
+    p = sub.add_parser("export", help="write the part (e.g. an extruded TOO outline) as STEP or STL")
+    _add_part_options(p, layers=False)
+    p.add_argument("-o", "--output", required=True, metavar="FILE", help="output .step/.stp or .stl")
+    p.set_defaults(func=cmd_export)
+
+    p = sub.add_parser("plan", help="plan toolpaths from part and field; writes G-code, report and preview")
+    _add_part_options(p)
+    p.add_argument("--config", metavar="TOML", help="process-parameter TOML file or profile name")
+    p.add_argument("--road-width", type=float, metavar="W", help="road width and spacing, mm")
+    p.add_argument("--min-radius", type=float, metavar="R", help="minimum fiber turning radius, mm")
+    p.add_argument("--jobs", type=int, default=1, metavar="N", help="local worker processes (default 1)")
+    p.add_argument("--out-dir", default="out", metavar="DIR", help="where outputs go by default (default out/)")
+    p.add_argument("-o", "--output", metavar="FILE", help="G-code file (default DIR/<part>.gcode)")
+    p.add_argument("--report", metavar="FILE", help="report JSON (default DIR/<part>.report.json)")
+    p.add_argument("--preview", metavar="FILE", help="preview picture (default DIR/<part>.preview.png)")
+    p.add_argument("--preview-layer", type=int, default=0, metavar="K", help="layer drawn in the preview (default 0)")
+    p.set_defaults(func=cmd_plan)
+    return parser
+
+
+def _slice_options(args, process=None):
+    from geometry.slicing import SliceOptions
+
+    height = args.layer_height
+    first = args.first_layer_height
+    if process is not None:
+        height = process.process.layer_height if height is None else height
+        first = process.process.first_layer_height if first is None else first
+    opts = SliceOptions(layer_height=0.25 if height is None else height, first_layer_height=first,
+                        sliver_area=args.sliver_area)
+    return opts
+
+
+def _progress(args):
+    from cam.progress import Progress
+
+    return Progress(quiet=args.quiet)
+
+
+def cmd_slice(args) -> int:
+    from cam.outputs import check_output, write_json
+    from cam.pipeline import load_inputs, run_slicing
+    from cam.preview import PICTURE_SUFFIXES, plot_layers
+    from geometry.errors import InputError
+
+    progress = _progress(args)
+    if args.output and Path(args.output).suffix.lower() not in PICTURE_SUFFIXES:
+        raise InputError(args.output, f"drawing must be one of {', '.join(PICTURE_SUFFIXES)}")
+    inputs = load_inputs(args.part, args.field, args.too_threshold)
+    plan = run_slicing(inputs, _slice_options(args), progress)
+    print(f"{'layer':>5} {'z mm':>9} {'area mm2':>11} {'regions':>7} {'holes':>5}")
+    for layer in plan.layers:
+        print(f"{layer.index:5d} {layer.z:9.3f} {layer.polygon.area:11.3f} {len(layer.regions):7d} {layer.holes:5d}")
+    for w in plan.warnings:
+        progress.warn(w)
+    sources = [args.part, args.field]
+    if args.json:
+        write_json(check_output(args.json, sources), plan.report())
+    if args.output:
+        out = plot_layers(plan.layers, check_output(args.output, sources), field=inputs.field,
+                          title=Path(args.part).name)
+        progress(f"wrote {out}")
+    return 0
+
+
+def cmd_export(args) -> int:
+    from cam.outputs import check_output
+    from geometry.parts import export_part, load_part
+
+    progress = _progress(args)
+    part = load_part(args.part, too_threshold=args.too_threshold)
+    out = export_part(part, check_output(args.output, [args.part]))
+    progress(f"wrote {out}")
+    return 0
+
+
+def cmd_plan(args) -> int:
+    from cam.outputs import check_output, write_json
+    from cam.pipeline import load_inputs, plan
+    from cam.preview import plot_layers
+    from cam.process import load_process
+
+    progress = _progress(args)
+    process = load_process(args.config).with_overrides(
+        layer_height=args.layer_height, road_width=args.road_width, min_radius=args.min_radius)
+    inputs = load_inputs(args.part, args.field, args.too_threshold)
+    stem = Path(args.part).stem
+    out_dir = Path(args.out_dir)
+    sources = [args.part, args.field, args.config]
+    report_path = check_output(args.report or out_dir / f"{stem}.report.json", sources)
+    preview_path = check_output(args.preview or out_dir / f"{stem}.preview.png", sources)
+    result = plan(inputs, _slice_options(args, process), progress)
+    report = result.report()
+    report["process"] = process.to_dict()
+    for w in result.warnings:
+        progress.warn(w)
+    if not 0 <= args.preview_layer < len(result.layers):
+        from geometry.errors import InputError
+
+        raise InputError(None, f"--preview-layer {args.preview_layer} is outside 0..{len(result.layers) - 1}")
+    layer = result.layers[args.preview_layer]
+    plot_layers([layer], preview_path, field=inputs.field, title=f"{Path(args.part).name}: preview")
+    write_json(report_path, report)
+    progress(f"wrote {report_path} and {preview_path}")
+    if result.stages_pending:
+        missing = "; ".join(f"{k}: {v}" for k, v in result.stages_pending.items())
+        print(f"fiberslice plan: ran {', '.join(result.stages_run)}; stopped there, no G-code written — "
+              f"not yet implemented: {missing}", file=sys.stderr)
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if args.command is None:
+        parser.print_help()
+        return EXIT_INPUT
+    from geometry.errors import InputError
+
+    try:
+        return args.func(args)
+    except InputError as err:
+        print(f"fiberslice: error: {err}", file=sys.stderr)
+        return EXIT_INPUT
+    except KeyboardInterrupt:
+        print("fiberslice: interrupted", file=sys.stderr)
+        return 130
+    except BrokenPipeError:  # output piped into `head` and closed: not an error of ours
+        sys.stderr.close()
+        return 0
+    except Exception as exc:  # a bug, not bad input: say so in one line unless --debug
+        if args.debug:
+            raise
+        print(f"fiberslice: internal error: {type(exc).__name__}: {exc} (rerun with --debug for a traceback)",
+              file=sys.stderr)
+        return 1
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

@@ -1,0 +1,99 @@
+"""Pictures of layers, fields and toolpaths (matplotlib, imported lazily)."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import numpy as np
+
+from cam.outputs import atomic_path
+from geometry.field import plot_field
+from geometry.parts import iter_polygons
+
+PICTURE_SUFFIXES = (".png", ".svg", ".pdf")
+
+
+def _pyplot():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    matplotlib.rcParams["svg.hashsalt"] = "fiberslice"  # stable SVG ids: byte-identical reruns
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def draw_polygon(ax, geom, facecolor="#dddddd", edgecolor="#333333", linewidth=0.8, alpha=1.0) -> None:
+    """Fill a shapely (Multi)Polygon with its holes on a matplotlib axes (mm)."""
+    from matplotlib.path import Path as MPath
+    from matplotlib.patches import PathPatch
+
+    for poly in iter_polygons(geom):
+        verts, codes = [], []
+        for ring in [poly.exterior, *poly.interiors]:
+            xy = np.asarray(ring.coords)
+            verts.append(xy)
+            codes += [MPath.MOVETO] + [MPath.LINETO] * (len(xy) - 2) + [MPath.CLOSEPOLY]
+        patch = PathPatch(MPath(np.vstack(verts), codes), facecolor=facecolor, edgecolor=edgecolor,
+                          linewidth=linewidth, alpha=alpha)
+        ax.add_patch(patch)
+
+
+def save_figure(fig, path: str | os.PathLike) -> Path:
+    """Save atomically with no timestamp metadata, so reruns give identical files."""
+    path = Path(path)
+    suffix = path.suffix.lower()
+    meta = {"png": {"Software": None}, "svg": {"Date": None}, "pdf": {"CreationDate": None, "ModDate": None}}
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, format=suffix[1:], dpi=150, bbox_inches="tight", metadata=meta.get(suffix[1:]))
+    _pyplot().close(fig)
+    return path
+
+
+def plot_layers(layers, path: str | os.PathLike, field=None, title: str = "", max_panels: int = 12) -> Path:
+    """Draw the distinct slices of ``layers`` (small multiples) with the field as faint lines.
+
+    Layers with identical slices share one panel, labelled with their index range.
+    """
+    from geometry.slicing import identical_slices
+
+    plt = _pyplot()
+    first = identical_slices(layers)
+    groups: dict[int, list[int]] = {}
+    for layer, f in zip(layers, first):
+        groups.setdefault(f, []).append(layer.index)
+    keys = sorted(groups)
+    if len(keys) > max_panels:
+        picks = np.unique(np.linspace(0, len(keys) - 1, max_panels).round().astype(int))
+        keys = [keys[i] for i in picks]
+    n = max(1, len(keys))
+    cols = min(n, 3)
+    rows = int(np.ceil(n / cols))
+    nonempty = [l.polygon for l in layers if not l.polygon.is_empty]
+    if nonempty:
+        b = np.array([g.bounds for g in nonempty])
+        bounds = (b[:, 0].min(), b[:, 1].min(), b[:, 2].max(), b[:, 3].max())
+    else:
+        bounds = (0.0, 0.0, 1.0, 1.0)
+    w, h = bounds[2] - bounds[0], bounds[3] - bounds[1]
+    aspect = h / w if w > 0 else 1.0
+    fig, axes = plt.subplots(rows, cols, figsize=(4.2 * cols, max(1.6, 4.2 * aspect) * rows + 0.4), squeeze=False)
+    for ax in axes.ravel():
+        ax.set_visible(False)
+    for ax, key in zip(axes.ravel(), keys):
+        ax.set_visible(True)
+        layer = layers[key]
+        members = groups[key]
+        label = f"layer {members[0]}" if len(members) == 1 else f"layers {members[0]}–{members[-1]} ({len(members)})"
+        draw_polygon(ax, layer.polygon)
+        if field is not None:
+            plot_field(ax, field.for_z(layer.z), bounds, colors="#3060c0", alpha=0.5, zorder=3)
+        ax.set_title(f"{label}, z = {layer.z:.3g} mm, {layer.polygon.area:.1f} mm²", fontsize=8)
+        ax.set_xlim(bounds[0] - 0.03 * w, bounds[2] + 0.03 * w)
+        ax.set_ylim(bounds[1] - 0.03 * max(h, 1e-9), bounds[3] + 0.03 * max(h, 1e-9))
+        ax.set_aspect("equal")
+        ax.tick_params(labelsize=6)
+    if title:
+        fig.suptitle(title, fontsize=9)
+    return save_figure(fig, path)

@@ -1,0 +1,104 @@
+"""The command line as a user meets it: help, summaries, outputs, one-line errors with exit 2."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from tests.conftest import FIXTURES, PARTS, ROOT, run_cli
+
+
+def test_help_is_fast_and_lists_commands():
+    res = run_cli("--help")
+    assert res.returncode == 0
+    for cmd in ("slice", "export", "plan"):
+        assert cmd in res.stdout
+    # build123d costs seconds: --help must not import it (nor trimesh).
+    import subprocess
+    import sys
+
+    probe = subprocess.run([sys.executable, "-c", "import sys, cam.cli; cam.cli.build_parser();"
+                            "print('build123d' in sys.modules, 'trimesh' in sys.modules)"],
+                           capture_output=True, text=True, cwd=ROOT)
+    assert probe.stdout.split() == ["False", "False"]
+
+
+def test_slice_prints_layers_and_draws(tmp_path):
+    out = tmp_path / "layers.svg"
+    js = tmp_path / "layers.json"
+    res = run_cli("slice", PARTS / "plate_hole.stl", "--field", FIXTURES / "plate_hole" / "kirsch.csv",
+                  "--layer-height", "0.5", "-o", out, "--json", js)
+    assert res.returncode == 0, res.stderr
+    rows = [line.split() for line in res.stdout.splitlines()[1:]]
+    assert len(rows) == 4
+    assert all(float(r[2]) == pytest.approx(3798.94, rel=1e-3) and r[4] == "1" for r in rows)
+    assert "layer 4/4" in res.stderr
+    assert out.read_text().startswith("<?xml")
+    assert json.loads(js.read_text())["totals"]["layers"] == 4
+    # Identical inputs give identical drawings.
+    out2 = tmp_path / "again.svg"
+    run_cli("-q", "slice", PARTS / "plate_hole.stl", "--field", FIXTURES / "plate_hole" / "kirsch.csv",
+            "--layer-height", "0.5", "-o", out2)
+    assert out2.read_bytes() == out.read_bytes()
+
+
+def test_quiet_silences_progress(tmp_path):
+    res = run_cli("-q", "slice", PARTS / "l_bracket.stl")
+    assert res.returncode == 0 and res.stderr == ""
+
+
+def test_export_stl(tmp_path):
+    out = tmp_path / "p.stl"
+    res = run_cli("-q", "export", PARTS / "l_bracket.stl", "-o", out)
+    assert res.returncode == 0, res.stderr
+    import trimesh
+
+    assert trimesh.load(out).volume == pytest.approx(3066.29, rel=1e-3)
+
+
+def test_plan_runs_as_far_as_the_pipeline_goes_and_says_so(tmp_path):
+    res = run_cli("plan", PARTS / "plate_hole.stl", "--field", FIXTURES / "plate_hole" / "field.npz",
+                  "--out-dir", tmp_path / "out", "--layer-height", "0.4", "--config", "neat")
+    assert res.returncode == 0, res.stderr
+    report = json.loads((tmp_path / "out" / "plate_hole.report.json").read_text())
+    assert report["stages_run"][:2] == ["load", "slice"]
+    assert (tmp_path / "out" / "plate_hole.preview.png").stat().st_size > 1000
+    assert report["process"]["process"]["layer_height"] == 0.4
+    if report["stages_pending"]:
+        # Never a faked stage: no G-code file without ordering, and the user is told.
+        assert not list((tmp_path / "out").glob("*.gcode"))
+        assert "not yet implemented" in res.stderr
+
+
+def _bad(tmp_path):
+    nan_csv = tmp_path / "nan.csv"
+    nan_csv.write_text("x,y,theta\n0,0,nan\n1,0,0\n0,1,0\n")
+    far_csv = tmp_path / "far.csv"
+    far_csv.write_text("x,y,theta\n1000,1000,0\n1001,1000,0\n1000,1001,0\n")
+    return [
+        (["slice", tmp_path / "nope.stl"], "nope.stl: no such file"),
+        (["slice", tmp_path], "not a file"),
+        (["slice", PARTS / "analytic.json"], "unknown part extension"),
+        (["slice", PARTS / "open_box.stl"], "not watertight"),
+        (["slice", PARTS / "no_solid.step"], "no solids"),
+        (["slice", PARTS / "plate_hole.stl", "--layer-height", "0"], "layer height must be positive"),
+        (["slice", PARTS / "plate_hole.stl", "--layer-height", "-1"], "layer height must be positive"),
+        (["slice", PARTS / "plate_hole.stl", "--layer-height", "5"], "larger than the part"),
+        (["slice", PARTS / "plate_hole.stl", "--field", nan_csv], "nan.csv"),
+        (["slice", PARTS / "plate_hole.stl", "--field", far_csv], "does not overlap"),
+        (["slice", PARTS / "plate_hole.stl", "-o", tmp_path / "x.gif"], "x.gif"),
+        (["plan", PARTS / "plate_hole.stl", "--config", "no_such_profile", "--out-dir", tmp_path / "o"], "no_such_profile"),
+        (["export", PARTS / "plate_hole.stl", "-o", PARTS / "plate_hole.stl"], "overwrite"),
+    ]
+
+
+def test_bad_input_one_line_exit_2_nothing_written(tmp_path):
+    for args, message in _bad(tmp_path):
+        before = sorted(p.name for p in tmp_path.rglob("*"))
+        res = run_cli(*args)
+        assert res.returncode == 2, (args, res.stderr)
+        lines = [line for line in res.stderr.splitlines() if line.startswith("fiberslice: error:")]
+        assert len(lines) == 1 and message in lines[0], (args, res.stderr)
+        assert "Traceback" not in res.stderr
+        assert sorted(p.name for p in tmp_path.rglob("*")) == before, args
