@@ -226,16 +226,19 @@ class PathMove:
     ccw: bool = False
 
 
-def _circle(a: np.ndarray, b: np.ndarray, c: np.ndarray) -> tuple[np.ndarray, float] | None:
-    d = 2.0 * (a[0] * (b[1] - c[1]) + b[0] * (c[1] - a[1]) + c[0] * (a[1] - b[1]))
-    scale = max(np.abs(np.concatenate([a - c, b - c])).max(), 1e-12)
+def _circle(a: np.ndarray, b: np.ndarray, c: np.ndarray) -> tuple[tuple[float, float], float] | None:
+    """Center and radius of the circle through three points (scalar math: three points only)."""
+    ax, ay, bx, by, cx, cy = float(a[0]), float(a[1]), float(b[0]), float(b[1]), float(c[0]), float(c[1])
+    # translate to c so the determinant is well conditioned far from the origin
+    ax, ay, bx, by = ax - cx, ay - cy, bx - cx, by - cy
+    d = 2.0 * (ax * by - ay * bx)
+    scale = max(abs(ax), abs(ay), abs(bx), abs(by), 1e-12)
     if abs(d) < 1e-9 * scale * scale:
         return None
-    aa, bb, cc = (a * a).sum(), (b * b).sum(), (c * c).sum()
-    ux = (aa * (b[1] - c[1]) + bb * (c[1] - a[1]) + cc * (a[1] - b[1])) / d
-    uy = (aa * (c[0] - b[0]) + bb * (a[0] - c[0]) + cc * (b[0] - a[0])) / d
-    center = np.array([ux, uy])
-    return center, float(np.linalg.norm(a - center))
+    aa, bb = ax * ax + ay * ay, bx * bx + by * by
+    ux = (aa * by - bb * ay) / d
+    uy = (bb * ax - aa * bx) / d
+    return (ux + cx, uy + cy), math.hypot(ux, uy)
 
 
 def _arc_through(pts: np.ndarray, tol: float) -> tuple[np.ndarray, float, float] | None:
@@ -251,26 +254,30 @@ def _arc_through(pts: np.ndarray, tol: float) -> tuple[np.ndarray, float, float]
     if r > MAX_ARC_RADIUS:
         return None
     rel = pts - center
-    dev = np.abs(np.linalg.norm(rel, axis=1) - r).max()
-    phi = np.unwrap(np.arctan2(rel[:, 1], rel[:, 0]))
-    dphi = np.diff(phi)
-    sweep = float(phi[-1] - phi[0])
-    if not (np.all(dphi * np.sign(sweep) > 0) and abs(sweep) <= MAX_ARC_SWEEP):
+    dev = np.abs(np.hypot(rel[:, 0], rel[:, 1]) - r).max()
+    if dev > tol:
+        return None
+    u, v = rel[:-1], rel[1:]
+    dphi = np.arctan2(u[:, 0] * v[:, 1] - u[:, 1] * v[:, 0], (u * v).sum(axis=1))
+    sweep = float(dphi.sum())
+    if not (np.all(dphi * math.copysign(1.0, sweep) > 0) and abs(sweep) <= MAX_ARC_SWEEP):
         return None
     sag = r * (1.0 - math.cos(float(np.abs(dphi).max()) / 2.0))
     if dev + sag > tol:
         return None
-    return center, r, sweep
+    return np.asarray(center), r, sweep
 
 
 def fit_arcs(points: np.ndarray, tol: float) -> list[PathMove]:
     """Moves (G2/G3 arcs and G1 lines) reproducing an (M, 2) polyline within ``tol`` mm.
 
-    Greedy from the start: each arc is grown by doubling its point count, then bisected back to the
-    longest run that still fits (:func:`_arc_through`); points no arc of ≥ 3 points carries become
-    lines, decimated with :func:`simplify_polyline`.
+    The polyline is first decimated to within tol/4 (so dense input costs little), then fitted
+    greedily from the start within the remaining 3/4 tol: each arc is grown by doubling its point
+    count, then bisected back to the longest run that still fits (:func:`_arc_through`); points no
+    arc of ≥ 3 points carries become lines, decimated with :func:`simplify_polyline`.
     """
-    pts = np.asarray(points, dtype=float)
+    pts = simplify_polyline(np.asarray(points, dtype=float), 0.25 * tol)
+    tol = 0.75 * tol
     n = len(pts)
     moves: list[PathMove] = []
     line_run = [0]  # vertex indices awaiting emission as G1
@@ -347,6 +354,7 @@ class _Item:
 
 
 def _plan(layers: Sequence[LayerToolpath], process: Process, stats: GcodeStats) -> list[list[_Item]]:
+    """Per layer, the strands to print: kind as printed, cut position, and layer-change joins."""
     fib = process.fiber
     per_layer: list[list[_Item]] = [[] for _ in layers]
     threshold = max(fib.dead_length, fib.min_strand_length)
@@ -387,17 +395,17 @@ def _plan(layers: Sequence[LayerToolpath], process: Process, stats: GcodeStats) 
     for run, jl in zip(runs, joins):
         lengths = [it.strand.length for it in run]
         total = sum(lengths) + sum(jl)
+        if total < threshold and fib.short_strand_policy == "drop":
+            for it in run:
+                per_layer[it.layer] = [o for o in per_layer[it.layer] if o is not it]
+                stats.dropped += 1
+                stats.dropped_length += it.strand.length
+            continue
         stats.continuations += len(run) - 1
         if total < threshold:
-            if fib.short_strand_policy == "drop":
-                for it in run:
-                    per_layer[it.layer] = [o for o in per_layer[it.layer] if o is not it]
-                    stats.dropped += 1
-                    stats.dropped_length += it.strand.length
-            else:
-                for it in run:
-                    it.kind = PLASTIC
-                    stats.plastic_fallback += 1
+            for it in run:
+                it.kind = PLASTIC
+                stats.plastic_fallback += 1
             continue
         s_cut = total - fib.dead_length
         start = 0.0
@@ -649,6 +657,9 @@ def _check_layers(layers: Sequence[LayerToolpath], process: Process) -> None:
     for layer in layers:
         if not layer.height > 0:
             raise InputError(None, f"layer {layer.index}: height must be > 0 mm, not {layer.height:g}")
+        if process.process.cross_section == "stadium" and layer.height > process.process.road_width:
+            raise InputError(None, f"layer {layer.index}: height {layer.height:g} mm exceeds process.road_width "
+                                   f"{process.process.road_width:g} mm (stadium cross-section)")
         top = layer.z_top + off[2]
         if top <= prev:
             raise InputError(None, f"layer {layer.index}: top z {top:.3f} mm is not above the previous layer's")

@@ -67,7 +67,7 @@ def area(w, h, kind):
     return w * h if kind == "rectangle" else (w - h) * h + math.pi * h * h / 4.0
 
 
-def arc_points(start, end, center, ccw, step=0.01):
+def arc_points(start, end, center, ccw, step=0.05):
     a0 = math.atan2(start[1] - center[1], start[0] - center[0])
     a1 = math.atan2(end[1] - center[1], end[0] - center[0])
     sweep = (a1 - a0) % (2 * math.pi) if ccw else -((a0 - a1) % (2 * math.pi))
@@ -400,3 +400,21 @@ def test_split_and_curve_helpers():
     assert n_big > n_small  # same angle, 10x the radius: more chords
     moves = fit_arcs(circle(r=5.0, n=400), 0.005)
     assert all(m.center is not None for m in moves) and len(moves) <= 4
+
+
+def test_chain_cut_lands_in_the_earlier_layer_when_the_last_strand_is_short():
+    proc = make_process(fiber={"dead_length": 10.0, "min_strand_length": 12.0, "short_strand_policy": "drop"})
+    a = Strand(wave(), continues_to_next_layer=True)
+    end = a.end
+    b = Strand(np.array([end + [0.0, 0.5], end + [-6.0, 0.5]]))  # 0.5 mm join, then 6 mm: alone it would drop
+    prog = build_gcode([LayerToolpath(0, 0.15, 0.3, [a]), LayerToolpath(1, 0.45, 0.3, [b])], proc)
+    r = replay(prog.text)
+    assert prog.stats.dropped == 0 and prog.stats.continuations == 1
+    assert len(r["cuts"]) == 1
+    # the fiber still to come after the cut is 10 mm: 3.5 mm of a, the 0.5 mm join, all 6 mm of b
+    path = a.path()
+    cum = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(path, axis=0), axis=1))])
+    t = a.length - 3.5
+    expect = np.array([np.interp(t, cum, path[:, 0]), np.interp(t, cum, path[:, 1])]) + OFFSET[:2]
+    assert np.linalg.norm(r["cuts"][0] - expect) < 2e-3
+    assert r["extruded"] - r["cut_extruded"][0] == pytest.approx(10.0, abs=0.01)
