@@ -18,8 +18,8 @@ Model (paper §3.1, a top88-style code extended to orthotropic material):
   are nearly 0/1; optimality-criteria (OC) density update with a move limit and a bisection on the volume.
 - Angles: each iteration every element turns (by at most ``angle_move`` rad) toward the angle minimising its
   complementary energy ``Σ_gp σᵀ S(θ) σ`` at its current stresses (``angle_update="stress"``; for a shear-weak
-  ply this is the principal stress direction, and at a fixed statically admissible stress field it can only
-  lower the compliance), or takes a normalised gradient step along ``−dc/dθ`` (``angle_update="gradient"``).
+  ply this is the principal stress direction, and in the continuum, at a fixed equilibrium stress field, it
+  cannot raise the compliance), or takes a normalised gradient step along ``−dc/dθ`` (``angle_update="gradient"``).
   Angles start at the principal stress directions of an isotropic solve. The exact angle sensitivity is
   ``dc/dθ_e = −s(ρ_e) u_eᵀ (dK_e/dθ) u_e`` (``compliance_and_sensitivities``).
 
@@ -422,7 +422,8 @@ class TooConfig:
     eta: float = 0.5                  # projection threshold
     iters_per_beta: int = 40          # at most this many iterations at each β
     min_iters_per_beta: int = 10
-    tol: float = 0.005                # advance β when max design change < tol
+    tol: float = 0.005                # advance β when max design change < tol ...
+    ctol: float = 1e-3                # ... or the compliance moved less than ctol (relative) over 5 iterations
     angle_update: str = "stress"      # "stress" | "gradient" | "none"
     angle_move: float = math.pi / 8   # max angle change per iteration, rad
     emin_ratio: float = 1e-9
@@ -522,7 +523,8 @@ def _optimise(problem: Problem, cfg: TooConfig, verbose: bool) -> TooResult:
             x = xnew
             if verbose:
                 print(f"it {it:4d} beta {beta} c {c:.6g} vol {rho.mean():.4f} change {change:.4f}")
-            if k + 1 >= cfg.min_iters_per_beta and change < cfg.tol:
+            stalled = k >= 5 and abs(history[-1] - history[-6]) < cfg.ctol * history[-1]
+            if k + 1 >= cfg.min_iters_per_beta and (change < cfg.tol or stalled):
                 break
 
     rho = physical_density(model, x, betas[-1], cfg.eta)
