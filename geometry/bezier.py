@@ -408,7 +408,11 @@ class Spline:
         return ub, cum
 
     def segment_lengths(self) -> np.ndarray:
-        """(S,) arc length of every segment, mm (Gauss–Legendre, ~1e-10 relative)."""
+        """(S,) arc length of every segment, mm.
+
+        Gauss–Legendre on 16 sub-intervals: ~1e-10 relative on smooth
+        segments, ~1e-4 on a segment with a near-cusp (speed close to 0).
+        """
         _, cum = self._arc_table()
         return np.diff(cum[:: _ARC_SUB])
 

@@ -634,17 +634,24 @@ class FamilySet:
         return suf
 
     # --------------------------------------------------------- synchronising
-    def synchronize(self, source: tuple[str, int] | None = None) -> "FamilySet":
+    def synchronize(self, source=None) -> "FamilySet":
         """Make all linked values equal, in place; returns self.
 
-        Each group takes the values of ``source`` if it belongs to the group,
-        else of its first member (lowest family order, then knot index). A
-        fixed knot/tangent anywhere in a group wins over ``source``, and the
-        fixed flags spread to the whole group.
+        ``source`` is a knot ``(family_id, knot)`` or a list of them. Each group
+        takes the values of the first source that belongs to it, else of its
+        first member (lowest family order, then knot index). A fixed
+        knot/tangent anywhere in a group wins over the sources, and the fixed
+        flags spread to the whole group.
         """
         uf = self._knot_uf()
         idx = self._index()
-        src = None if source is None else (idx[source[0]], int(source[1]))
+        if source is None:
+            sources = []
+        elif len(source) == 2 and isinstance(source[0], str):
+            sources = [source]
+        else:
+            sources = list(source)
+        srcs = [(idx[fid], int(k)) for fid, k in sources]
         roots = [f.root for f in self.families]
         groups: dict = {}
         for x in sorted(uf.parent):
@@ -654,7 +661,7 @@ class FamilySet:
             par = dict(g)
             fixed_k = [x for x, _ in g if roots[x[0]].fixed_knot[x[1]]]
             fixed_t = [x for x, _ in g if roots[x[0]].fixed_tangent[x[1]]]
-            lead = src if src in par else g[0][0]
+            lead = next((x for x in srcs if x in par), g[0][0])
             lead_k = fixed_k[0] if fixed_k else lead
             lead_t = fixed_t[0] if fixed_t else lead
             pos = roots[lead_k[0]].knots[lead_k[1]].copy()
@@ -670,12 +677,7 @@ class FamilySet:
         for x in sorted(suf.parent):
             sgroups.setdefault(suf.find(x)[0], []).append(x)
         for r, g in sgroups.items():
-            lead = g[0]
-            if src is not None:
-                for x in g:
-                    if (x[0], x[1]) == src:
-                        lead = x
-                        break
+            lead = next((x for sx in srcs for x in g if (x[0], x[1]) == sx), g[0])
             val = (roots[lead[0]].d_plus if lead[2] == "+" else roots[lead[0]].d_minus)[lead[1]]
             for f, k, side in g:
                 (roots[f].d_plus if side == "+" else roots[f].d_minus)[k] = val
