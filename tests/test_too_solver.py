@@ -176,6 +176,14 @@ def test_optimiser_is_deterministic(small_run):
     assert np.array_equal(again.history, small_run.history)
 
 
+def test_float32_angles_stay_in_half_open_range_and_keep_direction():
+    t = np.concatenate([[-np.pi / 2, np.pi / 2 - 1e-9, np.pi / 2, -np.pi / 2 + 1e-9], ANGLES])
+    t32 = ts.theta_float32(t).astype(np.float64)
+    assert np.all(t32 >= -np.pi / 2) and np.all(t32 < np.pi / 2)
+    assert np.allclose(np.cos(2 * t32), np.cos(2 * t), atol=1e-6)
+    assert np.allclose(np.sin(2 * t32), np.sin(2 * t), atol=1e-6)
+
+
 def test_cli_writes_npz_and_picture(tmp_path):
     assert ts.main(["cantilever", "--nelx", "24", "--nely", "8", "--out-dir", str(tmp_path)]) == 0
     with np.load(tmp_path / "cantilever" / "too.npz") as d:

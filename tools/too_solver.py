@@ -508,8 +508,7 @@ def _optimise(problem: Problem, cfg: TooConfig, verbose: bool) -> TooResult:
     betas: list[float | None] = list(cfg.betas) if cfg.betas else [None]
     history = []
     it = 0
-    rho = physical_density(model, x, betas[0], cfg.eta)
-    for bi, beta in enumerate(betas):
+    for beta in betas:
         for k in range(cfg.iters_per_beta):
             rho = physical_density(model, x, beta, cfg.eta)
             c, drho, dth, u = model.compliance_and_sensitivities(rho, theta, cfg.penal)
@@ -559,13 +558,25 @@ DEFAULT_CONFIGS = {
 }
 
 
+def theta_float32(theta: np.ndarray) -> np.ndarray:
+    """Angles (rad) as float32 still inside [-π/2, π/2) when read back as float64.
+
+    float32(±π/2) lies outside ±π/2, so rounding can push an angle out of the range; such values are the
+    same fiber direction as the float32 just above -π/2.
+    """
+    t32 = wrap_angle(theta).astype(np.float32)
+    lo = np.nextafter(np.float32(-np.pi / 2), np.float32(0))
+    t64 = t32.astype(np.float64)
+    return np.where((t64 >= np.pi / 2) | (t64 < -np.pi / 2), lo, t32).astype(np.float32)
+
+
 def save_result(result: TooResult, cfg: TooConfig, problem_name: str, path: Path) -> None:
     """Write the TOO ``.npz`` (x, y mm; density, theta (ny, nx) float32; thickness mm; metadata)."""
     path.parent.mkdir(parents=True, exist_ok=True)
     np.savez_compressed(
         path,
         x=result.x.astype(np.float64), y=result.y.astype(np.float64),
-        density=result.density.astype(np.float32), theta=result.theta.astype(np.float32),
+        density=np.clip(result.density, 0.0, 1.0).astype(np.float32), theta=theta_float32(result.theta),
         thickness=np.float64(cfg.thickness),
         compliance=np.float64(result.compliance), volfrac=np.float64(result.volume),
         iterations=np.int64(result.iterations),
