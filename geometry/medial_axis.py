@@ -220,6 +220,54 @@ class MedialAxis:
         """Sum of branch lengths, mm."""
         return float(sum(b.length for b in self.branches))
 
+    def junction_groups(self, gap_ratio: float = 1.0) -> list[list[int]]:
+        """Junctions joined by a branch shorter than ``gap_ratio`` times the larger of their
+        radii, grouped (a truss node where two diagonals meet a chord comes out as two nearby
+        degree-3 junctions; a group is that one physical node). Sorted lists of node ids,
+        ordered by their first id; a lone junction is a group of one."""
+        g = nx.Graph()
+        g.add_nodes_from(self.junctions())
+        for b in self.branches:
+            a, z = b.start_node, b.end_node
+            if a != z and a in g and z in g and b.length < gap_ratio * max(self.radius(a), self.radius(z)):
+                g.add_edge(a, z)
+        return sorted((sorted(c) for c in nx.connected_components(g)), key=lambda c: c[0])
+
+    def extended_branch(self, index: int, clearance: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
+        """Branch ``index`` with each free end prolonged straight along its end tangent up to
+        ``clearance`` (mm) short of the polygon boundary: the medial axis stops where the end
+        disc touches the boundary (a rectangle's at half its width from the short side), a
+        root that must fill the member should not. Returns points (K', 2) mm and the inscribed
+        radius (K',) mm along them; junction ends are left as they are."""
+        b = self.branches[index]
+        pts, rad = b.points, b.radius
+        boundary = self._boundary()
+        step = self.config.resolution
+        pieces = [pts]
+        for at_start, kind in ((True, b.start_kind), (False, b.end_kind)):
+            if kind != END or len(pts) < 2:
+                continue
+            tip = pts[0] if at_start else pts[-1]
+            back = pts[min(3, len(pts) - 1)] if at_start else pts[max(len(pts) - 4, 0)]
+            t = tip - back
+            t /= max(np.linalg.norm(t), 1e-12)
+            r_tip = float(rad[0] if at_start else rad[-1])
+            reach = 2.0 * r_tip + 2.0 * step  # the boundary is at most ~r_tip ahead
+            hit = shapely.intersection(shapely.LineString([tip, tip + reach * t]), boundary)
+            if hit.is_empty:
+                continue
+            d = float(shapely.distance(shapely.Point(tip), hit)) - clearance
+            if d <= 1e-9:
+                continue
+            s = np.linspace(0.0, d, max(int(math.ceil(d / step)), 1) + 1)[1:]
+            ext = tip + s[:, None] * t
+            pieces.insert(0 if at_start else len(pieces), ext[::-1] if at_start else ext)
+        out = np.concatenate(pieces)
+        return out, shapely.distance(shapely.points(out), boundary)
+
+    def _boundary(self):
+        return shapely.union_all([p.boundary for p in _polygon_parts(self.polygon)])
+
     def points(self) -> tuple[np.ndarray, np.ndarray]:
         """All node positions (N, 2) mm and radii (N,) mm, in node-id order."""
         n = self.graph.number_of_nodes()
@@ -385,7 +433,8 @@ def _keep_main_components(xy, radius, edges, resolution) -> np.ndarray:
     seg = np.linalg.norm(xy[edges[:, 0]] - xy[edges[:, 1]], axis=1)
     comp_len = np.bincount(label[edges[:, 0]], weights=seg, minlength=ncomp)
     keep = comp_len >= resolution
-    keep[label[np.argmax(np.where(np.bincount(edges.ravel(), minlength=n) > 0, radius, -1))]] = True
+    used = np.flatnonzero(np.bincount(edges.ravel(), minlength=n) > 0)
+    keep[label[used[np.argmax(radius[used])]]] = True
     return edges[keep[label[edges[:, 0]]]]
 
 
@@ -570,46 +619,43 @@ def _assemble(raw: list[_RawBranch], polygon, parts: list[Polygon], cfg: MedialA
     raw = sorted(raw, key=lambda b: (b.part, -round(_path_length(b.xy), 9)))
     smooth = [_resample_smooth(b.xy, cfg.resolution, cfg.smoothing_passes, b.cyclic) for b in raw]
 
-    boundaries = [p.boundary for p in parts]
-    graph = nx.Graph()
+    # Key (end/junction/anchor) nodes get the first ids, in order of first appearance; every
+    # resampled branch has an interior point, so no two branches share an edge.
     key_ids: dict[tuple[int, int], int] = {}
-    branches: list[Branch] = []
-    # Key (end/junction/anchor) nodes first, in order of first appearance.
     for b in raw:
-        for k, kind, at in zip(b.key, b.kinds, (0, -1)):
-            if (b.part, k) not in key_ids:
-                key_ids[(b.part, k)] = len(key_ids)
-    next_id = len(key_ids)
-    node_xy = np.zeros((next_id + sum(max(len(p) - 2, 0) for p in smooth), 2))
-    node_kind = [""] * len(node_xy)
-    node_part = [0] * len(node_xy)
+        for k in b.key:
+            key_ids.setdefault((b.part, k), len(key_ids))
+    n_nodes = len(key_ids) + sum(len(p) - 2 for p in smooth)
+    node_xy = np.zeros((n_nodes, 2))
+    node_kind = np.full(n_nodes, CHAIN, dtype=object)
+    node_part = np.zeros(n_nodes, dtype=int)
     paths = []
+    next_id = len(key_ids)
     for b, pts in zip(raw, smooth):
         a, z = key_ids[(b.part, b.key[0])], key_ids[(b.part, b.key[1])]
-        inner = np.arange(next_id, next_id + len(pts) - 2)
-        next_id += len(inner)
-        ids = np.concatenate([[a], inner, [z]]).astype(int)
+        ids = np.concatenate([[a], np.arange(next_id, next_id + len(pts) - 2), [z]]).astype(int)
+        next_id += len(pts) - 2
         node_xy[ids] = pts
-        node_kind[a], node_kind[z] = b.kinds
-        for i in inner:
-            node_kind[i] = CHAIN
-        for i in ids:
-            node_part[i] = b.part
+        node_kind[[a, z]] = b.kinds
+        node_part[ids] = b.part
         paths.append(ids)
 
-    node_r = np.zeros(len(node_xy))
-    for part_index, boundary in enumerate(boundaries):
-        sel = np.flatnonzero(np.asarray(node_part) == part_index)
+    # The exact inscribed radius: distance to the unsimplified boundary of the point's part.
+    node_r = np.zeros(n_nodes)
+    for part_index, part in enumerate(parts):
+        sel = np.flatnonzero(node_part == part_index)
         if len(sel):
-            node_r[sel] = shapely.distance(shapely.points(node_xy[sel]), boundary)
+            node_r[sel] = shapely.distance(shapely.points(node_xy[sel]), part.boundary)
 
-    for i in range(len(node_xy)):
-        graph.add_node(i, xy=node_xy[i].copy(), radius=float(node_r[i]), kind=node_kind[i], part=node_part[i])
+    graph = nx.Graph()
+    graph.add_nodes_from((i, {"xy": node_xy[i].copy(), "radius": float(node_r[i]), "kind": str(node_kind[i]),
+                              "part": int(node_part[i])}) for i in range(n_nodes))
+    branches: list[Branch] = []
     for idx, (b, ids) in enumerate(zip(raw, paths)):
         pts = node_xy[ids]
         seg = np.linalg.norm(np.diff(pts, axis=0), axis=1)
-        for u, v, d in zip(ids[:-1], ids[1:], seg):
-            graph.add_edge(int(u), int(v), branch=idx, length=float(d))
+        graph.add_edges_from((int(u), int(v), {"branch": idx, "length": float(d)})
+                             for u, v, d in zip(ids[:-1], ids[1:], seg))
         branches.append(Branch(index=idx, nodes=tuple(int(i) for i in ids), points=pts, radius=node_r[ids],
                                start_kind=b.kinds[0], end_kind=b.kinds[1], length=float(seg.sum()),
                                part=b.part))

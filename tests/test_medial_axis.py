@@ -231,3 +231,35 @@ def test_plot_helper_draws(tmp_path):
     assert len(ax.lines) >= 2  # boundary ring + branch
     fig.savefig(tmp_path / "ma.png")
     plt.close(fig)
+
+
+def test_extended_branch_reaches_the_short_sides():
+    rect = box(0, 0, 100, 10)
+    ma = medial_axis(rect, resolution=RES)
+    pts, rad = ma.extended_branch(0, clearance=0.45)
+    assert sorted([pts[0, 0], pts[-1, 0]]) == pytest.approx([0.45, 99.55], abs=0.01)
+    assert np.abs(pts[:, 1] - 5.0).max() < 0.1
+    np.testing.assert_allclose(rad, shapely.distance(shapely.points(pts), rect.boundary))
+    assert shapely.contains_xy(rect, pts[:, 0], pts[:, 1]).all()
+    seg = np.linalg.norm(np.diff(pts, axis=0), axis=1)
+    assert seg.max() <= RES + 1e-9 and seg.min() > 0
+    # junction ends stay put: a T's arms extend only at their free ends
+    tee = box(-30, -3, 30, 3).union(box(-3, -30, 3, 0))
+    ma = medial_axis(tee, resolution=RES)
+    for b in ma.branches:
+        ext, _ = ma.extended_branch(b.index)
+        j_end = b.points[0] if b.start_kind == JUNCTION else b.points[-1]
+        assert min(np.linalg.norm(ext[0] - j_end), np.linalg.norm(ext[-1] - j_end)) < 1e-9
+        assert len(ext) > len(b.points)
+
+
+def test_junction_groups_merge_split_truss_nodes():
+    # two diagonals landing on a chord: two degree-3 junctions a short branch apart, one node
+    node = shapely.union_all([box(0, 0, 60, 6),
+                              LineString([(30, 3), (10, 30)]).buffer(3, cap_style="flat"),
+                              LineString([(30, 3), (50, 30)]).buffer(3, cap_style="flat")])
+    ma = medial_axis(node, resolution=RES)
+    assert len(ma.junctions()) == 2 and len(ma.ends()) == 4 and len(ma.branches) == 5
+    assert all(ma.graph.degree(j) == 3 for j in ma.junctions())
+    assert ma.junction_groups() == [ma.junctions()]
+    assert ma.junction_groups(gap_ratio=0.5) == [[j] for j in ma.junctions()]
