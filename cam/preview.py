@@ -78,7 +78,8 @@ def plot_layers(layers, path: str | os.PathLike, field=None, title: str = "", ma
         bounds = (0.0, 0.0, 1.0, 1.0)
     w, h = bounds[2] - bounds[0], bounds[3] - bounds[1]
     aspect = h / w if w > 0 else 1.0
-    fig, axes = plt.subplots(rows, cols, figsize=(4.2 * cols, max(1.6, 4.2 * aspect) * rows + 0.4), squeeze=False)
+    panel = 7.0 if n == 1 else 4.2  # inches: a single layer gets a readable picture
+    fig, axes = plt.subplots(rows, cols, figsize=(panel * cols, max(1.6, panel * aspect) * rows + 0.4), squeeze=False)
     for ax in axes.ravel():
         ax.set_visible(False)
     for ax, key in zip(axes.ravel(), keys):
@@ -88,7 +89,7 @@ def plot_layers(layers, path: str | os.PathLike, field=None, title: str = "", ma
         label = f"layer {members[0]}" if len(members) == 1 else f"layers {members[0]}–{members[-1]} ({len(members)})"
         draw_polygon(ax, layer.polygon)
         if field is not None:
-            plot_field(ax, field.for_z(layer.z), bounds, colors="#3060c0", alpha=0.5, zorder=3)
+            plot_field(ax, field.for_z(layer.z), bounds, within=layer.polygon, colors="#3060c0", alpha=0.6, zorder=3)
         ax.set_title(f"{label}, z = {layer.z:.3g} mm, {layer.polygon.area:.1f} mm²", fontsize=8)
         ax.set_xlim(bounds[0] - 0.03 * w, bounds[2] + 0.03 * w)
         ax.set_ylim(bounds[1] - 0.03 * max(h, 1e-9), bounds[3] + 0.03 * max(h, 1e-9))

@@ -586,13 +586,15 @@ def check_overlap(field: OrientationField, polygon: shapely.Geometry, path: _Pat
         raise InputError(path, f"field does not overlap the part (field bounds {fb}; part bounds {pb}, mm)")
 
 
-def plot_field(ax, field: OrientationField, bounds=None, spacing: float | None = None, **style):
+def plot_field(ax, field: OrientationField, bounds=None, spacing: float | None = None, within=None, **style):
     """Draw the field as a faint line field on a matplotlib Axes and return the LineCollection.
 
     One short segment (0.8 × spacing long) along θ per sample of a regular grid
     at ``spacing`` mm over ``bounds`` (xmin, ymin, xmax, ymax; default: the
     field's bounds, or the axes' limits for an unbounded field; default spacing:
-    1/30 of the larger side). ``style`` overrides the LineCollection keywords.
+    1/30 of the larger side). ``within`` (a shapely geometry) keeps only the
+    segments centred inside it, e.g. the slice. ``style`` overrides the
+    LineCollection keywords.
     """
     from matplotlib.collections import LineCollection
 
@@ -607,6 +609,10 @@ def plot_field(ax, field: OrientationField, bounds=None, spacing: float | None =
     gx = np.arange(xmin + spacing / 2, xmax, spacing) if xmax > xmin else np.array([xmin])
     gy = np.arange(ymin + spacing / 2, ymax, spacing) if ymax > ymin else np.array([ymin])
     centres = np.column_stack([a.ravel() for a in np.meshgrid(gx, gy)])
+    if within is not None:
+        import shapely
+
+        centres = centres[shapely.contains_xy(within, centres[:, 0], centres[:, 1])]
     half = 0.4 * spacing * field.direction(centres)
     segments = np.stack([centres - half, centres + half], axis=1)
     kw = dict(colors="0.45", linewidths=0.6, alpha=0.5, zorder=0)

@@ -212,7 +212,7 @@ def read_too(path: str | os.PathLike, default_thickness: float = 2.0) -> TooResu
     return TooResult(x=x, y=y, density=density, theta=theta, thickness=thickness)
 
 
-def too_outline(too: TooResult, threshold: float = 0.5, smooth_cells: float = 0.6,
+def too_outline(too: TooResult, threshold: float = 0.5, smooth_cells: float = 1.0,
                 min_area_cells: float = 4.0, source: str | os.PathLike | None = None) -> Polygon | MultiPolygon:
     """The part outline of a TOO result: the density iso-contour at ``threshold``.
 
