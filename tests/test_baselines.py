@@ -23,7 +23,7 @@ from cam.baselines import (
 )
 from cam.baselines.poisson import comb_normals, solve_poisson
 from cam.baselines.streamlines import triangulate_polygon
-from cam.strands import FIBER, Strand
+from cam.strands import FIBER
 from geometry.field import OrientationField
 
 ROOT = Path(__file__).resolve().parents[1]
