@@ -1,0 +1,586 @@
+"""Toolpath quality metrics: alignment (paper eq. 5), coverage, turning radius, strand counts, stacking.
+
+All lengths are mm, areas mm², angles radians. A *strand* is :class:`cam.strands.Strand` (a polyline
+``points`` (M, 2) mm, printed in order); a *slice* is a shapely Polygon/MultiPolygon (mm); a *field* is
+anything with ``direction(xy (N, 2)) -> (N, 2)`` unit vectors (:class:`geometry.field.OrientationField`).
+
+Definitions (the README's metrics section repeats them for users):
+
+- **alignment f** — the paper's eq. 5: the mean over samples of ``|t̂ · v|``, t̂ the unit road direction,
+  v the unit field direction at the sample. Samples are taken every ``spacing`` mm of arc length
+  (segment midpoints of a uniform subdivision) rather than uniformly in each Bézier segment's parameter,
+  so that every millimetre of road weighs the same whatever planner made it.
+- **roads** — each strand buffered by ``w/2`` with round joins and flat caps (``cap="flat"``, default:
+  a strand ending on the slice edge deposits up to the edge, as the fiber is cut there) or round caps.
+- **covered** — area(slice ∩ union of roads) / area(slice); **void** = 1 − covered.
+- **overlap** — area inside the slice covered by two or more roads / area(slice). A strand's own
+  passes count separately: every strand is split into *pieces*, each buffered by w/2 with flat caps,
+  and the overlap is the union of the pairwise intersections of all pieces of all strands. Cuts go
+  (a) at sharp vertices (turning > :data:`SHARP_TURN`): the inside of such a corner is laid by both
+  legs and counts, ``(w/2)² tan(δ/2)`` for a corner turning δ; (b) in the middle of a segment
+  wherever the accumulated smooth turning passes another :data:`PIECE_TURN` — a piece turning less
+  than a right angle cannot fold back onto itself, so hairpins, loops and spirals are counted, while
+  the two flat caps are square to the same segment and abut exactly, so a smooth curve gains
+  nothing; (c) at every vertex where the road turns tighter than ``TIGHT_FACTOR · w/2`` (see
+  :func:`turning_radii`, window w/2), making single-segment pieces whose rectangles overlap on the
+  inside of the turn, as the material does. Closed strands start in the middle of a segment.
+  The union of the pieces and of discs at the cut points (round joins) is the road footprint.
+  Paths are first simplified (Douglas–Peucker) to ``w · SIMPLIFY`` (w/200), which bounds the work
+  on densely sampled strands and moves areas by far less than the reported rounding.
+- **outside** — area(union of roads − slice) / area(union of roads): the share of the deposited
+  footprint that lies outside the slice.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+
+import numpy as np
+import shapely
+from scipy.spatial import cKDTree
+
+from cam.strands import FIBER, Strand
+
+#: A vertex turning more than this (radians) is a corner: pieces for the overlap count split there.
+SHARP_TURN = math.radians(20.0)
+#: Largest accumulated turning (radians) of one piece of a strand in the overlap count.
+PIECE_TURN = math.pi / 2
+#: A vertex whose turning radius (window w/2) is below this × w/2 is tight: cut into single segments.
+TIGHT_FACTOR = 0.9
+#: Default sample spacing for alignment, mm of arc length.
+ALIGNMENT_SPACING = 0.5
+#: Default arc-length window of the turning-radius estimate, mm (neighbours at ±window/2).
+RADIUS_WINDOW = 1.0
+#: Endpoints within this many road widths of one in the layer below count as a stacked seam.
+SEAM_RADIUS_FACTOR = 2.0
+
+_EPS = 1e-12
+
+
+# ---------------------------------------------------------------------------------------------
+# polylines
+
+
+def _clean_path(points: np.ndarray, closed: bool) -> np.ndarray:
+    """The polyline as printed, (P, 2) mm, without zero-length segments; closed paths repeat the start."""
+    p = np.asarray(points, dtype=float).reshape(-1, 2)
+    if len(p) > 1:
+        keep = np.r_[True, np.linalg.norm(np.diff(p, axis=0), axis=1) > _EPS]
+        p = p[keep]
+    if closed and len(p) > 2:
+        if np.linalg.norm(p[-1] - p[0]) <= _EPS:
+            p = p[:-1]
+        p = np.vstack([p, p[:1]])
+    return p
+
+
+def _arc_length(path: np.ndarray) -> np.ndarray:
+    """Cumulative arc length at each vertex, (P,) mm, starting at 0."""
+    return np.r_[0.0, np.cumsum(np.linalg.norm(np.diff(path, axis=0), axis=1))]
+
+
+def sample_polyline(points, spacing: float, closed: bool = False) -> tuple[np.ndarray, np.ndarray]:
+    """Near-uniform arc-length samples of a polyline and the unit tangent there.
+
+    The polyline (length L mm) is cut into K = ceil(L / spacing) equal pieces and sampled at their
+    midpoints, so samples never sit on a vertex (where the tangent is undefined) and are at most
+    ``spacing`` mm apart.
+
+    Args:
+        points: (M, 2) vertices, mm, in printing order.
+        spacing: largest distance between samples along the curve, mm (> 0).
+        closed: the polyline returns from its last vertex to its first.
+
+    Returns:
+        ``(xy, tangents)``: (K, 2) sample positions, mm, and (K, 2) unit tangents in printing
+        direction. Both are empty (0, 2) for a polyline of zero length.
+    """
+    if spacing <= 0:
+        raise ValueError(f"spacing must be > 0 mm, not {spacing}")
+    path = _clean_path(points, closed)
+    if len(path) < 2:
+        return np.zeros((0, 2)), np.zeros((0, 2))
+    s = _arc_length(path)
+    length = s[-1]
+    k = max(1, math.ceil(length / spacing))
+    sk = (np.arange(k) + 0.5) * (length / k)
+    seg = np.clip(np.searchsorted(s, sk, side="right") - 1, 0, len(path) - 2)
+    d = path[seg + 1] - path[seg]
+    seg_len = s[seg + 1] - s[seg]
+    xy = path[seg] + d * ((sk - s[seg]) / seg_len)[:, None]
+    return xy, d / seg_len[:, None]
+
+
+def _strand_samples(strands: Sequence[Strand], spacing: float):
+    """Concatenated samples of all strands and the strand index of each sample."""
+    xs, ts, owner = [], [], []
+    for i, st in enumerate(strands):
+        xy, t = sample_polyline(st.points, spacing, st.closed)
+        xs.append(xy)
+        ts.append(t)
+        owner.append(np.full(len(xy), i))
+    if not xs:
+        return np.zeros((0, 2)), np.zeros((0, 2)), np.zeros(0, dtype=int)
+    return np.vstack(xs), np.vstack(ts), np.concatenate(owner)
+
+
+# ---------------------------------------------------------------------------------------------
+# alignment
+
+
+def _alignment_samples(strands, field, spacing):
+    xy, t, owner = _strand_samples(strands, spacing)
+    if len(xy) == 0:
+        return np.zeros(0), owner
+    v = np.asarray(field.direction(xy), dtype=float).reshape(-1, 2)
+    return np.abs(np.einsum("ij,ij->i", t, v)), owner
+
+
+def alignment(strands: Sequence[Strand], field, spacing: float = ALIGNMENT_SPACING) -> float:
+    """The paper's alignment f (eq. 5): mean of |t̂ · v| over samples every ``spacing`` mm of road.
+
+    Args:
+        strands: the roads of a layer (all kinds).
+        field: has ``direction(xy (N, 2)) -> (N, 2)`` unit vectors.
+        spacing: sample spacing along each strand, mm.
+
+    Returns:
+        f in [0, 1] (1 = every road along the field), or NaN when there is no road.
+    """
+    dots, _ = _alignment_samples(strands, field, spacing)
+    return float(dots.mean()) if len(dots) else math.nan
+
+
+def alignment_per_strand(strands: Sequence[Strand], field, spacing: float = ALIGNMENT_SPACING) -> np.ndarray:
+    """Alignment f (eq. 5) of each strand on its own, (n,) in [0, 1]; NaN for a zero-length strand.
+
+    Sampling is that of :func:`alignment`, so the layer's f is the sample-count-weighted mean of these.
+    """
+    dots, owner = _alignment_samples(strands, field, spacing)
+    n = len(strands)
+    sums = np.bincount(owner, weights=dots, minlength=n)
+    counts = np.bincount(owner, minlength=n)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return np.where(counts > 0, sums / np.maximum(counts, 1), np.nan)
+
+
+# ---------------------------------------------------------------------------------------------
+# coverage
+
+
+def _turning(path: np.ndarray) -> np.ndarray:
+    """Absolute turning angle at each interior vertex of a path, (P-2,) radians in [0, π]."""
+    d = np.diff(path, axis=0)
+    a = np.arctan2(d[:, 1], d[:, 0])
+    return np.abs((np.diff(a) + np.pi) % (2 * np.pi) - np.pi)
+
+
+def _pieces(path: np.ndarray, half_width: float) -> list[np.ndarray]:
+    """Split a path for the overlap count: at sharp vertices, every PIECE_TURN of accumulated
+    turning, and around every segment that turns tighter than w/2 (see module doc)."""
+    if len(path) < 3:
+        return [path]
+    turn = _turning(path)
+    sharp = turn > SHARP_TURN
+    # Accumulated smooth turning, restarted after each sharp vertex so a corner does not shift the
+    # split points of the smooth run that follows it.
+    smooth = np.where(sharp, 0.0, turn)
+    run = np.cumsum(np.r_[0, sharp[:-1]])  # run id of each interior vertex
+    acc = np.cumsum(smooth)
+    run_start = np.r_[0.0, acc][np.r_[0, np.flatnonzero(np.diff(run)) + 1]]
+    bucket = np.floor((acc - run_start[run]) / PIECE_TURN)
+    crosses = np.r_[False, (np.diff(bucket) > 0) & (np.diff(run) == 0)]
+    # Where the road turns tighter than w/2 its inner offset folds over, and GEOS, which builds
+    # flat-capped buffers from that offset, drops area near the caps; such stretches are cut into
+    # single segments (exact rectangles). 10 % slack keeps a turn of radius exactly w/2 (offset
+    # collapsing to a point, no real overlap) in one piece.
+    tight = turning_radii(path, window=half_width)[1:-1] < TIGHT_FACTOR * half_width
+    corner = np.flatnonzero(sharp | tight) + 1  # vertex indices in path
+    # A smooth run is cut in the middle of the segment after the crossing vertex: both flat caps
+    # are then square to the same segment and abut exactly, adding no overlap.
+    smooth_cut = np.flatnonzero(crosses & ~sharp & ~tight) + 1
+    mids = 0.5 * (path[smooth_cut] + path[smooth_cut + 1])
+    path = np.insert(path, smooth_cut + 1, mids, axis=0)
+    corner = corner + np.searchsorted(smooth_cut, corner, side="left")
+    smooth_cut = smooth_cut + 1 + np.arange(len(smooth_cut))
+    cut = np.sort(np.r_[corner, smooth_cut])
+    bounds = np.r_[0, cut, len(path) - 1]
+    return [path[a : b + 1] for a, b in zip(bounds[:-1], bounds[1:]) if b > a]
+
+
+#: Coverage works on each path simplified (Douglas–Peucker) to this fraction of the road width:
+#: areas change by far less than rounding, and tight turns keep a bounded number of segments.
+SIMPLIFY = 1 / 200
+
+
+def _coverage_path(strand: Strand, road_width: float) -> np.ndarray:
+    path = _clean_path(strand.points, strand.closed)
+    if len(path) < 3:
+        return path
+    simple = shapely.simplify(shapely.LineString(path), road_width * SIMPLIFY, preserve_topology=False)
+    coords = shapely.get_coordinates(simple)
+    path = coords if len(coords) >= 2 else path
+    if strand.closed and len(path) > 3:
+        # Start a loop in the middle of its first segment, where it does not turn, so the pieces
+        # meeting at the start abut exactly.
+        mid = 0.5 * (path[0] + path[1])
+        path = np.vstack([mid, path[1:-1], path[:1], mid])
+    return path
+
+
+def coverage(
+    strands: Sequence[Strand],
+    polygon,
+    road_width: float,
+    cap: str = "flat",
+    min_void_area: float | None = None,
+) -> dict:
+    """How the roads of a layer fill its slice (definitions in the module docstring).
+
+    Args:
+        strands: the roads of the layer.
+        polygon: the slice, shapely Polygon/MultiPolygon, mm.
+        road_width: w, mm; each road is its strand buffered by w/2.
+        cap: ``"flat"`` (default) or ``"round"`` road ends.
+        min_void_area: void components smaller than this (mm²) are left out of ``void_geometry``
+            (numerical slivers between abutting roads); default (w/20)².
+
+    Returns:
+        dict with ``covered``, ``void``, ``overlap``, ``outside`` (fractions, see module doc),
+        ``slice_area`` and ``deposited_area`` (mm², footprint of the union of roads) and
+        ``void_geometry`` (shapely, slice minus roads, slivers dropped). Fractions are NaN when the
+        denominator is zero (empty slice or no road).
+    """
+    if road_width <= 0:
+        raise ValueError(f"road width must be > 0 mm, not {road_width}")
+    if cap not in ("flat", "round"):
+        raise ValueError(f"cap must be 'flat' or 'round', not {cap!r}")
+    half = road_width / 2
+    if min_void_area is None:
+        min_void_area = (road_width / 20) ** 2
+    # Roads are assembled from pieces (flat-capped) plus discs where pieces meet, which are the
+    # round joins there; round caps add discs at the strand's ends. One construction serves both
+    # the footprint and the overlap count.
+    pieces, joins = [], []
+    for s in strands:
+        path = _coverage_path(s, road_width)
+        if len(path) == 1 and cap == "round":
+            joins.append(shapely.Point(path[0]).buffer(half))
+        if len(path) < 2:
+            continue
+        parts = _pieces(path, half)
+        pieces += [shapely.LineString(q).buffer(half, cap_style="flat", join_style="round") for q in parts]
+        ends = [q[-1] for q in parts[:-1]]
+        if s.closed:
+            ends.append(path[0])
+        elif cap == "round":
+            ends += [path[0], path[-1]]
+        joins += list(shapely.buffer(shapely.points(np.array(ends).reshape(-1, 2)), half))
+    deposit = shapely.union_all(pieces + joins) if pieces or joins else shapely.Polygon()
+    slice_area = float(polygon.area)
+    deposited_area = float(deposit.area)
+    inside = float(shapely.intersection(deposit, polygon).area)
+
+    # Pieces that meet end to end only touch (flat caps), so any area two pieces share is a second
+    # pass of material. Join discs are left out: they add the outer side of a corner, laid once.
+    overlap_area = 0.0
+    if len(pieces) > 1:
+        arr = np.array(pieces, dtype=object)
+        i, j = shapely.STRtree(arr).query(arr, predicate="intersects")
+        keep = i < j
+        inter = shapely.intersection(arr[i[keep]], arr[j[keep]])
+        inter = inter[shapely.area(inter) > 0]
+        if len(inter):
+            overlap_area = float(shapely.intersection(shapely.union_all(inter), polygon).area)
+
+    void_geom = shapely.difference(polygon, deposit)
+    parts = [g for g in shapely.get_parts(void_geom) if g.area >= min_void_area]
+    void_geom = shapely.union_all(parts) if parts else shapely.Polygon()
+
+    def frac(a, b):
+        return a / b if b > 0 else math.nan
+
+    covered = frac(inside, slice_area)
+    return {
+        "covered": covered,
+        "void": 1.0 - covered,
+        "overlap": frac(overlap_area, slice_area),
+        "outside": frac(deposited_area - inside, deposited_area),
+        "slice_area": slice_area,
+        "deposited_area": deposited_area,
+        "void_geometry": void_geom,
+    }
+
+
+# ---------------------------------------------------------------------------------------------
+# turning radius
+
+
+def turning_radii(points, closed: bool = False, window: float = RADIUS_WINDOW) -> np.ndarray:
+    """Turning radius at each vertex of a polyline, (K,) mm, from circumscribed circles.
+
+    At vertex i (arc length s) the radius is that of the circle through three points: the vertex
+    and one neighbour on each side about h = window/2 away along the curve. Each neighbour is the
+    nearest vertex at least h away when that vertex is within 2h (exact for vertices sampled on a
+    curve, however dense), otherwise the point exactly h along the segment (so a corner between long
+    segments reads as tight, h/√2 for a right angle, as the nozzle really turns there).
+    Because the neighbours are chosen by arc length, dense sampling does not turn vertex noise into
+    curvature noise. For an open polyline the end vertices, and neighbours that would fall beyond an
+    end, use the end point; radii at the two ends are ``inf``.
+
+    Args:
+        points: (M, 2) vertices, mm.
+        closed: the polyline returns to its first vertex.
+        window: arc length spanned by the three points, mm; should be small against the radii of
+            interest (the estimate averages curvature over it) and larger than the sampling noise.
+
+    Returns:
+        (K,) radii, mm, one per distinct vertex (K = M without repeated points); ``inf`` where the
+        three points are collinear.
+    """
+    if window <= 0:
+        raise ValueError(f"window must be > 0 mm, not {window}")
+    h = window / 2
+    path = _clean_path(points, closed)
+    if closed and len(path) > 3:
+        core = path[:-1]
+        n = len(core)
+        ext = np.vstack([core, core, core, core[:1]])  # three periods, the middle one is measured
+        s = _arc_length(ext)
+        centres = np.arange(n, 2 * n)
+    else:
+        n = len(path)
+        if n < 3:
+            return np.full(n, np.inf)
+        ext, s, centres = path, _arc_length(path), np.arange(n)
+    sc = s[centres]
+    seg_len = np.diff(s)
+
+    def neighbour(target: np.ndarray, side: int) -> np.ndarray:
+        target = np.clip(target, s[0], s[-1])
+        if side < 0:
+            v = np.searchsorted(s, target, side="right") - 1  # last vertex at or before target
+            snap = (sc - s[v]) <= 2 * h
+        else:
+            v = np.searchsorted(s, target, side="left")  # first vertex at or after target
+            v = np.minimum(v, len(s) - 1)
+            snap = (s[v] - sc) <= 2 * h
+        seg = np.clip(np.searchsorted(s, target, side="right") - 1, 0, len(s) - 2)
+        frac = (target - s[seg]) / seg_len[seg]
+        interp = ext[seg] + (ext[seg + 1] - ext[seg]) * frac[:, None]
+        return np.where(snap[:, None], ext[v], interp)
+
+    a = neighbour(sc - h, -1)
+    b = ext[centres]
+    c = neighbour(sc + h, +1)
+    ab = np.linalg.norm(b - a, axis=1)
+    bc = np.linalg.norm(c - b, axis=1)
+    ca = np.linalg.norm(a - c, axis=1)
+    cross = np.abs((b - a)[:, 0] * (c - a)[:, 1] - (b - a)[:, 1] * (c - a)[:, 0])
+    with np.errstate(divide="ignore", invalid="ignore"):
+        r = ab * bc * ca / (2 * cross)
+    # Collinear points (cross ~ 0 relative to the triangle's size) and degenerate ends are straight.
+    r[~np.isfinite(r) | (cross <= 1e-12 * np.maximum(ab * bc, _EPS))] = np.inf
+    r[(ab <= _EPS) | (bc <= _EPS)] = np.inf
+    return r
+
+
+def min_turning_radius(
+    strands: Sequence[Strand], window: float = RADIUS_WINDOW, kind: str | None = None
+) -> float:
+    """Smallest :func:`turning_radii` over the strands (optionally only one ``kind``), mm; inf if none."""
+    radii = [
+        turning_radii(s.points, s.closed, window) for s in strands if kind is None or s.kind == kind
+    ]
+    radii = [r for r in radii if len(r)]
+    return float(np.min(np.concatenate(radii))) if radii else math.inf
+
+
+# ---------------------------------------------------------------------------------------------
+# strand counts and lengths
+
+
+def strand_stats(strands: Sequence[Strand]) -> dict:
+    """Counts and lengths of a layer's strands, in printing order.
+
+    Returns:
+        dict with ``strands`` (count), ``fiber_strands``, ``cuts`` (fiber strands that end with a cut:
+        fiber strands minus those continuing into the next layer), ``extruded_length`` (mm of road)
+        and ``travel_length`` (mm, straight moves from each strand's end to the next one's start;
+        travel before the first and after the last strand of the layer is not included).
+    """
+    fiber = [s for s in strands if s.kind == FIBER]
+    extruded = float(sum(s.length for s in strands))
+    if len(strands) > 1:
+        ends = np.array([s.end for s in strands[:-1]])
+        starts = np.array([s.start for s in strands[1:]])
+        travel = float(np.linalg.norm(starts - ends, axis=1).sum())
+    else:
+        travel = 0.0
+    return {
+        "strands": len(strands),
+        "fiber_strands": len(fiber),
+        "cuts": len(fiber) - sum(1 for s in fiber if s.continues_to_next_layer),
+        "extruded_length": extruded,
+        "travel_length": travel,
+    }
+
+
+# ---------------------------------------------------------------------------------------------
+# stacking between consecutive layers
+
+
+def _seams(strands: Sequence[Strand], drop_end_if_continues: bool, drop_first_start: bool) -> np.ndarray:
+    """Seam points of a layer, (S, 2) mm: start and end of open strands, the start of closed ones."""
+    pts = []
+    for i, s in enumerate(strands):
+        if len(s.points) == 0:
+            continue
+        if not (drop_first_start and i == 0):
+            pts.append(s.start)
+        if not s.closed and not (drop_end_if_continues and s.continues_to_next_layer):
+            pts.append(s.end)
+    return np.array(pts, dtype=float).reshape(-1, 2)
+
+
+def stacked_seams(
+    strands_below: Sequence[Strand],
+    strands_above: Sequence[Strand],
+    road_width: float,
+    radius_factor: float = SEAM_RADIUS_FACTOR,
+) -> float:
+    """Fraction of the upper layer's seams that sit on a seam of the layer below.
+
+    A seam is a strand's start or end (an open strand has two, a closed strand one: its start, where
+    it also ends). An upper seam is stacked when a seam of the layer below lies within
+    ``radius_factor × road_width`` mm (default 2 w). A strand carried across the layer change without
+    a cut (``continues_to_next_layer``) leaves no seam there: its end below and the first upper
+    strand's start are left out.
+
+    Returns:
+        stacked upper seams / upper seams, in [0, 1]; 0 when the upper layer has no seam.
+    """
+    carried = any(s.continues_to_next_layer for s in strands_below)
+    below = _seams(strands_below, drop_end_if_continues=True, drop_first_start=False)
+    above = _seams(strands_above, drop_end_if_continues=False, drop_first_start=carried)
+    if len(above) == 0 or len(below) == 0:
+        return 0.0
+    dist, _ = cKDTree(below).query(above, k=1)
+    return float(np.mean(dist <= radius_factor * road_width * (1 + 1e-9)))
+
+
+def stacked_gaps(void_below, void_above) -> float:
+    """Fraction of the upper layer's void area that lies over void of the layer below.
+
+    Args:
+        void_below, void_above: shapely void geometry (``coverage(...)["void_geometry"]``), mm², or None.
+
+    Returns:
+        area(void_below ∩ void_above) / area(void_above) in [0, 1]; 0 when the upper layer has no void.
+    """
+    if void_above is None or void_above.is_empty or void_above.area <= 0:
+        return 0.0
+    if void_below is None or void_below.is_empty:
+        return 0.0
+    return float(min(1.0, shapely.intersection(void_below, void_above).area / void_above.area))
+
+
+# ---------------------------------------------------------------------------------------------
+# report
+
+
+def _json_number(x: float, digits: int):
+    """Round for report.json; NaN and inf (no road, no curve) become None."""
+    x = float(x)
+    return round(x, digits) if math.isfinite(x) else None
+
+
+def layer_metrics(
+    strands: Sequence[Strand],
+    polygon,
+    field,
+    road_width: float,
+    *,
+    below: tuple[Sequence[Strand], object] | None = None,
+    cov: dict | None = None,
+    spacing: float = ALIGNMENT_SPACING,
+    window: float = RADIUS_WINDOW,
+    cap: str = "flat",
+) -> dict:
+    """All per-layer metrics as a JSON-serialisable dict for report.json.
+
+    Args:
+        strands, polygon, field, road_width: as for :func:`alignment` and :func:`coverage` (mm).
+        below: ``(strands_below, void_below)`` of the previous layer to add the stacking metrics
+            (``void_below`` from ``coverage(...)["void_geometry"]``); None for the first layer.
+        cov: this layer's :func:`coverage` result if already computed (keeps its void geometry for
+            the next layer without computing it twice).
+        spacing, window, cap: see :func:`alignment`, :func:`turning_radii`, :func:`coverage`.
+
+    Returns:
+        dict: ``alignment``, ``alignment_samples``, ``covered``, ``void``, ``overlap``, ``outside``
+        (fractions, 5 decimals), ``slice_area_mm2``, ``min_turning_radius_mm``, ``strands``,
+        ``fiber_strands``, ``cuts``, ``extruded_mm``, ``travel_mm`` (3 decimals), and with ``below``
+        also ``stacked_seams`` and ``stacked_gaps``. Undefined values (no road, straight roads'
+        radius) are None.
+    """
+    if cov is None:
+        cov = coverage(strands, polygon, road_width, cap=cap)
+    dots, _ = _alignment_samples(strands, field, spacing)
+    stats = strand_stats(strands)
+    out = {
+        "alignment": _json_number(dots.mean() if len(dots) else math.nan, 5),
+        "alignment_samples": int(len(dots)),
+        "covered": _json_number(cov["covered"], 5),
+        "void": _json_number(cov["void"], 5),
+        "overlap": _json_number(cov["overlap"], 5),
+        "outside": _json_number(cov["outside"], 5),
+        "slice_area_mm2": _json_number(cov["slice_area"], 3),
+        "min_turning_radius_mm": _json_number(min_turning_radius(strands, window), 3),
+        "strands": stats["strands"],
+        "fiber_strands": stats["fiber_strands"],
+        "cuts": stats["cuts"],
+        "extruded_mm": _json_number(stats["extruded_length"], 3),
+        "travel_mm": _json_number(stats["travel_length"], 3),
+    }
+    if below is not None:
+        strands_below, void_below = below
+        out["stacked_seams"] = _json_number(stacked_seams(strands_below, strands, road_width), 5)
+        out["stacked_gaps"] = _json_number(stacked_gaps(void_below, cov["void_geometry"]), 5)
+    return out
+
+
+def total_metrics(layers: Sequence[dict]) -> dict:
+    """Whole-part totals from :func:`layer_metrics` dicts.
+
+    Counts and lengths are summed; alignment is the mean over all samples of all layers (eq. 5 over
+    the part); covered / void / overlap / outside are weighted by slice area (outside approximately,
+    by slice area rather than deposited area); the turning radius is the minimum; stacking metrics
+    are averaged over the layer pairs that have them.
+    """
+    def vals(key):
+        return [(d[key], d) for d in layers if d.get(key) is not None]
+
+    out: dict = {"layers": len(layers)}
+    for key in ("strands", "fiber_strands", "cuts"):
+        out[key] = int(sum(d.get(key) or 0 for d in layers))
+    for key in ("extruded_mm", "travel_mm"):
+        out[key] = _json_number(sum(d.get(key) or 0.0 for d in layers), 3)
+    n = sum(d.get("alignment_samples", 0) for d in layers if d.get("alignment") is not None)
+    out["alignment"] = _json_number(
+        sum(d["alignment"] * d["alignment_samples"] for _, d in vals("alignment")) / n if n else math.nan, 5
+    )
+    area = sum(d.get("slice_area_mm2") or 0.0 for d in layers)
+    for key in ("covered", "void", "overlap", "outside"):
+        pairs = vals(key)
+        w = sum(d.get("slice_area_mm2") or 0.0 for _, d in pairs)
+        out[key] = _json_number(sum(v * (d.get("slice_area_mm2") or 0.0) for v, d in pairs) / w if w else math.nan, 5)
+    out["slice_area_mm2"] = _json_number(area, 3)
+    radii = [v for v, _ in vals("min_turning_radius_mm")]
+    out["min_turning_radius_mm"] = _json_number(min(radii) if radii else math.inf, 3)
+    for key in ("stacked_seams", "stacked_gaps"):
+        pairs = vals(key)
+        if pairs:
+            out[key] = _json_number(sum(v for v, _ in pairs) / len(pairs), 5)
+    return out

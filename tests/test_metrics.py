@@ -1,0 +1,364 @@
+"""Toolpath metrics on geometry with known answers (mm, radians)."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pytest
+import shapely
+
+from cam.metrics import (
+    alignment,
+    alignment_per_strand,
+    coverage,
+    layer_metrics,
+    min_turning_radius,
+    sample_polyline,
+    stacked_gaps,
+    stacked_seams,
+    strand_stats,
+    total_metrics,
+    turning_radii,
+)
+from cam.strands import PLASTIC, Strand
+
+W = 0.9  # road width, mm
+
+
+class UniformStandIn:
+    """Minimal field with the OrientationField.direction contract: one direction everywhere."""
+
+    def __init__(self, angle: float):
+        self.v = np.array([math.cos(angle), math.sin(angle)])
+
+    def direction(self, xy):
+        return np.tile(self.v, (len(np.asarray(xy).reshape(-1, 2)), 1))
+
+
+def _real_uniform(angle):
+    field = pytest.importorskip("geometry.field")
+    return field.OrientationField.uniform(angle)
+
+
+FIELDS = [pytest.param(UniformStandIn, id="stand-in"), pytest.param(_real_uniform, id="OrientationField")]
+
+
+def raster(n: int, spacing: float, length: float, x0: float = 0.0) -> list[Strand]:
+    """n strands along x from x0 to x0 + length, the first at y = w/2, then every `spacing` mm."""
+    return [Strand([[x0, W / 2 + k * spacing], [x0 + length, W / 2 + k * spacing]]) for k in range(n)]
+
+
+def hairpin(spacing: float, leg: float = 10.0, n_arc: int = 200) -> np.ndarray:
+    """Two legs along x, `spacing` apart, joined at x = leg by a semicircle of radius spacing/2."""
+    a = np.linspace(-np.pi / 2, np.pi / 2, n_arc)
+    arc = np.c_[leg + spacing / 2 * np.cos(a), spacing / 2 + spacing / 2 * np.sin(a)]
+    return np.vstack([[0.0, 0.0], arc, [0.0, spacing]])
+
+
+def circle(radius: float, n: int, centre=(0.0, 0.0)) -> np.ndarray:
+    t = np.linspace(0, 2 * np.pi, n, endpoint=False)
+    return np.c_[np.cos(t), np.sin(t)] * radius + np.asarray(centre)
+
+
+BIG = shapely.box(-30, -30, 30, 30)
+
+
+# --- sampling ------------------------------------------------------------------------------------
+
+
+def test_sample_polyline_uniform_on_curve_with_unit_tangents():
+    pts = np.array([[0.0, 0.0], [3.0, 0.0], [3.0, 4.0]])  # L = 7
+    xy, t = sample_polyline(pts, 0.3)
+    assert len(xy) == math.ceil(7 / 0.3)
+    s = xy[:, 0] + xy[:, 1]  # arc length on this L-shaped path
+    gaps = np.diff(s)
+    assert np.allclose(gaps, 7 / len(xy)) and gaps.max() <= 0.3
+    assert np.allclose(np.linalg.norm(t, axis=1), 1.0)
+    on_first = xy[:, 1] == 0.0
+    assert np.allclose(t[on_first], [1, 0]) and np.allclose(t[~on_first], [0, 1])
+
+
+def test_sample_polyline_closed_includes_closing_side_and_empty_for_a_point():
+    square = np.array([[0.0, 0.0], [1.0, 0.0], [1.0, 1.0], [0.0, 1.0]])
+    xy, t = sample_polyline(square, 0.1, closed=True)
+    assert len(xy) == 40
+    assert np.sum(np.all(np.isclose(t, [0, -1]), axis=1)) == 10  # the side back to the start
+    xy, t = sample_polyline([[2.0, 2.0], [2.0, 2.0]], 0.1)
+    assert xy.shape == (0, 2) and t.shape == (0, 2)
+
+
+# --- alignment -------------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("make_field", FIELDS)
+@pytest.mark.parametrize("angle", [0.0, 0.3, -1.0, math.pi / 2, 2.5])
+def test_alignment_of_x_strands_in_uniform_field_is_abs_cos(make_field, angle):
+    strands = raster(5, W, 20.0)
+    strands[1] = Strand(strands[1].points[::-1])  # printing direction does not matter
+    assert alignment(strands, make_field(angle)) == pytest.approx(abs(math.cos(angle)), abs=1e-9)
+
+
+def test_alignment_per_strand_and_length_weighting():
+    along_x = Strand([[0.0, 0.0], [30.0, 0.0]])
+    along_y = Strand([[0.0, 0.0], [0.0, 10.0]])
+    field = UniformStandIn(0.0)
+    per = alignment_per_strand([along_x, along_y, Strand([[1.0, 1.0]])], field)
+    assert per[0] == pytest.approx(1.0) and per[1] == pytest.approx(0.0, abs=1e-12) and np.isnan(per[2])
+    # Every millimetre weighs the same: 30 mm aligned, 10 mm across.
+    assert alignment([along_x, along_y], field) == pytest.approx(0.75)
+    assert math.isnan(alignment([], field))
+
+
+# --- coverage --------------------------------------------------------------------------------------
+
+
+def test_raster_at_road_width_fills_rectangle_exactly():
+    n, length = 12, 25.0
+    rect = shapely.box(0, 0, length, n * W)
+    cov = coverage(raster(n, W, length), rect, W)
+    assert cov["covered"] == pytest.approx(1.0, abs=1e-9)
+    assert cov["void"] == pytest.approx(0.0, abs=1e-9)
+    assert cov["overlap"] == pytest.approx(0.0, abs=1e-9)
+    assert cov["outside"] == pytest.approx(0.0, abs=1e-9)
+    assert cov["void_geometry"].is_empty
+    assert cov["deposited_area"] == pytest.approx(rect.area)
+
+
+@pytest.mark.parametrize("spacing", [W / 2, 2 * W / 3, 0.8 * W])
+def test_overlap_of_tight_raster(spacing):
+    # Neighbouring roads share a strip w - s wide: m strips in a slice of height w + m s.
+    m, length = 10, 20.0
+    height = W + m * spacing
+    rect = shapely.box(0, 0, length, height)
+    cov = coverage(raster(m + 1, spacing, length), rect, W)
+    assert cov["covered"] == pytest.approx(1.0, abs=1e-9)
+    assert cov["overlap"] == pytest.approx(m * (W - spacing) / height, rel=1e-6)
+    assert cov["outside"] == pytest.approx(0.0, abs=1e-9)
+
+
+def test_half_spacing_overlap_tends_to_whole_slice_and_two_thirds_to_half():
+    # Overlap is an area fraction: at s = w/2 every point away from the two edge strips is laid
+    # twice; at s = 2w/3 the shared strips are w/3 of every 2w/3 pitch.
+    m, length = 60, 10.0
+    for spacing, expect in ((W / 2, 1.0), (2 * W / 3, 0.5)):
+        rect = shapely.box(0, 0, length, W + m * spacing)
+        assert coverage(raster(m + 1, spacing, length), rect, W)["overlap"] == pytest.approx(expect, abs=0.04)
+
+
+def test_strand_half_outside():
+    slab = shapely.box(0, -W / 2, 10, W / 2)
+    cov = coverage([Strand([[-10.0, 0.0], [10.0, 0.0]])], slab, W)
+    assert cov["outside"] == pytest.approx(0.5)
+    assert cov["covered"] == pytest.approx(1.0)
+    cov = coverage([Strand([[5.0, 0.0], [15.0, 0.0]])], slab, W)
+    assert cov["outside"] == pytest.approx(0.5)
+    assert cov["covered"] == pytest.approx(0.5) and cov["void"] == pytest.approx(0.5)
+    assert cov["void_geometry"].equals_exact(shapely.box(0, -W / 2, 5, W / 2).normalize(), 1e-9) or (
+        cov["void_geometry"].symmetric_difference(shapely.box(0, -W / 2, 5, W / 2)).area < 1e-9
+    )
+
+
+def test_round_caps_add_half_discs():
+    slab = shapely.box(-20, -20, 20, 20)
+    line = [Strand([[0.0, 0.0], [10.0, 0.0]])]
+    flat = coverage(line, slab, W)["deposited_area"]
+    rnd = coverage(line, slab, W, cap="round")["deposited_area"]
+    assert flat == pytest.approx(10 * W)
+    assert rnd - flat == pytest.approx(math.pi * (W / 2) ** 2, rel=0.02)  # polygonal discs
+
+
+def test_sharp_corner_counts_its_inside_twice():
+    for angle in (math.pi / 2, math.pi / 3, math.pi / 6):
+        corner = Strand([[-10.0, 0.0], [0.0, 0.0], [10 * math.cos(angle), 10 * math.sin(angle)]])
+        cov = coverage([corner], BIG, W)
+        assert cov["overlap"] * BIG.area == pytest.approx((W / 2) ** 2 * math.tan(angle / 2), rel=1e-6)
+
+
+@pytest.mark.parametrize("n_arc", [20, 200, 2000])
+def test_hairpin_self_overlap(n_arc):
+    # Legs s = w/2 apart share a strip w/2 wide over the 10 mm legs; the tight turn adds a little.
+    cov = coverage([Strand(hairpin(W / 2, 10.0, n_arc))], BIG, W)
+    area = cov["overlap"] * BIG.area
+    assert 10 * W / 2 <= area <= 10 * W / 2 + 0.1 * W**2
+    # Legs 1.5 w apart never touch: nothing is laid twice.
+    assert coverage([Strand(hairpin(1.5 * W, 10.0, n_arc))], BIG, W)["overlap"] * BIG.area < 1e-6
+
+
+def test_second_pass_over_a_smooth_loop_is_all_overlap():
+    # Twice round a circle of radius 10 (≫ w): no tight turn anywhere, yet every point is laid twice.
+    twice = Strand(np.vstack([circle(10.0, 400), circle(10.0, 400)]))
+    cov = coverage([twice], BIG, W)
+    assert cov["overlap"] * BIG.area == pytest.approx(2 * math.pi * 10.0 * W, rel=0.01)
+
+
+def test_smooth_loop_has_no_overlap_and_annulus_area():
+    loop = Strand(circle(10.0, 2000), closed=True)
+    cov = coverage([loop], BIG, W)
+    assert cov["overlap"] * BIG.area < 1e-6
+    assert cov["deposited_area"] == pytest.approx(2 * math.pi * 10.0 * W, rel=1e-3)
+
+
+def test_crossing_strands_overlap_is_their_square():
+    cross = [Strand([[-10.0, 0.0], [10.0, 0.0]]), Strand([[0.0, -10.0], [0.0, 10.0]])]
+    assert coverage(cross, BIG, W)["overlap"] * BIG.area == pytest.approx(W * W)
+
+
+def test_slice_with_hole():
+    n, length = 10, 20.0
+    hole = shapely.box(5, 3, 9, 6)
+    part = shapely.box(0, 0, length, n * W).difference(hole)
+    cov = coverage(raster(n, W, length), part, W)
+    assert cov["covered"] == pytest.approx(1.0)
+    assert cov["outside"] == pytest.approx(hole.area / (length * n * W))
+
+
+def test_void_geometry_is_the_gap():
+    # Two roads leave a 1 mm gap between them.
+    strands = [Strand([[0.0, W / 2], [10.0, W / 2]]), Strand([[0.0, 1.5 * W + 1.0], [10.0, 1.5 * W + 1.0]])]
+    rect = shapely.box(0, 0, 10, 2 * W + 1.0)
+    cov = coverage(strands, rect, W)
+    assert cov["void_geometry"].symmetric_difference(shapely.box(0, W, 10, W + 1.0)).area < 1e-9
+    assert cov["void"] == pytest.approx(10.0 / rect.area)
+
+
+# --- turning radius --------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("n", [60, 600, 6000])
+def test_circle_radius_within_one_percent_at_any_density(n):
+    r = turning_radii(circle(7.0, n), closed=True)
+    assert len(r) == n
+    assert np.all(np.abs(r / 7.0 - 1) < 0.01)
+    arc = turning_radii(circle(7.0, n)[: n // 3])
+    assert np.isinf(arc[0]) and np.isinf(arc[-1])
+    assert np.all(np.abs(arc[1:-1] / 7.0 - 1) < 0.01)
+
+
+def test_radius_robust_to_dense_noisy_sampling():
+    # 0.002 mm spacing with 2 µm noise: neighbouring vertices alone would give nonsense radii.
+    rng = np.random.default_rng(0)
+    pts = circle(10.0, 30000) + rng.normal(0, 2e-6, (30000, 2))
+    r = turning_radii(pts, closed=True)
+    assert np.all(np.abs(r / 10.0 - 1) < 0.01)
+    naive = turning_radii(pts, closed=True, window=1e-6)
+    assert np.min(naive) < 5.0  # the same estimate without a window is fooled by the noise
+
+
+def test_corners_and_straight_lines():
+    corner = turning_radii([[-50.0, 0.0], [0.0, 0.0], [0.0, 50.0]], window=1.0)
+    assert corner[1] == pytest.approx(0.5 / math.sqrt(2))
+    # A hairpin between long legs is tight, not half its leg length.
+    pin = turning_radii([[-50.0, 0.0], [0.0, 0.0], [0.0, 0.9], [-50.0, 0.9]], window=1.0)
+    assert np.max(pin[1:-1]) < 1.0
+    assert np.all(np.isinf(turning_radii([[0.0, 0.0], [1.0, 1.0], [2.0, 2.0], [5.0, 5.0]])))
+
+
+def test_min_turning_radius_over_strands():
+    strands = [
+        Strand(circle(7.0, 400), closed=True),
+        Strand(circle(3.0, 400, centre=(20, 0))[:150], kind=PLASTIC),
+        Strand([[0.0, 0.0], [10.0, 0.0]]),
+    ]
+    assert min_turning_radius(strands) == pytest.approx(3.0, rel=1e-3)
+    assert min_turning_radius(strands, kind="fiber") == pytest.approx(7.0, rel=1e-3)
+    assert math.isinf(min_turning_radius([Strand([[0.0, 0.0], [1.0, 0.0]])]))
+
+
+# --- counts ----------------------------------------------------------------------------------------
+
+
+def test_strand_stats():
+    strands = [
+        Strand([[0.0, 0.0], [10.0, 0.0]]),
+        Strand([[10.0, 3.0], [10.0, 7.0]], kind=PLASTIC),
+        Strand([[0.0, 0.0], [4.0, 0.0], [4.0, 3.0], [0.0, 3.0]], closed=True, continues_to_next_layer=True),
+    ]
+    st = strand_stats(strands)
+    assert st["strands"] == 3 and st["fiber_strands"] == 2 and st["cuts"] == 1
+    assert st["extruded_length"] == pytest.approx(10 + 4 + 14)
+    assert st["travel_length"] == pytest.approx(3.0 + math.hypot(10, 7))
+    assert strand_stats([]) == {"strands": 0, "fiber_strands": 0, "cuts": 0, "extruded_length": 0.0, "travel_length": 0.0}
+
+
+# --- stacking --------------------------------------------------------------------------------------
+
+
+def _gappy_layer(dx: float = 0.0, dy: float = 0.0):
+    strands = [Strand([[dx, dy + W / 2], [dx + 10, dy + W / 2]]), Strand([[dx + 10, dy + 2.5 * W], [dx, dy + 2.5 * W]])]
+    rect = shapely.box(-5, -5, 20, 10)
+    return strands, coverage(strands, rect, W)["void_geometry"]
+
+
+def test_identical_layers_stack_fully():
+    strands, void = _gappy_layer()
+    assert stacked_seams(strands, strands, W) == 1.0
+    assert stacked_gaps(void, void) == pytest.approx(1.0)
+
+
+def test_shifted_layers_do_not_stack():
+    below, void_below = _gappy_layer()
+    above, void_above = _gappy_layer(dx=3 * W)
+    assert stacked_seams(below, above, W) == 0.0
+    # Voids only: a slab split into disjoint pieces, the upper layer filling where the lower has void.
+    void_a = shapely.box(0, 0, 5, 1)
+    void_b = shapely.box(5, 0, 10, 1)
+    assert stacked_gaps(void_a, void_b) == 0.0
+    assert stacked_gaps(void_a, shapely.box(2.5, 0, 7.5, 1)) == pytest.approx(0.5)
+    assert stacked_gaps(void_a, shapely.Polygon()) == 0.0
+    assert stacked_gaps(None, void_b) == 0.0
+
+
+def test_seam_fraction_on_constructed_example():
+    below = [Strand([[0.0, 0.0], [20.0, 0.0]]), Strand([[40.0, 0.0], [60.0, 0.0]])]  # seams x = 0, 20, 40, 60
+    above = [
+        Strand([[1.0, 1.0], [19.0, 5.0]]),  # both within 2 w = 1.8 mm of a seam below? 1.41 yes, 5.1 no
+        Strand(circle(1.0, 64, centre=(41.0, 0.5)), closed=True),  # one seam at (42, 0.5): 2.06 mm away
+        Strand([[60.5, 1.5], [30.0, 0.0]]),  # 1.58 yes, 10 no
+    ]
+    assert stacked_seams(below, above, W) == pytest.approx(2 / 5)
+    assert stacked_seams(below, above, W, radius_factor=3.0) == pytest.approx(3 / 5)
+    # A strand carried over the layer change leaves no seam there.
+    below[1].continues_to_next_layer = True  # its end at x = 60 is not a seam
+    carried = [Strand([[60.0, 0.0], [55.0, 5.0]])] + above
+    assert stacked_seams(below, carried, W) == pytest.approx(1 / 6)
+    assert stacked_seams(below, [], W) == 0.0
+
+
+# --- report ----------------------------------------------------------------------------------------
+
+
+def test_layer_metrics_json_and_consistent():
+    n, length = 6, 15.0
+    rect = shapely.box(0, 0, length, n * W + 1.0)  # 1 mm left unfilled on top
+    strands = raster(n, W, length)
+    field = UniformStandIn(0.2)
+    d = layer_metrics(strands, rect, field, W)
+    json.dumps(d, allow_nan=False)
+    cov = coverage(strands, rect, W)
+    assert d["alignment"] == pytest.approx(math.cos(0.2), abs=1e-5)
+    assert d["covered"] == pytest.approx(cov["covered"], abs=1e-5)
+    assert d["void"] == pytest.approx(1.0 / (n * W + 1.0), abs=1e-5)
+    assert d["min_turning_radius_mm"] is None  # straight roads
+    assert d["strands"] == n and d["cuts"] == n
+    assert d["extruded_mm"] == pytest.approx(n * length)
+    assert d["travel_mm"] == pytest.approx((n - 1) * math.hypot(length, W), abs=1e-3)
+    assert "stacked_seams" not in d
+    up = layer_metrics(strands, rect, field, W, below=(strands, cov["void_geometry"]), cov=cov)
+    assert up["stacked_seams"] == 1.0 and up["stacked_gaps"] == 1.0
+    json.dumps(up, allow_nan=False)
+
+
+def test_total_metrics_pool_samples_and_areas():
+    rect = shapely.box(0, 0, 20, 3 * W)
+    a = raster(3, W, 20.0)
+    b = [Strand([[0.0, W / 2], [20.0, W / 2 + 2 * W]])]
+    field = UniformStandIn(0.0)
+    la, lb = layer_metrics(a, rect, field, W), layer_metrics(b, rect, field, W)
+    tot = total_metrics([la, lb])
+    json.dumps(tot, allow_nan=False)
+    assert tot["layers"] == 2 and tot["strands"] == 4
+    assert tot["alignment"] == pytest.approx(alignment(a + b, field), abs=1e-5)
+    assert tot["covered"] == pytest.approx((la["covered"] + lb["covered"]) / 2, abs=1e-5)
+    assert tot["extruded_mm"] == pytest.approx(la["extruded_mm"] + lb["extruded_mm"])
