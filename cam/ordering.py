@@ -1,0 +1,1253 @@
+"""Ordering roads into strands: the paper's pruned graph and TSP (§2.4), with turning-radius-aware turns.
+
+Units: mm and radians throughout.
+
+**Graph** (:func:`build_graph`). Nodes are the knots of every listed offset of every family, keyed
+``(family_index, offset_index k, knot_index i)``. Knots that a :class:`~geometry.families.KnotLink`
+makes one control point are one node, on every offset that lands on the same spot (offset ``k`` of
+family a and offset ``±k`` of family b when the spacings agree), so a shared segment is one road
+printed once, and a strand may run from one family into the next through a shared knot. Edges:
+
+- *road* (weight −1): consecutive knots of an offset (one Bézier segment);
+- *connection* (weight 0): the same knot on neighbouring offsets of a family (adjacent entries of its
+  sorted offset list). At an end knot of an open family it is a U-turn; anywhere else (closed rings,
+  or the middle of an open family) a lane change in the same direction of travel;
+- *travel* (weight = distance, mm): between every pair of viable travel nodes. Pruned (the paper's
+  three rules): both end knots of every open offset; on a closed family that shares knots with
+  another closed family only those shared knots, on its most-offset ring(s) (largest |k|); on a
+  closed family sharing nothing with another closed family, every knot of its most-offset ring(s).
+  Unpruned: every node is a travel node (a complete graph).
+
+**Walk** (:class:`GreedyTSP`, the paper's greedy): from the current node take the cheapest edge
+that leads on to unprinted road: an unprinted road (−1) whose direction continues the current one,
+else a connection (0) to a node whose road continues the turn, else the shortest travel (a cut).
+The paper visits each node once; we cover each road edge once instead (otherwise a ring's closing
+segment, or the far side of a shared knot, would never be printed), which is the same rule on
+graphs without those cases. A travel from a node that has no travel edge (pruned graph) still
+goes to the nearest viable travel node; only when no viable node has road left does it fall back
+to any node (counted as ``fallback_travels``).
+
+**Turns** respect the minimum turning radius r_min. A U-turn between ends ``s`` mm apart is a
+semicircle of radius s/2 when s ≥ 2·r_min. Tighter neighbours follow ``turn_policy``:
+``"loop"`` (an omega: three arcs of radius r_min, bulging beyond the ends and possibly out of the
+part), ``"skip"`` (each family's offsets are visited in an interleaved order whose consecutive
+offsets are ≥ 2·r_min apart, so every turn is a semicircle of radius ≥ r_min; the turns of one end
+then cross each other beyond the ends), ``"cut"`` (no turn: the strand ends), or ``"auto"`` (the
+policy with the fewest strands whose turns all respect r_min, then the smallest excursion beyond
+the part or beyond the ends). Lane changes between rings of closed families are cosine-profile
+blends of the two offsets, long enough that the added lateral curvature stays within r_min.
+
+**Strands** are polylines sampled from the splines with chord error ≤ ``chord_tol`` (0.01 mm),
+adaptively in curvature (interval subdivision until the largest sagitta is within the tolerance);
+arcs are sampled analytically.
+"""
+
+from __future__ import annotations
+
+import math
+from abc import ABC, abstractmethod
+from dataclasses import dataclass, field, replace
+
+import networkx as nx
+import numpy as np
+import shapely
+
+from cam.strands import FIBER, Strand
+from geometry.bezier import Spline
+from geometry.families import FamilySet
+
+__all__ = [
+    "POLICIES",
+    "OrderingOptions",
+    "TurnInfo",
+    "OrderingReport",
+    "build_graph",
+    "graph_edge_counts",
+    "skip_sequences",
+    "OrderingStrategy",
+    "GreedyTSP",
+    "ImprovedTSP",
+    "STRATEGIES",
+    "order_layer",
+    "sample_adaptive",
+    "discrete_turning_radii",
+    "strand_travel",
+    "rotate_starts",
+    "can_continue",
+    "ContinuationReport",
+    "link_layers",
+]
+
+#: Turn policies for neighbouring offsets closer than 2·r_min.
+POLICIES = ("auto", "loop", "skip", "cut")
+#: Relative slack on r_min when deciding whether a turn is tight (numerical, 1 %).
+RADIUS_SLACK = 0.01
+#: A road may continue another through a node only if their directions differ by less than 60°.
+_COS_CONTINUE = 0.5
+#: Travel graphs with more travel nodes than this keep travel edges as counts only (memory).
+MAX_MATERIALIZED_TRAVEL_NODES = 400
+_MERGE_TOL = 1e-6  # mm: linked knots' offsets closer than this are one node
+_EPS = 1e-12
+
+
+# ---------------------------------------------------------------------------------------------
+# options and reports
+
+
+@dataclass
+class OrderingOptions:
+    """How a layer is ordered. Lengths mm.
+
+    Attributes:
+        r_min: minimum turning radius of the fiber, mm; ``None`` leaves turns unconstrained (the
+            paper's plain ordering: every U-turn is a semicircle between neighbouring offsets).
+        turn_policy: ``"auto"``, ``"loop"``, ``"skip"`` or ``"cut"`` for neighbours closer than
+            2·r_min (see the module docstring).
+        pruned: use the paper's pruned travel nodes (``False``: every node is a travel node).
+        chord_tol: largest distance between the sampled polyline and the spline/arc, mm.
+        boundary: optional shapely (Multi)Polygon of the slice; turns are reported with their
+            distance outside it and ``"auto"`` prefers the policy that leaves it least.
+        start_point: where the nozzle is before the layer (the walk starts at the viable node
+            nearest to it); default the lower-left corner of the nodes' bounding box.
+        compare_unpruned: also order the unpruned graph and put its result in the report.
+        max_starts: :class:`ImprovedTSP` tries at most this many start nodes.
+        kind: strand kind to emit, ``"fiber"`` or ``"plastic"``.
+    """
+
+    r_min: float | None = None
+    turn_policy: str = "auto"
+    pruned: bool = True
+    chord_tol: float = 0.01
+    boundary: object | None = None
+    start_point: tuple[float, float] | None = None
+    compare_unpruned: bool = True
+    max_starts: int = 64
+    kind: str = FIBER
+
+    def __post_init__(self) -> None:
+        if self.turn_policy not in POLICIES:
+            raise ValueError(f"turn_policy must be one of {POLICIES}, not {self.turn_policy!r}")
+        if self.r_min is not None and not self.r_min > 0:
+            raise ValueError(f"r_min must be > 0 mm, not {self.r_min}")
+        if not self.chord_tol > 0:
+            raise ValueError(f"chord_tol must be > 0 mm, not {self.chord_tol}")
+
+
+@dataclass
+class TurnInfo:
+    """One passage from an offset to another inside a strand.
+
+    Attributes:
+        kind: ``"semicircle"``, ``"omega"`` (loop) or ``"lane"`` (lane change, same direction).
+        family: family id; offsets: (from k, to k).
+        radius: smallest turning radius of the turn, mm (analytic for arcs, discrete for lanes).
+        reach: how far the turn extends beyond the offsets' end along the road direction, mm
+            (0 for lane changes).
+        outside: largest distance of the turn's samples outside ``OrderingOptions.boundary``, mm
+            (``None`` without a boundary).
+        strand: index of the strand in the layer; point: index of the turn's first point.
+    """
+
+    kind: str
+    family: str
+    offsets: tuple[int, int]
+    radius: float
+    reach: float
+    outside: float | None
+    strand: int = -1
+    point: int = -1
+
+
+@dataclass
+class OrderingReport:
+    """Figures of one ordered layer (lengths mm).
+
+    ``strands`` counts continuous depositions, so a layer needs ``strands`` fiber cuts when no strand
+    continues into the next layer (the last cut of the layer included): strands = cuts between
+    strands + 1. ``edges`` / ``edges_unpruned`` count graph edges by kind.
+    """
+
+    strategy: str
+    policy: str
+    strands: int
+    travel_length: float
+    extruded_length: float
+    min_radius: float
+    edges: dict
+    turns: list[TurnInfo] = field(default_factory=list)
+    fallback_travels: int = 0
+    policies_tried: dict = field(default_factory=dict)
+    edges_unpruned: dict | None = None
+    unpruned_strands: int | None = None
+    unpruned_travel_length: float | None = None
+
+    @property
+    def cuts(self) -> int:
+        """Cuts between strands within the layer (strands − 1, 0 for an empty layer)."""
+        return max(self.strands - 1, 0)
+
+    def to_dict(self) -> dict:
+        d = {k: getattr(self, k) for k in ("strategy", "policy", "strands", "travel_length",
+                                           "extruded_length", "min_radius", "edges", "fallback_travels",
+                                           "policies_tried", "edges_unpruned", "unpruned_strands",
+                                           "unpruned_travel_length")}
+        d["cuts"] = self.cuts
+        d["turns"] = {
+            "count": len(self.turns),
+            "by_kind": {k: sum(t.kind == k for t in self.turns) for k in sorted({t.kind for t in self.turns})},
+            "min_radius": min((t.radius for t in self.turns), default=math.inf),
+            "max_reach": max((t.reach for t in self.turns), default=0.0),
+            "max_outside": max((t.outside for t in self.turns if t.outside is not None), default=None),
+        }
+        return d
+
+
+# ---------------------------------------------------------------------------------------------
+# sampling and radii
+
+
+def sample_adaptive(f, u0: float, u1: float, tol: float, n0: int = 8, max_rounds: int = 24):
+    """Sample a planar curve ``f(u) -> (n, 2)`` mm on [u0, u1] until every chord is within ``tol`` mm.
+
+    Intervals whose curve points at 1/4, 1/2 and 3/4 stray more than ``tol`` from the chord are
+    halved, all at once per round (vectorised), so samples gather where the curvature is high.
+    Returns (points (M, 2) mm, parameters (M,)), both ends included.
+    """
+    u = np.linspace(u0, u1, n0 + 1)
+    p = np.asarray(f(u), dtype=float)
+    fr = np.array([0.25, 0.5, 0.75])
+    for _ in range(max_rounds):
+        du = np.diff(u)
+        uq = (u[:-1, None] + du[:, None] * fr[None, :]).ravel()
+        pq = np.asarray(f(uq), dtype=float).reshape(-1, 3, 2)
+        a, b = p[:-1], p[1:]
+        d = b - a
+        ln = np.hypot(d[:, 0], d[:, 1])
+        rel = pq - a[:, None, :]
+        cross = np.abs(d[:, None, 0] * rel[..., 1] - d[:, None, 1] * rel[..., 0])
+        dist = np.where(ln[:, None] > _EPS, cross / np.maximum(ln[:, None], _EPS),
+                        np.hypot(rel[..., 0], rel[..., 1]))
+        bad = dist.max(axis=1) > tol
+        if not bad.any():
+            break
+        idx = np.flatnonzero(bad)
+        u = np.insert(u, idx + 1, uq.reshape(-1, 3)[idx, 1])
+        p = np.insert(p, idx + 1, pq[idx, 1], axis=0)
+    return p, u
+
+
+def discrete_turning_radii(points, closed: bool = False) -> np.ndarray:
+    """Radius (mm) of the circle through each vertex and its two neighbours, (M,) or (M-2,) values.
+
+    The polyline's consecutive duplicate points are dropped first. Collinear triples give ``inf``.
+    For a closed polyline every vertex is measured (wrapping); for an open one the interior ones.
+    This is the turning radius a nozzle following the samples makes, so it catches kinks too.
+    """
+    p = np.asarray(points, dtype=float).reshape(-1, 2)
+    if len(p) > 1:
+        keep = np.r_[True, np.hypot(*np.diff(p, axis=0).T) > 1e-9]
+        p = p[keep]
+    if closed and len(p) > 2:
+        if np.hypot(*(p[-1] - p[0])) <= 1e-9:
+            p = p[:-1]
+        a, b, c = np.roll(p, 1, axis=0), p, np.roll(p, -1, axis=0)
+    else:
+        if len(p) < 3:
+            return np.full(0, np.inf)
+        a, b, c = p[:-2], p[1:-1], p[2:]
+    ab = np.hypot(*(b - a).T)
+    bc = np.hypot(*(c - b).T)
+    ca = np.hypot(*(a - c).T)
+    cross = np.abs((b - a)[:, 0] * (c - a)[:, 1] - (b - a)[:, 1] * (c - a)[:, 0])
+    with np.errstate(divide="ignore", invalid="ignore"):
+        r = ab * bc * ca / (2.0 * cross)
+    r[~np.isfinite(r) | (cross <= 1e-14 * np.maximum(ab * bc, _EPS))] = np.inf
+    return r
+
+
+def strand_travel(strands) -> float:
+    """Sum of straight travel moves between consecutive strands, mm (end of one to start of the next)."""
+    if len(strands) < 2:
+        return 0.0
+    e = np.array([s.end for s in strands[:-1]])
+    s = np.array([t.start for t in strands[1:]])
+    return float(np.hypot(*(s - e).T).sum())
+
+
+def _arc_points(center, radius, a0, a1, tol):
+    """Points on a circular arc from angle a0 to a1 (radians, signed sweep), excluding the start."""
+    sweep = a1 - a0
+    step = 2.0 * math.acos(max(-1.0, 1.0 - tol / radius)) if radius > tol else math.pi / 2
+    n = max(2, int(math.ceil(abs(sweep) / max(step, 1e-6))))
+    a = a0 + sweep * np.arange(1, n + 1) / n
+    return np.asarray(center) + radius * np.stack([np.cos(a), np.sin(a)], axis=1)
+
+
+def _uturn(e0, e1, v, r_min, loop: bool, tol: float):
+    """U-turn from end e0 (arriving along unit v) to end e1 (leaving along -v).
+
+    A semicircle on the chord e0–e1 when it is at least 2·r_min (or no r_min / no loop); otherwise,
+    with ``loop``, an omega of three arcs of radius r_min. Returns (points excluding e0, kind, radius).
+    """
+    e0, e1, v = np.asarray(e0, float), np.asarray(e1, float), np.asarray(v, float)
+    chord = e1 - e0
+    s = float(np.hypot(*chord))
+    uy = chord / s if s > _EPS else np.array([-v[1], v[0]])
+    # the semicircle's side is along v; make (v, uy) orthonormal in case v is not exactly normal
+    vx = v - uy * float(v @ uy)
+    vx /= max(float(np.hypot(*vx)), _EPS)
+    if r_min is None or not loop or s >= 2.0 * r_min * (1.0 - RADIUS_SLACK):
+        rho = s / 2.0
+        c = e0 + chord / 2.0
+        phi = np.arange(1, 1 + max(2, int(math.ceil(math.pi / (2.0 * math.acos(max(-1.0, 1.0 - tol / max(rho, tol))))))))
+        phi = math.pi * phi / phi[-1]
+        pts = c + rho * (-uy[None, :] * np.cos(phi)[:, None] + vx[None, :] * np.sin(phi)[:, None])
+        pts[-1] = e1
+        return pts, "semicircle", rho
+    r = float(r_min)
+
+    def world(q):
+        q = np.atleast_2d(q)
+        return e0 + q[:, :1] * vx + q[:, 1:2] * uy
+
+    # local frame: x along v, y toward e1; arcs: right turn around C1, left around C2, right around C3
+    c1 = np.array([0.0, -r])
+    c3 = np.array([0.0, s + r])
+    c2 = np.array([math.sqrt(max(4 * r * r - (r + s / 2.0) ** 2, 0.0)), s / 2.0])
+    t1 = 0.5 * (c1 + c2)
+    t2 = 0.5 * (c2 + c3)
+    ang = lambda c, p: math.atan2(p[1] - c[1], p[0] - c[0])  # noqa: E731
+    a10, a11 = math.pi / 2, ang(c1, t1)
+    if a11 > a10:
+        a11 -= 2 * math.pi  # clockwise
+    a20, a21 = ang(c2, t1), ang(c2, t2)
+    while a21 <= a20:
+        a21 += 2 * math.pi  # counter-clockwise
+    a30, a31 = ang(c3, t2), -math.pi / 2
+    while a31 >= a30:
+        a31 -= 2 * math.pi  # clockwise
+    loc = np.vstack([_arc_points(c1, r, a10, a11, tol), _arc_points(c2, r, a20, a21, tol),
+                     _arc_points(c3, r, a30, a31, tol)])
+    pts = world(loc)
+    pts[-1] = e1
+    return pts, "omega", r
+
+
+# ---------------------------------------------------------------------------------------------
+# the graph
+
+
+def _tight(gap: float, r_min: float | None) -> bool:
+    return r_min is not None and gap < 2.0 * r_min * (1.0 - RADIUS_SLACK)
+
+
+def skip_sequences(positions, min_gap: float, node_budget: int = 20000) -> list[list[int]]:
+    """Order offsets so consecutive ones are at least ``min_gap`` mm apart, visiting all.
+
+    ``positions`` are the offsets' signed distances (mm). Returns index sequences covering every
+    offset once: one sequence when a Hamiltonian path exists (depth-first search, fewest onward
+    choices first, then the smallest gap — compact turns), else a greedy cover whose every extra
+    sequence costs a cut. Deterministic.
+    """
+    pos = np.asarray(positions, dtype=float)
+    n = len(pos)
+    if n == 0:
+        return []
+    ok = np.abs(pos[:, None] - pos[None, :]) >= min_gap * (1.0 - 1e-9)
+    gap = np.abs(pos[:, None] - pos[None, :])
+    order = np.argsort(pos, kind="stable")
+    budget = [node_budget]
+
+    def dfs(path, used):
+        if len(path) == n:
+            return path
+        if budget[0] <= 0:
+            return None
+        budget[0] -= 1
+        last = path[-1]
+        cand = [j for j in np.flatnonzero(ok[last] & ~used)]
+        cand.sort(key=lambda j: (int((ok[j] & ~used).sum()), gap[last, j], j))
+        for j in cand:
+            used[j] = True
+            path.append(int(j))
+            res = dfs(path, used)
+            if res is not None:
+                return res
+            path.pop()
+            used[j] = False
+        return None
+
+    for start in list(order[:1]) + list(order[-1:]) + list(order[1:-1]):
+        used = np.zeros(n, bool)
+        used[start] = True
+        res = dfs([int(start)], used)
+        if res is not None:
+            return [res]
+        if budget[0] <= 0:
+            break
+    used = np.zeros(n, bool)
+    out = []
+    for start in order:
+        if used[start]:
+            continue
+        seq = [int(start)]
+        used[start] = True
+        while True:
+            cand = np.flatnonzero(ok[seq[-1]] & ~used)
+            if not cand.size:
+                break
+            j = int(cand[np.argmin(gap[seq[-1], cand] + 1e-9 * cand)])
+            seq.append(j)
+            used[j] = True
+        out.append(seq)
+    return out
+
+
+def _merge_map(fs: FamilySet) -> dict:
+    """Node key -> canonical key for knots that links make one control point (on every offset)."""
+    idx = {f.id: i for i, f in enumerate(fs.families)}
+    rep: dict = {}
+    for group in fs.knot_groups():
+        buckets: dict = {}
+        for fid, knot, rev in group:
+            fi = idx[fid]
+            fam = fs.families[fi]
+            for k in fam.offsets:
+                sd = k * fam.spacing * (-1.0 if rev else 1.0)
+                buckets.setdefault(round(sd / _MERGE_TOL), []).append((fi, int(k), int(knot)))
+        for keys in buckets.values():
+            canon = min(keys)
+            for key in keys:
+                rep[key] = canon
+    return rep
+
+
+def _travel_keys(fs: FamilySet) -> set:
+    """Viable travel node keys (before merging) under the paper's three rules."""
+    idx = {f.id: i for i, f in enumerate(fs.families)}
+    shared: dict = {i: set() for i in range(len(fs.families))}
+    for group in fs.knot_groups():
+        closed_members = [(idx[fid], knot) for fid, knot, _ in group if fs.families[idx[fid]].closed]
+        fams = {fi for fi, _ in closed_members}
+        if len(fams) > 1:
+            for fi, knot in closed_members:
+                shared[fi].add(int(knot))
+    keys = set()
+    for fi, fam in enumerate(fs.families):
+        n = fam.root.n_knots
+        if not fam.closed:
+            for k in fam.offsets:
+                keys.add((fi, int(k), 0))
+                keys.add((fi, int(k), n - 1))
+        else:
+            far = max(abs(k) for k in fam.offsets)
+            knots = sorted(shared[fi]) if shared[fi] else range(n)
+            for k in fam.offsets:
+                if abs(k) == far:
+                    keys.update((fi, int(k), int(i)) for i in knots)
+    return keys
+
+
+def graph_edge_counts(G: nx.Graph) -> dict:
+    """Edges by kind (road, connection, travel) and in total, plus node and travel-node counts."""
+    return dict(G.graph["edge_counts"])
+
+
+def build_graph(family_set: FamilySet, pruned: bool = True, *, r_min: float | None = None,
+                turn_policy: str | None = None, travel_edges: bool | None = None) -> nx.Graph:
+    """The paper's ordering graph of one layer (§2.4, Fig. 6c/7).
+
+    Args:
+        family_set: the layer's families (offsets as listed, untrimmed), links = shared knots.
+        pruned: travel edges only between the viable travel nodes of the paper's three rules;
+            ``False`` makes every node a travel node.
+        r_min: minimum turning radius, mm; with ``turn_policy`` it decides the U-turn connections
+            of open families whose neighbouring offsets are closer than 2·r_min.
+        turn_policy: ``None`` or ``"loop"`` (keep neighbour U-turns; realised as omegas when tight),
+            ``"skip"`` (U-turn connections between consecutive offsets of :func:`skip_sequences`),
+            ``"cut"`` (no tight U-turn connection).
+        travel_edges: materialise travel edges (default: when there are at most
+            :data:`MAX_MATERIALIZED_TRAVEL_NODES` travel nodes); their count is reported either way.
+
+    Returns:
+        ``networkx.Graph``; nodes carry ``pos`` (mm), ``members`` (merged keys) and ``travel``;
+        edges carry ``kind`` and ``weight`` (road −1, connection 0, travel = distance mm), roads
+        ``family``/``offset``/``segment``/``start`` (node at the segment's t = 0), connections
+        ``family``/``offsets``/``knot``/``turn`` (``"uturn"`` or ``"lane"``)/``span`` (mm).
+        ``G.graph`` holds ``family_set``, ``pruned``, ``r_min``, ``turn_policy``,
+        ``travel_nodes`` (sorted), ``edge_counts`` and ``skip_sequences``.
+    """
+    if turn_policy not in (None, "loop", "skip", "cut"):
+        raise ValueError(f"build_graph needs a concrete turn policy (loop, skip, cut) or None, not {turn_policy!r}")
+    fs = family_set
+    rep = _merge_map(fs)
+    canon = lambda key: rep.get(key, key)  # noqa: E731
+    G = nx.Graph()
+    offsets: dict = {}
+    for fi, fam in enumerate(fs.families):
+        for k in fam.offsets:
+            sp = fam.offset(k)
+            offsets[(fi, int(k))] = sp
+            for i in range(sp.n_knots):
+                key = (fi, int(k), i)
+                c = canon(key)
+                if c not in G:
+                    G.add_node(c, pos=offsets[(c[0], c[1])].knots[c[2]].copy() if (c[0], c[1]) in offsets
+                               else sp.knots[i].copy(), members=[], travel=False)
+                G.nodes[c]["members"].append(key)
+    # a canonical key may belong to an offset built later: fix positions once all offsets exist
+    for c in G.nodes:
+        G.nodes[c]["pos"] = offsets[(c[0], c[1])].knots[c[2]].copy()
+    n_road = n_conn = 0
+    for fi, fam in enumerate(fs.families):
+        for k in fam.offsets:
+            sp = offsets[(fi, int(k))]
+            n = sp.n_knots
+            for s in range(sp.n_segments):
+                a, b = canon((fi, int(k), s)), canon((fi, int(k), (s + 1) % n))
+                if a == b or G.has_edge(a, b):
+                    continue  # shared segment: one road, printed once
+                G.add_edge(a, b, kind="road", weight=-1.0, family=fi, offset=int(k), segment=s, start=a)
+                n_road += 1
+    skip_seq: dict = {}
+    for fi, fam in enumerate(fs.families):
+        ks = list(fam.offsets)
+        n = fam.root.n_knots
+        ends = () if fam.closed else (0, n - 1)
+
+        def add_conn(k1, k2, i, turn):
+            a, b = canon((fi, k1, i)), canon((fi, k2, i))
+            if a == b or G.has_edge(a, b):
+                return 0
+            G.add_edge(a, b, kind="connection", weight=0.0, family=fi, offsets=(k1, k2), knot=i, turn=turn,
+                       span=abs(k2 - k1) * fam.spacing)
+            return 1
+
+        needs_skip = (turn_policy == "skip" and not fam.closed and len(ks) > 1
+                      and any(_tight((b - a) * fam.spacing, r_min) for a, b in zip(ks, ks[1:])))
+        for a_k, b_k in zip(ks, ks[1:]):
+            tight = _tight((b_k - a_k) * fam.spacing, r_min)
+            for i in range(n):
+                is_end = i in ends
+                if is_end and (needs_skip or (tight and turn_policy == "cut")):
+                    continue
+                n_conn += add_conn(a_k, b_k, i, "uturn" if is_end else "lane")
+        if needs_skip:
+            seqs = skip_sequences([k * fam.spacing for k in ks], 2.0 * r_min * (1.0 - RADIUS_SLACK))
+            skip_seq[fam.id] = [[ks[j] for j in seq] for seq in seqs]
+            for seq in skip_seq[fam.id]:
+                for k1, k2 in zip(seq, seq[1:]):
+                    for i in ends:
+                        n_conn += add_conn(k1, k2, i, "uturn")
+    tkeys = _travel_keys(fs) if pruned else {m for c in G.nodes for m in G.nodes[c]["members"]}
+    tnodes = sorted({canon(k) for k in tkeys if canon(k) in G})
+    for c in tnodes:
+        G.nodes[c]["travel"] = True
+    T = len(tnodes)
+    adjacent = sum(1 for a, b in G.edges if G.nodes[a]["travel"] and G.nodes[b]["travel"])
+    n_travel = T * (T - 1) // 2 - adjacent
+    if travel_edges is None:
+        travel_edges = T <= MAX_MATERIALIZED_TRAVEL_NODES
+    if travel_edges and T > 1:
+        P = np.array([G.nodes[c]["pos"] for c in tnodes])
+        D = np.hypot(P[:, None, 0] - P[None, :, 0], P[:, None, 1] - P[None, :, 1])
+        iu, ju = np.triu_indices(T, 1)
+        G.add_edges_from((tnodes[i], tnodes[j], {"kind": "travel", "weight": float(D[i, j])})
+                         for i, j in zip(iu, ju) if not G.has_edge(tnodes[i], tnodes[j]))
+    G.graph.update(family_set=fs, pruned=bool(pruned), r_min=r_min, turn_policy=turn_policy,
+                   travel_nodes=tnodes, skip_sequences=skip_seq, offsets=offsets,
+                   edge_counts={"nodes": G.number_of_nodes(), "travel_nodes": T, "road": n_road,
+                                "connection": n_conn, "travel": n_travel,
+                                "total": n_road + n_conn + n_travel})
+    return G
+
+
+# ---------------------------------------------------------------------------------------------
+# the walk
+
+
+class _Ctx:
+    """Arrays for walking a graph: node indices, road edges with their end tangents, connections."""
+
+    def __init__(self, G: nx.Graph):
+        self.G = G
+        self.fs: FamilySet = G.graph["family_set"]
+        self.offsets: dict = G.graph["offsets"]
+        self.nodes = sorted(G.nodes)
+        self.index = {c: j for j, c in enumerate(self.nodes)}
+        self.pos = np.array([G.nodes[c]["pos"] for c in self.nodes]).reshape(-1, 2)
+        self.travel = np.array([G.nodes[c]["travel"] for c in self.nodes], dtype=bool)
+        tang = {key: sp.tangents() for key, sp in self.offsets.items()}
+        roads = sorted((d["family"], d["offset"], d["segment"], a, b, d["start"])
+                       for a, b, d in G.edges(data=True) if d["kind"] == "road")
+        self.road = []  # (family, offset, segment, start node j, end node j)
+        self.node_roads: list[list[tuple[int, int, np.ndarray, np.ndarray]]] = [[] for _ in self.nodes]
+        for e, (fi, k, s, a, b, start) in enumerate(roads):
+            ja, jb = self.index[start], self.index[b if start == a else a]
+            n = self.offsets[(fi, k)].n_knots
+            t0, t1 = tang[(fi, k)][s], tang[(fi, k)][(s + 1) % n]
+            self.road.append((fi, k, s, ja, jb))
+            # (edge, other end, leaving tangent, arriving tangent at the other end)
+            self.node_roads[ja].append((e, jb, t0, t1))
+            self.node_roads[jb].append((e, ja, -t1, -t0))
+        self.node_conns: list[list[tuple[float, int, dict]]] = [[] for _ in self.nodes]
+        for a, b, d in sorted(G.edges(data=True), key=lambda x: (x[0], x[1])):
+            if d["kind"] != "connection":
+                continue
+            ja, jb = self.index[a], self.index[b]
+            self.node_conns[ja].append((d["span"], jb, d))
+            self.node_conns[jb].append((d["span"], ja, d))
+        for lst in self.node_conns:
+            lst.sort(key=lambda x: (x[0], x[1]))
+        self.n_roads = len(self.road)
+
+    def default_start(self, start_point) -> int:
+        if start_point is None:
+            start_point = self.pos.min(axis=0) if len(self.pos) else np.zeros(2)
+        cand = np.flatnonzero(self.travel) if self.travel.any() else np.arange(len(self.nodes))
+        cand = cand[[bool(self.node_roads[j]) for j in cand]]
+        if not cand.size:
+            cand = np.array([j for j in range(len(self.nodes)) if self.node_roads[j]])
+        d = np.hypot(*(self.pos[cand] - np.asarray(start_point, float)).T)
+        return int(cand[np.argmin(d)])
+
+
+@dataclass
+class _Walk:
+    strands: list  # each: (start node, [steps]); step = ("road", e, from, to) | ("conn", from, to, data)
+    travel: float
+    fallbacks: int
+
+
+def _walk(ctx: _Ctx, start: int) -> _Walk:
+    """The paper's greedy (edge-covering form, see the module docstring) from node ``start``."""
+    printed = np.zeros(ctx.n_roads, dtype=bool)
+    remaining = np.array([len(r) for r in ctx.node_roads], dtype=int)
+    left = ctx.n_roads
+    strands = []
+    cur = start
+    steps: list = []
+    v = None            # direction the next road must continue (unit), None after a travel
+    last_fo = None      # (family, offset) of the last road
+    after_road = False  # the last step was a road (a connection may follow)
+    travel = 0.0
+    fallbacks = 0
+    start_node = cur
+
+    def road_options(j, want, fo):
+        best = None
+        for e, other, leave, arrive in ctx.node_roads[j]:
+            if printed[e]:
+                continue
+            dot = 1.0 if want is None else float(leave @ want)
+            if want is not None and dot < _COS_CONTINUE:
+                continue
+            fi, k = ctx.road[e][0], ctx.road[e][1]
+            key = (0 if (fi, k) == fo else 1, -dot, e)
+            if best is None or key < best[0]:
+                best = (key, e, other, arrive)
+        return best
+
+    while left > 0:
+        best = road_options(cur, v, last_fo)
+        if best is not None:
+            _, e, other, arrive = best
+            steps.append(("road", e, cur, other))
+            printed[e] = True
+            left -= 1
+            remaining[cur] -= 1
+            remaining[other] -= 1
+            v = arrive
+            last_fo = ctx.road[e][:2]
+            cur = other
+            after_road = True
+            continue
+        taken = None
+        if after_road and v is not None:
+            for span, y, d in ctx.node_conns[cur]:
+                if remaining[y] <= 0:
+                    continue
+                want = -v if d["turn"] == "uturn" else v
+                nxt = road_options(y, want, None)
+                if nxt is not None:
+                    taken = (y, d, want)
+                    break
+        if taken is not None:
+            y, d, want = taken
+            steps.append(("conn", cur, y, d))
+            v = want
+            last_fo = None
+            cur = y
+            after_road = False
+            continue
+        # stuck: cut and travel to the nearest node that still has road
+        strands.append((start_node, steps))
+        steps = []
+        live = remaining > 0
+        pool = np.flatnonzero(live & ctx.travel)
+        if not pool.size:
+            pool = np.flatnonzero(live)
+            fallbacks += 1
+        d = np.hypot(*(ctx.pos[pool] - ctx.pos[cur]).T)
+        j = int(pool[np.argmin(d)])
+        travel += float(d.min())
+        cur = start_node = j
+        v = None
+        last_fo = None
+        after_road = False
+    if steps:
+        strands.append((start_node, steps))
+    return _Walk(strands, travel, fallbacks)
+
+
+# ---------------------------------------------------------------------------------------------
+# geometry of a walk
+
+
+def _lane_length(span: float, r_min: float | None, kappa: float) -> float | None:
+    """Arc length (mm) of a cosine lane change by ``span`` mm keeping radius ≥ r_min on a road of
+    curvature up to ``kappa`` (1/mm): lateral curvature span·π²/(2L²) ≤ 0.9·(1/r_min − κ)."""
+    r = r_min if r_min is not None else max(span, 1e-3)
+    room = 1.0 / r - kappa
+    if room <= 0.0:
+        return None
+    return math.sqrt(span * math.pi ** 2 / 2.0 / (0.9 * room))
+
+
+def _outside(points: np.ndarray, boundary) -> float | None:
+    if boundary is None or not len(points):
+        return None
+    pts = shapely.points(points)
+    d = shapely.distance(pts, boundary)
+    inside = shapely.covers(boundary, pts)
+    return float(np.max(np.where(inside, 0.0, d)))
+
+
+class _Realiser:
+    def __init__(self, ctx: _Ctx, opts: OrderingOptions):
+        self.ctx, self.opts = ctx, opts
+        self.r_min = ctx.G.graph["r_min"] if ctx.G.graph["r_min"] is not None else opts.r_min
+        self.loop = ctx.G.graph["turn_policy"] in ("loop", None) and opts.r_min is not None
+        self._kappa: dict = {}
+        self._seglen: dict = {}
+
+    def kappa(self, key) -> float:
+        if key not in self._kappa:
+            k = np.abs(self.ctx.offsets[key].segment_curvatures(16))
+            self._kappa[key] = float(np.nanmax(k)) if k.size else 0.0
+        return self._kappa[key]
+
+    def seglen(self, key) -> np.ndarray:
+        if key not in self._seglen:
+            self._seglen[key] = self.ctx.offsets[key].segment_lengths()
+        return self._seglen[key]
+
+    def segment(self, e, frm, blend=None):
+        """Points of road ``e`` walked from node ``frm`` (first point included)."""
+        fi, k, s, ja, jb = self.ctx.road[e]
+        sp = self.ctx.offsets[(fi, k)]
+        fwd = frm == ja
+        tol = self.opts.chord_tol
+
+        def par(t):
+            return s + t if fwd else s + 1.0 - t
+
+        if blend is None:
+            pts, _ = sample_adaptive(lambda t: sp.evaluate(par(t)), 0.0, 1.0, tol)
+            return pts
+        src = self.ctx.offsets[(fi, blend["from"])]
+        tt = np.linspace(0.0, 1.0, 65)
+        q = sp.evaluate(par(tt))
+        cum = np.r_[0.0, np.cumsum(np.hypot(*np.diff(q, axis=0).T))]
+        s0, L = blend["done"], blend["length"]
+
+        def f(t):
+            t = np.asarray(t, float)
+            sig = np.clip((s0 + np.interp(t, tt, cum)) / L, 0.0, 1.0)
+            sig = 0.5 * (1.0 - np.cos(math.pi * sig))
+            a, b = src.evaluate(par(t)), sp.evaluate(par(t))
+            return a + sig[:, None] * (b - a)
+
+        pts, _ = sample_adaptive(f, 0.0, 1.0, tol)
+        blend["done"] += float(cum[-1])
+        return pts
+
+    def strand(self, start, steps, index):
+        ctx = self.ctx
+        chunks = [ctx.pos[start][None, :]]
+        n_pts = 1
+        conns: list[int] = []
+        turns: list[TurnInfo] = []
+        blend = None
+        fams = self.ctx.fs.families
+        used: list = []
+        for si, st in enumerate(steps):
+            if st[0] == "road":
+                _, e, frm, to = st
+                fi, k = ctx.road[e][:2]
+                if (fi, k) not in used:
+                    used.append((fi, k))
+                b = blend if (blend is not None and blend["family"] == fi and blend["to"] == k) else None
+                pts = self.segment(e, frm, b)
+                if b is not None:
+                    b["points"].append(pts)
+                    if b["done"] >= b["length"] - 1e-9:
+                        self._finish_lane(b, turns)
+                        blend = None
+                elif blend is not None:
+                    self._finish_lane(blend, turns)
+                    blend = None
+                chunks.append(pts[1:])
+                n_pts += len(pts) - 1
+                continue
+            _, frm, to, d = st
+            conns.append(n_pts - 1)
+            fi = d["family"]
+            k_from, k_to = d["offsets"] if self._on(frm, fi, d["offsets"][0]) else d["offsets"][::-1]
+            if d["turn"] == "uturn":
+                prev = np.vstack(chunks[-2:]) if len(chunks) > 1 else chunks[-1]
+                e0 = prev[-1]
+                v = self._arrival(steps, si)
+                pts, kind, rad = _uturn(e0, ctx.pos[to], v, self.r_min, self.loop, self.opts.chord_tol)
+                reach = float(np.max((pts - e0) @ v))
+                turns.append(TurnInfo(kind, fams[fi].id, (k_from, k_to), rad, max(reach, 0.0),
+                                      _outside(pts, self.opts.boundary), index, n_pts - 1))
+                chunks.append(pts)
+                n_pts += len(pts)
+            else:
+                key_to = (fi, k_to)
+                avail = self._lane_avail(steps, si + 1, key_to)
+                kap = max(self.kappa(key_to), self.kappa((fi, k_from)))
+                L = _lane_length(d["span"], self.r_min, kap)
+                L = avail if L is None else min(L, avail)
+                blend = {"family": fi, "from": k_from, "to": k_to, "length": max(L, 1e-6), "done": 0.0,
+                         "points": [], "start": n_pts - 1, "strand": index, "fid": fams[fi].id}
+        if blend is not None:
+            self._finish_lane(blend, turns)
+        pts = np.vstack(chunks)
+        keep = np.r_[True, np.hypot(*np.diff(pts, axis=0).T) > 1e-9]
+        # connection indices refer to kept points
+        remap = np.cumsum(keep) - 1
+        pts = pts[keep]
+        conns = [int(remap[c]) for c in conns]
+        for t in turns:
+            t.point = int(remap[min(t.point, len(remap) - 1)])
+        closed = (not conns and len(used) == 1 and len(pts) > 2 and steps[-1][3] == start
+                  and ctx.offsets[used[0]].closed
+                  and len(steps) == ctx.offsets[used[0]].n_segments)
+        if closed:
+            pts = pts[:-1]
+        src = "; ".join(f"{fams[fi].id} k={k}" for fi, k in used)
+        return Strand(pts, kind=self.opts.kind, closed=bool(closed), connections=conns, source=src), turns
+
+    def _on(self, j, fi, k) -> bool:
+        return any(m[0] == fi and m[1] == k for m in self.ctx.G.nodes[self.ctx.nodes[j]]["members"])
+
+    def _arrival(self, steps, si) -> np.ndarray:
+        """Unit arrival direction of the road step before step ``si``."""
+        _, e, frm, to = steps[si - 1]
+        for e2, other, leave, arrive in self.ctx.node_roads[frm]:
+            if e2 == e:
+                return arrive / max(float(np.hypot(*arrive)), _EPS)
+        raise AssertionError("road step not found")
+
+    def _lane_avail(self, steps, si, key) -> float:
+        total = 0.0
+        for st in steps[si:]:
+            if st[0] != "road" or self.ctx.road[st[1]][:2] != key:
+                break
+            total += float(self.seglen(key)[self.ctx.road[st[1]][2]])
+        return total
+
+    def _finish_lane(self, b, turns):
+        pts = np.vstack(b["points"]) if b["points"] else np.zeros((0, 2))
+        r = discrete_turning_radii(pts)
+        turns.append(TurnInfo("lane", b["fid"], (b["from"], b["to"]), float(r.min()) if r.size else math.inf,
+                              0.0, _outside(pts, self.opts.boundary), b["strand"], b["start"]))
+
+    def run(self, walk: _Walk):
+        strands, turns = [], []
+        for i, (start, steps) in enumerate(walk.strands):
+            s, t = self.strand(start, steps, i)
+            strands.append(s)
+            turns.extend(t)
+        return strands, turns
+
+
+# ---------------------------------------------------------------------------------------------
+# strategies
+
+
+def _min_radius(strands) -> float:
+    rs = [discrete_turning_radii(s.points, s.closed) for s in strands]
+    rs = [r for r in rs if r.size]
+    return float(np.min(np.concatenate(rs))) if rs else math.inf
+
+
+def _tight_anywhere(fs: FamilySet, r_min: float | None) -> bool:
+    if r_min is None:
+        return False
+    for fam in fs.families:
+        if not fam.closed and any(_tight((b - a) * fam.spacing, r_min) for a, b in zip(fam.offsets, fam.offsets[1:])):
+            return True
+    return False
+
+
+class OrderingStrategy(ABC):
+    """Base class of ordering strategies: a layer's families (or their graph) -> strands.
+
+    Subclasses implement :meth:`solve` (a walk over the graph) and may override :meth:`improve`
+    (post-processing of the strands). :meth:`order` returns the strands; :meth:`order_with_report`
+    also an :class:`OrderingReport`; :attr:`report` keeps the last one.
+    """
+
+    name = "base"
+
+    def __init__(self, options: OrderingOptions | None = None):
+        self.options = options or OrderingOptions()
+        self.report: OrderingReport | None = None
+
+    @abstractmethod
+    def solve(self, ctx: _Ctx, options: OrderingOptions) -> _Walk:
+        """Walk the graph into strands of steps."""
+
+    def improve(self, strands: list[Strand], options: OrderingOptions) -> list[Strand]:
+        """Post-process the realised strands (order, direction, closed starts); default: unchanged."""
+        return strands
+
+    def order(self, source, options: OrderingOptions | None = None) -> list[Strand]:
+        """Order a :class:`FamilySet` or a graph from :func:`build_graph` into strands (mm)."""
+        return self.order_with_report(source, options)[0]
+
+    def _run(self, G: nx.Graph, opts: OrderingOptions):
+        ctx = _Ctx(G)
+        if ctx.n_roads == 0:
+            return [], [], _Walk([], 0.0, 0)
+        walk = self.solve(ctx, opts)
+        strands, turns = _Realiser(ctx, opts).run(walk)
+        strands = self.improve(strands, opts)
+        return strands, turns, walk
+
+    def order_with_report(self, source, options: OrderingOptions | None = None):
+        """Strands and an :class:`OrderingReport`; ``source`` is a FamilySet or a built graph.
+
+        With a FamilySet and ``turn_policy="auto"`` every policy is tried where some open family has
+        neighbouring offsets closer than 2·r_min, and the best kept: turns that respect r_min (−1 %),
+        then fewest strands, then the smallest distance outside ``boundary`` (or reach beyond the
+        ends), then the shortest travel.
+        """
+        opts = options or self.options
+        if isinstance(source, nx.Graph):
+            G = source
+            graphs = {str(G.graph["turn_policy"]): G}
+            fs = G.graph["family_set"]
+            pruned = G.graph["pruned"]
+        else:
+            fs = source
+            pruned = opts.pruned
+            if _tight_anywhere(fs, opts.r_min):
+                pols = ("skip", "loop", "cut") if opts.turn_policy == "auto" else (opts.turn_policy,)
+            else:
+                pols = ("loop",) if opts.r_min is not None else (None,)
+            graphs = {str(p): build_graph(fs, pruned, r_min=opts.r_min, turn_policy=p) for p in pols}
+        results = {}
+        for name, G in graphs.items():
+            strands, turns, walk = self._run(G, opts)
+            r_ok = all(t.radius >= opts.r_min * (1 - RADIUS_SLACK) for t in turns) if opts.r_min else True
+            excursion = max((t.outside if t.outside is not None else t.reach for t in turns), default=0.0)
+            results[name] = (strands, turns, walk, G, r_ok, excursion)
+        rank = {n: (not r[4], len(r[0]), round(r[5], 9), strand_travel(r[0]), i)
+                for i, (n, r) in enumerate(results.items())}
+        best = min(results, key=lambda n: rank[n])
+        strands, turns, walk, G, _, _ = results[best]
+        rep = OrderingReport(
+            strategy=self.name, policy="direct" if best in ("None",) or not _tight_anywhere(fs, opts.r_min) else best,
+            strands=len(strands), travel_length=strand_travel(strands),
+            extruded_length=float(sum(s.length for s in strands)), min_radius=_min_radius(strands),
+            edges=graph_edge_counts(G), turns=turns, fallback_travels=walk.fallbacks,
+            policies_tried={n: {"strands": len(r[0]), "radius_ok": r[4], "excursion": r[5],
+                                "travel_length": strand_travel(r[0])} for n, r in results.items()})
+        if opts.compare_unpruned and pruned:
+            Gu = build_graph(fs, False, r_min=G.graph["r_min"], turn_policy=G.graph["turn_policy"],
+                             travel_edges=False)
+            su, _, _ = self._run(Gu, opts)
+            rep.edges_unpruned = graph_edge_counts(Gu)
+            rep.unpruned_strands = len(su)
+            rep.unpruned_travel_length = strand_travel(su)
+        self.report = rep
+        return strands, rep
+
+
+class GreedyTSP(OrderingStrategy):
+    """The paper's greedy TSP: from the start node, repeatedly the cheapest edge to unprinted road."""
+
+    name = "greedy"
+
+    def solve(self, ctx: _Ctx, options: OrderingOptions) -> _Walk:
+        return _walk(ctx, ctx.default_start(options.start_point))
+
+
+def _reverse(s: Strand) -> Strand:
+    m = len(s.points)
+    if s.closed:
+        pts = np.vstack([s.points[:1], s.points[:0:-1]])
+        conns = sorted((m - c) % m for c in s.connections)
+    else:
+        pts = s.points[::-1]
+        conns = sorted(m - 1 - c for c in s.connections)
+    return replace(s, points=pts.copy(), connections=conns)
+
+
+def _roll(s: Strand, j: int) -> Strand:
+    m = len(s.points)
+    return replace(s, points=np.roll(s.points, -j, axis=0), connections=sorted((c - j) % m for c in s.connections))
+
+
+class ImprovedTSP(OrderingStrategy):
+    """Greedy from up to ``max_starts`` start nodes (fewest strands, then travel), then 2-opt and
+    Or-opt on the strands' order and direction and the start vertex of closed strands.
+
+    The paper's greedy from the default start is always among the candidates and the local search
+    never lengthens travel, so the result is never worse than :class:`GreedyTSP`'s in
+    (strands, travel) order.
+    """
+
+    name = "improved"
+
+    def solve(self, ctx: _Ctx, options: OrderingOptions) -> _Walk:
+        default = ctx.default_start(options.start_point)
+        cand = [j for j in np.flatnonzero(ctx.travel) if ctx.node_roads[j]]
+        if len(cand) > options.max_starts:
+            pick = np.linspace(0, len(cand) - 1, options.max_starts).round().astype(int)
+            cand = [cand[i] for i in sorted(set(pick.tolist()))]
+        starts = [default] + [int(j) for j in cand if j != default]
+        best = None
+        for j in starts:
+            w = _walk(ctx, j)
+            key = (len(w.strands), round(w.travel, 9))
+            if best is None or key < best[0]:
+                best = (key, w)
+        return best[1]
+
+    def improve(self, strands: list[Strand], options: OrderingOptions) -> list[Strand]:
+        seq = list(strands)
+        n = len(seq)
+        if n < 2:
+            return seq
+
+        def d(a: Strand, b: Strand) -> float:
+            return float(np.hypot(*(b.start - a.end)))
+
+        for _ in range(50):
+            changed = False
+            # closed strands: start at the vertex nearest to the neighbours' ends
+            for i, s in enumerate(seq):
+                if not s.closed:
+                    continue
+                cost = np.zeros(len(s.points))
+                if i > 0:
+                    cost += np.hypot(*(s.points - seq[i - 1].end).T)
+                if i + 1 < n:
+                    cost += np.hypot(*(s.points - seq[i + 1].start).T)
+                j = int(np.argmin(cost))
+                if j != 0 and cost[j] < cost[0] - 1e-9:
+                    seq[i] = _roll(s, j)
+                    changed = True
+            # single flips
+            for i in range(n):
+                if seq[i].closed:
+                    continue
+                r = _reverse(seq[i])
+                old = (d(seq[i - 1], seq[i]) if i > 0 else 0.0) + (d(seq[i], seq[i + 1]) if i + 1 < n else 0.0)
+                new = (d(seq[i - 1], r) if i > 0 else 0.0) + (d(r, seq[i + 1]) if i + 1 < n else 0.0)
+                if new < old - 1e-9:
+                    seq[i] = r
+                    changed = True
+            # 2-opt: reverse seq[i..j] (order and directions)
+            for i in range(n - 1):
+                for j in range(i + 1, n):
+                    old = (d(seq[i - 1], seq[i]) if i > 0 else 0.0) + (d(seq[j], seq[j + 1]) if j + 1 < n else 0.0)
+                    ri, rj = _reverse(seq[j]), _reverse(seq[i])
+                    new = (d(seq[i - 1], ri) if i > 0 else 0.0) + (d(rj, seq[j + 1]) if j + 1 < n else 0.0)
+                    if new < old - 1e-9:
+                        seq[i:j + 1] = [_reverse(s) for s in reversed(seq[i:j + 1])]
+                        changed = True
+            # Or-opt: move a run of 1..3 strands elsewhere (either direction)
+            for length in (1, 2, 3):
+                i = 0
+                while i + length <= n:
+                    before = strand_travel(seq)
+                    run = seq[i:i + length]
+                    rest = seq[:i] + seq[i + length:]
+                    best = (before - 1e-9, None)
+                    for pos in range(len(rest) + 1):
+                        if pos == i:
+                            continue
+                        for variant in (run, [_reverse(s) for s in reversed(run)]):
+                            cand = rest[:pos] + variant + rest[pos:]
+                            t = strand_travel(cand)
+                            if t < best[0]:
+                                best = (t, cand)
+                    if best[1] is not None:
+                        seq = best[1]
+                        changed = True
+                    i += 1
+            if not changed:
+                break
+        return seq
+
+
+STRATEGIES = {"greedy": GreedyTSP, "improved": ImprovedTSP}
+
+
+def order_layer(family_set: FamilySet, strategy: str = "improved", options: OrderingOptions | None = None):
+    """Order one layer's families with a named strategy; returns (strands, :class:`OrderingReport`)."""
+    try:
+        cls = STRATEGIES[strategy]
+    except KeyError:
+        raise ValueError(f"unknown ordering strategy {strategy!r}; choose from {sorted(STRATEGIES)}") from None
+    return cls(options).order_with_report(family_set)
+
+
+# ---------------------------------------------------------------------------------------------
+# seams and layer continuation
+
+
+def rotate_starts(strands, layer_index: int, fraction: float) -> list[Strand]:
+    """Rotate every closed strand's start by ``layer_index · fraction`` of its length (mod 1).
+
+    The hook the alternation stage uses to stagger seams: ``fraction = 0.5`` puts the seams of
+    consecutive layers on opposite sides of each ring. A point is inserted at the new start, so
+    the geometry is unchanged; open strands (including spirals through several rings) are
+    returned as they are. Returns new strands.
+    """
+    out = []
+    phase = float(layer_index) * float(fraction) % 1.0
+    for s in strands:
+        if not s.closed or len(s.points) < 3 or phase == 0.0:
+            out.append(s)
+            continue
+        path = s.path()
+        cum = np.r_[0.0, np.cumsum(np.hypot(*np.diff(path, axis=0).T))]
+        target = phase * cum[-1]
+        j = int(np.clip(np.searchsorted(cum, target, side="right") - 1, 0, len(path) - 2))
+        frac = (target - cum[j]) / max(cum[j + 1] - cum[j], _EPS)
+        p = path[j] + frac * (path[j + 1] - path[j])
+        pts = np.vstack([p, path[j + 1:-1], path[: j + 1]])
+        if np.hypot(*(pts[-1] - pts[0])) <= 1e-9 or np.hypot(*(pts[1] - pts[0])) <= 1e-9:
+            pts = np.vstack([path[j + 1:-1], path[: j + 1]]) if frac >= 1 - 1e-9 else pts[:-1]
+        m = len(s.points)
+        conns = sorted((c - (j + 1) + 1) % len(pts) for c in s.connections) if m else []
+        out.append(replace(s, points=pts, connections=conns))
+    return out
+
+
+def _dir(a, b) -> np.ndarray | None:
+    v = np.asarray(b, float) - np.asarray(a, float)
+    n = float(np.hypot(*v))
+    return v / n if n > 1e-9 else None
+
+
+def _end_tangent(s: Strand) -> np.ndarray | None:
+    p = s.path()
+    for i in range(len(p) - 1, 0, -1):
+        t = _dir(p[i - 1], p[-1])
+        if t is not None:
+            return t
+    return None
+
+
+def _start_tangent(s: Strand) -> np.ndarray | None:
+    p = s.path()
+    for i in range(1, len(p)):
+        t = _dir(p[0], p[i])
+        if t is not None:
+            return t
+    return None
+
+
+def _angle(a, b) -> float:
+    return math.acos(float(np.clip(a @ b, -1.0, 1.0)))
+
+
+def can_continue(prev: Strand, nxt: Strand, r_min: float, layer_height: float, tol: float | None = None) -> bool:
+    """Whether ``nxt`` (next layer) can carry on from ``prev``'s end without a cut.
+
+    Rule: the XY distance d from prev's end to nxt's start is ≤ ``tol`` (default 2·r_min, the
+    writer's own limit), and the turning from prev's end direction through the join to nxt's start
+    direction is at most ℓ / r_min, with ℓ = max(d, layer_height) the length over which the fiber
+    bends at the layer change: a turn no tighter than r_min on average. Lengths mm.
+    """
+    if prev.kind != FIBER or nxt.kind != FIBER or len(prev.points) < 2 or len(nxt.points) < 2:
+        return False
+    tol = 2.0 * r_min if tol is None else tol
+    d = float(np.hypot(*(nxt.start - prev.end)))
+    if d > tol:
+        return False
+    t1, t2 = _end_tangent(prev), _start_tangent(nxt)
+    if t1 is None or t2 is None:
+        return False
+    j = _dir(prev.end, nxt.start)
+    turn = _angle(t1, t2) if j is None else _angle(t1, j) + _angle(j, t2)
+    return turn * r_min <= max(d, float(layer_height)) + 1e-12
+
+
+@dataclass
+class ContinuationReport:
+    """Layer continuations and the fiber cuts they leave.
+
+    Attributes:
+        continuations: number of layer changes printed without a cut.
+        cuts_per_layer: fiber cuts issued in each layer (fiber strands not continuing).
+        cuts_total: cuts for the whole part (sum of ``cuts_per_layer``).
+        strands_per_layer: strands in each layer.
+    """
+
+    continuations: int
+    cuts_per_layer: list[int]
+    cuts_total: int
+    strands_per_layer: list[int]
+
+
+def link_layers(layers, r_min: float, layer_heights, tol: float | None = None, enabled: bool = True):
+    """Let each layer's last strand carry on into the next layer where :func:`can_continue` allows.
+
+    For each layer change the next layer's fiber strands are tried as printed, reversed (open ones)
+    and started at their nearest vertex (closed ones); the feasible variant with the shortest join
+    is moved to the front of the next layer and the previous strand gets
+    ``continues_to_next_layer = True``. ``layers`` is a list of strand lists (not modified);
+    ``layer_heights`` a float or one per layer (mm). ``enabled=False`` only counts cuts.
+    Returns (new layers, :class:`ContinuationReport`).
+    """
+    out = [[replace(s, continues_to_next_layer=False) for s in layer] for layer in layers]
+    hs = [float(layer_heights)] * len(out) if np.isscalar(layer_heights) else [float(h) for h in layer_heights]
+    conts = 0
+    for li in range(len(out) - 1):
+        if not enabled or not out[li] or not out[li + 1]:
+            continue
+        prev = out[li][-1]
+        if prev.kind != FIBER:
+            continue
+        best = None
+        for j, s in enumerate(out[li + 1]):
+            if s.kind != FIBER:
+                continue
+            variants = [s]
+            if s.closed:
+                k = int(np.argmin(np.hypot(*(s.points - prev.end).T)))
+                variants.append(_roll(s, k))
+            else:
+                variants.append(_reverse(s))
+            for v in variants:
+                dd = float(np.hypot(*(v.start - prev.end)))
+                if (best is None or dd < best[0] - 1e-12) and can_continue(prev, v, r_min, hs[li + 1], tol):
+                    best = (dd, j, v)
+        if best is None:
+            continue
+        _, j, v = best
+        rest = out[li + 1][:j] + out[li + 1][j + 1:]
+        out[li + 1] = [v] + rest
+        out[li][-1] = replace(prev, continues_to_next_layer=True)
+        conts += 1
+    cuts = [sum(1 for s in layer if s.kind == FIBER and not s.continues_to_next_layer) for layer in out]
+    return out, ContinuationReport(conts, cuts, int(sum(cuts)), [len(layer) for layer in out])

@@ -1,0 +1,300 @@
+"""Ordering: the paper's pruned graph (§2.4), greedy vs improved TSP, turns under r_min, layer links."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+import shapely
+
+from cam.ordering import (
+    GreedyTSP,
+    ImprovedTSP,
+    OrderingOptions,
+    build_graph,
+    can_continue,
+    discrete_turning_radii,
+    link_layers,
+    order_layer,
+    rotate_starts,
+    skip_sequences,
+    strand_travel,
+)
+from cam.strands import Strand
+from geometry.bezier import Spline
+from geometry.families import Family, FamilySet, KnotLink
+
+TOL = 0.01  # mm, chord tolerance
+
+
+def polyline_spline(pts, angles=None) -> Spline:
+    """Open spline through ``pts`` with handles a third of the neighbouring chords."""
+    pts = np.asarray(pts, float)
+    if angles is None:
+        d = np.gradient(pts, axis=0)
+        angles = np.arctan2(d[:, 1], d[:, 0])
+    seg = np.hypot(*np.diff(pts, axis=0).T)
+    return Spline(pts, angles, np.r_[seg, seg[-1]] / 3, np.r_[seg[0], seg] / 3)
+
+
+def straight_family(n_offsets: int, w: float, length: float = 30.0) -> Family:
+    root = polyline_spline(np.c_[np.linspace(0, length, 4), np.zeros(4)])
+    return Family(root, w, tuple(range(n_offsets)), "bar")
+
+
+def mbb_like() -> FamilySet:
+    """Two chords and two diagonals of a truss sharing knots (paper Fig. 5), plus a lone post."""
+    xs = np.arange(0, 101, 20.0)
+    bot = Family(polyline_spline(np.c_[xs, 0 * xs]), 1.0, (0, 1), "bot")
+    top = Family(polyline_spline(np.c_[xs, 0 * xs + 30]), 1.0, (-1, 0), "top")
+    a = math.atan2(30, 40)
+    d1 = Family(polyline_spline([[20, 0], [40, 15], [60, 30]], [0, a, 0]), 1.0, (0, 1), "d1")
+    d2 = Family(polyline_spline([[40, 30], [60, 15], [80, 0]], [0, -a, 0]), 1.0, (-1, 0), "d2")
+    ys = np.arange(-30, 51, 10.0)
+    post = Family(polyline_spline(np.c_[-5 + 0 * ys, ys]), 1.0, (0,), "post")
+    links = [KnotLink(("bot", 1), ("d1", 0)), KnotLink(("top", 3), ("d1", 2)),
+             KnotLink(("top", 2), ("d2", 0)), KnotLink(("bot", 4), ("d2", 2))]
+    return FamilySet([bot, top, d1, d2, post], links).synchronize()
+
+
+def rings(n_inward: int, w: float, radius: float = 20.0, center=(0.0, 0.0), fid="ring") -> Family:
+    return Family.closed_family(Spline.circle(center, radius, 8), w, n_inward=n_inward, id=fid)
+
+
+def chord_error(strand: Strand, spline: Spline, u0: float | None = None, u1: float | None = None,
+                n: int = 4000) -> float:
+    """Largest distance from dense samples of ``spline`` (parameter range) to the strand's polyline."""
+    u0 = 0.0 if u0 is None else u0
+    u1 = spline.n_segments if u1 is None else u1
+    q = spline.evaluate(np.linspace(u0, u1, n))
+    return float(shapely.distance(shapely.points(q), shapely.LineString(strand.path())).max())
+
+
+# ------------------------------------------------------------------------------------- graph
+
+
+def test_unpruned_graph_is_complete_and_pruning_keeps_roads_and_connections():
+    fs = mbb_like()
+    full = build_graph(fs, pruned=False)
+    pruned = build_graph(fs, pruned=True)
+    n = full.number_of_nodes()
+    assert full.number_of_edges() == n * (n - 1) // 2 == full.graph["edge_counts"]["total"]
+    assert pruned.graph["edge_counts"]["total"] == pruned.number_of_edges() < full.number_of_edges()
+    for kind in ("road", "connection"):
+        assert pruned.graph["edge_counts"][kind] == full.graph["edge_counts"][kind]
+    # shared knots are one node: 5 families' knots minus the merged ones
+    members = sum(len(d["members"]) for _, d in full.nodes(data=True))
+    assert members == sum(len(f.offsets) * f.root.n_knots for f in fs.families) > n
+    # rule 1: exactly the end knots of every open offset are travel nodes
+    ends = {(fi, k, i) for fi, f in enumerate(fs.families) for k in f.offsets for i in (0, f.root.n_knots - 1)}
+    tnodes = set(pruned.graph["travel_nodes"])
+    for c, d in pruned.nodes(data=True):
+        assert (c in tnodes) == any(m in ends for m in d["members"])
+    weights = {d["kind"]: set() for _, _, d in pruned.edges(data=True)}
+    for a, b, d in pruned.edges(data=True):
+        weights[d["kind"]].add(d["weight"])
+    assert weights["road"] == {-1.0} and weights["connection"] == {0.0}
+    a, b, d = next((a, b, d) for a, b, d in pruned.edges(data=True) if d["kind"] == "travel")
+    assert d["weight"] == pytest.approx(np.hypot(*(pruned.nodes[a]["pos"] - pruned.nodes[b]["pos"])))
+
+
+def test_closed_travel_node_rules():
+    lone = rings(2, 1.0)
+    G = build_graph(FamilySet([lone]))
+    far = max(abs(k) for k in lone.offsets)
+    assert sorted(G.graph["travel_nodes"]) == sorted((0, k, i) for k in lone.offsets if abs(k) == far
+                                                    for i in range(8))
+    # two closed families touching at one shared knot: only that knot, on the most-offset ring
+    a = Family.closed_family(Spline.circle((0, 0), 20, 8), 1.0, n_outward=2, id="a")
+    b = Family.closed_family(Spline.circle((40, 0), 20, 8, phase=math.pi), 1.0, n_outward=2, id="b")
+    fs = FamilySet([a, b], [KnotLink(("a", 0), ("b", 0), reversed=True)]).synchronize()
+    G = build_graph(fs)
+    keys = {m for c in G.graph["travel_nodes"] for m in G.nodes[c]["members"]}
+    far_a = max(abs(k) for k in a.offsets)
+    assert {(0, k, i) for k in a.offsets for i in range(8) if abs(k) == far_a} & keys == \
+        {(0, k, 0) for k in a.offsets if abs(k) == far_a}
+
+
+def test_pruned_graph_gives_fewer_strands_than_unpruned_on_mbb_like_set():
+    fs = mbb_like()
+    strands, rep = GreedyTSP(OrderingOptions(start_point=(0.0, 0.0))).order_with_report(fs)
+    assert rep.unpruned_strands is not None and rep.strands < rep.unpruned_strands
+    assert rep.edges["total"] < rep.edges_unpruned["total"]
+    assert rep.strands == len(strands) and rep.cuts == len(strands) - 1
+    # every road is printed: each offset's samples lie on some strand
+    lines = shapely.MultiLineString([s.path() for s in strands])
+    for f in fs.families:
+        for k in f.offsets:
+            q = f.offset(k).evaluate(np.linspace(0, f.root.n_segments, 800))
+            assert shapely.distance(shapely.points(q), lines).max() <= TOL + 1e-9
+
+
+# ------------------------------------------------------------------------------------- turns
+
+
+@pytest.mark.parametrize("n_offsets", [2, 5])
+def test_serpentine_with_wide_spacing_is_one_strand_with_half_spacing_uturns(n_offsets):
+    w, r_min = 6.0, 3.0
+    fam = straight_family(n_offsets, w)
+    strands, rep = GreedyTSP(OrderingOptions(r_min=r_min)).order_with_report(FamilySet([fam]))
+    assert len(strands) == 1 and rep.policy == "direct"
+    s = strands[0]
+    assert len(s.connections) == n_offsets - 1 == len(rep.turns)
+    assert all(t.kind == "semicircle" and t.radius == pytest.approx(w / 2) for t in rep.turns)
+    r = discrete_turning_radii(s.points)
+    assert r.min() == pytest.approx(w / 2, rel=0.01)
+    for k in fam.offsets:
+        assert chord_error(s, fam.offset(k)) <= TOL + 1e-9
+
+
+def test_tight_spacing_policies():
+    w, r_min = 1.0, 1.5  # neighbours 1 mm apart, U-turn needs 3 mm
+    fam = straight_family(10, w)
+    fs = FamilySet([fam])
+    box = shapely.box(0, 0, 30, 9)
+    out = {}
+    for pol in ("loop", "skip", "cut", "auto"):
+        opts = OrderingOptions(r_min=r_min, turn_policy=pol, boundary=box)
+        out[pol] = GreedyTSP(opts).order_with_report(fs)
+    for pol, (strands, rep) in out.items():
+        for s in strands:
+            r = discrete_turning_radii(s.points)
+            assert r.size == 0 or r.min() >= r_min * 0.99, pol
+        for k in fam.offsets:  # every offset printed, within the chord tolerance
+            assert min(chord_error(s, fam.offset(k)) for s in strands) <= TOL + 1e-9, (pol, k)
+    strands, rep = out["loop"]
+    assert len(strands) == 1 and {t.kind for t in rep.turns} == {"omega"}
+    assert all(t.radius == pytest.approx(r_min) for t in rep.turns)
+    assert all(t.outside > r_min for t in rep.turns)  # an omega bulges beyond the part's ends
+    strands, rep = out["skip"]
+    assert len(strands) == 1 and {t.kind for t in rep.turns} == {"semicircle"}
+    spans = [abs(t.offsets[1] - t.offsets[0]) * w for t in rep.turns]
+    assert min(spans) >= 2 * r_min and len(rep.turns) == 9
+    assert sorted({k for t in rep.turns for k in t.offsets}) == list(fam.offsets)
+    strands, rep = out["cut"]
+    assert len(strands) == 10 and not rep.turns
+    strands, rep = out["auto"]
+    assert len(strands) == 1 and rep.policy in ("skip", "loop")
+    tried = rep.policies_tried
+    assert tried["cut"]["strands"] == 10 and rep.strands == min(v["strands"] for v in tried.values())
+    # auto keeps the policy that leaves the part least among the one-strand ones
+    assert rep.policy == min(("skip", "loop"), key=lambda p: tried[p]["excursion"])
+
+
+def test_skip_sequences_visit_every_offset_with_wide_gaps():
+    for n, gap in ((10, 3.0), (7, 2.0), (12, 4.0)):
+        seqs = skip_sequences(np.arange(n, dtype=float), gap)
+        flat = [j for s in seqs for j in s]
+        assert sorted(flat) == list(range(n))
+        assert all(abs(a - b) >= gap for s in seqs for a, b in zip(s, s[1:]))
+        assert len(seqs) == 1
+    # three offsets 1 apart cannot all be joined by 2 mm turns: the middle one is alone
+    seqs = skip_sequences([0.0, 1.0, 2.0], 2.0)
+    assert sorted(len(s) for s in seqs) == [1, 2]
+
+
+def test_concentric_rings_spiral_into_one_strand_within_r_min():
+    w, r_min = 0.9, 3.0
+    fam = rings(5, w)
+    strands, rep = GreedyTSP(OrderingOptions(r_min=r_min)).order_with_report(FamilySet([fam]))
+    assert len(strands) == 1
+    s = strands[0]
+    assert len(s.connections) == len(fam.offsets) - 1
+    assert {t.kind for t in rep.turns} == {"lane"}
+    assert discrete_turning_radii(s.points).min() >= r_min * 0.99
+    # every ring is printed: away from the lane-change segment it lies on the strand
+    for k in fam.offsets:
+        off = fam.offset(k)
+        errs = [chord_error(s, off, u, u + 1, n=300) for u in range(8)]
+        assert sorted(errs)[-2] <= TOL + 1e-9  # at most the one blended segment differs
+    # a single ring is a closed strand
+    single = Family.closed_family(Spline.circle((0, 0), 20, 8), w, id="one")
+    strands, _ = GreedyTSP(OrderingOptions(r_min=r_min)).order_with_report(FamilySet([single]))
+    assert len(strands) == 1 and strands[0].closed
+    assert chord_error(strands[0], single.root) <= TOL + 1e-9
+    assert discrete_turning_radii(strands[0].points, closed=True).min() == pytest.approx(20.0, rel=0.01)
+
+
+# ------------------------------------------------------------------------------ strategies
+
+
+def scattered_set() -> FamilySet:
+    fams = [straight_family(3, 1.0).__class__(polyline_spline(np.c_[np.linspace(x, x + 25, 4),
+                                                                     np.full(4, y)]), 1.0, (0, 1, 2), f"s{i}")
+            for i, (x, y) in enumerate([(0, 0), (60, 40), (5, 50), (70, -10), (30, 20)])]
+    fams.append(rings(2, 1.0, radius=12, center=(40, -30), fid="r"))
+    return FamilySet(fams)
+
+
+@pytest.mark.parametrize("make", [mbb_like, scattered_set])
+def test_improved_is_never_worse_than_greedy(make):
+    fs = make()
+    opts = OrderingOptions(r_min=0.5, compare_unpruned=False)
+    sg, rg = GreedyTSP(opts).order_with_report(fs)
+    si, ri = ImprovedTSP(opts).order_with_report(fs)
+    assert ri.strands <= rg.strands
+    assert ri.strands < rg.strands or ri.travel_length <= rg.travel_length + 1e-9
+    assert ri.travel_length == pytest.approx(strand_travel(si))
+    lines = shapely.MultiLineString([s.path() for s in si])
+    for f in fs.families:
+        for k in f.offsets:
+            q = f.offset(k).evaluate(np.linspace(0, f.root.n_segments, 400))
+            # a spiral's lane change leaves one wedge up to a road spacing wide
+            assert shapely.distance(shapely.points(q), lines).max() <= f.spacing + TOL
+
+
+def test_ordering_is_deterministic():
+    fs = mbb_like()
+    a, ra = order_layer(fs, "improved", OrderingOptions(r_min=0.5))
+    b, rb = order_layer(mbb_like(), "improved", OrderingOptions(r_min=0.5))
+    assert len(a) == len(b) and ra.to_dict() == rb.to_dict()
+    for s, t in zip(a, b):
+        assert np.array_equal(s.points, t.points) and s.connections == t.connections
+
+
+def test_graph_input_equals_family_set_input():
+    fs = mbb_like()
+    G = build_graph(fs, pruned=True)
+    a = GreedyTSP(OrderingOptions(compare_unpruned=False)).order(G)
+    b = GreedyTSP(OrderingOptions(compare_unpruned=False)).order(fs)
+    assert [s.points.tolist() for s in a] == [s.points.tolist() for s in b]
+
+
+# ------------------------------------------------------------------------- seams and layers
+
+
+def test_rotate_starts_moves_closed_seams_by_fraction_of_length():
+    single = Family.closed_family(Spline.circle((0, 0), 20, 8), 1.0, id="one")
+    strands, _ = GreedyTSP().order_with_report(FamilySet([single]))
+    s = strands[0]
+    rot = rotate_starts(strands, layer_index=3, fraction=0.25)[0]  # 0.75 of the way round
+    assert rot.closed and rot.length == pytest.approx(s.length, rel=1e-9)
+    path = s.path()
+    cum = np.r_[0, np.cumsum(np.hypot(*np.diff(path, axis=0).T))]
+    target = 0.75 * cum[-1]
+    j = np.searchsorted(cum, target) - 1
+    expect = path[j] + (target - cum[j]) / (cum[j + 1] - cum[j]) * (path[j + 1] - path[j])
+    assert np.allclose(rot.start, expect)
+    assert shapely.LinearRing(rot.points).hausdorff_distance(shapely.LinearRing(s.points)) < 1e-9
+    assert rotate_starts(strands, 4, 0.25)[0] is strands[0]  # a whole turn: unchanged
+
+
+def test_layer_continuation_rule_and_cut_counts():
+    r_min, h = 3.0, 0.3
+    a = Strand(np.c_[np.linspace(0, 20, 21), np.zeros(21)])
+    ahead = Strand(np.c_[np.linspace(20.2, 40, 21), np.zeros(21)])    # starts just ahead, same way
+    back = Strand(np.c_[np.linspace(40, 20.2, 21), np.zeros(21)])     # same road the other way
+    across = Strand(np.c_[np.full(21, 20.0), np.linspace(0, 20, 21)])  # turns 90° in place
+    far = Strand(np.c_[np.linspace(30, 50, 21), np.zeros(21)])
+    assert can_continue(a, ahead, r_min, h)
+    assert not can_continue(a, back, r_min, h)
+    assert not can_continue(a, across, r_min, h)
+    assert not can_continue(a, far, r_min, h)   # 10 mm gap > 2·r_min
+    layers = [[far, a], [across, back], [a]]
+    new, rep = link_layers(layers, r_min, h)
+    assert new[0][-1].continues_to_next_layer
+    assert np.allclose(new[1][0].start, [20.2, 0.0])  # 'back' reversed and moved first
+    assert rep.continuations == 1 and rep.cuts_per_layer == [1, 2, 1] and rep.cuts_total == 4
+    _, off = link_layers(layers, r_min, h, enabled=False)
+    assert off.continuations == 0 and off.cuts_total == 5
