@@ -155,9 +155,7 @@ def test_strand_half_outside():
     cov = coverage([Strand([[5.0, 0.0], [15.0, 0.0]])], slab, W)
     assert cov["outside"] == pytest.approx(0.5)
     assert cov["covered"] == pytest.approx(0.5) and cov["void"] == pytest.approx(0.5)
-    assert cov["void_geometry"].equals_exact(shapely.box(0, -W / 2, 5, W / 2).normalize(), 1e-9) or (
-        cov["void_geometry"].symmetric_difference(shapely.box(0, -W / 2, 5, W / 2)).area < 1e-9
-    )
+    assert cov["void_geometry"].symmetric_difference(shapely.box(0, -W / 2, 5, W / 2)).area < 1e-9
 
 
 def test_round_caps_add_half_discs():
@@ -279,7 +277,8 @@ def test_strand_stats():
     assert st["strands"] == 3 and st["fiber_strands"] == 2 and st["cuts"] == 1
     assert st["extruded_length"] == pytest.approx(10 + 4 + 14)
     assert st["travel_length"] == pytest.approx(3.0 + math.hypot(10, 7))
-    assert strand_stats([]) == {"strands": 0, "fiber_strands": 0, "cuts": 0, "extruded_length": 0.0, "travel_length": 0.0}
+    empty = {"strands": 0, "fiber_strands": 0, "cuts": 0, "extruded_length": 0.0, "travel_length": 0.0}
+    assert strand_stats([]) == empty
 
 
 # --- stacking --------------------------------------------------------------------------------------
