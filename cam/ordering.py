@@ -53,7 +53,7 @@ import numpy as np
 import shapely
 
 from cam.strands import FIBER, Strand
-from geometry.bezier import Spline
+from geometry.bezier import Spline, eval_at
 from geometry.families import FamilySet
 
 __all__ = [
@@ -723,6 +723,13 @@ def _outside(points: np.ndarray, boundary) -> float | None:
     return float(np.max(np.where(inside, 0.0, d)))
 
 
+class _Curve:
+    """Adapter giving a cached position function the ``evaluate(u)`` of a Spline."""
+
+    def __init__(self, f):
+        self.evaluate = f
+
+
 class _Realiser:
     def __init__(self, ctx: _Ctx, opts: OrderingOptions):
         self.ctx, self.opts = ctx, opts
@@ -730,6 +737,7 @@ class _Realiser:
         self.loop = ctx.G.graph["turn_policy"] in ("loop", None) and opts.r_min is not None
         self._kappa: dict = {}
         self._seglen: dict = {}
+        self._curves: dict = {}
 
     def kappa(self, key) -> float:
         if key not in self._kappa:
@@ -742,10 +750,23 @@ class _Realiser:
             self._seglen[key] = self.ctx.offsets[key].segment_lengths()
         return self._seglen[key]
 
+    def curve(self, key):
+        """Position function u -> (n, 2) mm of offset ``key`` with its control points cached."""
+        if key not in self._curves:
+            sp = self.ctx.offsets[key]
+            cp = sp.control_points()
+
+            def f(u, sp=sp, cp=cp):
+                seg, t = sp._split_param(np.asarray(u, float).ravel())
+                return eval_at(cp, seg, t)
+
+            self._curves[key] = f
+        return self._curves[key]
+
     def segment(self, e, frm, blend=None):
         """Points of road ``e`` walked from node ``frm`` (first point included)."""
         fi, k, s, ja, jb = self.ctx.road[e]
-        sp = self.ctx.offsets[(fi, k)]
+        sp = _Curve(self.curve((fi, k)))
         fwd = frm == ja
         tol = self.opts.chord_tol
 
@@ -755,7 +776,7 @@ class _Realiser:
         if blend is None:
             pts, _ = sample_adaptive(lambda t: sp.evaluate(par(t)), 0.0, 1.0, tol)
             return pts
-        src = self.ctx.offsets[(fi, blend["from"])]
+        src = _Curve(self.curve((fi, blend["from"])))
         tt = np.linspace(0.0, 1.0, 65)
         q = sp.evaluate(par(tt))
         cum = np.r_[0.0, np.cumsum(np.hypot(*np.diff(q, axis=0).T))]
@@ -925,8 +946,21 @@ class OrderingStrategy(ABC):
             return [], [], _Walk([], 0.0, 0)
         walk = self.solve(ctx, opts)
         strands, turns = _Realiser(ctx, opts).run(walk)
-        strands = self.improve(strands, opts)
         return strands, turns, walk
+
+    def _finish(self, strands, turns, opts):
+        """:meth:`improve`, then renumber the turns' strand and point indices to the new order."""
+        self.last_permutation = None
+        out = self.improve(strands, opts)
+        perm = self.last_permutation
+        if perm is not None:
+            where = {orig: (pos, rev) for pos, (orig, rev) in enumerate(perm)}
+            for t in turns:
+                pos, rev = where[t.strand]
+                if rev:
+                    t.point = len(out[pos].points) - 1 - t.point
+                t.strand = pos
+        return out
 
     def order_with_report(self, source, options: OrderingOptions | None = None):
         """Strands and an :class:`OrderingReport`; ``source`` is a FamilySet or a built graph.
@@ -960,6 +994,7 @@ class OrderingStrategy(ABC):
                 for i, (n, r) in enumerate(results.items())}
         best = min(results, key=lambda n: rank[n])
         strands, turns, walk, G, _, _ = results[best]
+        strands = self._finish(strands, turns, opts)
         rep = OrderingReport(
             strategy=self.name, policy="direct" if best in ("None",) or not _tight_anywhere(fs, opts.r_min) else best,
             strands=len(strands), travel_length=strand_travel(strands),
@@ -970,7 +1005,8 @@ class OrderingStrategy(ABC):
         if opts.compare_unpruned and pruned:
             Gu = build_graph(fs, False, r_min=G.graph["r_min"], turn_policy=G.graph["turn_policy"],
                              travel_edges=False)
-            su, _, _ = self._run(Gu, opts)
+            su, tu, _ = self._run(Gu, opts)
+            su = self._finish(su, tu, opts)
             rep.edges_unpruned = graph_edge_counts(Gu)
             rep.unpruned_strands = len(su)
             rep.unpruned_travel_length = strand_travel(su)
@@ -1032,68 +1068,89 @@ class ImprovedTSP(OrderingStrategy):
     def improve(self, strands: list[Strand], options: OrderingOptions) -> list[Strand]:
         seq = list(strands)
         n = len(seq)
+        ids = [(i, False) for i in range(n)]  # original index, reversed
+        self.last_permutation = ids
         if n < 2:
             return seq
 
-        def d(a: Strand, b: Strand) -> float:
-            return float(np.hypot(*(b.start - a.end)))
+        def flip(run):
+            return [(i, not r) for i, r in reversed(run)]
 
-        for _ in range(50):
+        def dist(a, b):
+            return np.hypot(*(np.asarray(b) - np.asarray(a)).T)
+
+        def ends(seq):
+            return np.array([s.start for s in seq]), np.array([s.end for s in seq])
+
+        for _ in range(100):
             changed = False
-            # closed strands: start at the vertex nearest to the neighbours' ends
+            # closed strands start at the vertex nearest to their neighbours' ends
             for i, s in enumerate(seq):
                 if not s.closed:
                     continue
                 cost = np.zeros(len(s.points))
                 if i > 0:
-                    cost += np.hypot(*(s.points - seq[i - 1].end).T)
+                    cost += dist(seq[i - 1].end, s.points)
                 if i + 1 < n:
-                    cost += np.hypot(*(s.points - seq[i + 1].start).T)
+                    cost += dist(s.points, seq[i + 1].start)
                 j = int(np.argmin(cost))
                 if j != 0 and cost[j] < cost[0] - 1e-9:
                     seq[i] = _roll(s, j)
                     changed = True
-            # single flips
-            for i in range(n):
-                if seq[i].closed:
-                    continue
-                r = _reverse(seq[i])
-                old = (d(seq[i - 1], seq[i]) if i > 0 else 0.0) + (d(seq[i], seq[i + 1]) if i + 1 < n else 0.0)
-                new = (d(seq[i - 1], r) if i > 0 else 0.0) + (d(r, seq[i + 1]) if i + 1 < n else 0.0)
-                if new < old - 1e-9:
-                    seq[i] = r
+            S, E = ends(seq)
+            # 2-opt: reverse seq[p..q] in order and direction (p == q: flip one strand)
+            for p in range(n):
+                q = np.arange(p, n)
+                nxt = np.minimum(q + 1, n - 1)
+                tail = q + 1 < n
+                old = np.where(tail, dist(E[q], S[nxt]), 0.0)
+                new = np.where(tail, dist(S[p], S[nxt]), 0.0)
+                if p > 0:
+                    old = old + float(dist(E[p - 1], S[p]))
+                    new = new + dist(E[p - 1], E[q])
+                gain = old - new
+                b = int(np.argmax(gain))
+                if gain[b] > 1e-9:
+                    qq = int(q[b])
+                    seq[p:qq + 1] = [_reverse(s) for s in reversed(seq[p:qq + 1])]
+                    ids[p:qq + 1] = flip(ids[p:qq + 1])
+                    S, E = ends(seq)
                     changed = True
-            # 2-opt: reverse seq[i..j] (order and directions)
-            for i in range(n - 1):
-                for j in range(i + 1, n):
-                    old = (d(seq[i - 1], seq[i]) if i > 0 else 0.0) + (d(seq[j], seq[j + 1]) if j + 1 < n else 0.0)
-                    ri, rj = _reverse(seq[j]), _reverse(seq[i])
-                    new = (d(seq[i - 1], ri) if i > 0 else 0.0) + (d(rj, seq[j + 1]) if j + 1 < n else 0.0)
-                    if new < old - 1e-9:
-                        seq[i:j + 1] = [_reverse(s) for s in reversed(seq[i:j + 1])]
-                        changed = True
-            # Or-opt: move a run of 1..3 strands elsewhere (either direction)
+            # Or-opt: move a run of 1..3 strands to another gap, either direction
             for length in (1, 2, 3):
-                i = 0
-                while i + length <= n:
-                    before = strand_travel(seq)
-                    run = seq[i:i + length]
-                    rest = seq[:i] + seq[i + length:]
-                    best = (before - 1e-9, None)
-                    for pos in range(len(rest) + 1):
-                        if pos == i:
-                            continue
-                        for variant in (run, [_reverse(s) for s in reversed(run)]):
-                            cand = rest[:pos] + variant + rest[pos:]
-                            t = strand_travel(cand)
-                            if t < best[0]:
-                                best = (t, cand)
+                p = 0
+                while p + length <= n:
+                    r0, r1 = S[p], E[p + length - 1]
+                    removal = (float(dist(E[p - 1], r0)) if p > 0 else 0.0) + \
+                        (float(dist(r1, S[p + length])) if p + length < n else 0.0)
+                    if 0 < p and p + length < n:
+                        removal -= float(dist(E[p - 1], S[p + length]))
+                    rest = np.r_[0:p, p + length:n]
+                    Er, Sr = E[rest], S[rest]
+                    m = len(rest)
+                    best = (1e-9, None, None)
+                    for rev, (a, z) in ((False, (r0, r1)), (True, (r1, r0))):
+                        add = np.zeros(m + 1)
+                        add[1:] += dist(Er, a)            # from the strand before the gap
+                        add[:-1] += dist(z, Sr)           # to the strand after the gap
+                        add[1:-1] -= dist(Er[:-1], Sr[1:])
+                        add[p] = np.inf                   # its own place (a flip is 2-opt's job)
+                        g = int(np.argmin(add))
+                        if removal - add[g] > best[0]:
+                            best = (removal - add[g], g, rev)
                     if best[1] is not None:
-                        seq = best[1]
+                        run, rid = seq[p:p + length], ids[p:p + length]
+                        if best[2]:
+                            run, rid = [_reverse(s) for s in reversed(run)], flip(rid)
+                        others, oid = seq[:p] + seq[p + length:], ids[:p] + ids[p + length:]
+                        seq = others[:best[1]] + run + others[best[1]:]
+                        ids[:] = oid[:best[1]] + rid + oid[best[1]:]
+                        S, E = ends(seq)
                         changed = True
-                    i += 1
+                    p += 1
             if not changed:
                 break
+        self.last_permutation = ids
         return seq
 
 

@@ -155,14 +155,16 @@ def test_tight_spacing_policies():
     box = shapely.box(0, 0, 30, 9)
     out = {}
     for pol in ("loop", "skip", "cut", "auto"):
-        opts = OrderingOptions(r_min=r_min, turn_policy=pol, boundary=box)
+        opts = OrderingOptions(r_min=r_min, turn_policy=pol, boundary=box, compare_unpruned=False)
         out[pol] = GreedyTSP(opts).order_with_report(fs)
     for pol, (strands, rep) in out.items():
         for s in strands:
             r = discrete_turning_radii(s.points)
             assert r.size == 0 or r.min() >= r_min * 0.99, pol
+        lines = shapely.MultiLineString([s.path() for s in strands])
         for k in fam.offsets:  # every offset printed, within the chord tolerance
-            assert min(chord_error(s, fam.offset(k)) for s in strands) <= TOL + 1e-9, (pol, k)
+            q = shapely.points(fam.offset(k).evaluate(np.linspace(0, 3, 1500)))
+            assert shapely.distance(q, lines).max() <= TOL + 1e-9, (pol, k)
     strands, rep = out["loop"]
     assert len(strands) == 1 and {t.kind for t in rep.turns} == {"omega"}
     assert all(t.radius == pytest.approx(r_min) for t in rep.turns)
@@ -236,6 +238,9 @@ def test_improved_is_never_worse_than_greedy(make):
     assert ri.strands <= rg.strands
     assert ri.strands < rg.strands or ri.travel_length <= rg.travel_length + 1e-9
     assert ri.travel_length == pytest.approx(strand_travel(si))
+    # turns still point at their strand's connections after reordering and reversals
+    assert all(t.point in si[t.strand].connections for t in ri.turns)
+    assert sum(len(s.connections) for s in si) == len(ri.turns)
     lines = shapely.MultiLineString([s.path() for s in si])
     for f in fs.families:
         for k in f.offsets:
