@@ -51,6 +51,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--road-width", type=float, metavar="W", help="road width and spacing, mm")
     p.add_argument("--min-radius", type=float, metavar="R", help="minimum fiber turning radius, mm")
     p.add_argument("--jobs", type=int, default=1, metavar="N", help="local worker processes (default 1)")
+    p.add_argument("--planner", choices=("splines", "streamlines", "poisson"), default="splines",
+                   help="toolpath planner: splines (default) or a baseline (streamlines, poisson)")
     p.add_argument("--out-dir", default="out", metavar="DIR", help="where outputs go by default (default out/)")
     p.add_argument("-o", "--output", metavar="FILE", help="G-code file (default DIR/<part>.gcode)")
     p.add_argument("--report", metavar="FILE", help="report JSON (default DIR/<part>.report.json)")
@@ -90,8 +92,9 @@ def cmd_slice(args) -> int:
         raise InputError(args.output, f"drawing must be one of {', '.join(PICTURE_SUFFIXES)}")
     inputs = load_inputs(args.part, args.field, args.too_threshold)
     plan = run_slicing(inputs, _slice_options(args), progress)
+    layers = [lp.layer for lp in plan.layers]
     print(f"{'layer':>5} {'z mm':>9} {'area mm2':>11} {'regions':>7} {'holes':>5}")
-    for layer in plan.layers:
+    for layer in layers:
         print(f"{layer.index:5d} {layer.z:9.3f} {layer.polygon.area:11.3f} {len(layer.regions):7d} {layer.holes:5d}")
     for w in plan.warnings:
         progress.warn(w)
@@ -99,7 +102,7 @@ def cmd_slice(args) -> int:
     if args.json:
         write_json(check_output(args.json, sources), plan.report())
     if args.output:
-        out = plot_layers(plan.layers, check_output(args.output, sources), field=inputs.field,
+        out = plot_layers(layers, check_output(args.output, sources), field=inputs.field,
                           title=Path(args.part).name)
         progress(f"wrote {out}")
     return 0
@@ -116,38 +119,68 @@ def cmd_export(args) -> int:
     return 0
 
 
-def cmd_plan(args) -> int:
-    from cam.outputs import check_output, write_json
-    from cam.pipeline import load_inputs, plan
-    from cam.preview import plot_layers
+def _load_process(args):
     from cam.process import load_process
 
-    progress = _progress(args)
-    process = load_process(args.config).with_overrides(
+    return load_process(args.config).with_overrides(
         layer_height=args.layer_height, road_width=args.road_width, min_radius=args.min_radius)
+
+
+def cmd_plan(args) -> int:
+    from cam.gcode import build_gcode, write_gcode_file
+    from cam.outputs import check_output, write_json
+    from cam.pipeline import PlanOptions, load_inputs, plan, toolpath_layers
+    from cam.preview import plot_layers, plot_toolpath
+    from geometry.errors import InputError
+
+    progress = _progress(args)
+    options = PlanOptions(planner=args.planner, jobs=args.jobs)
+    process = _load_process(args)
     inputs = load_inputs(args.part, args.field, args.too_threshold)
     stem = Path(args.part).stem
     out_dir = Path(args.out_dir)
     sources = [args.part, args.field, args.config]
+    gcode_path = check_output(args.output or out_dir / f"{stem}.gcode", sources)
     report_path = check_output(args.report or out_dir / f"{stem}.report.json", sources)
     preview_path = check_output(args.preview or out_dir / f"{stem}.preview.png", sources)
-    result = plan(inputs, _slice_options(args, process), progress)
+    result = plan(inputs, _slice_options(args, process), process, options, progress)
+    if not 0 <= args.preview_layer < len(result.layers):
+        raise InputError(None, f"--preview-layer {args.preview_layer} is outside 0..{len(result.layers) - 1}")
     report = result.report()
     report["process"] = process.to_dict()
+    text = None
+    if result.has_toolpath:
+        t0 = __import__("time").perf_counter()
+        program = build_gcode(toolpath_layers(result), process, summary=report["totals"] | {"planner": args.planner})
+        report["gcode"] = {"file": gcode_path.name} | program.stats.to_dict()
+        report["timings_s"]["gcode"] = round(__import__("time").perf_counter() - t0, 3)
+        text = program.text
+        result.stages_run.append("gcode")
+        report["stages_run"] = list(result.stages_run)
     for w in result.warnings:
         progress.warn(w)
-    if not 0 <= args.preview_layer < len(result.layers):
-        from geometry.errors import InputError
-
-        raise InputError(None, f"--preview-layer {args.preview_layer} is outside 0..{len(result.layers) - 1}")
-    layer = result.layers[args.preview_layer]
-    plot_layers([layer], preview_path, field=inputs.field, title=f"{Path(args.part).name}: preview")
+    lp = result.layers[args.preview_layer]
+    fld = None if inputs.field is None else inputs.field.for_z(lp.layer.z)
+    if lp.strands:
+        plot_toolpath(preview_path, lp.layer, lp.strands, fld, process.process.road_width,
+                      title=f"{Path(args.part).name}: {args.planner}, layer {lp.layer.index}, "
+                            f"f = {lp.metrics.get('alignment')}, {lp.metrics.get('strands')} strand(s)")
+    else:
+        plot_layers([lp.layer], preview_path, field=inputs.field, title=f"{Path(args.part).name}: preview")
+    if text is not None:
+        write_gcode_file(gcode_path, text)
     write_json(report_path, report)
-    progress(f"wrote {report_path} and {preview_path}")
+    written = [p for p in (gcode_path if text is not None else None, report_path, preview_path) if p is not None]
+    progress("wrote " + ", ".join(map(str, written)))
     if result.stages_pending:
         missing = "; ".join(f"{k}: {v}" for k, v in result.stages_pending.items())
         print(f"fiberslice plan: ran {', '.join(result.stages_run)}; stopped there, no G-code written — "
               f"not yet implemented: {missing}", file=sys.stderr)
+    else:
+        t = result.totals
+        print(f"{Path(args.part).name}: {len(result.layers)} layers, f = {t.get('alignment')}, "
+              f"{t.get('strands')} strands ({t.get('cuts')} cuts), void {t.get('void')}, "
+              f"overlap {t.get('overlap')}, outside {t.get('outside')}, min radius {t.get('min_turning_radius_mm')} mm")
     return 0
 
 

@@ -98,3 +98,61 @@ def plot_layers(layers, path: str | os.PathLike, field=None, title: str = "", ma
     if title:
         fig.suptitle(title, fontsize=9)
     return save_figure(fig, path)
+
+
+def draw_toolpath(ax, strands, field=None, road_width: float | None = None, travels: bool = True) -> None:
+    """Roads coloured by alignment |t̂·v| (eq. 5's summand) and travels dashed, mm.
+
+    Without a field the roads are drawn in one colour.
+    """
+    from matplotlib.collections import LineCollection
+
+    segs, colours = [], []
+    for s in strands:
+        p = s.path()
+        if len(p) < 2:
+            continue
+        seg = np.stack([p[:-1], p[1:]], axis=1)
+        segs.append(seg)
+        if field is not None:
+            t = seg[:, 1] - seg[:, 0]
+            n = np.linalg.norm(t, axis=1)
+            t = t / np.where(n > 0, n, 1.0)[:, None]
+            v = field.direction(seg.mean(axis=1))
+            colours.append(np.abs(np.sum(t * v, axis=1)))
+    if segs:
+        lw = 0.9 if road_width is None else max(0.4, min(2.5, 72 * road_width / 25.4 * 0.25))
+        all_segs = np.concatenate(segs)
+        if colours:
+            lc = LineCollection(all_segs, cmap="RdYlGn", linewidths=lw, zorder=4)
+            lc.set_array(np.concatenate(colours))
+            lc.set_clim(0.8, 1.0)
+            ax.add_collection(lc)
+            ax.figure.colorbar(lc, ax=ax, fraction=0.025, pad=0.01, label="alignment |t·v|")
+        else:
+            ax.add_collection(LineCollection(all_segs, colors="#b03020", linewidths=lw, zorder=4))
+    if travels and len(strands) > 1:
+        hops = np.array([[a.end, b.start] for a, b in zip(strands[:-1], strands[1:])])
+        ax.add_collection(LineCollection(hops, colors="#d04040", linewidths=0.6, linestyles="dashed", zorder=5))
+    starts = np.array([s.start for s in strands]) if strands else np.zeros((0, 2))
+    if len(starts):
+        ax.plot(starts[:, 0], starts[:, 1], "o", ms=2.5, color="#d04040", zorder=6)
+
+
+def plot_toolpath(path, layer, strands, field=None, road_width: float | None = None, title: str = "") -> Path:
+    """One layer's toolpath over its slice and field, to ``path`` (.png/.svg/.pdf)."""
+    plt = _pyplot()
+    b = layer.polygon.bounds if not layer.polygon.is_empty else (0.0, 0.0, 1.0, 1.0)
+    w, h = b[2] - b[0], b[3] - b[1]
+    fig, ax = plt.subplots(figsize=(10, max(2.0, 10 * h / max(w, 1e-9)) + 0.6))
+    draw_polygon(ax, layer.polygon, facecolor="#eeeeee")
+    if field is not None:
+        plot_field(ax, field, b, within=layer.polygon, colors="#3060c0", alpha=0.35, zorder=3)
+    draw_toolpath(ax, strands, field, road_width)
+    ax.set_xlim(b[0] - 0.03 * w, b[2] + 0.03 * w)
+    ax.set_ylim(b[1] - 0.03 * max(h, 1e-9), b[3] + 0.03 * max(h, 1e-9))
+    ax.set_aspect("equal")
+    ax.set_xlabel("x (mm)")
+    ax.set_ylabel("y (mm)")
+    ax.set_title(title or f"layer {layer.index}, z = {layer.z:.3g} mm", fontsize=9)
+    return save_figure(fig, path)

@@ -81,3 +81,39 @@ from cam.baselines.streamlines import StreamlineOptions, plan_streamlines  # noq
 
 #: Planner name (as in ``fiberslice plan --planner``) -> function(polygon, field, road_width, ...).
 PLANNERS = {"streamlines": plan_streamlines, "poisson": plan_poisson}
+
+
+def sequence_strands(strands: list[Strand], start=None) -> list[Strand]:
+    """Print order for independent strands: nearest next start, either direction.
+
+    The baselines give unconnected roads; each becomes its own deposition, so
+    only the travel between them can be shortened. Greedy nearest neighbour
+    from ``start`` (default: the lower-left corner of all points), reversing
+    open strands when their far end is nearer. Ties break on input order, so
+    the result is deterministic.
+
+    Args:
+        strands: roads in any order (mm).
+        start: (2,) nozzle position before the layer, mm.
+    """
+    if not strands:
+        return []
+    ends = np.array([[s.points[0], s.points[-1]] for s in strands])  # (n, 2, 2)
+    pos = np.asarray(start, dtype=float) if start is not None else ends.reshape(-1, 2).min(axis=0)
+    left = np.ones(len(strands), dtype=bool)
+    out: list[Strand] = []
+    for _ in range(len(strands)):
+        d = np.linalg.norm(ends - pos, axis=2)  # (n, 2): to each strand's start / end
+        for i, s in enumerate(strands):
+            if s.closed:
+                d[i, 1] = np.inf  # a closed strand starts where it is stored
+        d[~left] = np.inf
+        i, which = np.unravel_index(int(np.argmin(d)), d.shape)
+        s = strands[i]
+        if which == 1:
+            s = Strand(s.points[::-1].copy(), kind=s.kind, closed=False,
+                       connections=sorted(len(s.points) - 1 - c for c in s.connections), source=s.source)
+        out.append(s)
+        left[i] = False
+        pos = s.end
+    return out

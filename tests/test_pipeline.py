@@ -1,0 +1,70 @@
+"""End to end through the pipeline functions: part → layers → strands → G-code, report and preview."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from cam.gcode import build_gcode
+from cam.pipeline import PlanOptions, load_inputs, plan, toolpath_layers
+from cam.process import load_process
+from geometry.errors import InputError
+from geometry.slicing import SliceOptions
+from tests.conftest import FIXTURES, run_cli
+
+MBB = FIXTURES / "mbb" / "too.npz"
+
+
+@pytest.fixture(scope="module")
+def poisson_plan():
+    process = load_process("cfc_marlin")
+    inputs = load_inputs(str(MBB))
+    return plan(inputs, SliceOptions(layer_height=1.0, first_layer_height=1.0), process,
+                PlanOptions(planner="poisson")), process
+
+
+def test_baseline_plan_reuses_identical_slices_and_reports_metrics(poisson_plan):
+    result, _ = poisson_plan
+    assert len(result.layers) == 2 and result.same_as == [0, 0]
+    assert result.layers[1].reused_from == 0
+    assert [len(lp.strands) for lp in result.layers] == [len(result.layers[0].strands)] * 2
+    m = result.layers[0].metrics
+    assert m["alignment"] > 0.95 and m["covered"] > 0.85 and m["strands"] > 10
+    # Identical layers stack their seams and gaps completely.
+    assert result.layers[1].metrics["stacked_seams"] == pytest.approx(1.0)
+    report = json.loads(json.dumps(result.report()))
+    assert report["totals"]["strands"] == sum(lp.metrics["strands"] for lp in result.layers)
+    assert not report["stages_pending"]
+
+
+def test_gcode_of_a_plan_agrees_with_the_report(poisson_plan):
+    result, process = poisson_plan
+    program = build_gcode(toolpath_layers(result), process, summary=result.totals)
+    stats = program.stats
+    assert stats.layers == 2
+    assert stats.extruded_length == pytest.approx(result.totals["extruded_mm"], rel=1e-3)
+    assert program.text.count(";LAYER:") == 2
+    again = build_gcode(toolpath_layers(result), process, summary=result.totals)
+    assert again.text == program.text
+
+
+def test_planning_without_a_field_is_a_clear_error():
+    from tests.conftest import PARTS
+
+    inputs = load_inputs(str(PARTS / "plate_hole.stl"))
+    with pytest.raises(InputError, match="needs an orientation field"):
+        plan(inputs, SliceOptions(layer_height=1.0), load_process(None), PlanOptions(planner="poisson"))
+
+
+def test_cli_plan_with_a_baseline_writes_identical_gcode_twice(tmp_path):
+    outs = []
+    for run in ("a", "b"):
+        res = run_cli("-q", "plan", MBB, "--planner", "poisson", "--layer-height", "1.0", "--config", "cfc_marlin",
+                      "--out-dir", tmp_path / run, "--jobs", "2")
+        assert res.returncode == 0, res.stderr
+        outs.append((tmp_path / run / "too.gcode").read_bytes())
+    assert outs[0] == outs[1] and len(outs[0]) > 10000
+    report = json.loads((tmp_path / "a" / "too.report.json").read_text())
+    assert report["gcode"]["layers"] == len(report["layers"])
+    assert "gcode" in report["stages_run"]
