@@ -59,6 +59,18 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--preview", metavar="FILE", help="preview picture (default DIR/<part>.preview.png)")
     p.add_argument("--preview-layer", type=int, default=0, metavar="K", help="layer drawn in the preview (default 0)")
     p.set_defaults(func=cmd_plan)
+
+    p = sub.add_parser("compare", help="the paper's comparison: splines vs streamlines vs Poisson (table and figure)")
+    _add_part_options(p)
+    p.add_argument("--config", metavar="TOML", help="process-parameter TOML file or profile name")
+    p.add_argument("--road-width", type=float, metavar="W", help="road width and spacing, mm")
+    p.add_argument("--min-radius", type=float, metavar="R", help="minimum fiber turning radius, mm")
+    p.add_argument("--jobs", type=int, default=1, metavar="N", help="local worker processes (default 1)")
+    p.add_argument("--planners", default=",".join(("splines", "streamlines", "poisson")), metavar="LIST",
+                   help="comma-separated planners to compare (default all three)")
+    p.add_argument("--out-dir", default="out", metavar="DIR", help="where the table and figure go (default out/)")
+    p.add_argument("--preview-layer", type=int, default=0, metavar="K", help="layer drawn in the figure (default 0)")
+    p.set_defaults(func=cmd_compare)
     return parser
 
 
@@ -181,6 +193,41 @@ def cmd_plan(args) -> int:
         print(f"{Path(args.part).name}: {len(result.layers)} layers, f = {t.get('alignment')}, "
               f"{t.get('strands')} strands ({t.get('cuts')} cuts), void {t.get('void')}, "
               f"overlap {t.get('overlap')}, outside {t.get('outside')}, min radius {t.get('min_turning_radius_mm')} mm")
+    return 0
+
+
+def cmd_compare(args) -> int:
+    from cam.compare import plot_compare, run_compare, table_csv, table_markdown
+    from cam.outputs import check_output, write_text
+    from cam.pipeline import PLANNERS, load_inputs
+    from geometry.errors import InputError
+
+    progress = _progress(args)
+    planners = [p.strip() for p in args.planners.split(",") if p.strip()]
+    unknown = [p for p in planners if p not in PLANNERS]
+    if unknown or not planners:
+        raise InputError(None, f"--planners: unknown planner(s) {', '.join(unknown) or '(none)'}; "
+                         f"choose from {', '.join(PLANNERS)}")
+    process = _load_process(args)
+    inputs = load_inputs(args.part, args.field, args.too_threshold)
+    stem = Path(args.part).stem
+    out_dir = Path(args.out_dir)
+    sources = [args.part, args.field, args.config]
+    md_path = check_output(out_dir / f"{stem}.compare.md", sources)
+    csv_path = check_output(out_dir / f"{stem}.compare.csv", sources)
+    fig_path = check_output(out_dir / f"{stem}.compare.png", sources)
+    rows = run_compare(inputs, _slice_options(args, process), process, planners, args.jobs, progress)
+    done = [r for r in rows if r.plan is not None]
+    if done and not 0 <= args.preview_layer < len(done[0].plan.layers):
+        raise InputError(None, f"--preview-layer {args.preview_layer} is outside 0..{len(done[0].plan.layers) - 1}")
+    md = table_markdown(rows)
+    if done:
+        plot_compare(fig_path, rows, args.preview_layer, inputs.field, process.process.road_width,
+                     title=f"{Path(args.part).name}, layer {args.preview_layer}")
+    write_text(md_path, md)
+    write_text(csv_path, table_csv(rows))
+    print(md, end="")
+    progress(f"wrote {md_path}, {csv_path}" + (f", {fig_path}" if done else ""))
     return 0
 
 

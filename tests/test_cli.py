@@ -102,3 +102,20 @@ def test_bad_input_one_line_exit_2_nothing_written(tmp_path):
         assert len(lines) == 1 and message in lines[0], (args, res.stderr)
         assert "Traceback" not in res.stderr
         assert sorted(p.name for p in tmp_path.rglob("*")) == before, args
+
+
+def test_compare_writes_table_csv_and_figure(tmp_path):
+    res = run_cli("-q", "compare", FIXTURES / "mbb" / "too.npz", "--layer-height", "1.0", "--config", "cfc_marlin",
+                  "--planners", "streamlines,poisson", "--out-dir", tmp_path)
+    assert res.returncode == 0, res.stderr
+    md = (tmp_path / "too.compare.md").read_text()
+    assert md == res.stdout
+    assert "| streamlines |" in md and "| poisson |" in md
+    rows = (tmp_path / "too.compare.csv").read_text().splitlines()
+    assert rows[0].startswith("planner,alignment,strands_per_layer") and len(rows) == 3
+    assert (tmp_path / "too.compare.png").stat().st_size > 10000
+
+
+def test_compare_rejects_unknown_planner(tmp_path):
+    res = run_cli("compare", FIXTURES / "mbb" / "too.npz", "--planners", "magic", "--out-dir", tmp_path)
+    assert res.returncode == 2 and "unknown planner" in res.stderr and not list(tmp_path.iterdir())
