@@ -1,0 +1,1099 @@
+"""Fit spline families to an orientation field under a minimum turning radius (paper §2.3, eq. 4–6).
+
+The design variables are those of :meth:`geometry.families.FamilySet.variables`: knot positions (mm),
+tangent angles (rad) and handle lengths d± (mm) of every family's root, shared knots counted once and
+fixed knots/tangents left out. Every offset of a family is a Tiller–Hansen offset of the root, and its
+control points are *affine in the offset distance*: ``cp(d) = cp_root + d·E`` with ``E`` the control
+points of the unit offset minus the root's. Their Jacobian with respect to the root parameters is
+likewise ``A(d) = A(0) + d·(A(1) − A(0))`` (the handle corrections ``d·tan(α/2)`` are linear in ``d``), so
+two sparse Jacobians per family give the exact gradient of anything sampled on any offset.
+
+**Objective.** The paper's alignment (eq. 5)
+
+    f = mean over samples k of every listed offset of every family of |t̂_k · v(x_k)|
+
+with t̂ the unit road direction and v the unit field direction, at ``samples_per_segment`` mid-cell
+parameters ``t = (j + ½)/n`` of every segment. By default the fitter maximises the smooth surrogate
+``mean cos²(φ − θ) = mean (1 + t₂·(c, s))/2`` (t₂ the doubled road direction, (c, s) the doubled field,
+see :meth:`geometry.field.OrientationField.doubled`), which has the same optimum for aligned roads and no
+kink where a road is perpendicular to the field; eq. 5 itself is always what is reported. With
+``paper_exact`` the fitter maximises eq. 5 directly.
+
+**Constraint.** Radius of curvature ≥ r_min on every offset (eq. 6). As printed, the paper's
+``g_i = min r − r_min ≤ 0`` has the sign reversed (it would demand *tight* turns); the intent is
+``r_min − min r ≤ 0``. It is imposed in the smooth form ``r_min²·κ² − 1 ≤ 0`` at the samples
+``t = linspace(0, 1, n)`` of every segment (both ends included: curvature jumps at a C¹ knot), either per
+sample, per offset segment (Kreisselmeier–Steinhauser aggregate, the default) or per family (one KS
+aggregate, the literal eq. 6). Inner offsets of a bend are tighter than the root, so all listed offsets
+are constrained.
+
+**Staying in the part** (not in the paper; on unless ``stay_inside=False`` or ``paper_exact``): every free
+root knot is kept inside the slice (signed distance ≤ 0, or no further out than it started) and a penalty
+``outside_weight · mean((max(0, sd(x) + w/2)) / w)²`` over the samples of every offset discourages road
+width outside the slice (``sd`` the signed distance to the slice boundary, negative inside, from a
+precomputed grid with bilinear interpolation).
+
+Handle lengths are bounded to ``[handle_min, handle_max]`` × the chord of their segment (initial
+geometry), knots to a box of ``knot_move`` × the shorter adjacent chord around their start, angles to ±90°
+around their start.
+
+Public API: :class:`FitOptions`, :func:`fit_families` → (fitted FamilySet, :class:`FitReport`),
+:func:`alignment_eq5`, :func:`offset_min_radii`, :func:`fit_family_file`, :func:`fit_cache_key`,
+:func:`fit_layers`. Units: mm and radians throughout.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+import math
+import os
+import tempfile
+import time
+from collections.abc import Sequence
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import nlopt
+import numpy as np
+import shapely
+
+from geometry.bezier import Spline, bernstein
+from geometry.errors import InputError
+from geometry.families import FamilySet, offset_spline
+
+__all__ = [
+    "FitOptions",
+    "FamilyFitReport",
+    "FitReport",
+    "InfeasibleFit",
+    "fit_families",
+    "alignment_eq5",
+    "offset_min_radii",
+    "fit_family_file",
+    "fit_cache_key",
+    "fit_layers",
+    "ALGORITHMS",
+]
+
+#: NLopt algorithms the fitter accepts (they all support inequality constraints and bounds).
+ALGORITHMS = ("LD_MMA", "LD_CCSAQ", "LD_SLSQP", "LN_COBYLA")
+
+_NLOPT_RESULTS = {
+    1: "SUCCESS", 2: "STOPVAL_REACHED", 3: "FTOL_REACHED", 4: "XTOL_REACHED", 5: "MAXEVAL_REACHED",
+    6: "MAXTIME_REACHED", -1: "FAILURE", -2: "INVALID_ARGS", -3: "OUT_OF_MEMORY", -4: "ROUNDOFF_LIMITED",
+    -5: "FORCED_STOP",
+}
+
+
+@dataclass(frozen=True)
+class FitOptions:
+    """Settings of the fit (paper eq. 4–6). Lengths mm, angles rad.
+
+    Attributes:
+        min_radius: r_min, the smallest radius of curvature (mm) allowed on any offset; 0 disables the
+            constraint. Default 3 mm, the process default ``fiber.min_turning_radius``.
+        algorithm: NLopt algorithm name, one of :data:`ALGORITHMS`; gradient-based ``LD_MMA`` by default
+            (see the README for the benchmark against ``LN_COBYLA``).
+        max_eval: cap on objective evaluations.
+        xtol: relative tolerance on the variables (NLopt ``xtol_rel``).
+        ftol: relative tolerance on the objective (NLopt ``ftol_rel``).
+        samples_per_segment: samples per segment of every offset for the objective (and eq. 5).
+        curvature_samples: samples per segment of every offset for the radius constraint, at
+            Chebyshev–Lobatto nodes (both ends included, denser there, where short handles peak).
+        constraint: ``"segment"`` (one KS aggregate per offset segment, default), ``"sample"`` (one
+            constraint per sample) or ``"family"`` (one KS aggregate per family, the literal eq. 6).
+        ks_rho: sharpness of the KS aggregate (on r_min²κ² − 1, dimensionless).
+        radius_margin: the fitter asks for ``r_min·(1 + radius_margin)`` so the radius between samples
+            stays above r_min; the report checks r_min·(1 − radius_tolerance) at 64 samples/segment.
+        radius_tolerance: relative shortfall of the sampled min radius still counted as satisfied.
+        stay_inside: knot side constraints and the outside penalty (ignored when ``paper_exact``).
+        outside_weight: weight of the outside-road penalty relative to the alignment (which is in [0, 1]).
+        knot_margin: free root knots must stay this far inside the slice, mm (≤ 0 distance + margin).
+        paper_exact: the paper's problem: no boundary terms, eq. 5 itself as the objective, and the
+            constraint aggregated per family as in eq. 6 (sign corrected).
+        handle_min, handle_max: bounds of every handle length as fractions of its segment's chord.
+        knot_move: knots move at most this fraction of their shorter adjacent chord (per coordinate).
+        grid_step: signed-distance grid spacing, mm (default: half the smallest road spacing, at most
+            0.5 mm; bilinear interpolation of exact distances is then within ~0.05 mm near the boundary).
+    """
+
+    min_radius: float = 3.0
+    algorithm: str = "LD_MMA"
+    max_eval: int = 300
+    xtol: float = 1e-4
+    ftol: float = 1e-7
+    samples_per_segment: int = 16
+    curvature_samples: int = 24
+    constraint: str = "segment"
+    ks_rho: float = 100.0
+    radius_margin: float = 0.005
+    radius_tolerance: float = 0.01
+    stay_inside: bool = True
+    outside_weight: float = 0.5
+    knot_margin: float = 0.0
+    paper_exact: bool = False
+    handle_min: float = 0.1
+    handle_max: float = 0.6
+    knot_move: float = 1.0
+    grid_step: float | None = None
+
+    def __post_init__(self) -> None:
+        if self.algorithm not in ALGORITHMS:
+            raise ValueError(f"algorithm must be one of {ALGORITHMS}, got {self.algorithm!r}")
+        if self.constraint not in ("segment", "sample", "family"):
+            raise ValueError(f"constraint must be 'segment', 'sample' or 'family', got {self.constraint!r}")
+        if not self.min_radius >= 0:
+            raise ValueError(f"min_radius must be >= 0 mm, got {self.min_radius}")
+        if self.samples_per_segment < 1 or self.curvature_samples < 2:
+            raise ValueError("need samples_per_segment >= 1 and curvature_samples >= 2")
+        if not 0 < self.handle_min < self.handle_max:
+            raise ValueError("need 0 < handle_min < handle_max")
+        if self.max_eval < 1:
+            raise ValueError("max_eval must be >= 1")
+
+    @property
+    def inside_terms(self) -> bool:
+        """Whether the boundary side constraints and penalty are active."""
+        return self.stay_inside and not self.paper_exact
+
+    def to_dict(self) -> dict:
+        return dataclasses.asdict(self)
+
+
+@dataclass
+class FamilyFitReport:
+    """Per-family outcome. Radii in mm (inf for a straight family).
+
+    Attributes:
+        id: family id.
+        f_before, f_after: eq. 5 over this family's offsets.
+        min_radius_before, min_radius_after: smallest radius of curvature over all listed offsets
+            (64 samples per segment).
+        tightest_offset: the offset index where ``min_radius_after`` occurs.
+        feasible: ``min_radius_after ≥ r_min·(1 − radius_tolerance)``.
+        reachable_radius: for an infeasible family, the largest min radius a fit maximising it reached
+            (same bounds and side constraints); None otherwise.
+    """
+
+    id: str
+    f_before: float
+    f_after: float
+    min_radius_before: float
+    min_radius_after: float
+    tightest_offset: int
+    feasible: bool
+    reachable_radius: float | None = None
+
+    def to_dict(self) -> dict:
+        return {k: _json_num(v) for k, v in dataclasses.asdict(self).items()}
+
+
+@dataclass
+class FitReport:
+    """What a fit did. f values are the paper's eq. 5 (always, whatever was optimised).
+
+    Attributes:
+        f_before, f_after: eq. 5 over every listed offset of every family.
+        objective_before, objective_after: the minimised objective (−surrogate or −eq. 5, plus penalty).
+        min_radius: per family id, smallest radius of curvature after the fit, mm.
+        r_min: the requested minimum radius, mm.
+        constraint_satisfied: every family's min radius ≥ r_min (within ``radius_tolerance``).
+        iterations: objective evaluations NLopt made.
+        seconds: wall time of the fit (including the report).
+        algorithm, nlopt_result: what ran and how it stopped.
+        outside_before, outside_after: fraction of road samples whose centre lies outside the slice
+            (None without a boundary).
+        message: "" when feasible, else which family cannot reach r_min and the largest radius it can.
+        families: per-family details.
+        warm_started, cached: whether the fit started from a previous solution / was reused.
+        n_variables, n_constraints: problem size.
+    """
+
+    f_before: float
+    f_after: float
+    objective_before: float
+    objective_after: float
+    min_radius: dict[str, float]
+    r_min: float
+    constraint_satisfied: bool
+    iterations: int
+    seconds: float
+    algorithm: str
+    nlopt_result: str
+    outside_before: float | None
+    outside_after: float | None
+    message: str
+    families: list[FamilyFitReport]
+    warm_started: bool = False
+    cached: bool = False
+    n_variables: int = 0
+    n_constraints: int = 0
+
+    def to_dict(self) -> dict:
+        d = {k: _json_num(v) for k, v in dataclasses.asdict(self).items() if k not in ("families", "min_radius")}
+        d["min_radius"] = {k: _json_num(v) for k, v in self.min_radius.items()}
+        d["families"] = [f.to_dict() for f in self.families]
+        return d
+
+    def raise_if_infeasible(self, path: str | os.PathLike | None = None) -> None:
+        """Raise :class:`InfeasibleFit` (an InputError: the request cannot be met) if not satisfied."""
+        if not self.constraint_satisfied:
+            raise InfeasibleFit(path, self.message)
+
+
+class InfeasibleFit(InputError):
+    """The minimum turning radius cannot be met; the message names the family and the reachable radius."""
+
+
+def _json_num(v):
+    if isinstance(v, float) and not math.isfinite(v):
+        return None if math.isnan(v) else ("inf" if v > 0 else "-inf")
+    return v
+
+
+# =============================================================================== geometry helpers
+class _DistanceGrid:
+    """Signed distance (mm, negative inside) to a polygon's boundary, bilinear on a regular grid."""
+
+    def __init__(self, geom, bounds, step: float):
+        x0, y0, x1, y1 = bounds
+        nx = max(2, int(math.ceil((x1 - x0) / step)) + 1)
+        ny = max(2, int(math.ceil((y1 - y0) / step)) + 1)
+        self.x0, self.y0 = float(x0), float(y0)
+        self.hx = (x1 - x0) / (nx - 1)
+        self.hy = (y1 - y0) / (ny - 1)
+        gx = x0 + self.hx * np.arange(nx)
+        gy = y0 + self.hy * np.arange(ny)
+        X, Y = np.meshgrid(gx, gy)
+        d = shapely.distance(shapely.points(X.ravel(), Y.ravel()), geom.boundary).reshape(X.shape)
+        inside = shapely.contains_xy(geom, X, Y)
+        self.values = np.where(inside, -d, d)
+        self.nx, self.ny = nx, ny
+        self._flat = self.values.ravel()
+
+    def __call__(self, p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Values (N,) and gradients (N, 2) at points p (N, 2).
+
+        Off the grid the value grows with the distance to the grid box (the grid spans the slice with a
+        margin, so that is a fair lower bound of the true distance) and keeps pointing back inside.
+        """
+        fx = (p[:, 0] - self.x0) / self.hx
+        fy = (p[:, 1] - self.y0) / self.hy
+        cx = np.clip(fx, 0, self.nx - 1)
+        cy = np.clip(fy, 0, self.ny - 1)
+        i = np.minimum(cx.astype(np.intp), self.nx - 2)
+        j = np.minimum(cy.astype(np.intp), self.ny - 2)
+        t = cx - i
+        u = cy - j
+        k = j * self.nx + i
+        f00, f10 = self._flat[k], self._flat[k + 1]
+        f01, f11 = self._flat[k + self.nx], self._flat[k + self.nx + 1]
+        lo = f00 + t * (f10 - f00)
+        hi = f01 + t * (f11 - f01)
+        val = lo + u * (hi - lo)
+        gx = ((f10 - f00) + u * (f11 - f01 - f10 + f00)) / self.hx * (cx == fx)
+        gy = (hi - lo) / self.hy * (cy == fy)
+        ex = (fx - cx) * self.hx
+        ey = (fy - cy) * self.hy
+        out = np.hypot(ex, ey)
+        safe = np.where(out > 0, out, 1.0)
+        return val + out, np.stack([gx + ex / safe, gy + ey / safe], axis=1)
+
+
+def _min_radius_of(spline: Spline, n: int = 64) -> float:
+    k = np.abs(spline.segment_curvatures(n))
+    # NaN is a zero-speed point (a cusp): radius 0, like an infinite curvature.
+    kmax = float(np.where(np.isnan(k), np.inf, k).max())
+    return 1.0 / kmax if kmax > 0 else math.inf
+
+
+def offset_min_radii(family_set: FamilySet, n_per_segment: int = 64) -> dict[str, tuple[float, int]]:
+    """Per family id: (smallest radius of curvature over its listed offsets in mm, the offset index)."""
+    out = {}
+    for fam in family_set.families:
+        best = (math.inf, fam.offsets[0])
+        for k in fam.offsets:
+            r = _min_radius_of(fam.offset(k), n_per_segment)
+            if r < best[0]:
+                best = (r, k)
+        out[fam.id] = best
+    return out
+
+
+def _wrap(a: np.ndarray) -> np.ndarray:
+    return np.mod(a + np.pi, 2 * np.pi) - np.pi
+
+
+def _mid_params(n: int) -> np.ndarray:
+    return (np.arange(n) + 0.5) / n
+
+
+def alignment_eq5(family_set: FamilySet, field, samples_per_segment: int = 16,
+                  per_family: bool = False):
+    """The paper's eq. 5: mean |t̂·v| over ``samples_per_segment`` mid-cell samples of every segment of
+    every listed offset of every family (t̂ unit road direction, v = ``field.direction``). In [0, 1].
+
+    With ``per_family`` returns ``(f, {family_id: f_family})``.
+    """
+    t = _mid_params(samples_per_segment)
+    B0, B1 = bernstein(t, 0), bernstein(t, 1)
+    dots, owners = [], []
+    for fi, fam in enumerate(family_set.families):
+        cp0 = fam.root.control_points()
+        E = offset_spline(fam.root, 1.0).control_points() - cp0
+        d = np.array([fam.distance(k) for k in fam.offsets])
+        cp = cp0[None] + d[:, None, None, None] * E[None]  # (O,S,4,2)
+        p = np.einsum("tj,osjc->ostc", B0, cp).reshape(-1, 2)
+        d1 = np.einsum("tj,osjc->ostc", B1, cp).reshape(-1, 2)
+        sp_ = np.hypot(d1[:, 0], d1[:, 1])
+        v = field.direction(p)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            dot = np.abs(np.sum(d1 * v, axis=1)) / sp_
+        dots.append(np.nan_to_num(dot, nan=0.0))
+        owners.append(np.full(dot.size, fi))
+    allv = np.concatenate(dots) if dots else np.zeros(0)
+    f = float(allv.mean()) if allv.size else math.nan
+    if not per_family:
+        return f
+    return f, {fam.id: float(dd.mean()) for fam, dd in zip(family_set.families, dots)}
+
+
+# ================================================================================ the problem
+class _Problem:
+    """Everything the NLopt callbacks need, precomputed once per fit; evaluation cached per x.
+
+    All families' knots are stacked into one global knot list and all root segments into one segment
+    list, so an evaluation is a handful of vectorised numpy expressions whatever the number of families.
+    An *instance* is one segment of one listed offset: its control points are ``cp0 + d·E``.
+    """
+
+    def __init__(self, fs: FamilySet, field, options: FitOptions, boundary):
+        self.fs = fs
+        self.field = field
+        self.opt = options
+        self.vm = fs.variables()
+        self.V = V = self.vm.size
+        self.roots = [f.root for f in fs.families]
+        # Global parameter layout: per knot (x, y, angle, d+, d-); each entry is a constant plus at most
+        # one variable (the VariableMap is a 0/1 selection plus constants).
+        k0, K = [], 0
+        for r in self.roots:
+            k0.append(K)
+            K += r.n_knots
+        self.K = K
+        const = np.zeros((K, 5))
+        pidx = np.full((K, 5), -1, dtype=np.intp)
+        seg_a, seg_b, seg_fam = [], [], []
+        for fi, (r, J, c) in enumerate(zip(self.roots, self.vm.jacobians, self.vm.constants)):
+            n = r.n_knots
+            coo = J.tocoo()
+            col = np.full(5 * n, -1, dtype=np.intp)
+            col[coo.row] = coo.col
+            # params layout: [x0,y0,x1,y1,...], angles, d+, d-
+            lay = np.stack([2 * np.arange(n), 2 * np.arange(n) + 1, 2 * n + np.arange(n),
+                            3 * n + np.arange(n), 4 * n + np.arange(n)], axis=1)
+            const[k0[fi]:k0[fi] + n] = c[lay]
+            pidx[k0[fi]:k0[fi] + n] = col[lay]
+            a = np.arange(r.n_segments)
+            seg_a.append(k0[fi] + a)
+            seg_b.append(k0[fi] + (a + 1) % n)
+            seg_fam.append(np.full(a.size, fi))
+        self.k0 = k0
+        self.const, self.pidx = const, pidx
+        self.seg_a = np.concatenate(seg_a)
+        self.seg_b = np.concatenate(seg_b)
+        self.S_tot = self.seg_a.size
+        # Variable index of the 8 parameters a segment depends on: Pa.x, Pa.y, Pb.x, Pb.y, th_a, th_b, d+_a, d-_b.
+        self.seg_vars = np.stack([pidx[self.seg_a, 0], pidx[self.seg_a, 1], pidx[self.seg_b, 0],
+                                  pidx[self.seg_b, 1], pidx[self.seg_a, 2], pidx[self.seg_b, 2],
+                                  pidx[self.seg_a, 3], pidx[self.seg_b, 4]], axis=1)
+        n = options.samples_per_segment
+        self.tm = _mid_params(n)
+        # Chebyshev–Lobatto nodes: denser near the segment ends, where short handles put curvature peaks.
+        nc = options.curvature_samples
+        self.tc = 0.5 - 0.5 * np.cos(np.pi * np.arange(nc) / (nc - 1))
+        self.B0m, self.B1m = bernstein(self.tm, 0), bernstein(self.tm, 1)
+        self.B1c, self.B2c = bernstein(self.tc, 1), bernstein(self.tc, 2)
+        seg0 = np.cumsum([0] + [r.n_segments for r in self.roots])
+        inst_seg, inst_d, inst_fam, inst_w = [], [], [], []
+        for fi, fam in enumerate(fs.families):
+            S = fam.root.n_segments
+            for k in fam.offsets:
+                inst_seg.append(seg0[fi] + np.arange(S))
+                inst_d.append(np.full(S, fam.distance(k)))
+                inst_fam.append(np.full(S, fi))
+                inst_w.append(np.full(S, fam.spacing))
+        self.inst_seg = np.concatenate(inst_seg)
+        self.inst_d = np.concatenate(inst_d)
+        self.inst_fam = np.concatenate(inst_fam)
+        self.inst_w = np.concatenate(inst_w)
+        self.I = self.inst_seg.size
+        self.r_req = options.min_radius * (1.0 + options.radius_margin)
+        self.exact = options.paper_exact
+        self.aggregation = "family" if options.paper_exact else options.constraint
+        self.inside = options.inside_terms and boundary is not None
+        self.grid = None
+        self.knot_vars = np.zeros((0, 2), dtype=np.intp)
+        self.knot_limit = np.zeros(0)
+        self._setup_bounds()
+        if boundary is not None:
+            # The grid also serves the report's outside fraction when the fit ignores the boundary.
+            self._setup_boundary(boundary)
+        self._x = None
+        self._cache = None
+        self.n_eval = 0
+
+    # ------------------------------------------------------------------ setup
+    def _setup_boundary(self, geom) -> None:
+        spacing = min(f.spacing for f in self.fs.families)
+        step = self.opt.grid_step or min(0.5, spacing / 2.0)
+        reach = max((abs(f.distance(k)) for f in self.fs.families for k in f.offsets), default=0.0)
+        pad = min(reach, 10.0) + 2.0 * spacing + 1.0
+        lo = np.asarray(geom.bounds[:2]) - pad
+        hi = np.asarray(geom.bounds[2:]) + pad
+        self.grid = _DistanceGrid(geom, (lo[0], lo[1], hi[0], hi[1]), step)
+        if not self.inside:
+            return
+        # Free knot positions: (x, y) variable pairs (a knot's x and y are always free together).
+        kv = self.pidx[:, :2]
+        kv = kv[(kv[:, 0] >= 0) & (kv[:, 1] >= 0)]
+        self.knot_vars = np.unique(kv, axis=0) if kv.size else np.zeros((0, 2), dtype=np.intp)
+        if self.knot_vars.size:
+            sd0, _ = self.grid(self.x0[self.knot_vars])
+            # A knot that starts outside may not go further out; the others stay inside.
+            self.knot_limit = np.maximum(-self.opt.knot_margin, sd0)
+
+    def _setup_bounds(self) -> None:
+        V = self.V
+        x0 = self.vm.x0.copy()
+        lb = np.full(V, -np.inf)
+        ub = np.full(V, np.inf)
+        knots = self.const[:, :2].copy()
+        free = self.pidx[:, :2] >= 0
+        knots[free] += x0[self.pidx[:, :2][free]]
+        chord = np.linalg.norm(knots[self.seg_b] - knots[self.seg_a], axis=1)
+        chord = np.maximum(chord, 1e-3)
+        # Shorter adjacent chord of every knot.
+        adj = np.full(self.K, np.inf)
+        np.minimum.at(adj, self.seg_a, chord)
+        np.minimum.at(adj, self.seg_b, chord)
+        opt = self.opt
+        for j in range(2):
+            v = self.pidx[:, j]
+            m = v >= 0
+            step = opt.knot_move * adj[m]
+            lb[v[m]] = x0[v[m]] - step
+            ub[v[m]] = x0[v[m]] + step
+        v = self.pidx[:, 2]
+        m = v >= 0
+        lb[v[m]] = x0[v[m]] - 0.5 * np.pi
+        ub[v[m]] = x0[v[m]] + 0.5 * np.pi
+        for v, segchord in ((self.pidx[self.seg_a, 3], chord), (self.pidx[self.seg_b, 4], chord)):
+            m = v >= 0
+            lb[v[m]] = opt.handle_min * segchord[m]
+            ub[v[m]] = opt.handle_max * segchord[m]
+        self.lb, self.ub = lb, ub
+        self.x0 = np.clip(x0, lb, ub)
+
+    # -------------------------------------------------------------- evaluation
+    def _params(self, x: np.ndarray) -> np.ndarray:
+        p = self.const.copy()
+        m = self.pidx >= 0
+        p[m] += x[self.pidx[m]]
+        return p
+
+    def _segments(self, x: np.ndarray) -> dict:
+        """Root control points cp0 (S,4,2), unit-offset increments E (S,4,2) and what their VJP needs."""
+        p = self._params(x)
+        a, b = self.seg_a, self.seg_b
+        Pa, Pb = p[a, :2], p[b, :2]
+        tha, thb = p[a, 2], p[b, 2]
+        dpa, dmb = p[a, 3], p[b, 4]
+        na = np.stack([np.cos(tha), np.sin(tha)], axis=1)
+        nb = np.stack([np.cos(thb), np.sin(thb)], axis=1)
+        nua = np.stack([-na[:, 1], na[:, 0]], axis=1)
+        nub = np.stack([-nb[:, 1], nb[:, 0]], axis=1)
+        Ta = Pa + dpa[:, None] * na
+        Tb = Pb - dmb[:, None] * nb
+        v = Tb - Ta
+        v2 = v[:, 0] ** 2 + v[:, 1] ** 2
+        scale = np.maximum(np.hypot(*(Pb - Pa).T), 1e-300)
+        # Same degeneracy rule and angle conventions as geometry.families.offset_spline.
+        degen = np.sqrt(v2) <= 1e-12 * scale
+        phi = np.arctan2(v[:, 1], v[:, 0])
+        turn = _wrap(thb - tha)
+        alpha = np.where(degen, turn, _wrap(phi - tha))
+        beta = np.where(degen, turn, _wrap(thb - phi))
+        ta, tb = np.tan(0.5 * alpha), np.tan(0.5 * beta)
+        cp0 = np.stack([Pa, Ta, Tb, Pb], axis=1)
+        E = np.stack([nua, nua - ta[:, None] * na, nub + tb[:, None] * nb, nub], axis=1)
+        return dict(p=p, na=na, nb=nb, nua=nua, nub=nub, dpa=dpa, dmb=dmb, v=v, v2=np.maximum(v2, 1e-300),
+                    degen=degen, ta=ta, tb=tb, sa=0.5 / np.cos(0.5 * alpha) ** 2, sb=0.5 / np.cos(0.5 * beta) ** 2,
+                    cp0=cp0, E=E)
+
+    def _vjp(self, seg: np.ndarray, d: np.ndarray, G: np.ndarray) -> np.ndarray:
+        """Parameter gradients (R, 8) of R scalars with gradients G (R,4,2) on the control points of
+        offset ``d`` (R,) of segments ``seg`` (R,); columns as ``seg_vars``."""
+        g = self._geo
+        na, nb, nua, nub = g["na"][seg], g["nb"][seg], g["nua"][seg], g["nub"][seg]
+        dpa, dmb, ta, tb = g["dpa"][seg], g["dmb"][seg], g["ta"][seg], g["tb"][seg]
+        G0, G1, G2, G3 = G[:, 0], G[:, 1], G[:, 2], G[:, 3]
+        dot = lambda u, w: u[:, 0] * w[:, 0] + u[:, 1] * w[:, 1]  # noqa: E731
+        g1n, g1nu = dot(G1, na), dot(G1, nua)
+        g2n, g2nu = dot(G2, nb), dot(G2, nub)
+        dPa = G0 + G1
+        dPb = G2 + G3
+        dtha = -d * dot(G0, na) + dpa * g1nu + d * (-g1n - ta * g1nu)
+        dthb = -dmb * g2nu + d * (-g2n + tb * g2nu) - d * dot(G3, nb)
+        ddpa = g1n.copy()
+        ddmb = -g2n
+        # Through the polygon turns alpha (at T+) and beta (at T-).
+        dal = -d * g["sa"][seg] * g1n
+        dbe = d * g["sb"][seg] * g2n
+        degen = g["degen"][seg]
+        dphi = np.where(degen, 0.0, dal - dbe)
+        dtha = dtha - np.where(degen, dal + dbe, dal)
+        dthb = dthb + np.where(degen, dal + dbe, dbe)
+        vv = g["v"][seg]
+        dv = (dphi / g["v2"][seg])[:, None] * np.stack([-vv[:, 1], vv[:, 0]], axis=1)
+        dPb = dPb + dv
+        dPa = dPa - dv
+        ddmb = ddmb - dot(dv, nb)
+        ddpa = ddpa - dot(dv, na)
+        dthb = dthb - dmb * dot(dv, nub)
+        dtha = dtha - dpa * dot(dv, nua)
+        return np.stack([dPa[:, 0], dPa[:, 1], dPb[:, 0], dPb[:, 1], dtha, dthb, ddpa, ddmb], axis=1)
+
+    def _grad_x(self, seg, d, G) -> np.ndarray:
+        """Gradient w.r.t. x of a sum of scalars (see _vjp)."""
+        vals = self._vjp(seg, d, G)
+        idx = self.seg_vars[seg]
+        m = idx >= 0
+        return np.bincount(idx[m], vals[m], self.V)
+
+    def _jac_x(self, seg, d, G, rows: np.ndarray, n_rows: int) -> np.ndarray:
+        """Dense Jacobian (n_rows, V); scalar r of ``rows`` gets the VJP of its G."""
+        vals = self._vjp(seg, d, G)
+        idx = self.seg_vars[seg]
+        m = idx >= 0
+        flat = np.bincount((rows[:, None] * self.V + idx)[m], vals[m], n_rows * self.V)
+        return flat.reshape(n_rows, self.V)
+
+    def evaluate(self, x: np.ndarray) -> dict:
+        if self._x is not None and np.array_equal(x, self._x):
+            return self._cache
+        self.n_eval += 1
+        opt = self.opt
+        self._geo = geo = self._segments(x)
+        seg, d = self.inst_seg, self.inst_d
+        cp = geo["cp0"][seg] + d[:, None, None] * geo["E"][seg]  # (I,4,2)
+        I = self.I
+        out = {}
+        T = self.tm.size
+        p = np.matmul(self.B0m, cp).reshape(-1, 2)
+        d1 = np.matmul(self.B1m, cp).reshape(-1, 2)
+        c, s, cx, cy, sx, sy = self.field.doubled(p, grad=True)
+        a, b = d1[:, 0], d1[:, 1]
+        q = np.maximum(a * a + b * b, 1e-300)
+        phi = np.arctan2(b, a)
+        c2, s2 = np.cos(2 * phi), np.sin(2 * phi)
+        N = p.shape[0]
+        if self.exact:
+            th = 0.5 * np.arctan2(s, c)
+            cosd = np.cos(phi - th)
+            sg = np.sign(cosd)
+            h = np.abs(cosd)
+            dh_dphi = -sg * np.sin(phi - th)
+            rr = np.maximum(c * c + s * s, 1e-300)
+            # dh/dth = -dh/dphi; th = atan2(s, c)/2.
+            dh_dp = -dh_dphi[:, None] * 0.5 * np.stack([c * sx - s * cx, c * sy - s * cy], axis=1) / rr[:, None]
+        else:
+            h = 0.5 * (1.0 + c2 * c + s2 * s)
+            dh_dphi = c2 * s - s2 * c
+            dh_dp = 0.5 * np.stack([c2 * cx + s2 * sx, c2 * cy + s2 * sy], axis=1)
+        obj = -h.sum() / N
+        gp = -dh_dp / N
+        gd1 = -(dh_dphi / q / N)[:, None] * np.stack([-b, a], axis=1)
+        if self.inside:
+            sd, gsd = self.grid(p)
+            w = np.repeat(self.inst_w, T)
+            e = np.maximum(0.0, sd + 0.5 * w) / w
+            obj += opt.outside_weight * np.sum(e * e) / N
+            gp = gp + ((2.0 * opt.outside_weight / N) * e / w)[:, None] * gsd
+        Gcp = (np.matmul(self.B0m.T, gp.reshape(I, T, 2))
+               + np.matmul(self.B1m.T, gd1.reshape(I, T, 2)))
+        out["obj"], out["Gcp"] = obj, Gcp
+        # Curvature: g = r²κ² − 1 at the constraint samples (both segment ends included).
+        d1c = np.matmul(self.B1c, cp)
+        d2c = np.matmul(self.B2c, cp)
+        a, b = d1c[..., 0], d1c[..., 1]
+        e2, g2 = d2c[..., 0], d2c[..., 1]
+        cross = a * g2 - b * e2
+        q = np.maximum(a * a + b * b, 1e-300)
+        q3 = q * q * q
+        r2 = self.r_req ** 2 if self.r_req > 0 else 1.0
+        out["g"] = r2 * cross * cross / q3 - 1.0  # (I, Tc)
+        dg_da = r2 * (2 * cross * g2 * q - 6 * a * cross * cross) / (q3 * q)
+        dg_db = r2 * (-2 * cross * e2 * q - 6 * b * cross * cross) / (q3 * q)
+        dg_de = -2 * r2 * cross * b / q3
+        dg_dg = 2 * r2 * cross * a / q3
+        out["gd1"] = np.stack([dg_da, dg_db], axis=-1)  # (I, Tc, 2): dg/dx', dg/dx''
+        out["gd2"] = np.stack([dg_de, dg_dg], axis=-1)
+        self._cache = out
+        self._x = x.copy()
+        return out
+
+    def _weighted_cp_grad(self, ev: dict, w: np.ndarray, sel) -> np.ndarray:
+        """Control-point gradients (R,4,2) of sum_t w[r,t]·g[r,t] for the instances ``sel``."""
+        return (np.matmul(self.B1c.T, w[..., None] * ev["gd1"][sel])
+                + np.matmul(self.B2c.T, w[..., None] * ev["gd2"][sel]))
+
+    # ------------------------------------------------------------ constraints
+    def _ks(self, g: np.ndarray, groups: np.ndarray, n_groups: int):
+        """KS aggregate of g (K,) per group; returns values (G,) and per-element weights (K,)."""
+        rho = self.opt.ks_rho
+        gmax = np.full(n_groups, -np.inf)
+        np.maximum.at(gmax, groups, g)
+        ex = np.exp(rho * (g - gmax[groups]))
+        ssum = np.bincount(groups, ex, n_groups)
+        return gmax + np.log(ssum) / rho, ex / ssum[groups]
+
+    def n_constraints(self) -> int:
+        m = self.knot_vars.shape[0]
+        if self.opt.min_radius > 0:
+            m += {"sample": self.I * self.tc.size, "segment": self.I}.get(self.aggregation, len(self.fs.families))
+        return m
+
+    def objective(self, x, grad):
+        ev = self.evaluate(x)
+        if grad.size:
+            grad[:] = self._grad_x(self.inst_seg, self.inst_d, ev["Gcp"])
+        return float(ev["obj"])
+
+    def constraints(self, result, x, grad):
+        ev = self.evaluate(x)
+        parts, jacs = [], []
+        need = grad.size > 0
+        if self.opt.min_radius > 0:
+            g = ev["g"]
+            I, Tc = g.shape
+            if self.aggregation == "sample":
+                parts.append(g.ravel())
+                if need:
+                    rr = np.arange(I * Tc)
+                    Gs = (self.B1c[None, :, :, None] * ev["gd1"][:, :, None, :]
+                          + self.B2c[None, :, :, None] * ev["gd2"][:, :, None, :])  # (I, Tc, 4, 2)
+                    jacs.append(self._jac_x(np.repeat(self.inst_seg, Tc), np.repeat(self.inst_d, Tc),
+                                            Gs.reshape(I * Tc, 4, 2), rr, I * Tc))
+            else:
+                per_seg = self.aggregation == "segment"
+                groups = np.repeat(np.arange(I) if per_seg else self.inst_fam, Tc)
+                n_g = I if per_seg else len(self.fs.families)
+                val, w = self._ks(g.ravel(), groups, n_g)
+                parts.append(val)
+                if need:
+                    Gi = self._weighted_cp_grad(ev, w.reshape(I, Tc), slice(None))
+                    rows = np.arange(I) if per_seg else self.inst_fam
+                    jacs.append(self._jac_x(self.inst_seg, self.inst_d, Gi, rows, n_g))
+        if self.knot_vars.size:
+            P = x[self.knot_vars]
+            sd, gsd = self.grid(P)
+            parts.append(sd - self.knot_limit)
+            if need:
+                J = np.zeros((P.shape[0], self.V))
+                rr = np.arange(P.shape[0])
+                J[rr, self.knot_vars[:, 0]] = gsd[:, 0]
+                J[rr, self.knot_vars[:, 1]] = gsd[:, 1]
+                jacs.append(J)
+        result[:] = np.concatenate(parts) if parts else np.zeros(0)
+        if need:
+            grad[:] = np.concatenate(jacs, axis=0)
+
+    def max_violation(self, x) -> float:
+        m = self.n_constraints()
+        if m == 0:
+            return 0.0
+        out = np.zeros(m)
+        self.constraints(out, x, np.zeros(0))
+        return float(out.max())
+
+
+def _run_nlopt(prob: _Problem, options: FitOptions, x0: np.ndarray, max_eval: int):
+    algo = getattr(nlopt, options.algorithm)
+    opt = nlopt.opt(algo, prob.V)
+    opt.set_lower_bounds(prob.lb)
+    opt.set_upper_bounds(prob.ub)
+    opt.set_min_objective(prob.objective)
+    m = prob.n_constraints()
+    if m:
+        opt.add_inequality_mconstraint(prob.constraints, np.full(m, 1e-8))
+    opt.set_maxeval(int(max_eval))
+    opt.set_xtol_rel(options.xtol)
+    opt.set_ftol_rel(options.ftol)
+    if options.algorithm == "LN_COBYLA":
+        # COBYLA's initial trust region: a tenth of each variable's box.
+        opt.set_initial_step(np.maximum(0.1 * (prob.ub - prob.lb), 1e-6))
+    try:
+        x = opt.optimize(x0)
+        code = opt.last_optimize_result()
+    except nlopt.RoundoffLimited:
+        x, code = prob._x.copy() if prob._x is not None else x0, -4
+    except (RuntimeError, ValueError):
+        x, code = prob._x.copy() if prob._x is not None else x0, -1
+    return np.asarray(x, dtype=float), _NLOPT_RESULTS.get(int(code), str(code))
+
+
+def _apply_start(fs: FamilySet, start: FamilySet) -> FamilySet:
+    """``fs`` with the free values of ``start`` (same structure); fixed knots/tangents keep fs's values."""
+    if [f.id for f in fs.families] != [f.id for f in start.families]:
+        raise ValueError("warm start: family ids differ from the set being fitted")
+    out = fs.copy()
+    for f, g in zip(out.families, start.families):
+        r, s = f.root, g.root
+        if r.n_knots != s.n_knots or r.closed != s.closed:
+            raise ValueError(f"warm start: family {f.id!r} has a different number of knots or closedness")
+        keep_k = r.fixed_knot[:, None]
+        r.knots[:] = np.where(keep_k, r.knots, s.knots)
+        r.angles[:] = np.where(r.fixed_tangent, r.angles, s.angles)
+        r.d_plus[:] = s.d_plus
+        r.d_minus[:] = s.d_minus
+    return out.synchronize()
+
+
+def fit_families(family_set: FamilySet, field, options: FitOptions | None = None, boundary=None, *,
+                 start: FamilySet | None = None) -> tuple[FamilySet, FitReport]:
+    """Fit every family of ``family_set`` to ``field`` (eq. 4): maximise alignment under r ≥ r_min.
+
+    Args:
+        family_set: the seed (not modified). Its links are synchronised first.
+        field: an OrientationField of this layer (``doubled``/``direction``; use ``field.for_z(z)``).
+        options: :class:`FitOptions`; defaults if None.
+        boundary: the slice (shapely Polygon/MultiPolygon, mm) for the side constraints and the outside
+            penalty; None (or ``stay_inside=False`` / ``paper_exact``) fits without them.
+        start: a previous fitted set of the same structure (ids, knot counts) to start from, e.g. the
+            layer below; its fixed knots/tangents are ignored in favour of ``family_set``'s.
+
+    Returns:
+        (fitted FamilySet, FitReport). The fitted set has the same families, offsets, links and tags.
+        An infeasible radius request still returns the best fit found, with ``constraint_satisfied``
+        False and a message naming the family and the largest radius it can reach.
+    """
+    options = options or FitOptions()
+    t0 = time.perf_counter()
+    seed = family_set.copy().synchronize()
+    fs = _apply_start(seed, start) if start is not None else seed
+    n_rep = 64
+    f_before, fam_before = alignment_eq5(seed, field, options.samples_per_segment, per_family=True)
+    r_before = offset_min_radii(seed, n_rep)
+    prob = _Problem(fs, field, options, boundary)
+    outside = (lambda s: _outside_fraction(s, prob.grid)) if prob.grid is not None else (lambda s: None)
+    out_before = outside(seed)
+    seed_prob = prob if start is None else _Problem(seed, field, options, boundary)
+    obj_before = seed_prob.objective(seed_prob.x0, np.zeros(0))
+    if prob.V == 0:
+        x, result = prob.x0, "NO_VARIABLES"
+    else:
+        x0 = prob.x0
+        budget = options.max_eval
+        if options.algorithm in ("LD_MMA", "LD_CCSAQ") and prob.max_violation(x0) > 0:
+            # CCSA methods creep when they start infeasible (their separable approximations miss how knots
+            # and handles must move together to open a turn); SLSQP's quasi-Newton step restores feasibility.
+            restore = dataclasses.replace(options, algorithm="LD_SLSQP", xtol=1e-6, ftol=1e-9)
+            x1, _ = _run_nlopt(prob, restore, x0, max(1, budget // 2))
+            budget = max(1, budget - prob.n_eval)
+            if prob.max_violation(x1) < prob.max_violation(x0):
+                x0 = x1
+        x, result = _run_nlopt(prob, options, x0, budget)
+    iterations = prob.n_eval
+    fitted = fs.with_variables(prob.vm, x)
+    obj_after = prob.objective(x, np.zeros(0))
+    f_after, fam_after = alignment_eq5(fitted, field, options.samples_per_segment, per_family=True)
+    r_after = offset_min_radii(fitted, n_rep)
+    r_min = options.min_radius
+    fams = []
+    for fi, fam in enumerate(fitted.families):
+        ra, k = r_after[fam.id]
+        ok = r_min <= 0 or ra >= r_min * (1.0 - options.radius_tolerance)
+        fams.append(FamilyFitReport(fam.id, fam_before[fam.id], fam_after[fam.id], r_before[fam.id][0], ra, k, ok))
+    messages = []
+    for fi, fr in enumerate(fams):
+        if fr.feasible:
+            continue
+        reach = _reachable_radius(fs, field, options, boundary, fi, prob.x0)
+        fr.reachable_radius = max(reach, fr.min_radius_after, fr.min_radius_before)
+        messages.append(f"family {fr.id!r} cannot keep a turning radius of {r_min:g} mm: the tightest turn "
+                        f"(offset {fr.tightest_offset}) is {fr.min_radius_after:.3g} mm after fitting and "
+                        f"the largest minimum radius reachable is {fr.reachable_radius:.3g} mm")
+    report = FitReport(
+        f_before=f_before, f_after=f_after, objective_before=float(obj_before), objective_after=float(obj_after),
+        min_radius={fr.id: fr.min_radius_after for fr in fams}, r_min=r_min,
+        constraint_satisfied=all(fr.feasible for fr in fams), iterations=iterations,
+        seconds=time.perf_counter() - t0, algorithm=options.algorithm, nlopt_result=result,
+        outside_before=out_before, outside_after=outside(fitted), message="; ".join(messages), families=fams,
+        warm_started=start is not None, n_variables=prob.V, n_constraints=prob.n_constraints(),
+    )
+    return fitted, report
+
+
+def _outside_fraction(fs: FamilySet, grid: _DistanceGrid, n: int = 16) -> float:
+    """Fraction of road-centre samples (mid-cell, every listed offset) outside the slice."""
+    t = _mid_params(n)
+    B0 = bernstein(t, 0)
+    pts = []
+    for fam in fs.families:
+        for k in fam.offsets:
+            pts.append(np.einsum("tj,sjc->stc", B0, fam.offset(k).control_points()).reshape(-1, 2))
+    sd, _ = grid(np.concatenate(pts))
+    return float(np.mean(sd > 0))
+
+
+def _reachable_radius(fs: FamilySet, field, options: FitOptions, boundary, fi: int, x0: np.ndarray) -> float:
+    """Largest min radius (mm) family ``fi`` reaches when a fit maximises it under the same bounds and
+    side constraints: minimise t subject to r_min²κ² − 1 ≤ t on every offset segment of the family."""
+    opts = dataclasses.replace(options, constraint="segment", paper_exact=False, stay_inside=options.inside_terms,
+                               radius_margin=0.0, min_radius=max(options.min_radius, 1e-3))
+    prob = _Problem(fs, field, opts, boundary)
+    V, I = prob.V, prob.I
+    if V == 0:
+        return offset_min_radii(fs)[fs.families[fi].id][0]
+    rows = np.r_[np.flatnonzero(prob.inst_fam == fi), I + np.arange(prob.knot_vars.shape[0])]
+    curv = (rows < I).astype(float)
+    m = prob.n_constraints()
+
+    def cons(result, z, grad):
+        c = np.zeros(m)
+        J = np.zeros((m, V)) if grad.size else np.zeros(0)
+        prob.constraints(c, z[:V], J)
+        result[:] = c[rows] - z[V] * curv
+        if grad.size:
+            grad[:, :V] = J[rows]
+            grad[:, V] = -curv
+
+    def obj(z, grad):
+        if grad.size:
+            grad[:] = 0.0
+            grad[V] = 1.0
+        return float(z[V])
+
+    x0 = np.clip(x0, prob.lb, prob.ub)
+    c0 = np.zeros(m)
+    prob.constraints(c0, x0, np.zeros(0))
+    t0 = float(c0[rows][curv > 0].max(initial=0.0)) + 1e-3
+    opt = nlopt.opt(nlopt.LD_SLSQP, V + 1)
+    opt.set_lower_bounds(np.r_[prob.lb, -1.0])
+    opt.set_upper_bounds(np.r_[prob.ub, max(t0, 1.0) * 10.0])
+    opt.set_min_objective(obj)
+    opt.add_inequality_mconstraint(cons, np.full(rows.size, 1e-8))
+    opt.set_maxeval(int(options.max_eval))
+    opt.set_xtol_rel(1e-6)
+    opt.set_ftol_rel(1e-9)
+    try:
+        z = opt.optimize(np.r_[x0, t0])
+    except (RuntimeError, ValueError):
+        z = np.r_[x0, t0]
+    x = z[:V]
+    if prob.knot_vars.size and prob.max_violation(x) > 1e-6 and (
+            np.max(prob.grid(x[prob.knot_vars])[0] - prob.knot_limit) > 1e-6):
+        x = x0
+    return offset_min_radii(fs.with_variables(prob.vm, x))[fs.families[fi].id][0]
+
+
+# ==================================================================================== files, CLI
+def _atomic_write_text(path: Path, text: str) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=str(path.parent))
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8") as fh:
+            fh.write(text)
+        os.replace(tmp, path)
+    except BaseException:
+        try:
+            os.unlink(tmp)
+        except OSError:
+            pass
+        raise
+
+
+def fit_family_file(in_path: str | os.PathLike, field_path: str | os.PathLike, out_path: str | os.PathLike,
+                    min_radius: float | None = None, *, options: FitOptions | None = None,
+                    boundary=None, z: float | None = None, allow_infeasible: bool = False) -> FitReport:
+    """Read a family file, fit it to the field file, write the fitted families; return the report.
+
+    Args:
+        in_path: family JSON (``geometry.family_file`` format).
+        field_path: orientation field (.npz/.csv, see ``geometry.field.load_field``).
+        out_path: where the fitted family JSON goes (written atomically: temp file + ``os.replace``).
+        min_radius: r_min in mm, overriding ``options.min_radius``.
+        options: FitOptions (defaults if None).
+        boundary: slice polygon for the stay-inside terms (None: fit without them).
+        z: layer height (mm) picking the field layer; default the set's ``tags["z"]`` if present.
+        allow_infeasible: write the best fit even if r_min cannot be met (else raise).
+
+    Raises:
+        InputError: unreadable inputs. InfeasibleFit (an InputError naming ``in_path``): r_min cannot be
+            met by some family; nothing is written unless ``allow_infeasible``.
+    """
+    from geometry.family_file import familyset_to_dict, read_families
+    from geometry.field import load_field
+
+    options = options or FitOptions()
+    if min_radius is not None:
+        options = dataclasses.replace(options, min_radius=float(min_radius))
+    fs = read_families(in_path)
+    fld = load_field(field_path)
+    if z is None and isinstance(fs.tags.get("z"), (int, float)):
+        z = float(fs.tags["z"])
+    if z is not None:
+        fld = fld.for_z(z)
+    if not fs.families:
+        raise InputError(in_path, "the family file holds no families to fit")
+    fitted, report = fit_families(fs, fld, options, boundary)
+    if not allow_infeasible:
+        report.raise_if_infeasible(in_path)
+    fitted.tags = dict(fitted.tags)
+    fitted.tags["fit"] = {"f_before": round(report.f_before, 6), "f_after": round(report.f_after, 6),
+                          "r_min_mm": report.r_min, "constraint_satisfied": report.constraint_satisfied,
+                          "algorithm": report.algorithm}
+    text = json.dumps(familyset_to_dict(fitted), indent=1, allow_nan=False)
+    _atomic_write_text(Path(out_path), text + "\n")
+    return report
+
+
+# ===================================================================================== caching
+def _field_fingerprint(field) -> bytes:
+    h = hashlib.sha256()
+    arrays = [getattr(field, name, None) for name in ("_x", "_y", "_values")]
+    if all(a is not None for a in arrays):
+        for a in arrays:
+            h.update(np.ascontiguousarray(a, dtype=float).tobytes())
+    else:
+        # Unknown field type: sample it on a fixed lattice of its bounds.
+        b = getattr(field, "bounds", (0.0, 0.0, 1.0, 1.0))
+        b = [v if math.isfinite(v) else 0.0 for v in b]
+        X, Y = np.meshgrid(np.linspace(b[0], b[2] + 1, 33), np.linspace(b[1], b[3] + 1, 33))
+        c, s = field.doubled(np.column_stack([X.ravel(), Y.ravel()]))
+        h.update(np.round(np.concatenate([c, s]), 12).tobytes())
+    return h.digest()
+
+
+def fit_cache_key(family_set: FamilySet, boundary, field, options: FitOptions, start: FamilySet | None = None) -> str:
+    """A hex key identifying a fit: slice geometry + configuration (families) + field + parameters.
+
+    Geometry is normalised and rounded to 1e-6 mm so equal slices from different layers get equal keys.
+    """
+    from geometry.family_file import familyset_to_dict
+
+    h = hashlib.sha256()
+    d = familyset_to_dict(family_set)
+    d.pop("tags", None)
+    for f in d.get("families", []):
+        f.pop("tags", None)
+    h.update(json.dumps(d, sort_keys=True).encode())
+    if boundary is not None:
+        g = shapely.normalize(shapely.set_precision(boundary, 1e-6))
+        h.update(shapely.to_wkb(g))
+    h.update(_field_fingerprint(field))
+    h.update(json.dumps(options.to_dict(), sort_keys=True).encode())
+    if start is not None:
+        sd = familyset_to_dict(start)
+        sd.pop("tags", None)
+        h.update(json.dumps(sd, sort_keys=True).encode())
+    return h.hexdigest()
+
+
+def _structure(fs: FamilySet) -> tuple:
+    return (tuple((f.id, f.root.n_knots, f.root.closed, f.offsets) for f in fs.families),
+            tuple(sorted((lk.a, lk.b, lk.reversed) for lk in fs.links)))
+
+
+def _similar(a, b, tol: float) -> bool:
+    if a is None or b is None:
+        return a is None and b is None
+    area = max(a.area, b.area, 1e-12)
+    return shapely.symmetric_difference(a, b).area / area <= tol
+
+
+def _fit_chain(task):
+    """Worker: fit a chain of layers in order, each warm-started from the previous one's result."""
+    items, options, warm = task
+    out = []
+    prev = None
+    for fs, boundary, fld in items:
+        fitted, rep = fit_families(fs, fld, options, boundary, start=prev if warm else None)
+        out.append((fitted, rep))
+        prev = fitted
+    return out
+
+
+def fit_layers(layers: Sequence[tuple[FamilySet, object]], field_for_layer, options: FitOptions | None = None,
+               jobs: int = 1, warm_start: bool = True, similar_tolerance: float = 0.05
+               ) -> list[tuple[FamilySet, FitReport]]:
+    """Fit many layers: identical ones once, similar ones warm-started, chains in parallel processes.
+
+    Args:
+        layers: ``(family_set, boundary)`` per layer, bottom first (boundary a shapely polygon or None).
+        field_for_layer: one OrientationField for all layers, a sequence with one per layer, or a
+            callable ``index -> field`` (called here, in the parent process).
+        options: FitOptions.
+        jobs: worker processes (1: in this process).
+        warm_start: a layer whose configuration matches the previous distinct layer of that
+            configuration and whose slice differs from it by at most ``similar_tolerance`` (symmetric
+            difference / area) starts from that layer's solution.
+
+    Returns:
+        ``(fitted, report)`` per layer, in input order. Reused layers get a copy with ``report.cached``.
+        Results do not depend on ``jobs``: the chains and their order are fixed by the data alone.
+    """
+    options = options or FitOptions()
+    n = len(layers)
+    if callable(field_for_layer):
+        fields = [field_for_layer(i) for i in range(n)]
+    elif isinstance(field_for_layer, (list, tuple)):
+        if len(field_for_layer) != n:
+            raise ValueError(f"need one field per layer ({n}), got {len(field_for_layer)}")
+        fields = list(field_for_layer)
+    else:
+        fields = [field_for_layer] * n
+    keys = [fit_cache_key(fs, b, f, options) for (fs, b), f in zip(layers, fields)]
+    first: dict[str, int] = {}
+    reps = []
+    for i, k in enumerate(keys):
+        if k not in first:
+            first[k] = i
+            reps.append(i)
+    # Chains over distinct layers: same configuration and a similar slice continue the chain.
+    chains: list[list[int]] = []
+    last_of: dict[tuple, int] = {}
+    chain_of: dict[int, int] = {}
+    for i in reps:
+        st = _structure(layers[i][0])
+        j = last_of.get(st)
+        if warm_start and j is not None and _similar(layers[j][1], layers[i][1], similar_tolerance):
+            chains[chain_of[j]].append(i)
+            chain_of[i] = chain_of[j]
+        else:
+            chains.append([i])
+            chain_of[i] = len(chains) - 1
+        last_of[st] = i
+    tasks = [([(layers[i][0], layers[i][1], fields[i]) for i in ch], options, warm_start) for ch in chains]
+    if jobs <= 1 or len(tasks) <= 1:
+        results = [_fit_chain(t) for t in tasks]
+    else:
+        with ProcessPoolExecutor(max_workers=int(jobs)) as ex:
+            results = list(ex.map(_fit_chain, tasks))
+    done: dict[int, tuple[FamilySet, FitReport]] = {}
+    for ch, res in zip(chains, results):
+        for i, r in zip(ch, res):
+            done[i] = r
+    out = []
+    for i, k in enumerate(keys):
+        j = first[k]
+        fitted, rep = done[j]
+        if j != i:
+            rep = dataclasses.replace(rep, cached=True)
+            fitted = fitted.copy()
+        out.append((fitted, rep))
+    return out

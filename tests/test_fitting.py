@@ -1,0 +1,330 @@
+"""Fitting families to the orientation field under r_min (cam/fitting.py, paper §2.3)."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pytest
+import shapely
+
+from cam.fitting import (FitOptions, InfeasibleFit, _Problem, alignment_eq5, fit_cache_key, fit_families,
+                         fit_family_file, fit_layers, offset_min_radii)
+from geometry.bezier import Spline
+from geometry.families import Family, FamilySet, KnotLink
+from geometry.family_file import read_families, write_families
+from geometry.field import OrientationField, load_field
+from geometry.parts import read_too, too_outline
+
+from tests.conftest import FIXTURES
+
+MBB = FIXTURES / "mbb"
+
+
+def straight_set(n_left=2, n_right=2, length=30.0, knots=4) -> FamilySet:
+    xs = np.linspace(0.0, length, knots)
+    h = length / (knots - 1) / 3
+    root = Spline(np.column_stack([xs, np.zeros(knots)]), np.zeros(knots), np.full(knots, h), np.full(knots, h))
+    return FamilySet([Family.open_family(root, 0.9, n_left, n_right, id="line")])
+
+
+def arc_set(radius=8.0, n=2, knots=5, span=np.pi) -> FamilySet:
+    """An open root along a half circle (counter-clockwise) around the origin, offsets -n..n."""
+    ang = np.linspace(-span / 2, span / 2, knots)
+    pts = radius * np.column_stack([np.cos(ang), np.sin(ang)])
+    h = 4.0 / 3.0 * np.tan(span / (knots - 1) / 4) * radius
+    root = Spline(pts, ang + np.pi / 2, np.full(knots, h), np.full(knots, h))
+    return FamilySet([Family.open_family(root, 0.9, n, n, id="arc")])
+
+
+def circular_field(center=(0.0, 0.0), extent=20.0) -> OrientationField:
+    """Road direction tangent to circles around ``center`` (mm)."""
+    cx, cy = center
+    return OrientationField.from_function(lambda p: np.arctan2(p[:, 1] - cy, p[:, 0] - cx) + np.pi / 2,
+                                          (cx - extent, cy - extent, cx + extent, cy + extent), 0.25)
+
+
+def eq5_reference(fs: FamilySet, field, n=16) -> float:
+    """Eq. 5 straight from Family.offset / Spline.evaluate, independent of the fitter's sampling code."""
+    dots = []
+    for fam in fs.families:
+        for k in fam.offsets:
+            off = fam.offset(k)
+            u = (np.arange(off.n_segments)[:, None] + (np.arange(n) + 0.5)[None, :] / n).ravel()
+            d1 = off.evaluate(u, 1)
+            t = d1 / np.linalg.norm(d1, axis=1)[:, None]
+            dots.append(np.abs(np.sum(t * field.direction(off.evaluate(u)), axis=1)))
+    return float(np.concatenate(dots).mean())
+
+
+@pytest.fixture(scope="module")
+def mbb():
+    fs = read_families(MBB / "families.json")
+    field = load_field(MBB / "too.npz")
+    outline = too_outline(read_too(MBB / "too.npz"))
+    return fs, field, outline
+
+
+@pytest.fixture(scope="module")
+def mbb_fit(mbb):
+    fs, field, outline = mbb
+    return fit_families(fs, field, FitOptions(), outline)
+
+
+# ----------------------------------------------------------------------------- objective and gradients
+@pytest.mark.parametrize("alpha", [-0.45, 0.3, 0.6])
+def test_straight_family_turns_to_uniform_field(alpha):
+    fs = straight_set()
+    field = OrientationField.uniform(alpha)
+    fitted, rep = fit_families(fs, field, FitOptions(min_radius=3.0))
+    assert rep.f_before == pytest.approx(abs(math.cos(alpha)), abs=1e-9)
+    assert rep.f_after > 0.999
+    assert rep.constraint_satisfied
+    ang = fitted.families[0].root.angles
+    assert np.allclose(np.mod(ang - alpha + np.pi / 2, np.pi) - np.pi / 2, 0.0, atol=0.05)
+
+
+def test_reported_f_is_eq5_exactly(mbb_fit, mbb):
+    fs, field, _ = mbb
+    fitted, rep = mbb_fit
+    assert rep.f_before == pytest.approx(eq5_reference(fs, field), abs=1e-12)
+    assert rep.f_after == pytest.approx(eq5_reference(fitted, field), abs=1e-12)
+    assert rep.f_after == pytest.approx(alignment_eq5(fitted, field), abs=1e-15)
+
+
+def gradient_cases():
+    a = Spline([[0, 0], [10, 3], [20, 2], [30, 6]], [0.2, 0.1, 0.3, 0.2], [3, 4, 3, 3], [3, 3, 4, 3])
+    b = Spline([[30, 6], [20, 2], [12, -6]], [0.2 + np.pi, 0.3 + np.pi, -2.4], [3, 3, 3], [3, 3, 3])
+    fs = FamilySet([Family.open_family(a, 0.9, 2, 2, id="a"), Family(b, 0.9, (1, 2), id="b")],
+                   [KnotLink(("a", 3), ("b", 0), True), KnotLink(("a", 2), ("b", 1), True)]).synchronize()
+    field = OrientationField.from_function(lambda p: 0.03 * p[:, 0] + 0.05 * p[:, 1] + 0.002 * p[:, 0] * p[:, 1],
+                                           (-10, -15, 45, 20), 0.7)
+    poly = shapely.Polygon([(-1, -3), (31, -1), (32, 9), (14, -7), (8, -8), (-2, 4)]).buffer(1.0)
+    return fs, field, poly
+
+
+@pytest.mark.parametrize("opts", [FitOptions(min_radius=4), FitOptions(min_radius=4, constraint="sample"),
+                                  FitOptions(min_radius=4, constraint="family"),
+                                  FitOptions(min_radius=4, paper_exact=True)],
+                         ids=["segment", "sample", "family", "paper_exact"])
+def test_analytic_gradients_match_finite_differences(opts):
+    """Objective (alignment + outside penalty) and all constraints, through shared reversed knots."""
+    fs, field, poly = gradient_cases()
+    prob = _Problem(fs, field, opts, poly)
+    x = prob.x0 + np.random.default_rng(0).normal(0.0, 0.01, prob.V)
+    g = np.zeros(prob.V)
+    prob.objective(x, g)
+    m = prob.n_constraints()
+    c, J = np.zeros(m), np.zeros((m, prob.V))
+    prob.constraints(c, x, J)
+    h = 1e-6
+    gf, Jf = np.zeros(prob.V), np.zeros((m, prob.V))
+    for i in range(prob.V):
+        xp, xm = x.copy(), x.copy()
+        xp[i] += h
+        xm[i] -= h
+        gf[i] = (prob.objective(xp, np.zeros(0)) - prob.objective(xm, np.zeros(0))) / (2 * h)
+        cp, cm = np.zeros(m), np.zeros(m)
+        prob.constraints(cp, xp, np.zeros(0))
+        prob.constraints(cm, xm, np.zeros(0))
+        Jf[:, i] = (cp - cm) / (2 * h)
+    assert np.abs(g).max() > 0 and np.abs(J).max() > 0
+    assert np.abs(g - gf).max() <= 1e-6 * np.abs(gf).max()
+    assert np.abs(J - Jf).max() <= 1e-6 * np.abs(Jf).max()
+
+
+def test_offset_control_points_are_affine_in_distance():
+    """The fitter's cp0 + d·E equals the Tiller–Hansen offset of geometry.families for every offset."""
+    fs, field, _ = gradient_cases()
+    prob = _Problem(fs, field, FitOptions(), None)
+    prob.evaluate(prob.x0)
+    geo = prob._geo
+    cp = geo["cp0"][prob.inst_seg] + prob.inst_d[:, None, None] * geo["E"][prob.inst_seg]
+    expected = np.concatenate([fam.offset(k).control_points() for fam in fs.families for k in fam.offsets])
+    assert np.allclose(cp, expected, atol=1e-12)
+
+
+# ------------------------------------------------------------------------------------------ constraint
+def corner_field(blend=1.0) -> OrientationField:
+    """Roads along x below the line x + y = 0 and along y above it, switching within ``blend`` mm."""
+    def theta(p):
+        return 0.5 * np.pi * np.clip(0.5 + (p[:, 0] + p[:, 1]) / (2 * blend), 0.0, 1.0)
+    return OrientationField.from_function(theta, (-20, -10, 10, 25), 0.25)
+
+
+def corner_set() -> FamilySet:
+    """An L: along y = 0 to the corner at the origin, then up x = 0; the corner is rounded at ~2 mm."""
+    knots = np.array([[-15.0, 0.0], [-2.0, 0.0], [0.0, 2.0], [0.0, 15.0]])
+    ang = np.array([0.0, 0.0, np.pi / 2, np.pi / 2])
+    h = np.array([4.0, 1.1, 4.0, 4.0])
+    root = Spline(knots, ang, h, np.r_[4.0, 4.0, 1.1, 4.0])
+    return FamilySet([Family.open_family(root, 0.9, 1, 1, id="corner")])
+
+
+def test_turn_tighter_than_r_min_is_held_to_r_min():
+    fs = corner_set()  # inner offset starts at a radius of about 2 mm
+    field = corner_field()
+    r_min = 6.0
+    free, rep_free = fit_families(fs, field, FitOptions(min_radius=0.0))
+    fitted, rep = fit_families(fs, field, FitOptions(min_radius=r_min))
+    assert rep.constraint_satisfied, rep.message
+    for k in fitted.families[0].offsets:  # every offset, densely sampled
+        assert fitted.families[0].offset(k).min_radius(256) >= r_min * 0.99
+    assert offset_min_radii(free, 256)["corner"][0] < 0.8 * r_min  # the field asks for a tighter turn
+    assert rep.f_after < rep_free.f_after - 1e-3
+
+
+def test_fixed_tangents_and_knots_stay_fixed(mbb_fit, mbb):
+    fs, _, _ = mbb
+    fitted, _ = mbb_fit
+    n_fixed = 0
+    for f0, f1 in zip(fs.families, fitted.families):
+        ft, fk = f0.root.fixed_tangent, f0.root.fixed_knot
+        n_fixed += int(ft.sum() + fk.sum())
+        assert np.array_equal(f1.root.angles[ft], f0.root.angles[ft])
+        assert np.array_equal(f1.root.knots[fk], f0.root.knots[fk])
+        assert np.array_equal(f1.root.fixed_tangent, ft)
+    assert n_fixed >= 6
+    # ...while the free ones did move.
+    moved = [np.abs(f1.root.angles - f0.root.angles)[~f0.root.fixed_tangent].max()
+             for f0, f1 in zip(fs.families, fitted.families)]
+    assert max(moved) > 1e-3
+
+
+def test_fixed_tangent_on_straight_family_in_uniform_field():
+    fs = straight_set()
+    fs.families[0].root.fixed_tangent[0] = True
+    fitted, rep = fit_families(fs, OrientationField.uniform(0.3), FitOptions(min_radius=2.0))
+    assert fitted.families[0].root.angles[0] == 0.0
+    assert rep.f_after > 0.99 > rep.f_before
+    assert rep.constraint_satisfied
+
+
+def test_shared_segments_stay_identical(mbb_fit):
+    fitted, _ = mbb_fit
+    shared = fitted.shared_segments()
+    assert shared
+    for (fa, sa), (fb, sb), rev in shared:
+        ca = fitted.family(fa).root.control_points()[sa]
+        cb = fitted.family(fb).root.control_points()[sb]
+        assert np.allclose(ca, cb[::-1] if rev else cb, atol=1e-9)
+
+
+def test_infeasible_radius_names_family_and_reachable_radius(tmp_path):
+    """A ring in a disc cannot reach a radius larger than the disc allows."""
+    ring = Spline.circle((0.0, 0.0), 3.0, 6)
+    fs = FamilySet([Family.closed_family(ring, 0.9, 1, 1, id="ring")])
+    field = circular_field()
+    disc = shapely.Point(0.0, 0.0).buffer(5.0, quad_segs=64)
+    fitted, rep = fit_families(fs, field, FitOptions(min_radius=8.0), disc)
+    assert not rep.constraint_satisfied
+    fr = rep.families[0]
+    assert "'ring'" in rep.message and "8 mm" in rep.message
+    assert fr.reachable_radius is not None and f"{fr.reachable_radius:.3g}" in rep.message
+    # Growing the ring is possible (inner offset 2.1 mm now) but the disc caps it below r_min.
+    assert fr.min_radius_before < fr.reachable_radius < 8.0
+    # The file front end refuses to write a bad toolpath.
+    src = tmp_path / "ring.json"
+    write_families(src, fs)
+    np.savez(tmp_path / "field.npz", x=np.linspace(-20, 20, 81), y=np.linspace(-20, 20, 81),
+             theta=np.arctan2(*np.meshgrid(np.linspace(-20, 20, 81), np.linspace(-20, 20, 81))[::-1]) + np.pi / 2)
+    out = tmp_path / "out.json"
+    with pytest.raises(InfeasibleFit, match="ring"):
+        fit_family_file(src, tmp_path / "field.npz", out, min_radius=8.0, boundary=disc)
+    assert not out.exists()
+
+
+# --------------------------------------------------------------------------------------- the boundary
+def test_stay_inside_pulls_roads_into_the_slice():
+    """A uniform field at 30° would rotate a strip out of its rectangle; the boundary terms keep it in."""
+    fs = straight_set(n_left=1, n_right=1)
+    rect = shapely.box(-1.0, -2.0, 31.0, 2.0)
+    field = OrientationField.uniform(0.5)
+    out_fit, rep_out = fit_families(fs, field, FitOptions(stay_inside=False), rect)
+    in_fit, rep_in = fit_families(fs, field, FitOptions(), rect)
+    exact, rep_exact = fit_families(fs, field, FitOptions(paper_exact=True), rect)
+    assert rep_out.outside_after > 0.3 and rep_exact.outside_after > 0.3
+    assert rep_in.outside_after < 0.05
+    for k in in_fit.families[0].root.knots:
+        assert rect.buffer(1e-6).contains(shapely.Point(k))
+    assert rep_in.f_after < rep_out.f_after
+
+
+def test_mbb_fixture_reaches_f_098(mbb_fit):
+    fitted, rep = mbb_fit
+    assert rep.f_after >= 0.98
+    assert rep.f_after > rep.f_before
+    assert rep.constraint_satisfied, rep.message
+    assert all(r >= 3.0 * 0.99 for r in rep.min_radius.values())
+    assert rep.outside_after < rep.outside_before
+    assert rep.iterations > 0 and rep.seconds > 0
+
+
+def test_mbb_boundary_terms_cost_little_alignment(mbb, mbb_fit):
+    fs, field, outline = mbb
+    _, rep_in = mbb_fit
+    _, rep_free = fit_families(fs, field, FitOptions(stay_inside=False), outline)
+    assert rep_in.f_after >= rep_free.f_after - 0.005
+    assert rep_in.outside_after < 0.25 * rep_free.outside_after
+
+
+# ------------------------------------------------------------------------------ files, cache, layers
+def test_fit_family_file_writes_fitted_families(tmp_path):
+    fs = straight_set()
+    src = tmp_path / "in.json"
+    write_families(src, fs)
+    np.savez(tmp_path / "f.npz", x=np.array([0.0, 40.0]), y=np.array([-10.0, 10.0]), theta=np.full((2, 2), 0.4))
+    out = tmp_path / "sub" / "fitted.json"
+    rep = fit_family_file(src, tmp_path / "f.npz", out, min_radius=2.5)
+    assert rep.r_min == 2.5 and rep.constraint_satisfied
+    back = read_families(out)
+    assert back.tags["fit"]["f_after"] == pytest.approx(rep.f_after, abs=1e-6)
+    assert alignment_eq5(back, OrientationField.uniform(0.4)) == pytest.approx(rep.f_after, abs=1e-12)
+    assert [p.name for p in out.parent.iterdir()] == ["fitted.json"]  # no temp file left behind
+    json.dumps(rep.to_dict())  # JSON-serialisable report
+
+
+def test_cache_key_tracks_slice_configuration_and_parameters():
+    fs = straight_set()
+    rect = shapely.box(-1, -3, 31, 3)
+    field = OrientationField.uniform(0.2)
+    k = fit_cache_key(fs, rect, field, FitOptions())
+    same = shapely.Polygon(list(rect.exterior.coords)[::-1])  # same square, other orientation and start
+    assert fit_cache_key(fs.copy(), same, field, FitOptions()) == k
+    assert fit_cache_key(fs, shapely.box(-1, -3, 31, 3.1), field, FitOptions()) != k
+    assert fit_cache_key(fs, rect, field, FitOptions(min_radius=4.0)) != k
+    assert fit_cache_key(fs, rect, OrientationField.uniform(0.3), FitOptions()) != k
+    moved = fs.copy().move_knot("line", 1, (10.0, 0.5))
+    assert fit_cache_key(moved, rect, field, FitOptions()) != k
+
+
+def test_fit_layers_reuses_identical_layers_and_does_not_depend_on_jobs():
+    field = OrientationField.from_function(lambda p: 0.02 * p[:, 0], (-5, -10, 40, 10), 0.5)
+    a = shapely.box(-1, -3, 31, 3)
+    b = shapely.box(-1, -3, 31, 3.05)  # slightly different slice: warm-started from the one below
+    base = straight_set(knots=3)
+    other = straight_set(n_left=1, n_right=1, knots=3)  # another configuration
+    layers = [(base, a), (other, a), (base, a), (base, b), (other, a)]
+    opts = FitOptions(min_radius=2.0, max_eval=60)
+    r1 = fit_layers(layers, field, opts, jobs=1)
+    r2 = fit_layers(layers, field, opts, jobs=2)
+    for (f1, p1), (f2, p2) in zip(r1, r2):
+        assert np.array_equal(f1.families[0].root.params(), f2.families[0].root.params())
+        assert p1.f_after == p2.f_after
+    cached = [rep.cached for _, rep in r1]
+    assert cached == [False, False, True, False, True]
+    assert r1[3][1].warm_started and not r1[0][1].warm_started
+    assert np.array_equal(r1[2][0].families[0].root.params(), r1[0][0].families[0].root.params())
+
+
+def test_warm_start_from_solution_converges_quickly():
+    field = OrientationField.uniform(0.35)
+    fs = straight_set()
+    first, rep1 = fit_families(fs, field, FitOptions())
+    again, rep2 = fit_families(fs, field, FitOptions(), start=first)
+    assert rep2.warm_started
+    assert rep2.iterations < rep1.iterations
+    assert rep2.f_after >= rep1.f_after - 1e-6
+    with pytest.raises(ValueError, match="family ids"):
+        fit_families(arc_set(), field, FitOptions(), start=first)
