@@ -1,0 +1,1548 @@
+"""Automatic seeding of spline families per layer, from the slice's medial axis and the field.
+
+The paper's user draws the initial families by hand; here they come from the slice:
+
+1. **Medial axis** (:func:`geometry.medial_axis.medial_axis`): branches with their half-width r,
+   junctions grouped into truss nodes, cycles around holes.
+2. **Candidate families** per named configuration (each a plain :class:`FamilySet`):
+
+   - ``"branches"``: branches are chained into *strokes* through junctions (the pair of members
+     that continues straightest — and, with a field, best along the field — passes through); each
+     stroke is an open family (closed when the chain closes on itself) whose root is a
+     least-squares C¹ fit of the centre line, with offsets on both sides. A stroke ending at a
+     junction bends into the member that passes through and ends on one of its knots, shared
+     through a :class:`~geometry.families.KnotLink` (paper Fig. 5).
+   - ``"loops"``: every skeleton cycle (one per hole) is a closed family whose root follows the
+     centre lines around the hole and whose offsets step towards the hole; the outer walk of the
+     skeleton is a closed family stepping outwards. Neighbouring loops run along the same member
+     centre line, so their roots share the branch's knots (reversed links): the member is filled
+     from its centre line outwards by both loops with consistent spacing. Branches on no cycle
+     (free ends) become open families as in ``"branches"``.
+   - A part whose skeleton is mostly wider than ``wide_radius`` (a plate, not a truss) is seeded
+     along the field instead in ``"branches"`` (roots on field streamlines, see below); in
+     ``"loops"`` its loops are kept near the holes but capped at ``max_offsets`` rings.
+
+3. **Packing** (the same for every configuration): candidates are placed in priority order; every
+   offset is sampled and kept only where its centre line lies inside the slice (at least
+   ``edge_margin`` from the boundary), does not fold (offset distance beyond the radius of
+   curvature), stays at least ``(1 - overlap_tolerance) * w`` from every road kept before, and —
+   with a field — turns no more than ``max_misalignment`` away from it. The kept parameter
+   ranges are stored per family in ``tags["spans"]`` (``{"k": [[u0, u1], ...]}``, global root
+   parameter u) and ``offsets`` lists only the offsets with a span; a family whose kept road is
+   shorter than ``min_family_length`` is dropped. The fitter and the ordering can use the spans
+   to print only those parts of each offset (see :func:`family_strands`).
+4. **Field fill** (with a field): whatever is left uncovered is seeded along field streamlines —
+   the seed with the most free room and the longest free streamline first, its root a fit of the
+   streamline, offsets on both sides as far as they stay aligned and free.
+
+The quality of each configuration before fitting is measured with :func:`cam.metrics.coverage`
+on the kept road pieces (roads of width w, flat caps): covered, overlap and outside fractions of
+the slice, plus the number of families and knots.
+
+Units: mm and radians throughout.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+from dataclasses import dataclass, field as dc_field
+from pathlib import Path
+
+import numpy as np
+import shapely
+from scipy.spatial import cKDTree
+from shapely.geometry import MultiPolygon, Polygon
+
+from cam.strands import Strand
+from geometry.bezier import Spline, bernstein
+from geometry.errors import InputError
+from geometry.families import Family, FamilySet, KnotLink, offset_spline, split_segments
+from geometry.medial_axis import END, MedialAxis, medial_axis
+
+__all__ = [
+    "SeedOptions",
+    "SeedResult",
+    "seed_layer",
+    "fit_root",
+    "family_strands",
+    "seed_quality",
+    "plot_seed",
+    "seed_to_file",
+    "CONFIGURATIONS",
+]
+
+#: Names of the configurations :func:`seed_layer` produces, in order.
+CONFIGURATIONS = ("branches", "loops")
+
+
+@dataclass(frozen=True)
+class SeedOptions:
+    """Parameters of :func:`seed_layer` (lengths mm, angles radians).
+
+    road_width: w, road width and spacing of neighbouring offsets.
+    resolution: medial-axis sample spacing; default w/2.
+    fit_tolerance: largest distance of a root from the centre line (or streamline) it is fitted
+        to; the fit uses as few knots as meet it.
+    max_knots: cap on the knots of one root (before offset refinement).
+    refine_tolerance: offsets must be within this fraction of w of their true distance; root
+        segments are split until they are (paper: Tiller–Hansen is crude on coarse splines).
+    min_family_length: a family whose kept road length is shorter is dropped, mm.
+    min_piece_length: kept pieces of an offset shorter than this are dropped; default 3 w.
+    edge_margin: road centre lines stay at least this far inside the slice; default 0.1 w (a
+        road may then stick out by w/2 - margin where it runs along the boundary).
+    overlap_tolerance: two roads' centre lines stay at least (1 - this) * w apart.
+    max_offsets: most offsets on one side of a root.
+    wide_radius: a part whose skeleton half-width (length-weighted median) exceeds this is a
+        wide region: seeded along the field (when given) in "branches"; default 8 w.
+    junction_turn: largest turn between two members that continue through a junction.
+    merge_radius: a stroke ending at a junction leaves its centre line this many junction
+        radii before the junction and bends onto the through member's knot.
+    max_misalignment: with a field, skeleton-seeded roads are kept only where they are within
+        this angle of the field (the field fill takes over elsewhere).
+    field_fill: seed the region still uncovered along the field (needs a field).
+    max_field_families: cap on field-seeded families per configuration.
+    max_boundary_vertices: slices with more boundary vertices are simplified first.
+    simplify: boundary simplification tolerance for such slices; default resolution/4.
+    """
+
+    road_width: float = 0.9
+    resolution: float | None = None
+    fit_tolerance: float = 0.15
+    max_knots: int = 40
+    refine_tolerance: float = 0.02
+    min_family_length: float = 10.0
+    min_piece_length: float | None = None
+    edge_margin: float | None = None
+    overlap_tolerance: float = 0.12
+    max_offsets: int = 12
+    wide_radius: float | None = None
+    junction_turn: float = math.radians(60.0)
+    merge_radius: float = 0.8
+    max_misalignment: float = math.radians(40.0)
+    field_fill: bool = True
+    max_field_families: int = 40
+    max_boundary_vertices: int = 5000
+    simplify: float | None = None
+
+    def __post_init__(self) -> None:
+        checks = [
+            (self.road_width > 0 and math.isfinite(self.road_width), "road_width must be > 0 mm"),
+            (self.resolution is None or self.resolution > 0, "resolution must be > 0 mm"),
+            (self.fit_tolerance > 0, "fit_tolerance must be > 0 mm"),
+            (self.max_knots >= 2, "max_knots must be >= 2"),
+            (0 < self.refine_tolerance < 1, "refine_tolerance must be in (0, 1)"),
+            (self.min_family_length >= 0, "min_family_length must be >= 0 mm"),
+            (self.min_piece_length is None or self.min_piece_length >= 0, "min_piece_length must be >= 0 mm"),
+            (self.edge_margin is None or self.edge_margin >= 0, "edge_margin must be >= 0 mm"),
+            (0 <= self.overlap_tolerance < 1, "overlap_tolerance must be in [0, 1)"),
+            (self.max_offsets >= 0, "max_offsets must be >= 0"),
+            (self.wide_radius is None or self.wide_radius > 0, "wide_radius must be > 0 mm"),
+            (0 < self.junction_turn <= math.pi, "junction_turn must be in (0, pi]"),
+            (self.merge_radius >= 0, "merge_radius must be >= 0"),
+            (0 < self.max_misalignment <= math.pi / 2, "max_misalignment must be in (0, pi/2]"),
+            (self.max_field_families >= 0, "max_field_families must be >= 0"),
+            (self.max_boundary_vertices >= 16, "max_boundary_vertices must be >= 16"),
+            (self.simplify is None or self.simplify >= 0, "simplify must be >= 0 mm"),
+        ]
+        for ok, reason in checks:
+            if not ok:
+                raise InputError(None, f"seeding: {reason}")
+
+    @property
+    def w(self) -> float:
+        return float(self.road_width)
+
+    @property
+    def axis_resolution(self) -> float:
+        return self.w / 2 if self.resolution is None else float(self.resolution)
+
+    @property
+    def piece_min(self) -> float:
+        return 3.0 * self.w if self.min_piece_length is None else float(self.min_piece_length)
+
+    @property
+    def margin(self) -> float:
+        return 0.1 * self.w if self.edge_margin is None else float(self.edge_margin)
+
+    @property
+    def wide(self) -> float:
+        return 8.0 * self.w if self.wide_radius is None else float(self.wide_radius)
+
+    @property
+    def simplify_tolerance(self) -> float:
+        return self.axis_resolution / 4 if self.simplify is None else float(self.simplify)
+
+
+@dataclass
+class SeedResult:
+    """What :func:`seed_layer` found for one slice.
+
+    configurations: named family sets (``"branches"``, ``"loops"``), each synchronised, with
+        ``tags["configuration"]`` set and per-family ``tags["spans"]``/``tags["source"]``.
+    medial_axis: the skeleton the seeds came from (None for an empty slice).
+    warnings: human-readable notes (parts too narrow for a road, simplified boundary, ...).
+    quality: per configuration, ``covered``, ``overlap``, ``outside`` (fractions of the slice /
+        of the deposit, roads of width w), ``void``, ``families``, ``knots``, ``offsets``,
+        ``road_length`` (mm), ``pieces``.
+    polygon: the slice as seeded (simplified when it had too many vertices), mm.
+    strands: per configuration, the kept road pieces (:func:`family_strands`).
+    options: the options used.
+    """
+
+    configurations: dict[str, FamilySet]
+    medial_axis: MedialAxis | None
+    warnings: list[str]
+    quality: dict[str, dict]
+    polygon: Polygon | MultiPolygon
+    strands: dict[str, list[Strand]] = dc_field(default_factory=dict)
+    options: SeedOptions = dc_field(default_factory=SeedOptions)
+
+
+# ==========================================================================================
+# root fitting
+
+
+def _resample(points: np.ndarray, spacing: float, closed: bool) -> tuple[np.ndarray, np.ndarray]:
+    """Even arc-length resampling of a polyline (closed: without repeating the start).
+    Returns points (M, 2) and their arc length s (M,), mm."""
+    p = np.asarray(points, dtype=float)
+    if closed:
+        p = np.vstack([p, p[:1]])
+    seg = np.linalg.norm(np.diff(p, axis=0), axis=1)
+    keep = np.r_[True, seg > 1e-9]
+    p = p[keep]
+    s = np.r_[0.0, np.cumsum(np.linalg.norm(np.diff(p, axis=0), axis=1))]
+    total = s[-1]
+    n = max(int(math.ceil(total / spacing)), 2)
+    t = np.linspace(0.0, total, n + 1)
+    if closed:
+        t = t[:-1]
+    q = np.column_stack([np.interp(t, s, p[:, 0]), np.interp(t, s, p[:, 1])])
+    return q, t
+
+
+def _tangents(q: np.ndarray, s: np.ndarray, window: float, closed: bool, total: float) -> np.ndarray:
+    """Unit tangents of a resampled polyline from a central difference over ±window mm."""
+    h = float(np.median(np.diff(s))) if len(s) > 1 else 1.0
+    k = max(1, int(round(window / max(h, 1e-9))))
+    n = len(q)
+    idx = np.arange(n)
+    if closed:
+        d = q[(idx + k) % n] - q[(idx - k) % n]
+    else:
+        d = q[np.minimum(idx + k, n - 1)] - q[np.maximum(idx - k, 0)]
+    nrm = np.linalg.norm(d, axis=1, keepdims=True)
+    return d / np.maximum(nrm, 1e-12)
+
+
+def _fit_segments(q, s, knot_idx, tang, closed):
+    """Least-squares handle lengths for each segment between consecutive knot indices, with
+    knot positions and tangents given. Returns d_plus, d_minus per knot and max error per segment."""
+    n_k = len(knot_idx)
+    n_seg = n_k if closed else n_k - 1
+    total = s[-1] + (np.linalg.norm(q[0] - q[-1]) if closed else 0.0)
+    d_plus = np.zeros(n_k)
+    d_minus = np.zeros(n_k)
+    err = np.zeros(n_seg)
+    m = len(q)
+    for a in range(n_seg):
+        b = (a + 1) % n_k
+        ia, ib = knot_idx[a], knot_idx[b]
+        if closed and ib <= ia:
+            ids = np.r_[np.arange(ia, m), np.arange(0, ib + 1)]
+            ss = np.r_[s[ia:], s[:ib + 1] + total]
+        else:
+            ids = np.arange(ia, ib + 1)
+            ss = s[ia:ib + 1]
+        pts = q[ids]
+        p0, p1 = q[ia], q[ib]
+        t0, t1 = tang[a], tang[b]
+        chord = float(np.linalg.norm(p1 - p0))
+        span = max(ss[-1] - ss[0], 1e-12)
+        u = (ss - ss[0]) / span
+        lo, hi = 0.05 * chord, 0.6 * max(chord, span / 1.5)
+        alpha = beta = chord / 3
+        for _ in range(3):
+            b0, b1, b2, b3 = (1 - u) ** 3, 3 * u * (1 - u) ** 2, 3 * u ** 2 * (1 - u), u ** 3
+            rhs = pts - (b0 + b1)[:, None] * p0 - (b2 + b3)[:, None] * p1
+            A = np.stack([(b1[:, None] * t0).ravel(), (-b2[:, None] * t1).ravel()], axis=1)
+            sol, *_ = np.linalg.lstsq(A, rhs.ravel(), rcond=None)
+            alpha, beta = (float(np.clip(v, lo, hi)) for v in sol)
+            cp = np.array([p0, p0 + alpha * t0, p1 - beta * t1, p1])
+            # One Newton step of parameter correction (closest point) per pass.
+            B0, B1, B2 = bernstein(u, 0), bernstein(u, 1), bernstein(u, 2)
+            c, c1, c2 = B0 @ cp, B1 @ cp, B2 @ cp
+            diff = c - pts
+            f = np.sum(diff * c1, axis=1)
+            fp = np.sum(c1 * c1, axis=1) + np.sum(diff * c2, axis=1)
+            u = np.clip(u - f / np.where(fp > 1e-12, fp, 1e-12), 0.0, 1.0)
+            u[0], u[-1] = 0.0, 1.0
+        c = bernstein(u, 0) @ cp
+        err[a] = float(np.max(np.linalg.norm(c - pts, axis=1))) if len(pts) else 0.0
+        d_plus[a] = alpha
+        d_minus[b] = beta
+    if not closed:
+        d_minus[0] = d_plus[0]
+        d_plus[-1] = d_minus[-1]
+    return d_plus, d_minus, err
+
+
+def fit_root(points, closed: bool = False, tolerance: float = 0.15, max_knots: int = 40,
+             required=(), spacing: float | None = None) -> tuple[Spline, np.ndarray]:
+    """Least-squares C¹ cubic spline through a polyline with as few knots as fit it.
+
+    Knots lie on the (resampled) polyline, with the polyline's smoothed tangent; the handle
+    lengths of each segment are the least-squares fit of that stretch (with parameter
+    correction). Segments whose largest deviation exceeds ``tolerance`` (mm) are split at their
+    middle until all fit or ``max_knots`` is reached.
+
+    Args:
+        points: (M, 2) polyline, mm, in the direction of travel.
+        closed: the polyline is a loop (first point not repeated).
+        tolerance: largest allowed distance of the spline from the polyline, mm.
+        max_knots: knot budget.
+        required: arc lengths (mm from the start) where a knot must sit (e.g. at a junction).
+        spacing: resampling step, mm (default tolerance-based).
+
+    Returns:
+        (spline, required_knots): the Spline and the knot index of each ``required`` entry.
+    """
+    pts = np.asarray(points, dtype=float).reshape(-1, 2)
+    if len(pts) < 2:
+        raise ValueError("fit_root needs at least two points")
+    raw = np.vstack([pts, pts[:1]]) if closed else pts
+    length = float(np.linalg.norm(np.diff(raw, axis=0), axis=1).sum())
+    if length <= 1e-9:
+        raise ValueError("fit_root needs a polyline of positive length")
+    h = spacing or max(min(0.25, length / 16), 1e-3)
+    q, s = _resample(pts, h, closed)
+    total = length
+    tang = _tangents(q, s, window=max(1.0, 4 * h), closed=closed, total=total)
+    req_in = [int(np.argmin(np.abs(s - float(r)))) for r in required]  # input order
+    if closed:
+        n0 = max(4, int(math.ceil(total / 20.0)))
+        shift = min(req_in) if req_in else 0
+        if shift:
+            # Start the loop at a required knot so that it is knot 0.
+            q = np.roll(q, -shift, axis=0)
+            tang = np.roll(tang, -shift, axis=0)
+            s = np.r_[0.0, np.cumsum(np.linalg.norm(np.diff(q, axis=0), axis=1))]
+        req_map = [(r - shift) % len(q) for r in req_in]
+        base = np.r_[np.round(np.linspace(0, len(q), n0, endpoint=False)).astype(int),
+                     np.asarray(req_map, dtype=int)]
+    else:
+        n0 = max(2, int(math.ceil(total / 20.0)) + 1)
+        req_map = req_in
+        base = np.r_[np.round(np.linspace(0, len(q) - 1, n0)).astype(int), np.asarray(req_map, dtype=int)]
+    knots = np.unique(base % len(q))
+    while True:
+        d_plus, d_minus, err = _fit_segments(q, s, knots, tang[knots], closed)
+        bad = np.flatnonzero(err > tolerance)
+        if bad.size == 0 or len(knots) >= max_knots:
+            break
+        new = []
+        for a in bad:
+            ia = knots[a]
+            ib = knots[(a + 1) % len(knots)] if (closed or a + 1 < len(knots)) else len(q) - 1
+            if closed and ib <= ia:
+                ib += len(q)
+            if ib - ia >= 2:
+                new.append(((ia + ib) // 2) % len(q))
+        if not new:
+            break
+        new = new[: max_knots - len(knots)]
+        knots = np.unique(np.r_[knots, new])
+    ang = np.arctan2(tang[knots, 1], tang[knots, 0])
+    spline = Spline(q[knots], ang, d_plus, d_minus, closed=closed)
+    where = np.array([int(np.searchsorted(knots, r)) for r in req_map], dtype=int)
+    return spline, where
+
+
+# ==========================================================================================
+# offset refinement (cheap: distances to the dense root polyline)
+
+
+def _segment_offset_errors(root: Spline, distances, n: int = 12) -> np.ndarray:
+    """(S,) largest |distance to root - |d|| over the given signed offset distances, mm;
+    segments where an offset folds (d κ ≥ 1) are skipped. Distances to the root are taken to
+    a dense sampling of it (0.05 mm apart: error below 0.002 mm at d ≥ 0.2 mm)."""
+    S = root.n_segments
+    t = np.linspace(0.0, 1.0, n)
+    u = (np.arange(S)[:, None] + t[None, :]).ravel()
+    u = np.minimum(u, np.repeat(np.arange(S) + 1.0 - 1e-9, n))
+    per = np.maximum(np.ceil(root.segment_lengths() / 0.05).astype(int), 2)
+    first = np.repeat(np.cumsum(per) - per, per)
+    dense_u = np.repeat(np.arange(S), per) + (np.arange(per.sum()) - first) / np.repeat(per, per)
+    tree = cKDTree(root.evaluate(np.r_[dense_u, S]))
+    kappa = root.curvature(u).reshape(S, n)
+    err = np.zeros(S)
+    for d in distances:
+        if d == 0:
+            continue
+        q = offset_spline(root, d).evaluate(u)
+        dist = tree.query(q)[0].reshape(S, n)
+        e = np.abs(dist - abs(d)).max(axis=1)
+        folded = np.any(d * kappa >= 0.9, axis=1)
+        err = np.maximum(err, np.where(folded, 0.0, e))
+    return err
+
+
+def _refine_root(root: Spline, distances, tol: float, max_rounds: int = 4,
+                 frozen: set[int] | None = None) -> tuple[Spline, np.ndarray]:
+    """Split root segments at t=1/2 until offsets at ``distances`` are within ``tol`` mm.
+    ``frozen`` segments (shared with another family) are never split. Returns the root and
+    the new index of every original knot."""
+    where = np.arange(root.n_knots)
+    frozen_knots = set() if not frozen else {int(k) for k in frozen}  # knot index of frozen seg start
+    for _ in range(max_rounds):
+        err = _segment_offset_errors(root, distances)
+        bad = [int(s) for s in np.flatnonzero(err > tol) if int(s) not in frozen_knots]
+        if not bad:
+            break
+        root, mapping = split_segments(root, bad)
+        where = mapping[where]
+        frozen_knots = {int(mapping[k]) for k in frozen_knots}
+    return root, where
+
+
+# ==========================================================================================
+# packing
+
+
+@dataclass
+class _Candidate:
+    family: Family
+    order: list[int]
+    source: str
+    filter_field: bool = True
+    links: list[tuple[int, str, int, bool]] = dc_field(default_factory=list)  # (my knot, other id, knot, rev)
+
+
+class _Packer:
+    """Places candidate families one after another, keeping only free, inside, aligned road."""
+
+    def __init__(self, polygon, opts: SeedOptions, field):
+        self.opts = opts
+        self.field = field
+        self.polygon = polygon
+        self.inner = polygon.buffer(-opts.margin, join_style="mitre") if opts.margin > 0 else polygon
+        shapely.prepare(self.inner)
+        self.h = opts.w / 3
+        self.pts = np.zeros((0, 2))
+        self.tree: cKDTree | None = None
+        self.cos_mis = math.cos(opts.max_misalignment)
+
+    def clearance(self, xy: np.ndarray) -> np.ndarray:
+        """Distance (mm) from points to the nearest kept road centre line sample."""
+        if self.tree is None:
+            return np.full(len(xy), np.inf)
+        d, _ = self.tree.query(xy)
+        return d
+
+    def _samples(self, off: Spline):
+        lengths = np.maximum(off.segment_lengths(), 1e-9)
+        counts = np.maximum(2, np.ceil(lengths / self.h).astype(int))
+        seg = np.repeat(np.arange(off.n_segments), counts)
+        first = np.repeat(np.cumsum(counts) - counts, counts)
+        t = (np.arange(counts.sum()) - first) / np.repeat(counts, counts)
+        u = seg + t
+        if not off.closed:
+            u = np.r_[u, off.n_segments]
+        return u
+
+    def place(self, cand: _Candidate, give_up: int = 2):
+        """Try every offset of the candidate; returns (spans {k: [(u0, u1, full)]}, kept length mm,
+        kept samples)."""
+        fam = cand.family
+        root = fam.root
+        w = self.opts.w
+        thr = (1.0 - self.opts.overlap_tolerance) * w
+        spans: dict[int, list[tuple[float, float, bool]]] = {}
+        kept_pts: list[np.ndarray] = []
+        fam_tree = None
+        fam_pts = np.zeros((0, 2))
+        total = 0.0
+        misses = {1: 0, -1: 0}
+        for k in cand.order:
+            side = 1 if k >= 0 else -1
+            if k != 0 and misses[side] >= give_up:
+                continue
+            d = fam.distance(k)
+            off = fam.offset(k)
+            u = self._samples(off)
+            xy = off.evaluate(u)
+            keep = shapely.contains_xy(self.inner, xy[:, 0], xy[:, 1])
+            if d != 0:
+                kappa = root.curvature(u)
+                r1 = root.evaluate(u, 1)
+                o1 = off.evaluate(u, 1)
+                keep &= ~(d * kappa >= 0.95) & (np.sum(r1 * o1, axis=1) > 0)
+            if self.tree is not None and keep.any():
+                dist, _ = self.tree.query(xy[keep])
+                sub = keep.copy()
+                sub[keep] = dist >= thr
+                keep = sub
+            if fam_tree is not None and keep.any():
+                dist, _ = fam_tree.query(xy[keep])
+                sub = keep.copy()
+                sub[keep] = dist >= thr
+                keep = sub
+            if self.field is not None and cand.filter_field and keep.any():
+                keep &= self._aligned(off, u, xy)
+            pieces = _runs(keep, off.closed)
+            step = np.linalg.norm(np.diff(np.vstack([xy, xy[:1]]) if off.closed else xy, axis=0), axis=1)
+            good = []
+            for a, b, full in pieces:
+                idx = np.arange(a, b + 1 + (len(u) if b < a else 0)) % len(u)
+                length = float(step[idx[:-1]].sum()) if not full else float(step.sum())
+                if length >= self.opts.piece_min:
+                    good.append((a, b, full, length, idx))
+            if not good:
+                if k != 0:
+                    misses[side] += 1
+                continue
+            misses[side] = 0
+            S = off.n_segments
+            spans[k] = []
+            new_pts = []
+            for a, b, full, length, idx in good:
+                if full:
+                    spans[k].append((0.0, float(S), True))
+                else:
+                    u0, u1 = float(u[a]), float(u[b])
+                    if off.closed and u1 <= u0:
+                        u1 += S
+                    spans[k].append((u0, u1, False))
+                total += length
+                new_pts.append(xy[idx])
+            kept = np.vstack(new_pts)
+            kept_pts.append(kept)
+            fam_pts = np.vstack([fam_pts, kept])
+            fam_tree = cKDTree(fam_pts)
+        return spans, total, (np.vstack(kept_pts) if kept_pts else np.zeros((0, 2)))
+
+    def _aligned(self, off: Spline, u: np.ndarray, xy: np.ndarray) -> np.ndarray:
+        """Samples where the road runs within max_misalignment of the field, judged on the mean
+        |t·v| over a window of about 4 w of road (TOO fields are noisy cell by cell; a road is
+        not broken for one stray cell)."""
+        tv = off.evaluate(u, 1)
+        tv /= np.maximum(np.linalg.norm(tv, axis=1, keepdims=True), 1e-12)
+        a = np.abs(np.sum(tv * self.field.direction(xy), axis=1))
+        half = max(1, int(round(2.0 * self.opts.w / self.h)))
+        kernel = np.ones(2 * half + 1) / (2 * half + 1)
+        if off.closed:
+            mean = np.convolve(np.r_[a[-half:], a, a[:half]], kernel, mode="valid")
+        else:
+            pad = np.r_[np.full(half, a[0]), a, np.full(half, a[-1])]
+            mean = np.convolve(pad, kernel, mode="valid")
+        ok = mean >= self.cos_mis
+        # Only long misaligned stretches are cut out (a short one would leave a gap too small
+        # to refill): shorter runs of misaligned samples are kept.
+        bad = _runs(~ok, off.closed)
+        min_bad = int(math.ceil(6.0 * self.opts.w / self.h))
+        for a, b, full in bad:
+            n = (b - a + 1) if b >= a else (b + len(ok) - a + 1)
+            if not full and n < min_bad:
+                ok[np.arange(a, a + n) % len(ok)] = True
+        return ok
+
+    def commit(self, pts: np.ndarray) -> None:
+        if len(pts):
+            self.pts = np.vstack([self.pts, pts])
+            self.tree = cKDTree(self.pts)
+
+
+def _runs(keep: np.ndarray, closed: bool) -> list[tuple[int, int, bool]]:
+    """Maximal runs of True samples as (first, last, whole_loop); closed runs may wrap."""
+    n = len(keep)
+    if n == 0 or not keep.any():
+        return []
+    if keep.all():
+        return [(0, n - 1, closed)]
+    k = keep.astype(np.int8)
+    edges = np.diff(np.r_[0, k, 0])
+    starts = np.flatnonzero(edges == 1)
+    ends = np.flatnonzero(edges == -1) - 1
+    runs = [(int(a), int(b), False) for a, b in zip(starts, ends)]
+    if closed and len(runs) > 1 and keep[0] and keep[-1]:
+        first = runs.pop(0)
+        last = runs.pop(-1)
+        runs.append((last[0], first[1], False))
+    return runs
+
+
+# ==========================================================================================
+# helpers on the skeleton
+
+
+def _polyline_length(p: np.ndarray) -> float:
+    return float(np.linalg.norm(np.diff(p, axis=0), axis=1).sum()) if len(p) > 1 else 0.0
+
+
+def _cum(p: np.ndarray) -> np.ndarray:
+    return np.r_[0.0, np.cumsum(np.linalg.norm(np.diff(p, axis=0), axis=1))]
+
+
+def _unit(v: np.ndarray) -> np.ndarray:
+    return v / max(float(np.linalg.norm(v)), 1e-12)
+
+
+@dataclass
+class _Groups:
+    """Junction groups of a skeleton: centre, radius, and which branch ends touch each."""
+
+    node_group: dict[int, int]
+    centre: list[np.ndarray]
+    radius: list[float]
+    internal: set[int]
+
+
+def _junction_groups(ma: MedialAxis) -> _Groups:
+    groups = ma.junction_groups()
+    node_group: dict[int, int] = {}
+    centre, radius = [], []
+    for gi, nodes in enumerate(groups):
+        for n in nodes:
+            node_group[n] = gi
+        rs = [ma.radius(n) for n in nodes]
+        best = nodes[int(np.argmax(rs))]
+        centre.append(np.mean([ma.xy(n) for n in nodes], axis=0) if len(nodes) > 1 else ma.xy(best).copy())
+        radius.append(float(max(rs)))
+    internal = set()
+    for b in ma.branches:
+        ga, gb = node_group.get(b.start_node), node_group.get(b.end_node)
+        if ga is not None and ga == gb and not b.is_loop and b.length < 2.0 * radius[ga]:
+            internal.add(b.index)
+    return _Groups(node_group, centre, radius, internal)
+
+
+def _end_direction(points: np.ndarray, at_start: bool, centre: np.ndarray, reach: float) -> np.ndarray:
+    """Direction leaving a junction along a branch, from the junction centre to the branch
+    point ``reach`` mm from that end."""
+    p = points if at_start else points[::-1]
+    s = _cum(p)
+    i = int(np.searchsorted(s, min(reach, 0.5 * s[-1])))
+    i = min(max(i, 1), len(p) - 1)
+    return _unit(p[i] - centre)
+
+
+def _trim_polyline(p: np.ndarray, r: np.ndarray, start_cut: float, end_cut: float):
+    """Drop ``start_cut`` mm at the start and ``end_cut`` mm at the end of a polyline."""
+    s = _cum(p)
+    keep = (s >= start_cut) & (s <= s[-1] - end_cut)
+    return p[keep], r[keep]
+
+
+# ==========================================================================================
+# configuration: branches (strokes through junctions)
+
+
+def _pair_ends(ma: MedialAxis, grp: _Groups, field, opts: SeedOptions, allowed: set[int]):
+    """Pair branch ends through each junction group: {(branch, at_start): (branch, at_start)}."""
+    ends_at: dict[int, list[tuple[int, bool]]] = {}
+    for b in ma.branches:
+        if b.index in grp.internal or b.index not in allowed:
+            continue
+        for at_start, node in ((True, b.start_node), (False, b.end_node)):
+            g = grp.node_group.get(node)
+            if g is not None:
+                ends_at.setdefault(g, []).append((b.index, at_start))
+    partner: dict[tuple[int, bool], tuple[int, bool]] = {}
+    cos_max = math.cos(opts.junction_turn)
+    for g in sorted(ends_at):
+        ends = ends_at[g]
+        c = grp.centre[g]
+        reach = max(1.5 * grp.radius[g], 2.0)
+        dirs = [_end_direction(ma.branches[b].points, s, c, reach) for b, s in ends]
+        if field is not None:
+            probe = np.array([c + reach * d for d in dirs])
+            v = field.direction(probe)
+            agree = np.abs(np.sum(np.array(dirs) * v, axis=1))
+        else:
+            agree = np.ones(len(ends))
+        scored = []
+        for i in range(len(ends)):
+            for j in range(i + 1, len(ends)):
+                straight = -float(np.dot(dirs[i], dirs[j]))
+                if straight < cos_max:
+                    continue
+                score = straight + (0.5 * (agree[i] + agree[j]) if field is not None else 0.0)
+                scored.append((-score, i, j))
+        used = set()
+        for _, i, j in sorted(scored):
+            if i in used or j in used:
+                continue
+            used.update((i, j))
+            partner[ends[i]] = ends[j]
+            partner[ends[j]] = ends[i]
+    return partner, ends_at
+
+
+def _strokes(ma: MedialAxis, partner, allowed: set[int], grp: _Groups):
+    """Chains of (branch, forward) through paired ends; returns [(chain, closed)]."""
+    seen = set()
+    out = []
+    order = [b.index for b in ma.branches if b.index in allowed and b.index not in grp.internal]
+
+    def walk(b, forward):
+        chain = []
+        while True:
+            chain.append((b, forward))
+            seen.add(b)
+            exit_end = (b, not forward)  # leaving through the end (at_start=False when forward)
+            nxt = partner.get(exit_end)
+            if nxt is None:
+                return chain, False
+            nb, at_start = nxt
+            if nb in seen:
+                return chain, nb == chain[0][0]
+            b, forward = nb, at_start
+
+    for b in order:
+        if b in seen:
+            continue
+        # Find a chain end: walk backwards from b until an unpaired end.
+        cur, fwd = b, True
+        visited = {b}
+        while True:
+            prev = partner.get((cur, fwd))  # entering end of cur
+            if prev is None:
+                break
+            pb, p_at_start = prev
+            if pb in visited:
+                break
+            visited.add(pb)
+            cur, fwd = pb, not p_at_start
+        out.append(walk(cur, fwd))
+    return out
+
+
+def _branch_points(ma: MedialAxis, b: int, clearance: float):
+    br = ma.branches[b]
+    if END in (br.start_kind, br.end_kind):
+        return ma.extended_branch(b, clearance)
+    return br.points, br.radius
+
+
+def _offset_count(radius: np.ndarray, w: float, cap: int) -> int:
+    if radius.size == 0:
+        return 0
+    r = float(np.quantile(radius, 0.9))
+    return int(min(cap, max(0, math.ceil(r / w))))
+
+
+def _stroke_candidates(ma: MedialAxis, grp: _Groups, field, opts: SeedOptions, allowed: set[int],
+                       prefix: str, cap: int) -> list[_Candidate]:
+    """Open (or closed) families along strokes, with merge links at terminating junction ends."""
+    partner, _ = _pair_ends(ma, grp, field, opts, allowed)
+    chains = _strokes(ma, partner, allowed, grp)
+    w = opts.w
+    clear = opts.margin + 0.25 * w
+    bodies = []
+    for chain, closed in chains:
+        pts_list, rad_list, pass_groups = [], [], []
+        for pos, (b, fwd) in enumerate(chain):
+            p, r = _branch_points(ma, b, clear)
+            br = ma.branches[b]
+            if not fwd:
+                p, r = p[::-1], r[::-1]
+            start_node = br.start_node if fwd else br.end_node
+            end_node = br.end_node if fwd else br.start_node
+            # Skip the junction core where the stroke passes through: the fit bridges it.
+            g0 = grp.node_group.get(start_node)
+            g1 = grp.node_group.get(end_node)
+            cut0 = 0.5 * grp.radius[g0] if (g0 is not None and (pos > 0 or closed)) else 0.0
+            cut1 = 0.5 * grp.radius[g1] if (g1 is not None and (pos < len(chain) - 1 or closed)) else 0.0
+            if _polyline_length(p) > cut0 + cut1 + 2 * opts.axis_resolution:
+                p, r = _trim_polyline(p, r, cut0, cut1)
+            pts_list.append(p)
+            rad_list.append(r)
+            if pos < len(chain) - 1 or closed:
+                if g1 is not None:
+                    pass_groups.append((g1, pos))
+        # Ends of the stroke that stop at a junction (not paired).
+        first_b, first_f = chain[0]
+        last_b, last_f = chain[-1]
+        bs, be = ma.branches[first_b], ma.branches[last_b]
+        g_start = None if closed else grp.node_group.get(bs.start_node if first_f else bs.end_node)
+        g_end = None if closed else grp.node_group.get(be.end_node if last_f else be.start_node)
+        bodies.append(dict(chain=chain, closed=closed, pts=pts_list, rad=rad_list, passes=pass_groups,
+                           g_start=g_start, g_end=g_end))
+
+    cands: list[_Candidate] = []
+    knot_at: dict[tuple[int, int], tuple[int, int]] = {}  # (group, stroke) -> knot index in body fit
+    fits = []
+    for si, body in enumerate(bodies):
+        pts = np.vstack(body["pts"])
+        rad = np.concatenate(body["rad"])
+        if _polyline_length(pts) < max(opts.min_family_length * 0.5, 2 * w):
+            fits.append(None)
+            continue
+        # Required knots where the stroke passes through a junction (merge targets).
+        s = _cum(pts)
+        req, req_groups = [], []
+        for g, _pos in body["passes"]:
+            i = int(np.argmin(np.linalg.norm(pts - grp.centre[g], axis=1)))
+            req.append(float(s[i]))
+            req_groups.append(g)
+        closed = body["closed"]
+        if closed:
+            pts_fit = pts[:-1] if np.allclose(pts[0], pts[-1]) else pts
+        else:
+            pts_fit = pts
+        try:
+            spline, where = fit_root(pts_fit, closed, opts.fit_tolerance, opts.max_knots, required=req)
+        except ValueError:
+            fits.append(None)
+            continue
+        m = _offset_count(rad, w, cap)
+        spline, mapping = _refine_root(spline, [-(m + 1) * w, (m + 1) * w], opts.refine_tolerance * w)
+        for g, k in zip(req_groups, where):
+            knot_at.setdefault((g, si), int(mapping[k]))
+        fits.append((spline, rad))
+
+    # Which stroke passes through each group (for merges): prefer the longest.
+    through: dict[int, int] = {}
+    for (g, si) in sorted(knot_at):
+        if fits[si] is None:
+            continue
+        cur = through.get(g)
+        if cur is None or fits[si][0].length() > fits[cur][0].length():
+            through[g] = si
+
+    ids = {}
+    for si, body in enumerate(bodies):
+        if fits[si] is None:
+            continue
+        ids[si] = f"{prefix}{len(ids)}"
+    pending = []
+    for si, body in enumerate(bodies):
+        if fits[si] is None:
+            continue
+        spline, rad = fits[si]
+        merges = []
+        for end, g in (("start", body["g_start"]), ("end", body["g_end"])):
+            if g is None or g not in through or through[g] == si:
+                continue
+            tgt = through[g]
+            tspline = fits[tgt][0]
+            tk = knot_at[(g, tgt)]
+            merges.append((end, tgt, tk, tspline.knots[tk].copy(), float(tspline.angles[tk]), grp.radius[g]))
+        spline, link_specs = _attach_merges(spline, merges, opts)
+        m = _offset_count(rad, w, cap)
+        order = [0] + [k for i in range(1, m + 2) for k in (i, -i)]
+        fam = Family(spline, w, tuple(range(-(m + 1), m + 2)), id=ids[si], tags={"source": "branch"})
+        pending.append((si, fam, order, link_specs))
+    # Knot indices of merge targets shift by the merge knots prepended to the target.
+    # Merges cut and extend stroke ends, which renumbers knots: find each target knot again by
+    # its (copied, hence identical) position in the final root; a knot cut away loses its link.
+    final = {si: fam.root for si, fam, _, _ in pending}
+    for si, fam, order, specs in pending:
+        links = []
+        for my_knot, tgt, tk, rev, _end in specs:
+            if tgt not in ids or tgt not in final:
+                continue
+            pos = fits[tgt][0].knots[tk]
+            hit = np.flatnonzero(np.all(np.abs(final[tgt].knots - pos) <= 1e-12, axis=1))
+            if hit.size:
+                links.append((my_knot, ids[tgt], int(hit[0]), rev))
+        cands.append(_Candidate(fam, order, "branch", True, links))
+    return cands
+
+
+def _attach_merges(spline: Spline, merges, opts: SeedOptions):
+    """Bend a stroke's end(s) onto a through member's knot (paper Fig. 5). Each merge is
+    (end "start"|"end", target stroke, target knot, knot position, knot angle, junction radius).
+    The stroke leaves its centre line ``merge_radius`` junction radii before its end and joins
+    the target knot along the target's tangent line, in whichever sense turns less.
+    Returns the spline and link specs (my knot, target stroke, target knot, reversed)."""
+    done = {}
+    for end, tgt, tk, pos, ang, r_j in sorted(merges, key=lambda m: m[0] != "end"):
+        s = spline if end == "end" else spline.reversed()
+        length = s.length()
+        cut_len = max(length - max(opts.merge_radius * r_j, opts.w), 0.5 * length)
+        u_cut = float(s.parameters_at_lengths(np.array([cut_len]))[0])
+        seg = min(int(u_cut), s.n_segments - 1)
+        t = u_cut - seg
+        if 0.02 < t < 0.98:
+            s = s.split(seg, t)
+            keep = seg + 2
+        else:
+            keep = seg + (1 if t <= 0.02 else 2)
+        keep = max(2, min(keep, s.n_knots))
+        knots, angles = s.knots[:keep], s.angles[:keep]
+        d_plus, d_minus = s.d_plus[:keep].copy(), s.d_minus[:keep].copy()
+        t_end = np.array([math.cos(angles[-1]), math.sin(angles[-1])])
+        t_tgt = np.array([math.cos(ang), math.sin(ang)])
+        rev = float(np.dot(t_end, t_tgt)) < 0
+        a_new = ang + math.pi if rev else ang
+        hd = max(0.38 * float(np.linalg.norm(pos - knots[-1])), 1e-3)
+        d_plus[-1] = hd
+        s = Spline(np.vstack([knots, pos]), np.r_[angles, math.atan2(math.sin(a_new), math.cos(a_new))],
+                   np.r_[d_plus, hd], np.r_[d_minus, hd], False)
+        spline = s if end == "end" else s.reversed()
+        # Reversing back turns the start knot's angle by pi, so its orientation flips too.
+        done[end] = (tgt, tk, rev if end == "end" else not rev)
+    specs = []
+    for end, (tgt, tk, rev) in sorted(done.items()):
+        specs.append((0 if end == "start" else spline.n_knots - 1, tgt, tk, rev, end))
+    return spline, specs
+
+
+# ==========================================================================================
+# configuration: loops (closed families around holes, sharing member centre lines)
+
+
+def _branch_piece(ma: MedialAxis, b: int, grp: _Groups, opts: SeedOptions):
+    """The fitted centre-line piece of a cycle branch, trimmed away from its junctions; None
+    for branches inside a junction zone."""
+    br = ma.branches[b]
+    if br.is_loop and grp.node_group.get(br.start_node) is None:
+        return None
+    cut = []
+    for node in (br.start_node, br.end_node):
+        g = grp.node_group.get(node)
+        cut.append(opts.merge_radius * grp.radius[g] if g is not None else 0.0)
+    if br.length - cut[0] - cut[1] < max(2.0 * opts.w, 2.0):
+        return None
+    p, r = _trim_polyline(br.points, br.radius, cut[0], cut[1])
+    if len(p) < 2:
+        return None
+    spline, _ = fit_root(p, False, opts.fit_tolerance, opts.max_knots)
+    return spline, r
+
+
+def _join_pieces(pieces: list[Spline]) -> Spline:
+    """A closed spline through consecutive open pieces, joined by one corner segment each."""
+    knots, angles, dp, dm = [], [], [], []
+    for i, p in enumerate(pieces):
+        nxt = pieces[(i + 1) % len(pieces)]
+        chord = float(np.linalg.norm(nxt.knots[0] - p.knots[-1]))
+        hd = max(0.38 * chord, 1e-3)
+        k_dp = p.d_plus.copy()
+        k_dm = p.d_minus.copy()
+        k_dp[-1] = hd
+        knots.append(p.knots)
+        angles.append(p.angles)
+        dp.append(k_dp)
+        dm.append(k_dm)
+    for i, p in enumerate(pieces):
+        prev = pieces[i - 1]
+        chord = float(np.linalg.norm(p.knots[0] - prev.knots[-1]))
+        dm[i][0] = max(0.38 * chord, 1e-3)
+    return Spline(np.vstack(knots), np.concatenate(angles), np.concatenate(dp), np.concatenate(dm), True)
+
+
+def _loop_candidates(ma: MedialAxis, grp: _Groups, field, opts: SeedOptions, cap: int,
+                     prefix: str) -> list[_Candidate]:
+    """Closed families along each skeleton cycle (offsets towards its hole) and along the
+    outer walk (offsets outwards), sharing the knots of common branches."""
+    w = opts.w
+    pieces: dict[int, tuple[Spline, np.ndarray] | None] = {}
+    use_count: dict[int, int] = {}
+    for c in ma.cycles:
+        for b in c.branches:
+            use_count[b] = use_count.get(b, 0) + 1
+    loops = []  # (branches, directions, kind, cycle or None)
+    for c in ma.cycles:
+        loops.append((list(c.branches), list(c.directions), "cycle", c))
+    outer = _outer_walks(ma, use_count)
+    for walk in outer:
+        loops.append(([b for b, _ in walk], [d for _, d in walk], "outer", None))
+
+    # Max offset distance each piece will see (both sides), for refinement.
+    reach: dict[int, float] = {}
+    for loop in loops:
+        for b in loop[0]:
+            reach[b] = max(reach.get(b, 0.0), float(ma.branches[b].radius.max()))
+    for b in sorted(use_count):
+        got = _branch_piece(ma, b, grp, opts)
+        if got is not None:
+            spline, r = got
+            dmax = min(cap + 1, math.ceil(reach[b] / w) + 1) * w
+            spline, _ = _refine_root(spline, [-dmax, dmax], opts.refine_tolerance * w)
+            got = (spline, r)
+        pieces[b] = got
+
+    cands = []
+    used_keys: dict[int, list] = {}  # branch -> [(family id, its knot indices, direction)]
+    for branches, dirs, kind, cyc in loops:
+        seq = []
+        for b, d in zip(branches, dirs):
+            pc = pieces.get(b)
+            if pc is None:
+                continue
+            seq.append((b, d, pc[0] if d > 0 else pc[0].reversed(), pc[1]))
+        fid = f"{prefix}{len(cands)}"
+        if not seq:
+            if cyc is not None and len(branches) == 1 and ma.branches[branches[0]].is_loop:
+                # A junction-free loop (annulus): fit the whole loop.
+                root, _ = fit_root(cyc.points, True, opts.fit_tolerance, opts.max_knots)
+                rad = cyc.radius
+                n_in = min(cap, math.ceil(float(rad.max()) / w) + 1)
+                dmax = (n_in + 1) * w
+                root, _ = _refine_root(root, [-dmax, dmax], opts.refine_tolerance * w)
+                sgn = 1 if root.signed_area() > 0 else -1
+                if kind == "cycle":
+                    # A loop on no other cycle is also its own outer walk: rings on both sides.
+                    order = [0] + [k for i in range(1, n_in + 1) for k in (sgn * i, -sgn * i)]
+                    fam = Family(root, w, tuple(order), id=fid, tags={"source": "cycle"})
+                    cands.append(_Candidate(fam, order, "cycle", True, []))
+            continue
+        root = _join_pieces([s for _, _, s, _ in seq])
+        if root.n_knots < 3:
+            continue
+        rad = np.concatenate([r for *_, r in seq])
+        n_side = min(cap, math.ceil(float(np.quantile(rad, 0.95)) / w) + 1)
+        dmax = (n_side + 1) * w
+        # Refine only the corner segments: pieces were refined already and are shared.
+        frozen = set()
+        start = 0
+        for b, d, s, _ in seq:
+            frozen.update(range(start, start + s.n_knots - 1))
+            start += s.n_knots
+        root, where = _refine_root(root, [-dmax, dmax], opts.refine_tolerance * w, frozen=frozen)
+        sgn = 1 if root.signed_area() > 0 else -1
+        # Cycles step towards their hole (left of a CCW loop); the outer walk steps outwards.
+        inward = sgn if kind == "cycle" else -sgn
+        order = [0] + [inward * k for k in range(1, n_side + 1)]
+        if kind == "outer":
+            order.append(-inward)
+        fam = Family(root, w, tuple(order), id=fid, tags={"source": kind})
+        start = 0
+        links = []
+        for b, d, s, _ in seq:
+            count = s.n_knots
+            for other_id, o_first, o_dir in used_keys.get(b, []):
+                for j in range(count):
+                    my = int(where[start + j])
+                    # Same branch walked the other way: knot j here is knot count-1-j there.
+                    oj = j if o_dir == d else count - 1 - j
+                    links.append((my, other_id, o_first[oj], o_dir != d))
+            used_keys.setdefault(b, []).append((fid, [int(where[start + j]) for j in range(count)], d))
+            start += count
+        cands.append(_Candidate(fam, order, kind, True, links))
+    return cands
+
+
+def _outer_walks(ma: MedialAxis, use_count: dict[int, int]) -> list[list[tuple[int, int]]]:
+    """Closed walks along branches on exactly one cycle, opposite to that cycle's direction
+    (the outer boundary of the union of the cycles' faces)."""
+    half = []
+    for c in ma.cycles:
+        for b, d in zip(c.branches, c.directions):
+            if use_count.get(b, 0) == 1:
+                half.append((b, -d))
+    if not half:
+        return []
+    start_of = {}
+    for b, d in half:
+        br = ma.branches[b]
+        s_node = br.start_node if d > 0 else br.end_node
+        start_of.setdefault(s_node, []).append((b, d))
+    seen = set()
+    walks = []
+    for b0, d0 in sorted(half):
+        if (b0, d0) in seen:
+            continue
+        walk = []
+        b, d = b0, d0
+        while (b, d) not in seen:
+            seen.add((b, d))
+            walk.append((b, d))
+            br = ma.branches[b]
+            e_node = br.end_node if d > 0 else br.start_node
+            nxt = [x for x in start_of.get(e_node, []) if x not in seen]
+            if not nxt:
+                break
+            b, d = nxt[0]
+        if len(walk) >= 1:
+            walks.append(walk)
+    return walks
+
+
+# ==========================================================================================
+# field fill
+
+
+def _streamlines(seeds: np.ndarray, field, packer: _Packer, step: float, max_steps: int):
+    """Integrate field streamlines both ways from each seed (midpoint rule), stopping outside
+    the slice or near kept roads. Returns a list of (M, 2) polylines."""
+    thr = (1.0 - packer.opts.overlap_tolerance) * packer.opts.w
+    halves = []
+    for sign in (1.0, -1.0):
+        x = seeds.copy()
+        v_prev = field.direction(x) * sign
+        alive = np.ones(len(x), dtype=bool)
+        path = [x.copy()]
+        for _ in range(max_steps):
+            if not alive.any():
+                break
+            v = field.direction(x)
+            v *= np.where(np.sum(v * v_prev, axis=1) < 0, -1.0, 1.0)[:, None]
+            xm = x + 0.5 * step * v
+            v2 = field.direction(xm)
+            v2 *= np.where(np.sum(v2 * v, axis=1) < 0, -1.0, 1.0)[:, None]
+            xn = x + step * v2
+            ok = shapely.contains_xy(packer.inner, xn[:, 0], xn[:, 1])
+            ok &= packer.clearance(xn) >= thr
+            ok &= np.sum(v2 * v_prev, axis=1) > 0.5  # no sudden reversal (a field singularity)
+            alive &= ok
+            x = np.where(alive[:, None], xn, x)
+            v_prev = np.where(alive[:, None], v2, v_prev)
+            path.append(np.where(alive[:, None], xn, np.nan))
+        halves.append(np.stack(path, axis=1))  # (K, steps, 2)
+    out = []
+    for i in range(len(seeds)):
+        fwd = halves[0][i]
+        bwd = halves[1][i]
+        fwd = fwd[~np.isnan(fwd[:, 0])]
+        bwd = bwd[~np.isnan(bwd[:, 0])]
+        out.append(np.vstack([bwd[::-1], fwd[1:]]))
+    return out
+
+
+def _field_fill(packer: _Packer, polygon, field, opts: SeedOptions, prefix: str,
+                accept) -> int:
+    """Seed the uncovered region along the field; ``accept(candidate, spans, length, pts)``
+    records each family placed. Returns the number of families added."""
+    w = opts.w
+    minx, miny, maxx, maxy = polygon.bounds
+    g = 1.5 * w
+    gx, gy = np.meshgrid(np.arange(minx + g / 2, maxx, g), np.arange(miny + g / 2, maxy, g))
+    grid = np.column_stack([gx.ravel(), gy.ravel()])
+    grid = grid[shapely.contains_xy(packer.inner, grid[:, 0], grid[:, 1])]
+    if len(grid) == 0:
+        return 0
+    boundary = shapely.union_all([polygon.boundary])
+    d_edge = shapely.distance(shapely.points(grid), boundary)
+    blocked = np.zeros(len(grid), dtype=bool)
+    step = w
+    diag = math.hypot(maxx - minx, maxy - miny)
+    max_steps = int(2 * diag / step) + 2
+    added = 0
+    for _ in range(opts.max_field_families * 3):
+        if added >= opts.max_field_families:
+            break
+        free = np.minimum(packer.clearance(grid), d_edge + w / 2)
+        free[blocked] = 0.0
+        ok = free >= 1.5 * w
+        if not ok.any():
+            break
+        idx = np.flatnonzero(ok)
+        top = idx[np.argsort(-free[idx], kind="stable")[:12]]
+        lines = _streamlines(grid[top], field, packer, step, max_steps)
+        lengths = np.array([_polyline_length(p) for p in lines])
+        score = lengths * np.minimum(free[top], opts.max_offsets * w)
+        best = int(np.argmax(score))
+        seed_i = top[best]
+        line = lines[best]
+        if lengths[best] < max(opts.min_family_length, 2 * w):
+            blocked[np.linalg.norm(grid - grid[seed_i], axis=1) < max(free[seed_i], 2 * w)] = True
+            continue
+        try:
+            root, _ = fit_root(line, False, opts.fit_tolerance, opts.max_knots)
+        except ValueError:
+            blocked[seed_i] = True
+            continue
+        m = min(opts.max_offsets, int(math.ceil(2 * free[seed_i] / w)) + 2)
+        dmax = (m + 1) * w
+        root, _ = _refine_root(root, [-dmax, dmax], opts.refine_tolerance * w)
+        order = [0] + [k for i in range(1, m + 1) for k in (i, -i)]
+        fam = Family(root, w, tuple(range(-m, m + 1)), id=f"{prefix}{added}", tags={"source": "field"})
+        cand = _Candidate(fam, order, "field", True, [])
+        spans, length, pts = packer.place(cand)
+        if length < opts.min_family_length:
+            blocked[np.linalg.norm(grid - grid[seed_i], axis=1) < max(0.5 * free[seed_i], 2 * w)] = True
+            continue
+        packer.commit(pts)
+        accept(cand, spans, length, pts)
+        added += 1
+    return added
+
+
+# ==========================================================================================
+# strands and quality
+
+
+def _span_tags(spans: dict[int, list[tuple[float, float, bool]]]) -> dict:
+    return {str(k): [[float(a), float(b)] for a, b, _ in v] for k, v in sorted(spans.items())}
+
+
+def family_strands(fs: FamilySet, spacing: float | None = None, use_spans: bool = True) -> list[Strand]:
+    """Road centre lines of a family set as :class:`~cam.strands.Strand` polylines (mm).
+
+    Every listed offset of every family is sampled about every ``spacing`` mm (default w/4)
+    along its root parameter; with ``use_spans`` (default) only the parameter ranges in the
+    family's ``tags["spans"]`` (``{"k": [[u0, u1], ...]}``, u the global root parameter, a
+    closed range may run past S and wraps) are sampled, one strand per range — a range
+    covering a whole closed offset gives a closed strand. Families without spans give whole
+    offsets. Strands carry ``source = "<family id> k=<offset>"``.
+    """
+    out: list[Strand] = []
+    for f in fs.families:
+        spans = f.tags.get("spans") if use_spans else None
+        S = f.root.n_segments
+        h = spacing or f.spacing / 4
+        for k in f.offsets:
+            off = f.offset(k)
+            seg_len = np.maximum(off.segment_lengths(), 1e-9)
+            ranges = spans.get(str(k), []) if spans is not None else [[0.0, float(S)]]
+            for u0, u1 in ranges:
+                full = f.closed and abs((u1 - u0) - S) < 1e-9
+                a, b = math.floor(u0), math.ceil(u1)
+                segs = np.arange(a, b) % S
+                n = np.maximum(2, np.ceil(seg_len[segs] / h).astype(int))
+                u = np.concatenate([s + np.arange(c) / c for s, c in zip(range(a, b), n)])
+                u = u[(u >= u0 - 1e-12) & (u <= u1 + 1e-12)]
+                if full:
+                    pts = off.evaluate(np.mod(u, S) if f.closed else u)
+                    out.append(Strand(pts, closed=True, source=f"{f.id} k={k}"))
+                    continue
+                u = np.unique(np.r_[u0, u, u1])
+                uu = np.mod(u, S) if f.closed else np.clip(u, 0, S)
+                if f.closed:
+                    # keep the end exactly at u1 (wrapping maps S -> 0, which evaluates the same)
+                    pass
+                pts = off.evaluate(uu)
+                if len(pts) >= 2:
+                    out.append(Strand(pts, closed=False, source=f"{f.id} k={k}"))
+    return out
+
+
+def _counts(fs: FamilySet, strands: list[Strand]) -> dict:
+    return {"families": len(fs.families), "knots": int(sum(f.root.n_knots for f in fs.families)),
+            "offsets": int(sum(len(f.offsets) for f in fs.families)), "pieces": len(strands),
+            "road_length": float(sum(s.length for s in strands)), "links": len(fs.links)}
+
+
+def seed_quality(fs: FamilySet, polygon, road_width: float, strands: list[Strand] | None = None) -> dict:
+    """Coverage of a seeded family set before fitting (roads of width ``road_width`` mm)."""
+    from cam.metrics import coverage
+
+    strands = family_strands(fs) if strands is None else strands
+    q = _counts(fs, strands)
+    if strands and polygon.area > 0:
+        c = coverage(strands, polygon, road_width)
+        q.update(covered=float(c["covered"]), void=float(c["void"]), overlap=float(c["overlap"]),
+                 outside=float(c["outside"]))
+    else:
+        q.update(covered=0.0, void=1.0, overlap=0.0, outside=0.0)
+    return q
+
+
+# ==========================================================================================
+# entry point
+
+
+def _parts(polygon) -> list[Polygon]:
+    if polygon is None or polygon.is_empty:
+        return []
+    if isinstance(polygon, Polygon):
+        return [polygon]
+    parts = [g for g in getattr(polygon, "geoms", []) if isinstance(g, Polygon) and not g.is_empty]
+    return sorted(parts, key=lambda p: (-round(p.area, 9), p.bounds))
+
+
+def _vertex_count(poly: Polygon) -> int:
+    return len(poly.exterior.coords) + sum(len(r.coords) for r in poly.interiors)
+
+
+def _prepare_polygon(polygon, opts: SeedOptions, warnings: list[str]):
+    if not isinstance(polygon, (Polygon, MultiPolygon)):
+        kind = getattr(polygon, "geom_type", type(polygon).__name__)
+        raise InputError(None, f"seeding needs a Polygon or MultiPolygon slice, got {kind}")
+    if not polygon.is_valid:
+        polygon = shapely.make_valid(polygon)
+        polys = [g for g in shapely.get_parts(polygon) if isinstance(g, Polygon)]
+        polygon = MultiPolygon(polys) if len(polys) > 1 else (polys[0] if polys else Polygon())
+    parts = _parts(polygon)
+    n = sum(_vertex_count(p) for p in parts)
+    if n > opts.max_boundary_vertices:
+        tol = opts.simplify_tolerance
+        simple = polygon
+        while True:
+            simple = shapely.simplify(polygon, tol, preserve_topology=True)
+            if sum(_vertex_count(p) for p in _parts(simple)) <= opts.max_boundary_vertices or tol > opts.w:
+                break
+            tol *= 2
+        warnings.append(f"boundary with {n} vertices simplified (tolerance {tol:.3g} mm) to "
+                        f"{sum(_vertex_count(p) for p in _parts(simple))}")
+        polygon = simple
+        parts = _parts(polygon)
+    return polygon, parts
+
+
+def _finish(cands_placed, links_all, tags) -> FamilySet:
+    fams = []
+    placed_ids = set()
+    for cand, spans, _length in cands_placed:
+        f = cand.family
+        offsets = tuple(sorted(spans))
+        tags_f = dict(f.tags)
+        tags_f["spans"] = _span_tags(spans)
+        fams.append(Family(f.root, f.spacing, offsets, f.id, tags_f))
+        placed_ids.add(f.id)
+    links = []
+    seen = set()
+    for (fid, knot), (oid, oknot), rev in links_all:
+        if fid in placed_ids and oid in placed_ids:
+            key = tuple(sorted([(fid, knot), (oid, oknot)]))
+            if key in seen:
+                continue
+            seen.add(key)
+            links.append(KnotLink((fid, int(knot)), (oid, int(oknot)), bool(rev)))
+    fs = FamilySet(fams, links, dict(tags))
+    return fs.synchronize()
+
+
+def _run_configuration(name: str, parts_info, polygon, field, opts: SeedOptions) -> tuple[FamilySet, list[Strand]]:
+    packer = _Packer(polygon, opts, field)
+    placed: dict[str, tuple] = {}
+    skeleton: list[_Candidate] = []
+    links_all = []
+    for pi, (_part, ma, grp, wide) in enumerate(parts_info):
+        cap = opts.max_offsets if (field is not None or not wide) else 10 ** 6
+        cands: list[_Candidate] = []
+        all_branches = {b.index for b in ma.branches}
+        if name == "branches":
+            if not (wide and field is not None):
+                cands = _stroke_candidates(ma, grp, field, opts, all_branches, f"p{pi}b", cap)
+        else:
+            on_cycle = {b for c in ma.cycles for b in c.branches}
+            cands = _loop_candidates(ma, grp, field, opts, cap, f"p{pi}l")
+            rest = all_branches - on_cycle
+            if rest or not ma.cycles:
+                cands += _stroke_candidates(ma, grp, field, opts, rest if ma.cycles else all_branches,
+                                            f"p{pi}t", cap)
+        # Long, wide members first (they carry the load and should run unbroken).
+        def priority(c: _Candidate):
+            rank = {"cycle": 0, "outer": 1, "branch": 2}.get(c.source, 3)
+            return (rank if name == "loops" else 0, -c.family.root.length())
+        cands.sort(key=priority)
+        for cand in cands:
+            for my, oid, ok, rev in cand.links:
+                links_all.append(((cand.family.id, my), (oid, ok), rev))
+            spans, length, pts = packer.place(cand)
+            skeleton.append(cand)
+            if length < opts.min_family_length:
+                continue
+            packer.commit(pts)
+            placed[cand.family.id] = (cand, spans, length)
+    if field is not None:
+        if opts.field_fill:
+            def accept(cand, spans, length, pts):
+                placed[cand.family.id] = (cand, spans, length)
+            _field_fill(packer, polygon, field, opts, f"{name[0]}f", accept)
+        # Plug: where neither a skeleton road aligned with the field nor a field-seeded one
+        # found room, the skeleton roads are laid after all (coverage before alignment).
+        for cand in skeleton:
+            plug = dataclasses.replace(cand, filter_field=False)
+            spans, length, pts = packer.place(plug, give_up=len(plug.order))
+            if not spans:
+                continue
+            old = placed.get(cand.family.id)
+            if old is None:
+                if length < opts.min_family_length:
+                    continue
+                placed[cand.family.id] = (cand, spans, length)
+            else:
+                merged = {k: list(v) for k, v in old[1].items()}
+                for k, v in spans.items():
+                    merged.setdefault(k, []).extend(v)
+                placed[cand.family.id] = (cand, {k: sorted(v) for k, v in merged.items()}, old[2] + length)
+            packer.commit(pts)
+    fs = _finish(list(placed.values()), links_all, {"configuration": name})
+    for f in fs.families:
+        f.tags["configuration"] = name
+    return fs, family_strands(fs)
+
+
+def seed_layer(polygon, field=None, options: SeedOptions | None = None, quality: bool = True,
+               **overrides) -> SeedResult:
+    """Seed spline families for one slice; see the module docstring for the method.
+
+    Args:
+        polygon: the slice, shapely Polygon or MultiPolygon (holes kept), mm.
+        field: optional orientation field (``direction(xy)``), e.g. an
+            :class:`~geometry.field.OrientationField` for this layer.
+        options: :class:`SeedOptions`; keyword ``overrides`` replace single fields.
+        quality: compute :attr:`SeedResult.quality` (coverage costs about as much as seeding;
+            the pipeline can skip it). Without it, quality holds only the counts.
+
+    Returns:
+        :class:`SeedResult` with the configurations in :data:`CONFIGURATIONS` order. A part
+        narrower than one road gets a warning and no family; an empty slice gives empty sets.
+    """
+    opts = options or SeedOptions()
+    if overrides:
+        try:
+            opts = dataclasses.replace(opts, **overrides)
+        except TypeError as exc:
+            raise InputError(None, f"seeding: {exc}") from None
+    warnings: list[str] = []
+    polygon, parts = _prepare_polygon(polygon, opts, warnings)
+    w = opts.w
+    ma_all = medial_axis(polygon, resolution=opts.axis_resolution) if parts else None
+    parts_info = []
+    kept_parts = []
+    for pi, part in enumerate(parts):
+        ma = medial_axis(part, resolution=opts.axis_resolution) if len(parts) > 1 else ma_all
+        r_max = max((float(b.radius.max()) for b in ma.branches), default=0.0)
+        if r_max < w / 2:
+            c = part.representative_point()
+            warnings.append(f"part {pi} at ({c.x:.1f}, {c.y:.1f}) mm is narrower than one road "
+                            f"({2 * r_max:.2f} mm < w = {w:g} mm): no family")
+            continue
+        lengths = np.concatenate([np.diff(_cum(b.points)) for b in ma.branches if len(b.points) > 1])
+        radii = np.concatenate([0.5 * (b.radius[1:] + b.radius[:-1]) for b in ma.branches if len(b.points) > 1])
+        order = np.argsort(radii)
+        cum = np.cumsum(lengths[order])
+        med = float(radii[order][np.searchsorted(cum, 0.5 * cum[-1])]) if len(cum) else 0.0
+        wide = med > opts.wide
+        parts_info.append((part, ma, _junction_groups(ma), wide))
+        kept_parts.append(part)
+    seeded = polygon
+    configs, strands, report = {}, {}, {}
+    for name in CONFIGURATIONS:
+        fs, st = _run_configuration(name, parts_info, polygon, field, opts)
+        configs[name] = fs
+        strands[name] = st
+        report[name] = seed_quality(fs, seeded, w, st) if quality else _counts(fs, st)
+    return SeedResult(configs, ma_all, warnings, report, seeded, strands, opts)
+
+
+# ==========================================================================================
+# pictures and files
+
+
+def plot_seed(path, polygon, result: SeedResult, configuration: str | None = None, field=None) -> Path:
+    """Draw the part, its skeleton and one configuration's families (roots thin, kept roads as
+    translucent bands of width w) to ``path`` (PNG/SVG/PDF), atomically. Matplotlib is imported
+    here only."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from matplotlib.collections import LineCollection
+
+    from cam.outputs import atomic_path
+    from geometry.medial_axis import plot_medial_axis
+
+    name = configuration or next(iter(result.configurations), None)
+    fs = result.configurations.get(name) if name else None
+    minx, miny, maxx, maxy = polygon.bounds if not polygon.is_empty else (0, 0, 1, 1)
+    width = 12.0
+    height = max(3.0, width * (maxy - miny) / max(maxx - minx, 1e-9) + 1.2)
+    fig, ax = plt.subplots(figsize=(width, min(height, 14.0)))
+    for part in _parts(polygon):
+        for ring in [part.exterior, *part.interiors]:
+            x, y = ring.xy
+            ax.fill(x, y, color="#eeeeee", zorder=0) if ring is part.exterior else ax.fill(x, y, color="white", zorder=0)
+            ax.plot(x, y, color="0.2", lw=0.8, zorder=1)
+    if field is not None:
+        from geometry.field import plot_field
+
+        plot_field(ax, field, bounds=(minx, miny, maxx, maxy), within=polygon, spacing=max(maxx - minx, maxy - miny) / 60)
+    if result.medial_axis is not None:
+        plot_medial_axis(ax, result.medial_axis, show_polygon=False, color="0.55")
+    if fs is not None:
+        cmap = plt.get_cmap("tab20")
+        strands = result.strands.get(name) or family_strands(fs)
+        fam_index = {f.id: i for i, f in enumerate(fs.families)}
+        lw_pts = _mm_to_points(ax, fig, result.options.w)
+        segs, cols = [], []
+        for s in strands:
+            fid = s.source.split(" ")[0]
+            col = cmap(fam_index.get(fid, 0) % 20)
+            p = s.path()
+            segs.append(p)
+            cols.append(col)
+        ax.add_collection(LineCollection(segs, colors=cols, linewidths=lw_pts, alpha=0.45, zorder=2,
+                                         capstyle="butt"))
+        ax.add_collection(LineCollection(segs, colors=cols, linewidths=0.5, alpha=0.9, zorder=3))
+        for f in fs.families:
+            col = cmap(fam_index[f.id] % 20)
+            pts, _ = f.root.sample(12)
+            if f.closed:
+                pts = np.vstack([pts, pts[:1]])
+            ax.plot(pts[:, 0], pts[:, 1], color="k", lw=0.6, ls="--", zorder=4)
+            ax.plot(f.root.knots[:, 0], f.root.knots[:, 1], "o", ms=2.5, color=col, mec="k", mew=0.4, zorder=5)
+        for lk in fs.links:
+            xy = fs.family(lk.a[0]).root.knots[lk.a[1]]
+            ax.plot(xy[0], xy[1], "s", ms=5, mfc="none", mec="m", mew=1.0, zorder=6)
+        q = result.quality.get(name, {})
+        ax.set_title(f"seed '{name}': {q.get('families', 0)} families, {q.get('knots', 0)} knots, "
+                     f"covered {100 * q.get('covered', 0):.1f} %, overlap {100 * q.get('overlap', 0):.1f} %, "
+                     f"outside {100 * q.get('outside', 0):.1f} %", fontsize=10)
+    ax.set_aspect("equal")
+    ax.set_xlim(minx - 2, maxx + 2)
+    ax.set_ylim(miny - 2, maxy + 2)
+    ax.set_xlabel("x (mm)")
+    ax.set_ylabel("y (mm)")
+    fig.tight_layout()
+    out = Path(path)
+    with atomic_path(out) as tmp:
+        fig.savefig(tmp, dpi=130, format=out.suffix.lstrip(".") or "png")
+    plt.close(fig)
+    return out
+
+
+def _mm_to_points(ax, fig, mm: float) -> float:
+    """Line width in points that spans ``mm`` data units on an equal-aspect axes (approx.)."""
+    fig.canvas.draw()
+    x0, x1 = ax.get_xlim()
+    bbox = ax.get_window_extent()
+    return max(0.3, mm * bbox.width / max(x1 - x0, 1e-9) * 72.0 / fig.dpi)
+
+
+def seed_to_file(part_path, field_path=None, layer_index: int | None = None, config_name: str = "branches",
+                 out_json=None, preview_png=None, options: SeedOptions | None = None) -> SeedResult:
+    """Seed one layer of a part file and write its family file (and a preview), atomically.
+
+    Args:
+        part_path: STL/STEP/TOO part (a TOO ``.npz`` brings its own field).
+        field_path: optional field file (``.npz``/``.csv``); overrides the TOO field.
+        layer_index: layer to seed (default: the middle layer).
+        config_name: configuration written to ``out_json`` (one of :data:`CONFIGURATIONS`).
+        out_json: family file path (``*.families.json``), or None.
+        preview_png: picture path, or None.
+        options: :class:`SeedOptions`.
+
+    Raises:
+        InputError: bad part/field file, layer out of range, unknown configuration.
+    """
+    from geometry.family_file import familyset_to_dict
+    from geometry.field import OrientationField, load_field
+    from geometry.parts import load_part
+    from geometry.slicing import slice_part
+
+    from cam.outputs import atomic_path
+
+    if config_name not in CONFIGURATIONS:
+        raise InputError(None, f"unknown configuration {config_name!r}; choose one of {', '.join(CONFIGURATIONS)}")
+    part = load_part(part_path)
+    layers = slice_part(part)
+    if not layers:
+        raise InputError(part_path, "the part has no layers")
+    k = len(layers) // 2 if layer_index is None else int(layer_index)
+    if not 0 <= k < len(layers):
+        raise InputError(part_path, f"layer {k} out of range 0..{len(layers) - 1}")
+    layer = layers[k]
+    fld = None
+    if field_path is not None:
+        fld = load_field(field_path).for_z(layer.z)
+    elif part.too is not None:
+        fld = OrientationField.from_grid(part.too.x, part.too.y, part.too.theta, density=part.too.density)
+    result = seed_layer(layer.polygon, fld, options)
+    fs = result.configurations[config_name]
+    fs.tags.update({"layer": layer.index, "z": float(layer.z)})
+    if out_json is not None:
+        text = json.dumps(familyset_to_dict(fs), indent=1, allow_nan=False) + "\n"
+        with atomic_path(out_json) as tmp:
+            Path(tmp).write_text(text, encoding="utf-8")
+    if preview_png is not None:
+        plot_seed(preview_png, result.polygon, result, config_name, field=fld)
+    return result

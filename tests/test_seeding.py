@@ -1,0 +1,257 @@
+"""Automatic seeding (cam/seeding.py): skeleton-following roots, shared knots at junctions,
+closed concentric families, coverage targets on the fixtures, determinism, files."""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+import shapely
+from shapely.geometry import Point, Polygon, box
+
+from cam.seeding import (
+    CONFIGURATIONS,
+    SeedOptions,
+    family_strands,
+    fit_root,
+    plot_seed,
+    seed_layer,
+    seed_to_file,
+)
+from geometry.errors import InputError
+from geometry.family_file import familyset_from_dict, read_families
+
+REPO = Path(__file__).resolve().parents[1]
+W = 0.9
+
+
+def _field_for(name):
+    from geometry.field import OrientationField, load_field
+    from geometry.parts import load_part
+
+    if name == "mbb":
+        part = load_part(REPO / "fixtures" / "mbb" / "too.npz")
+        t = part.too
+        return part.outline, OrientationField.from_grid(t.x, t.y, t.theta, density=t.density)
+    from geometry.slicing import slice_part
+
+    part = load_part(REPO / "fixtures" / "parts" / f"{name}.stl")
+    layers = slice_part(part)
+    poly = layers[len(layers) // 2].polygon
+    fld = load_field(REPO / "fixtures" / "plate_hole" / "field.npz") if name == "plate_hole" else None
+    return poly, fld
+
+
+@pytest.fixture(scope="module")
+def fixture_seeds():
+    return {name: (_field_for(name)[0], seed_layer(*_field_for(name))) for name in ("mbb", "plate_hole", "l_bracket")}
+
+
+# ------------------------------------------------------------------------------ root fit
+
+
+def test_fit_root_meets_tolerance_with_few_knots():
+    s = np.linspace(0, 2 * math.pi, 400)
+    pts = np.column_stack([20 * s, 3 * np.sin(s)])
+    spline, _ = fit_root(pts, tolerance=0.05)
+    dense = spline.evaluate(np.linspace(0, spline.n_segments, 4000))
+    d = shapely.distance(shapely.points(pts), shapely.LineString(dense))
+    assert d.max() <= 0.05 + 1e-3
+    assert spline.n_knots <= 12  # one sine period needs a handful of cubic pieces, not 400
+    straight, _ = fit_root(np.column_stack([np.linspace(0, 50, 100), np.zeros(100)]), tolerance=0.05)
+    assert straight.n_knots <= 4
+
+
+def test_fit_root_places_required_knots():
+    pts = np.column_stack([np.linspace(0, 60, 200), np.zeros(200)])
+    spline, where = fit_root(pts, tolerance=0.1, required=[12.0, 41.0])
+    assert np.allclose(spline.knots[where, 0], [12.0, 41.0], atol=0.35)
+
+
+# ------------------------------------------------------------------------------ shapes
+
+
+def test_rectangle_family_follows_centre_line():
+    rect = box(0, 0, 40, 6)
+    res = seed_layer(rect, None, road_width=W)
+    fs = res.configurations["branches"]
+    assert len(fs.families) == 1
+    fam = fs.families[0]
+    pts, _ = fam.root.sample(32)
+    # The corner branches of the skeleton are pruned: the root is the centre line y = 3,
+    # reaching (nearly) both short sides.
+    assert np.abs(pts[:, 1] - 3.0).max() <= SeedOptions().fit_tolerance + 0.05
+    assert pts[:, 0].min() < 1.5 and pts[:, 0].max() > 38.5
+    # Offsets fill the width symmetrically: 6 mm holds 6 roads; the family lists k = -3..3 minus
+    # whatever does not fit, so it is symmetric about the root.
+    ks = np.array(fam.offsets)
+    assert ks.min() == -ks.max() and ks.max() >= 2
+    assert res.quality["branches"]["covered"] >= 0.88
+
+
+def _truss_junction():
+    chord = box(0, 0, 80, 6)
+    direction = np.array([math.cos(math.radians(35)), math.sin(math.radians(35))])
+    start = np.array([40.0, 3.0])
+    diagonal = shapely.LineString([start, start + 45 * direction]).buffer(2.5, cap_style="flat")
+    return shapely.union(chord, diagonal).buffer(0)
+
+
+def test_truss_junction_families_share_control_points():
+    poly = _truss_junction()
+    res = seed_layer(poly, None, road_width=W)
+    fs = res.configurations["branches"]
+    assert len(fs.families) >= 2
+    assert fs.links, "a member ending at the junction must share a knot with the through member"
+    for lk in fs.links:
+        fa, fb = fs.family(lk.a[0]), fs.family(lk.b[0])
+        pa, pb = fa.root.knots[lk.a[1]], fb.root.knots[lk.b[1]]
+        assert np.allclose(pa, pb)
+        da = fa.root.angles[lk.a[1]] - fb.root.angles[lk.b[1]] - (math.pi if lk.reversed else 0.0)
+        assert abs(math.remainder(da, 2 * math.pi)) < 1e-9
+        # The shared knot lies in the junction, not somewhere along a member.
+        assert Point(pa).distance(Point(40, 3)) < 8.0
+    # The linked families stay one variable set for the fitter: shared knots are counted once.
+    vm = fs.variables()
+    n_free = sum(int(f.root.free_mask().sum()) for f in fs.families)
+    assert vm.size < n_free
+
+
+def test_annulus_seeds_one_closed_family_of_concentric_offsets():
+    ring = Point(0, 0).buffer(20, 256).difference(Point(0, 0).buffer(10, 256))
+    res = seed_layer(ring, None, road_width=W)
+    fs = res.configurations["loops"]
+    closed = [f for f in fs.families if f.closed]
+    assert len(closed) == 1
+    fam = closed[0]
+    assert min(fam.offsets) < 0 < max(fam.offsets)  # rings both inside and outside the root
+    radii = []
+    for st in family_strands(fs):
+        if st.source.startswith(fam.id + " "):
+            r = np.hypot(st.points[:, 0], st.points[:, 1])
+            assert r.std() < 0.02  # concentric circles
+            radii.append(r.mean())
+    radii = np.sort(radii)
+    steps = np.diff(radii)
+    assert len(radii) >= 9 and np.allclose(steps, W, atol=0.02)
+    assert res.quality["loops"]["covered"] >= 0.9
+
+
+def test_narrow_slice_warns_and_seeds_nothing():
+    res = seed_layer(box(0, 0, 30, 0.6), None, road_width=W)
+    assert any("narrower than one road" in w for w in res.warnings)
+    assert all(len(fs.families) == 0 for fs in res.configurations.values())
+
+
+def test_empty_slice_and_bad_input():
+    res = seed_layer(Polygon(), None)
+    assert all(len(fs.families) == 0 for fs in res.configurations.values())
+    with pytest.raises(InputError):
+        seed_layer(shapely.LineString([(0, 0), (1, 1)]), None)
+    with pytest.raises(InputError):
+        SeedOptions(road_width=0)
+
+
+def test_huge_boundary_is_simplified():
+    t = np.linspace(0, 2 * math.pi, 20000, endpoint=False)
+    r = 15 + 0.02 * np.sin(397 * t)
+    noisy = Polygon(np.column_stack([r * np.cos(t), r * np.sin(t)])).difference(Point(0, 0).buffer(5))
+    res = seed_layer(noisy, None, road_width=W, max_boundary_vertices=4000)
+    assert any("simplified" in w for w in res.warnings)
+    assert res.quality["loops"]["covered"] >= 0.85
+
+
+# ------------------------------------------------------------------------------ fixtures
+
+
+@pytest.mark.parametrize("name", ["mbb", "plate_hole", "l_bracket"])
+def test_coverage_targets_on_fixtures(fixture_seeds, name):
+    _poly, res = fixture_seeds[name]
+    for config in CONFIGURATIONS:
+        q = res.quality[config]
+        assert q["covered"] >= 0.90, (config, q)
+        assert q["overlap"] <= 0.05, (config, q)
+        assert q["outside"] <= 0.03, (config, q)
+        assert q["families"] >= 1 and q["knots"] >= 2
+
+
+def test_configurations_differ(fixture_seeds):
+    _poly, res = fixture_seeds["mbb"]
+    a, b = (res.configurations[c] for c in CONFIGURATIONS)
+    assert a.tags["configuration"] != b.tags["configuration"]
+    # Qualitatively different: loops around the holes against open branch families.
+    n_closed = [sum(f.closed for f in fs.families) for fs in (a, b)]
+    assert n_closed[1] > n_closed[0]
+    assert {f.tags["source"] for f in b.families} - {f.tags["source"] for f in a.families}
+
+
+def test_spans_and_strands_agree(fixture_seeds):
+    poly, res = fixture_seeds["mbb"]
+    fs = res.configurations["loops"]
+    for f in fs.families:
+        assert set(f.tags["spans"]) == {str(k) for k in f.offsets}
+    strands = family_strands(fs)
+    pts = np.vstack([s.points for s in strands])
+    margin = SeedOptions().margin
+    inside = shapely.contains_xy(poly.buffer(-margin + 1e-3), pts[:, 0], pts[:, 1])
+    assert inside.mean() > 0.995
+    # Whole offsets cover more than the kept spans and leave the slice more often.
+    whole = family_strands(fs, use_spans=False)
+    assert sum(s.length for s in whole) > sum(s.length for s in strands)
+
+
+def test_field_aware_seeding_is_aligned(fixture_seeds):
+    from cam.metrics import alignment
+
+    _poly, fld = _field_for("plate_hole")
+    _p, res = fixture_seeds["plate_hole"]
+    plain = seed_layer(_p, None, road_width=W)
+    for config in CONFIGURATIONS:
+        assert alignment(res.strands[config], fld) > alignment(plain.strands[config], fld)
+    assert alignment(res.strands["branches"], fld) >= 0.95
+
+
+def test_deterministic():
+    poly = _truss_junction()
+    a = seed_layer(poly, None)
+    b = seed_layer(poly, None)
+    from geometry.family_file import familyset_to_dict
+
+    for c in CONFIGURATIONS:
+        assert json.dumps(familyset_to_dict(a.configurations[c])) == json.dumps(familyset_to_dict(b.configurations[c]))
+
+
+# ------------------------------------------------------------------------------ files
+
+
+def test_seed_to_file_writes_family_file_and_preview(tmp_path):
+    out = tmp_path / "seed.families.json"
+    png = tmp_path / "seed.png"
+    res = seed_to_file(REPO / "fixtures" / "parts" / "l_bracket.stl", None, 2, "loops", out, png)
+    fs = read_families(out)
+    assert [f.id for f in fs.families] == [f.id for f in res.configurations["loops"].families]
+    assert fs.tags["configuration"] == "loops" and fs.tags["layer"] == 2
+    assert png.stat().st_size > 10_000
+    assert not list(tmp_path.glob(".*"))  # no temporary files left behind
+    with pytest.raises(InputError):
+        seed_to_file(REPO / "fixtures" / "parts" / "l_bracket.stl", None, 999, "loops", out, None)
+    with pytest.raises(InputError):
+        seed_to_file(REPO / "fixtures" / "parts" / "l_bracket.stl", None, 0, "nope", out, None)
+
+
+def test_family_file_round_trip_keeps_spans():
+    res = seed_layer(_truss_junction(), None)
+    from geometry.family_file import familyset_to_dict
+
+    fs = res.configurations["branches"]
+    back = familyset_from_dict(json.loads(json.dumps(familyset_to_dict(fs))))
+    assert [f.tags["spans"] for f in back.families] == [f.tags["spans"] for f in fs.families]
+
+
+def test_plot_seed(tmp_path):
+    res = seed_layer(_truss_junction(), None)
+    out = plot_seed(tmp_path / "p.png", res.polygon, res, "branches")
+    assert out.stat().st_size > 10_000

@@ -1,0 +1,81 @@
+"""Benchmark and quality table for automatic seeding (cam/seeding.py).
+
+For the middle slice of each fixture, seeds every configuration and prints the CPU time of
+``seed_layer`` without and with the quality report (median of ``--repeat`` runs) and the
+quality before fitting: covered / overlap / outside fractions, families, knots, strands
+(kept road pieces) and, with a field, the alignment f (eq. 5) of the seed. Targets (issue 4):
+covered >= 90 %, overlap <= 5 %, outside <= 3 % on the MBB TOO outline, the plate with a hole
+and the L bracket; < 1 s per layer. ``--pictures DIR`` writes one preview per fixture and
+configuration.
+
+Run from the repository root: ``python tools/bench_seeding.py [--repeat 3] [--pictures /tmp]``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import sys
+import time
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(REPO))
+
+from cam.metrics import alignment  # noqa: E402
+from cam.seeding import CONFIGURATIONS, plot_seed, seed_layer  # noqa: E402
+from geometry.field import OrientationField, load_field  # noqa: E402
+from geometry.parts import load_part  # noqa: E402
+from geometry.slicing import slice_part  # noqa: E402
+
+TARGETS = {"mbb", "plate_hole", "l_bracket"}
+
+
+def fixtures():
+    """(name, slice polygon, field or None) for the middle slice of each fixture."""
+    out = []
+    for name in ("mbb", "cantilever"):
+        part = load_part(REPO / "fixtures" / name / "too.npz")
+        t = part.too
+        out.append((name, part.outline, OrientationField.from_grid(t.x, t.y, t.theta, density=t.density)))
+    for name in ("plate_hole", "l_bracket", "mbb_beam"):
+        layers = slice_part(load_part(REPO / "fixtures" / "parts" / f"{name}.stl"))
+        fld = load_field(REPO / "fixtures" / "plate_hole" / "field.npz") if name == "plate_hole" else None
+        out.append((name, layers[len(layers) // 2].polygon, fld))
+    return out
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--repeat", type=int, default=3)
+    ap.add_argument("--pictures", type=Path, default=None)
+    args = ap.parse_args(argv)
+    print("| fixture | configuration | seed s | with quality s | covered | overlap | outside | families | knots | pieces | f |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|")
+    ok = True
+    for name, poly, fld in fixtures():
+        fast, slow = [], []
+        for _ in range(args.repeat):
+            t0 = time.process_time()
+            seed_layer(poly, fld, quality=False)
+            fast.append(time.process_time() - t0)
+            t0 = time.process_time()
+            res = seed_layer(poly, fld)
+            slow.append(time.process_time() - t0)
+        for config in CONFIGURATIONS:
+            q = res.quality[config]
+            f = f"{alignment(res.strands[config], fld):.4f}" if fld is not None else "-"
+            print(f"| {name} | {config} | {statistics.median(fast):.2f} | {statistics.median(slow):.2f} | "
+                  f"{100 * q['covered']:.1f} % | {100 * q['overlap']:.2f} % | {100 * q['outside']:.2f} % | "
+                  f"{q['families']} | {q['knots']} | {q['pieces']} | {f} |")
+            if name in TARGETS:
+                ok &= q["covered"] >= 0.90 and q["overlap"] <= 0.05 and q["outside"] <= 0.03
+            if args.pictures is not None:
+                args.pictures.mkdir(parents=True, exist_ok=True)
+                plot_seed(args.pictures / f"seed_{name}_{config}.png", res.polygon, res, config, field=fld)
+    print("targets met" if ok else "TARGETS MISSED")
+    return 0 if ok else 1
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
