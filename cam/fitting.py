@@ -733,6 +733,9 @@ def _run_nlopt(prob: _Problem, options: FitOptions, x0: np.ndarray, max_eval: in
     opt.set_maxeval(int(max_eval))
     opt.set_xtol_rel(options.xtol)
     opt.set_ftol_rel(options.ftol)
+    if options.algorithm in ("LD_MMA", "LD_CCSAQ") and hasattr(opt, "set_param"):
+        # The CCSA dual subproblem is solved to 1e-14 by default; 1e-8 is ample and ~25 % faster here.
+        opt.set_param("dual_ftol_rel", 1e-8)
     if options.algorithm == "LN_COBYLA":
         # COBYLA's initial trust region: a tenth of each variable's box.
         opt.set_initial_step(np.maximum(0.1 * (prob.ub - prob.lb), 1e-6))

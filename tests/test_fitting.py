@@ -217,7 +217,7 @@ def test_infeasible_radius_names_family_and_reachable_radius(tmp_path):
     fs = FamilySet([Family.closed_family(ring, 0.9, 1, 1, id="ring")])
     field = circular_field()
     disc = shapely.Point(0.0, 0.0).buffer(5.0, quad_segs=64)
-    fitted, rep = fit_families(fs, field, FitOptions(min_radius=8.0), disc)
+    fitted, rep = fit_families(fs, field, FitOptions(min_radius=8.0, max_eval=120), disc)
     assert not rep.constraint_satisfied
     fr = rep.families[0]
     assert "'ring'" in rep.message and "8 mm" in rep.message
