@@ -56,7 +56,7 @@ from scipy.spatial import cKDTree
 from shapely.geometry import MultiPolygon, Polygon
 
 from cam.strands import Strand
-from geometry.bezier import Spline, bernstein
+from geometry.bezier import Spline, bernstein, curvature_from_derivatives
 from geometry.errors import InputError
 from geometry.families import Family, FamilySet, KnotLink, offset_spline, split_segments
 from geometry.medial_axis import END, MedialAxis, medial_axis
@@ -364,15 +364,15 @@ def fit_root(points, closed: bool = False, tolerance: float = 0.15, max_knots: i
 # offset refinement (cheap: distances to the dense root polyline)
 
 
-def _segment_offset_errors(root: Spline, distances, n: int = 12) -> np.ndarray:
+def _segment_offset_errors(root: Spline, distances, n: int = 9) -> np.ndarray:
     """(S,) largest |distance to root - |d|| over the given signed offset distances, mm;
     segments where an offset folds (d κ ≥ 1) are skipped. Distances to the root are taken to
-    a dense sampling of it (0.05 mm apart: error below 0.002 mm at d ≥ 0.2 mm)."""
+    a dense sampling of it (0.1 mm apart: error below h²/8d = 0.002 mm at d ≥ w = 0.9 mm)."""
     S = root.n_segments
     t = np.linspace(0.0, 1.0, n)
     u = (np.arange(S)[:, None] + t[None, :]).ravel()
     u = np.minimum(u, np.repeat(np.arange(S) + 1.0 - 1e-9, n))
-    per = np.maximum(np.ceil(root.segment_lengths() / 0.05).astype(int), 2)
+    per = np.maximum(np.ceil(root.segment_lengths() / 0.1).astype(int), 2)
     first = np.repeat(np.cumsum(per) - per, per)
     dense_u = np.repeat(np.arange(S), per) + (np.arange(per.sum()) - first) / np.repeat(per, per)
     tree = cKDTree(root.evaluate(np.r_[dense_u, S]))
@@ -441,16 +441,22 @@ class _Packer:
         d, _ = self.tree.query(xy)
         return d
 
-    def _samples(self, off: Spline):
-        lengths = np.maximum(off.segment_lengths(), 1e-9)
-        counts = np.maximum(2, np.ceil(lengths / self.h).astype(int))
-        seg = np.repeat(np.arange(off.n_segments), counts)
+    def _grid(self, root: Spline, dmax: float):
+        """One parameter grid for all offsets of a family, about h apart on the farthest
+        offset: segment s gets ceil((L_s + dmax·turn_s) / h) samples. Returns (u, seg, t)."""
+        lengths = np.maximum(root.segment_lengths(), 1e-9)
+        cp = root.control_points()
+        legs = np.diff(cp, axis=1)
+        ang = np.arctan2(legs[..., 1], legs[..., 0])
+        turn = np.abs(np.mod(np.diff(ang, axis=1) + np.pi, 2 * np.pi) - np.pi).sum(axis=1)
+        counts = np.maximum(2, np.ceil((lengths + dmax * turn) / self.h).astype(int))
+        seg = np.repeat(np.arange(root.n_segments), counts)
         first = np.repeat(np.cumsum(counts) - counts, counts)
         t = (np.arange(counts.sum()) - first) / np.repeat(counts, counts)
-        u = seg + t
-        if not off.closed:
-            u = np.r_[u, off.n_segments]
-        return u
+        if not root.closed:
+            seg = np.r_[seg, root.n_segments - 1]
+            t = np.r_[t, 1.0]
+        return seg + t, seg, t
 
     def place(self, cand: _Candidate, give_up: int = 2):
         """Try every offset of the candidate; returns (spans {k: [(u0, u1, full)]}, kept length mm,
@@ -465,19 +471,22 @@ class _Packer:
         fam_pts = np.zeros((0, 2))
         total = 0.0
         misses = {1: 0, -1: 0}
+        u, seg, t = self._grid(root, max(abs(k) for k in cand.order) * w)
+        B0, B1, B2 = bernstein(t, 0), bernstein(t, 1), bernstein(t, 2)
+        rcp = root.control_points()[seg]
+        r1 = np.einsum("mj,mjd->md", B1, rcp)
+        kappa = curvature_from_derivatives(r1, np.einsum("mj,mjd->md", B2, rcp))
         for k in cand.order:
             side = 1 if k >= 0 else -1
             if k != 0 and misses[side] >= give_up:
                 continue
             d = fam.distance(k)
             off = fam.offset(k)
-            u = self._samples(off)
-            xy = off.evaluate(u)
+            ocp = off.control_points()[seg]
+            xy = np.einsum("mj,mjd->md", B0, ocp)
+            o1 = np.einsum("mj,mjd->md", B1, ocp)
             keep = shapely.contains_xy(self.inner, xy[:, 0], xy[:, 1])
             if d != 0:
-                kappa = root.curvature(u)
-                r1 = root.evaluate(u, 1)
-                o1 = off.evaluate(u, 1)
                 keep &= ~(d * kappa >= 0.95) & (np.sum(r1 * o1, axis=1) > 0)
             if self.tree is not None and keep.any():
                 dist, _ = self.tree.query(xy[keep])
@@ -490,7 +499,7 @@ class _Packer:
                 sub[keep] = dist >= thr
                 keep = sub
             if self.field is not None and cand.filter_field and keep.any():
-                keep &= self._aligned(off, u, xy)
+                keep &= self._aligned(o1, xy, off.closed)
             pieces = _runs(keep, off.closed)
             step = np.linalg.norm(np.diff(np.vstack([xy, xy[:1]]) if off.closed else xy, axis=0), axis=1)
             good = []
@@ -523,29 +532,43 @@ class _Packer:
             fam_tree = cKDTree(fam_pts)
         return spans, total, (np.vstack(kept_pts) if kept_pts else np.zeros((0, 2)))
 
-    def _aligned(self, off: Spline, u: np.ndarray, xy: np.ndarray) -> np.ndarray:
+    def _aligned(self, tv: np.ndarray, xy: np.ndarray, closed: bool) -> np.ndarray:
         """Samples where the road runs within max_misalignment of the field, judged on the mean
-        |t·v| over a window of about 4 w of road (TOO fields are noisy cell by cell; a road is
-        not broken for one stray cell)."""
-        tv = off.evaluate(u, 1)
-        tv /= np.maximum(np.linalg.norm(tv, axis=1, keepdims=True), 1e-12)
+        |t·v| over ±2 w of road (TOO fields are noisy cell by cell; a road is not broken for
+        one stray cell). Misaligned stretches shorter than 6 w are kept too: cutting them out
+        would leave gaps too small to refill."""
+        tv = tv / np.maximum(np.linalg.norm(tv, axis=1, keepdims=True), 1e-12)
         a = np.abs(np.sum(tv * self.field.direction(xy), axis=1))
-        half = max(1, int(round(2.0 * self.opts.w / self.h)))
-        kernel = np.ones(2 * half + 1) / (2 * half + 1)
-        if off.closed:
-            mean = np.convolve(np.r_[a[-half:], a, a[:half]], kernel, mode="valid")
+        n = len(a)
+        w = self.opts.w
+        if closed:  # unroll one period on each side
+            xy3 = np.vstack([xy, xy, xy])
+            a3 = np.r_[a, a, a]
         else:
-            pad = np.r_[np.full(half, a[0]), a, np.full(half, a[-1])]
-            mean = np.convolve(pad, kernel, mode="valid")
-        ok = mean >= self.cos_mis
-        # Only long misaligned stretches are cut out (a short one would leave a gap too small
-        # to refill): shorter runs of misaligned samples are kept.
-        bad = _runs(~ok, off.closed)
-        min_bad = int(math.ceil(6.0 * self.opts.w / self.h))
-        for a, b, full in bad:
-            n = (b - a + 1) if b >= a else (b + len(ok) - a + 1)
-            if not full and n < min_bad:
-                ok[np.arange(a, a + n) % len(ok)] = True
+            xy3, a3 = xy, a
+        step = np.linalg.norm(np.diff(xy3, axis=0), axis=1)
+        s = np.r_[0.0, np.cumsum(step)]
+        ds = np.gradient(s) if len(s) > 1 else np.ones(1)
+        c = np.r_[0.0, np.cumsum(a3 * ds)]
+        cw = np.r_[0.0, np.cumsum(ds)]
+        lo = np.searchsorted(s, s - 2 * w, side="left")
+        hi = np.searchsorted(s, s + 2 * w, side="right")
+        mean = (c[hi] - c[lo]) / np.maximum(cw[hi] - cw[lo], 1e-12)
+        ok3 = mean >= self.cos_mis
+        if closed:
+            ok = ok3[n:2 * n].copy()
+            s_loc = s[n:2 * n + 1] - s[n]
+        else:
+            ok = ok3
+            s_loc = s
+        for a0, b0, full in _runs(~ok, closed):
+            if full:
+                continue
+            idx = np.arange(a0, b0 + 1 + (n if b0 < a0 else 0))
+            seg_len = s_loc[np.minimum(idx[-1] + 1, len(s_loc) - 1)] - s_loc[idx[0]] if b0 >= a0 else \
+                (s_loc[-1] - s_loc[a0]) + s_loc[min(b0 + 1, len(s_loc) - 1)]
+            if seg_len < 6.0 * w:
+                ok[idx % n] = True
         return ok
 
     def commit(self, pts: np.ndarray) -> None:

@@ -208,7 +208,7 @@ def test_field_aware_seeding_is_aligned(fixture_seeds):
 
     _poly, fld = _field_for("plate_hole")
     _p, res = fixture_seeds["plate_hole"]
-    plain = seed_layer(_p, None, road_width=W)
+    plain = seed_layer(_p, None, road_width=W, quality=False)
     for config in CONFIGURATIONS:
         assert alignment(res.strands[config], fld) > alignment(plain.strands[config], fld)
     assert alignment(res.strands["branches"], fld) >= 0.95
