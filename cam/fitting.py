@@ -88,6 +88,11 @@ _NLOPT_RESULTS = {
 }
 
 
+#: SLSQP's quasi-Newton step is dense (cubic in the variables): a seed of several hundred knots would
+#: take minutes to restore, so larger problems go straight to MMA.
+SLSQP_MAX_VARIABLES = 200
+
+
 @dataclass(frozen=True)
 class FitOptions:
     """Settings of the fit (paper eq. 4–6). Lengths mm, angles rad.
@@ -801,7 +806,7 @@ def fit_families(family_set: FamilySet, field, options: FitOptions | None = None
     else:
         x0 = prob.x0
         budget = options.max_eval
-        if options.algorithm in ("LD_MMA", "LD_CCSAQ") and prob.max_violation(x0) > 0:
+        if options.algorithm in ("LD_MMA", "LD_CCSAQ") and prob.V <= SLSQP_MAX_VARIABLES and prob.max_violation(x0) > 0:
             # CCSA methods creep when they start infeasible (their separable approximations miss how knots
             # and handles must move together to open a turn); SLSQP's quasi-Newton step restores feasibility.
             restore = dataclasses.replace(options, algorithm="LD_SLSQP", xtol=1e-6, ftol=1e-9)
