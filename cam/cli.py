@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+import time
 from pathlib import Path
 
 EXIT_INPUT = 2
@@ -53,6 +54,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--jobs", type=int, default=1, metavar="N", help="local worker processes (default 1)")
     p.add_argument("--planner", choices=("splines", "streamlines", "poisson"), default="splines",
                    help="toolpath planner: splines (default) or a baseline (streamlines, poisson)")
+    p.add_argument("--alternate", default="AB", metavar="PATTERN",
+                   help="seeding configuration per layer: A, AB (default), ABC… or names, e.g. branches,loops")
+    p.add_argument("--no-rotate-seams", action="store_true", help="keep closed strands' starts in place between layers")
+    p.add_argument("--ordering", choices=("improved", "greedy"), default="improved",
+                   help="road ordering: improved (greedy + 2-opt/Or-opt, default) or greedy (the paper's)")
     p.add_argument("--out-dir", default="out", metavar="DIR", help="where outputs go by default (default out/)")
     p.add_argument("-o", "--output", metavar="FILE", help="G-code file (default DIR/<part>.gcode)")
     p.add_argument("--report", metavar="FILE", help="report JSON (default DIR/<part>.report.json)")
@@ -146,7 +152,8 @@ def cmd_plan(args) -> int:
     from geometry.errors import InputError
 
     progress = _progress(args)
-    options = PlanOptions(planner=args.planner, jobs=args.jobs)
+    options = PlanOptions(planner=args.planner, jobs=args.jobs, alternate=args.alternate,
+                          rotate_seams=not args.no_rotate_seams, ordering=args.ordering)
     process = _load_process(args)
     inputs = load_inputs(args.part, args.field, args.too_threshold)
     stem = Path(args.part).stem
@@ -160,15 +167,14 @@ def cmd_plan(args) -> int:
         raise InputError(None, f"--preview-layer {args.preview_layer} is outside 0..{len(result.layers) - 1}")
     report = result.report()
     report["process"] = process.to_dict()
-    text = None
-    if result.has_toolpath:
-        t0 = __import__("time").perf_counter()
-        program = build_gcode(toolpath_layers(result), process, summary=report["totals"] | {"planner": args.planner})
-        report["gcode"] = {"file": gcode_path.name} | program.stats.to_dict()
-        report["timings_s"]["gcode"] = round(__import__("time").perf_counter() - t0, 3)
-        text = program.text
-        result.stages_run.append("gcode")
-        report["stages_run"] = list(result.stages_run)
+    if not result.has_toolpath:
+        raise InputError(args.part, "no road could be planned in any layer (is the part narrower than one road?)")
+    t0 = time.perf_counter()
+    program = build_gcode(toolpath_layers(result), process, summary=report["totals"] | {"planner": args.planner})
+    report["gcode"] = {"file": gcode_path.name} | program.stats.to_dict()
+    report["timings_s"]["gcode"] = round(time.perf_counter() - t0, 3)
+    result.stages_run.append("gcode")
+    report["stages_run"] = list(result.stages_run)
     for w in result.warnings:
         progress.warn(w)
     lp = result.layers[args.preview_layer]
@@ -179,20 +185,13 @@ def cmd_plan(args) -> int:
                             f"f = {lp.metrics.get('alignment')}, {lp.metrics.get('strands')} strand(s)")
     else:
         plot_layers([lp.layer], preview_path, field=inputs.field, title=f"{Path(args.part).name}: preview")
-    if text is not None:
-        write_gcode_file(gcode_path, text)
+    write_gcode_file(gcode_path, program.text)
     write_json(report_path, report)
-    written = [p for p in (gcode_path if text is not None else None, report_path, preview_path) if p is not None]
-    progress("wrote " + ", ".join(map(str, written)))
-    if result.stages_pending:
-        missing = "; ".join(f"{k}: {v}" for k, v in result.stages_pending.items())
-        print(f"fiberslice plan: ran {', '.join(result.stages_run)}; stopped there, no G-code written — "
-              f"not yet implemented: {missing}", file=sys.stderr)
-    else:
-        t = result.totals
-        print(f"{Path(args.part).name}: {len(result.layers)} layers, f = {t.get('alignment')}, "
-              f"{t.get('strands')} strands ({t.get('cuts')} cuts), void {t.get('void')}, "
-              f"overlap {t.get('overlap')}, outside {t.get('outside')}, min radius {t.get('min_turning_radius_mm')} mm")
+    progress(f"wrote {gcode_path}, {report_path}, {preview_path}")
+    t = result.totals
+    print(f"{Path(args.part).name}: {len(result.layers)} layers, f = {t.get('alignment')}, "
+          f"{t.get('strands')} strands ({t.get('cuts')} cuts), void {t.get('void')}, "
+          f"overlap {t.get('overlap')}, outside {t.get('outside')}, min radius {t.get('min_turning_radius_mm')} mm")
     return 0
 
 

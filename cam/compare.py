@@ -45,9 +45,6 @@ def run_compare(inputs, slice_options, process, planners=PLANNERS, jobs: int = 1
         t0 = time.perf_counter()
         result = plan(inputs, slice_options, process, PlanOptions(planner=name, jobs=jobs), None)
         seconds = time.perf_counter() - t0
-        if result.stages_pending:
-            rows.append(CompareRow(name, {}, None, "not yet available: " + ", ".join(result.stages_pending)))
-            continue
         t = result.totals
         values = {
             "planner": name,

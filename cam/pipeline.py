@@ -1,9 +1,8 @@
 """The plan pipeline: part → layers → families → fitted families → strands → G-code.
 
 Each stage is a plain function in its own module; this module only wires them
-together, reuses work for repeated slices, runs layers on local processes, and
-builds the report. A stage that does not exist yet is reported as pending —
-the pipeline never invents its output.
+together, reuses work for repeated slices and configurations, runs layers on
+local processes, and builds the report.
 """
 
 from __future__ import annotations
@@ -21,12 +20,6 @@ from geometry.slicing import Layer, SliceOptions, identical_slices, slice_part
 #: Planners ``plan`` can run; baselines emit strands like the spline planner.
 PLANNERS = ("splines", "streamlines", "poisson")
 
-#: Stages of the spline planner that are not available yet, with the issue that brings them.
-PENDING_SPLINE_STAGES = {
-    "seed": "automatic seeding from the medial axis (issue 4)",
-    "fit": "NLopt fitting to the field (issue 5)",
-    "order": "pruned-graph TSP ordering of fitted families (issue 6)",
-}
 
 
 @dataclass
@@ -47,10 +40,17 @@ class PlanOptions:
             ``"poisson"`` (the paper's baselines).
         jobs: local worker processes for the per-layer work (results do not
             depend on it).
+        alternate: seeding configuration per layer (see
+            :func:`cam.alternation.layer_configurations`); splines only.
+        rotate_seams: stagger closed strands' starts between layers.
+        ordering: ordering strategy, ``"improved"`` or ``"greedy"`` (the paper's).
     """
 
     planner: str = "splines"
     jobs: int = 1
+    alternate: str = "AB"
+    rotate_seams: bool = True
+    ordering: str = "improved"
 
     def __post_init__(self) -> None:
         if self.planner not in PLANNERS:
@@ -80,10 +80,11 @@ class Plan:
         layers: per-layer results, bottom first.
         same_as: for each layer, the first layer with an identical slice.
         stages_run: names of the stages that ran.
-        stages_pending: stages that do not exist yet, with what they will do.
         timings: seconds per stage, summed over layers.
         warnings: problems with the result the user must know about.
         totals: whole-part metrics (see :func:`cam.metrics.total_metrics`).
+        continuation: layer changes printed without a cut, and cuts per layer
+            and in all (spline planner).
     """
 
     inputs: Inputs
@@ -91,10 +92,10 @@ class Plan:
     same_as: list[int]
     options: PlanOptions = field(default_factory=PlanOptions)
     stages_run: list[str] = field(default_factory=list)
-    stages_pending: dict[str, str] = field(default_factory=dict)
     timings: dict[str, float] = field(default_factory=dict)
     warnings: list[str] = field(default_factory=list)
     totals: dict = field(default_factory=dict)
+    continuation: dict = field(default_factory=dict)
 
     @property
     def has_toolpath(self) -> bool:
@@ -126,8 +127,8 @@ class Plan:
                 "distinct_slices": len(set(self.same_as)),
                 "dropped_slivers": sum(lp.layer.dropped_slivers for lp in self.layers),
             } | self.totals,
+            "continuation": dict(self.continuation),
             "stages_run": list(self.stages_run),
-            "stages_pending": dict(self.stages_pending),
             "timings_s": {k: round(v, 3) for k, v in self.timings.items()},
             "warnings": list(self.warnings),
         }
@@ -217,41 +218,43 @@ def _layer_job(args):
     return plan_layer_baseline(planner, polygon, field, road_width)
 
 
-def run_planner(plan: Plan, process, options: PlanOptions, progress=None) -> None:
-    """Plan every layer's strands in place; identical slices are planned once."""
-    from cam.metrics import coverage, layer_metrics, total_metrics
-
+def run_baseline(plan: Plan, process, options: PlanOptions, progress=None) -> None:
+    """Plan every layer's strands with a baseline planner, in place; identical slices are planned once."""
     if plan.inputs.field is None:
         raise InputError(plan.inputs.part.source, "planning needs an orientation field: give --field "
                          "(a TOO .npz part brings its own)")
     road_width = process.process.road_width
     field = plan.inputs.field
     distinct = sorted(set(plan.same_as))
-    jobs = [(options.planner, plan.layers[i].layer.polygon, field.for_z(plan.layers[i].layer.z), road_width)
-            for i in distinct]
     t0 = time.perf_counter()
-    if options.jobs > 1 and len(jobs) > 1:
-        with ProcessPoolExecutor(max_workers=min(options.jobs, len(jobs))) as pool:
-            results = list(pool.map(_layer_job, jobs))
-    else:
-        results = []
-        for i, job in zip(distinct, jobs):
-            results.append(_layer_job(job))
-            if progress is not None:
-                progress(f"{options.planner} layer {i + 1}/{len(plan.layers)}: {len(results[-1][0])} strand(s)")
-    by_slice = dict(zip(distinct, results))
+    results = dict(zip(distinct, _map(_layer_job, [(options.planner, plan.layers[i].layer.polygon,
+                                                    field.for_z(plan.layers[i].layer.z), road_width)
+                                                   for i in distinct], options.jobs)))
     plan.timings[options.planner] = time.perf_counter() - t0
-    below = None
-    t1 = time.perf_counter()
-    covs: dict[int, dict] = {}  # identical slice and strands: identical coverage
     for lp, first in zip(plan.layers, plan.same_as):
-        strands, info, timings = by_slice[first]
+        strands, info, timings = results[first]
         lp.strands, lp.info = list(strands), dict(info)
         lp.timings = dict(timings) if first == lp.layer.index else {}
         lp.reused_from = None if first == lp.layer.index else first
-        if first not in covs:
-            covs[first] = coverage(lp.strands, lp.layer.polygon, road_width)
-        cov = covs[first]
+        if progress is not None and first == lp.layer.index:
+            progress(f"{options.planner} layer {lp.layer.index + 1}/{len(plan.layers)}: {len(strands)} strand(s)")
+    plan.stages_run.append(options.planner)
+
+
+def measure(plan: Plan, process, progress=None) -> None:
+    """Per-layer and whole-part metrics of the planned strands (alignment, coverage, radii, stacking)."""
+    from cam.metrics import coverage, layer_metrics, total_metrics
+
+    road_width = process.process.road_width
+    field = plan.inputs.field
+    t0 = time.perf_counter()
+    below = None
+    covs: dict[tuple, dict] = {}  # identical slice and strands: identical coverage
+    for lp, first in zip(plan.layers, plan.same_as):
+        key = (first, lp.reused_from if lp.reused_from is not None else lp.layer.index)
+        if key not in covs:
+            covs[key] = coverage(lp.strands, lp.layer.polygon, road_width)
+        cov = covs[key]
         lp.metrics = layer_metrics(lp.strands, lp.layer.polygon, field.for_z(lp.layer.z), road_width,
                                    below=below, cov=cov)
         below = (lp.strands, cov["void_geometry"])
@@ -259,21 +262,137 @@ def run_planner(plan: Plan, process, options: PlanOptions, progress=None) -> Non
             m = lp.metrics
             progress(f"metrics layer {lp.layer.index + 1}/{len(plan.layers)}: f={m['alignment']} "
                      f"strands={m['strands']} void={m['void']} overlap={m['overlap']}")
-    plan.timings["metrics"] = time.perf_counter() - t1
+    plan.timings["metrics"] = time.perf_counter() - t0
     plan.totals = total_metrics([lp.metrics for lp in plan.layers])
-    plan.stages_run.append(options.planner)
+    if plan.continuation:
+        plan.totals["continuations"] = plan.continuation["continuations"]
+        plan.totals["cuts"] = plan.continuation["cuts"]
+
+
+def _map(fn, items: list, jobs: int) -> list:
+    """``[fn(x) for x in items]``, on up to ``jobs`` local processes; order kept, so output does not depend on jobs."""
+    if jobs > 1 and len(items) > 1:
+        with ProcessPoolExecutor(max_workers=min(jobs, len(items))) as pool:
+            return list(pool.map(fn, items))
+    return [fn(x) for x in items]
+
+
+def _seed_job(args):
+    from cam.seeding import seed_layer
+
+    polygon, field, seed_options = args
+    t0 = time.perf_counter()
+    result = seed_layer(polygon, field, seed_options, quality=False)
+    return result.configurations, result.warnings, time.perf_counter() - t0
+
+
+def _order_job(args):
+    from cam.ordering import OrderingOptions, order_layer
+
+    fitted, polygon, r_min, strategy, kind = args
+    t0 = time.perf_counter()
+    strands, rep = order_layer(fitted, strategy, OrderingOptions(r_min=r_min, boundary=polygon, kind=kind,
+                                                                 compare_unpruned=True))
+    return strands, rep.to_dict(), time.perf_counter() - t0
+
+
+def run_splines(plan: Plan, process, options: PlanOptions, progress=None) -> None:
+    """Seed, fit and order every layer in place (the spline planner), then link layers.
+
+    Distinct slices are seeded once; each (slice, configuration) pair is fitted
+    and ordered once and reused by every layer that has it.
+    """
+    from cam.alternation import GOLDEN_FRACTION, layer_configurations
+    from cam.fitting import FitOptions, fit_layers
+    from cam.ordering import link_layers, rotate_starts
+    from cam.seeding import CONFIGURATIONS, SeedOptions
+    from cam.strands import FIBER, PLASTIC
+
+    if plan.inputs.field is None:
+        raise InputError(plan.inputs.part.source, "planning needs an orientation field: give --field "
+                         "(a TOO .npz part brings its own)")
+    field = plan.inputs.field
+    w = process.process.road_width
+    r_min = process.fiber.min_turning_radius
+    layers = [lp.layer for lp in plan.layers]
+    n = len(layers)
+    configs = layer_configurations(n, options.alternate, CONFIGURATIONS)
+
+    # Seed each distinct slice once.
+    t0 = time.perf_counter()
+    distinct = sorted(set(plan.same_as))
+    seed_opts = SeedOptions(road_width=w)
+    seeds = dict(zip(distinct, _map(_seed_job, [(layers[i].polygon, field.for_z(layers[i].z), seed_opts)
+                                                for i in distinct], options.jobs)))
+    plan.timings["seed"] = time.perf_counter() - t0
+    for i in distinct:
+        for msg in seeds[i][1]:
+            plan.warnings.append(f"layer {i}: {msg}")
+        if progress is not None:
+            progress(f"seed layer {i + 1}/{n}: " + ", ".join(f"{k} {len(v.families)} families"
+                                                            for k, v in seeds[i][0].items()))
+    plan.stages_run.append("seed")
+
+    # Fit each (slice, configuration) once; fit_layers reuses identical keys and warm-starts similar ones.
+    t0 = time.perf_counter()
+    keys = sorted({(plan.same_as[i], configs[i]) for i in range(n)})
+    fit_opts = FitOptions(min_radius=r_min if process.fiber.enabled else 0.0)
+    fits = fit_layers([(seeds[s][0][c], layers[s].polygon) for s, c in keys],
+                      [field.for_z(layers[s].z) for s, _ in keys], fit_opts, jobs=options.jobs)
+    plan.timings["fit"] = time.perf_counter() - t0
+    infeasible = [(k, rep) for k, (_, rep) in zip(keys, fits) if not rep.constraint_satisfied]
+    if infeasible:
+        (s, c), rep = infeasible[0]
+        raise InputError(plan.inputs.part.source, f"layer {s} ({c}): {rep.message}")
+    if progress is not None:
+        for (s, c), (_, rep) in zip(keys, fits):
+            progress(f"fit layer {s + 1}/{n} {c}: f {rep.f_before:.4f} -> {rep.f_after:.4f}, "
+                     f"{rep.iterations} evaluations, {rep.seconds:.2f} s")
+    plan.stages_run.append("fit")
+
+    # Order each fitted set once.
+    t0 = time.perf_counter()
+    kind = FIBER if process.fiber.enabled else PLASTIC
+    ordered = _map(_order_job, [(fitted, layers[s].polygon, r_min, options.ordering, kind)
+                                for (s, _), (fitted, _) in zip(keys, fits)], options.jobs)
+    plan.timings["order"] = time.perf_counter() - t0
+    plan.stages_run.append("order")
+    by_key = {k: (fit, order) for k, fit, order in zip(keys, fits, ordered)}
+
+    strand_layers = []
+    for i, lp in enumerate(plan.layers):
+        key = (plan.same_as[i], configs[i])
+        (fitted, fit_rep), (strands, order_rep, order_s) = by_key[key]
+        first_use = next(j for j in range(n) if (plan.same_as[j], configs[j]) == key)
+        if options.rotate_seams:
+            strands = rotate_starts(strands, i, GOLDEN_FRACTION)
+        strand_layers.append(strands)
+        lp.reused_from = None if first_use == i else first_use
+        lp.info = {"name": "splines", "configuration": configs[i],
+                   "fit": {k: v for k, v in fit_rep.to_dict().items() if k != "families"},
+                   "order": order_rep}
+        lp.timings = {} if first_use != i else {"fit": fit_rep.seconds, "order": order_s}
+        if progress is not None and first_use == i:
+            progress(f"order layer {i + 1}/{n} {configs[i]}: {len(strands)} strand(s)")
+    allow = process.machine.allow_layer_continuation and process.fiber.enabled
+    linked, cont = link_layers(strand_layers, r_min, [l.height for l in layers], enabled=allow)
+    for lp, strands in zip(plan.layers, linked):
+        lp.strands = strands
+    plan.continuation = {"enabled": allow, "continuations": cont.continuations, "cuts_per_layer": cont.cuts_per_layer,
+                         "cuts": cont.cuts_total}
 
 
 def plan(inputs: Inputs, slice_options: SliceOptions, process, options: PlanOptions | None = None,
          progress=None) -> Plan:
-    """Run every stage that exists, in order, and list the rest as pending."""
+    """Slice, plan every layer with ``options.planner``, and measure the result."""
     options = options or PlanOptions()
     result = run_slicing(inputs, slice_options, progress)
     result.options = options
     if options.planner == "splines":
-        result.stages_pending = dict(PENDING_SPLINE_STAGES)
-        return result
-    run_planner(result, process, options, progress)
+        run_splines(result, process, options, progress)
+    else:
+        run_baseline(result, process, options, progress)
+    measure(result, process, progress)
     return result
 
 

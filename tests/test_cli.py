@@ -57,18 +57,18 @@ def test_export_stl(tmp_path):
     assert trimesh.load(out).volume == pytest.approx(3066.29, rel=1e-3)
 
 
-def test_plan_runs_as_far_as_the_pipeline_goes_and_says_so(tmp_path):
+def test_plan_writes_gcode_report_and_preview(tmp_path):
     res = run_cli("plan", PARTS / "plate_hole.stl", "--field", FIXTURES / "plate_hole" / "field.npz",
-                  "--out-dir", tmp_path / "out", "--layer-height", "0.4", "--config", "neat")
+                  "--out-dir", tmp_path / "out", "--layer-height", "1.0", "--first-layer-height", "1.0", "--config", "cfc_marlin",
+                  "--planner", "poisson")
     assert res.returncode == 0, res.stderr
     report = json.loads((tmp_path / "out" / "plate_hole.report.json").read_text())
-    assert report["stages_run"][:2] == ["load", "slice"]
+    assert report["stages_run"] == ["load", "slice", "poisson", "gcode"]
     assert (tmp_path / "out" / "plate_hole.preview.png").stat().st_size > 1000
-    assert report["process"]["process"]["layer_height"] == 0.4
-    if report["stages_pending"]:
-        # Never a faked stage: no G-code file without ordering, and the user is told.
-        assert not list((tmp_path / "out").glob("*.gcode"))
-        assert "not yet implemented" in res.stderr
+    assert report["process"]["process"]["layer_height"] == 1.0
+    gcode = (tmp_path / "out" / "plate_hole.gcode").read_text()
+    assert gcode.count(";LAYER:") == len(report["layers"]) == 2
+    assert "layer 2/2" in res.stderr and "f = " in res.stdout
 
 
 def _bad(tmp_path):

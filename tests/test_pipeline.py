@@ -35,7 +35,6 @@ def test_baseline_plan_reuses_identical_slices_and_reports_metrics(poisson_plan)
     assert result.layers[1].metrics["stacked_seams"] == pytest.approx(1.0)
     report = json.loads(json.dumps(result.report()))
     assert report["totals"]["strands"] == sum(lp.metrics["strands"] for lp in result.layers)
-    assert not report["stages_pending"]
 
 
 def test_gcode_of_a_plan_agrees_with_the_report(poisson_plan):
