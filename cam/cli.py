@@ -46,6 +46,30 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("-o", "--output", required=True, metavar="FILE", help="output .step/.stp or .stl")
     p.set_defaults(func=cmd_export)
 
+    p = sub.add_parser("seed", help="seed spline families for one layer from its medial axis; write a family file")
+    _add_part_options(p)
+    p.add_argument("--config", metavar="TOML", help="process-parameter TOML file or profile name (road width, r_min)")
+    p.add_argument("--road-width", type=float, metavar="W", help="road width and spacing, mm")
+    p.add_argument("--min-radius", type=float, metavar="R", help="minimum fiber turning radius, mm")
+    p.add_argument("--layer", type=int, metavar="K", help="layer to seed (default: the middle layer)")
+    p.add_argument("--config-name", default=None, metavar="NAME",
+                   help="configuration written (default: the first; see the README for the names)")
+    p.add_argument("-o", "--output", required=True, metavar="FILE", help="family file (.json) or SVG (.svg)")
+    p.add_argument("--preview", metavar="FILE", help="picture of part, skeleton and families (.png/.svg/.pdf)")
+    p.set_defaults(func=cmd_seed)
+
+    p = sub.add_parser("fit", help="fit a family file to the orientation field under a minimum turning radius")
+    p.add_argument("families", help="family file (.json) from `fiberslice seed` or edited by hand")
+    p.add_argument("--field", metavar="F", help="orientation field (.npz/.csv); default: the --part's TOO field")
+    p.add_argument("--part", metavar="PART", help="the part, for the slice boundary the roads must stay inside")
+    p.add_argument("--too-threshold", type=float, default=0.5, metavar="D", help="density iso-level of a TOO part")
+    p.add_argument("--min-radius", type=float, default=3.0, metavar="R", help="minimum turning radius, mm (default 3)")
+    p.add_argument("--paper-exact", action="store_true",
+                   help="the paper's problem exactly: no stay-inside terms, eq. 5 as the objective")
+    p.add_argument("-o", "--output", required=True, metavar="FILE", help="fitted family file (.json)")
+    p.add_argument("--report", metavar="FILE", help="fit report as JSON")
+    p.set_defaults(func=cmd_fit)
+
     p = sub.add_parser("plan", help="plan toolpaths from part and field; writes G-code, report and preview")
     _add_part_options(p)
     p.add_argument("--config", metavar="TOML", help="process-parameter TOML file or profile name")
@@ -142,6 +166,95 @@ def _load_process(args):
 
     return load_process(args.config).with_overrides(
         layer_height=args.layer_height, road_width=args.road_width, min_radius=args.min_radius)
+
+
+def cmd_seed(args) -> int:
+    from cam.outputs import check_output
+    from cam.pipeline import load_inputs, run_slicing
+    from cam.seeding import CONFIGURATIONS, SeedOptions, plot_seed, seed_layer
+    from geometry.errors import InputError
+    from geometry.family_file import write_families, write_svg
+
+    progress = _progress(args)
+    name = args.config_name or CONFIGURATIONS[0]
+    if name not in CONFIGURATIONS:
+        raise InputError(None, f"--config-name {name!r}: the seeder offers {', '.join(CONFIGURATIONS)}")
+    out = Path(args.output)
+    if out.suffix.lower() not in (".json", ".svg"):
+        raise InputError(out, "the family file must be .json (or .svg for a drawing with the data embedded)")
+    sources = [args.part, args.field, args.config]
+    check_output(out, sources)
+    if args.preview:
+        check_output(args.preview, sources)
+    process = _load_process(args)
+    inputs = load_inputs(args.part, args.field, args.too_threshold)
+    plan = run_slicing(inputs, _slice_options(args, process), None)
+    k = len(plan.layers) // 2 if args.layer is None else args.layer
+    if not 0 <= k < len(plan.layers):
+        raise InputError(args.part, f"--layer {k} is outside 0..{len(plan.layers) - 1}")
+    layer = plan.layers[k].layer
+    field = None if inputs.field is None else inputs.field.for_z(layer.z)
+    result = seed_layer(layer.polygon, field, SeedOptions(road_width=process.process.road_width))
+    for w in result.warnings:
+        progress.warn(w)
+    fs = result.configurations[name]
+    fs.tags.update({"layer": layer.index, "z": float(layer.z), "configuration": name,
+                    "part": Path(args.part).name, "road_width": process.process.road_width})
+    (write_svg if out.suffix.lower() == ".svg" else write_families)(out, fs)
+    if args.preview:
+        plot_seed(args.preview, result.polygon, result, name, field=field)
+    q = result.quality[name]
+    print(f"layer {layer.index} z={layer.z:.3f} mm, {name}: {q.get('families')} families, {q.get('knots')} knots, "
+          f"covered {q.get('covered', float('nan')):.3f}, overlap {q.get('overlap', float('nan')):.3f}, "
+          f"outside {q.get('outside', float('nan')):.3f}")
+    progress(f"wrote {out}" + (f" and {args.preview}" if args.preview else ""))
+    return 0
+
+
+def cmd_fit(args) -> int:
+    from cam.fitting import FitOptions, fit_families
+    from cam.outputs import check_output, write_json
+    from geometry.errors import InputError
+    from geometry.family_file import read_families, write_families
+
+    progress = _progress(args)
+    sources = [args.families, args.field, args.part]
+    out = check_output(args.output, sources)
+    report_path = check_output(args.report, sources) if args.report else None
+    fs = read_families(args.families)
+    if not fs.families:
+        raise InputError(args.families, "the family file holds no families to fit")
+    z = fs.tags.get("z") if isinstance(fs.tags.get("z"), (int, float)) else None
+    boundary, field = None, None
+    if args.part:
+        from cam.pipeline import load_inputs
+        from geometry.slicing import section_polygon
+
+        inputs = load_inputs(args.part, args.field, args.too_threshold)
+        field = inputs.field
+        boundary = section_polygon(inputs.part, z if z is not None else inputs.part.height / 2)
+    elif args.field:
+        from geometry.field import load_field
+
+        field = load_field(args.field)
+    if field is None:
+        raise InputError(args.families, "fitting needs an orientation field: give --field, or --part with a TOO result")
+    if z is not None:
+        field = field.for_z(z)
+    options = FitOptions(min_radius=args.min_radius, paper_exact=args.paper_exact)
+    fitted, report = fit_families(fs, field, options, boundary)
+    if not report.constraint_satisfied:
+        raise InputError(args.families, report.message)
+    fitted.tags = dict(fitted.tags) | {"fit": {"f_before": round(report.f_before, 6), "f_after": round(report.f_after, 6),
+                                              "r_min_mm": report.r_min, "algorithm": report.algorithm}}
+    write_families(out, fitted)
+    if report_path is not None:
+        write_json(report_path, report.to_dict())
+    print(f"f {report.f_before:.4f} -> {report.f_after:.4f} (eq. 5), min radius "
+          f"{min(report.min_radius.values(), default=float('inf')):.3g} mm >= {report.r_min:g} mm, "
+          f"{report.iterations} evaluations, {report.seconds:.2f} s ({report.algorithm})")
+    progress(f"wrote {out}")
+    return 0
 
 
 def cmd_plan(args) -> int:

@@ -119,3 +119,29 @@ def test_compare_writes_table_csv_and_figure(tmp_path):
 def test_compare_rejects_unknown_planner(tmp_path):
     res = run_cli("compare", FIXTURES / "mbb" / "too.npz", "--planners", "magic", "--out-dir", tmp_path)
     assert res.returncode == 2 and "unknown planner" in res.stderr and not list(tmp_path.iterdir())
+
+
+def test_seed_then_fit_commands(tmp_path):
+    fam = tmp_path / "mbb.families.json"
+    res = run_cli("-q", "seed", FIXTURES / "mbb" / "too.npz", "-o", fam, "--preview", tmp_path / "seed.png",
+                  "--layer", "0")
+    assert res.returncode == 0, res.stderr
+    assert "families" in res.stdout and (tmp_path / "seed.png").stat().st_size > 10000
+    data = json.loads(fam.read_text())
+    assert data["families"] and data["tags"]["layer"] == 0
+    # The hand-drawn MBB families (the paper's workflow) fit to f >= 0.98 under r_min = 3 mm.
+    out = tmp_path / "fitted.json"
+    res = run_cli("-q", "fit", FIXTURES / "mbb" / "families.json", "--part", FIXTURES / "mbb" / "too.npz",
+                  "--min-radius", "3", "-o", out, "--report", tmp_path / "fit.json")
+    assert res.returncode == 0, res.stderr
+    rep = json.loads((tmp_path / "fit.json").read_text())
+    assert rep["f_after"] >= 0.98 and rep["constraint_satisfied"]
+    assert json.loads(out.read_text())["tags"]["fit"]["f_after"] == pytest.approx(rep["f_after"], abs=1e-6)
+
+
+def test_fit_infeasible_radius_is_a_one_line_error(tmp_path):
+    out = tmp_path / "fitted.json"
+    res = run_cli("fit", FIXTURES / "mbb" / "families.json", "--part", FIXTURES / "mbb" / "too.npz",
+                  "--min-radius", "400", "-o", out)
+    assert res.returncode == 2 and "cannot keep a turning radius" in res.stderr and not out.exists()
+    assert "Traceback" not in res.stderr
