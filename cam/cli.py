@@ -26,6 +26,14 @@ def _add_part_options(p: argparse.ArgumentParser, layers: bool = True) -> None:
                        help="drop slice regions and holes smaller than A mm² (default 0.05)")
 
 
+def _add_process_options(p: argparse.ArgumentParser, jobs: bool = True) -> None:
+    p.add_argument("--config", metavar="TOML", help="process-parameter TOML file or profile name")
+    p.add_argument("--road-width", type=float, metavar="W", help="road width and spacing, mm")
+    p.add_argument("--min-radius", type=float, metavar="R", help="minimum fiber turning radius, mm")
+    if jobs:
+        p.add_argument("--jobs", type=int, default=1, metavar="N", help="local worker processes (default 1)")
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="fiberslice",
@@ -48,9 +56,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("seed", help="seed spline families for one layer from its medial axis; write a family file")
     _add_part_options(p)
-    p.add_argument("--config", metavar="TOML", help="process-parameter TOML file or profile name (road width, r_min)")
-    p.add_argument("--road-width", type=float, metavar="W", help="road width and spacing, mm")
-    p.add_argument("--min-radius", type=float, metavar="R", help="minimum fiber turning radius, mm")
+    _add_process_options(p, jobs=False)
     p.add_argument("--layer", type=int, metavar="K", help="layer to seed (default: the middle layer)")
     p.add_argument("--config-name", default=None, metavar="NAME",
                    help="configuration written (default: the first; see the README for the names)")
@@ -72,10 +78,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("plan", help="plan toolpaths from part and field; writes G-code, report and preview")
     _add_part_options(p)
-    p.add_argument("--config", metavar="TOML", help="process-parameter TOML file or profile name")
-    p.add_argument("--road-width", type=float, metavar="W", help="road width and spacing, mm")
-    p.add_argument("--min-radius", type=float, metavar="R", help="minimum fiber turning radius, mm")
-    p.add_argument("--jobs", type=int, default=1, metavar="N", help="local worker processes (default 1)")
+    _add_process_options(p)
     p.add_argument("--planner", choices=("splines", "streamlines", "poisson"), default="splines",
                    help="toolpath planner: splines (default) or a baseline (streamlines, poisson)")
     p.add_argument("--alternate", default="AB", metavar="PATTERN",
@@ -92,10 +95,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("compare", help="the paper's comparison: splines vs streamlines vs Poisson (table and figure)")
     _add_part_options(p)
-    p.add_argument("--config", metavar="TOML", help="process-parameter TOML file or profile name")
-    p.add_argument("--road-width", type=float, metavar="W", help="road width and spacing, mm")
-    p.add_argument("--min-radius", type=float, metavar="R", help="minimum fiber turning radius, mm")
-    p.add_argument("--jobs", type=int, default=1, metavar="N", help="local worker processes (default 1)")
+    _add_process_options(p)
     p.add_argument("--planners", default=",".join(("splines", "streamlines", "poisson")), metavar="LIST",
                    help="comma-separated planners to compare (default all three)")
     p.add_argument("--out-dir", default="out", metavar="DIR", help="where the table and figure go (default out/)")
