@@ -27,6 +27,8 @@ PART_SUFFIXES = MESH_SUFFIXES + STEP_SUFFIXES + TOO_SUFFIXES
 #: solids; 0.002 mm keeps sections within 0.01 mm of the CAD with margin.
 STEP_LINEAR_TOLERANCE = 0.002
 STEP_ANGULAR_TOLERANCE = 0.05
+#: Header timestamp of exported STEP files (the real time would make every export differ).
+STEP_TIMESTAMP = "2000-01-01T00:00:00"
 
 
 @dataclass
@@ -375,7 +377,8 @@ def export_part(part: Part, out: str | os.PathLike) -> Path:
             import build123d as bd
 
             solid = part_to_build123d(part)
-            if not bd.export_step(solid, str(tmp)):
+            # A pinned header timestamp keeps the file byte-identical between runs.
+            if not bd.export_step(solid, str(tmp), timestamp=STEP_TIMESTAMP):
                 raise InputError(out, "build123d could not write the STEP file")
         os.replace(tmp, out)
     finally:

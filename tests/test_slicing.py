@@ -123,3 +123,16 @@ def test_too_with_nothing_above_threshold():
     x = np.arange(10) + 0.5
     with pytest.raises(InputError, match="no cell above the threshold"):
         too_outline(TooResult(x, x, np.full((10, 10), 0.3), np.zeros((10, 10)), 1.0), source="t.npz")
+
+
+@pytest.mark.parametrize("fmt", ["stl", "step"])
+def test_extruded_too_solid_slices_back_to_its_outline(fmt, step_parts):
+    """tools/make_too_parts.py exports the TOO outline as a solid; its sections are that outline."""
+    from tests.conftest import FIXTURES
+
+    too = load_part(FIXTURES / "mbb" / "too.npz")
+    solid = load_part(FIXTURES / "mbb" / f"mbb.{fmt}")
+    poly = section_polygon(solid, 1.0)
+    assert poly.area == pytest.approx(too.outline.area, rel=0.005)
+    assert poly.symmetric_difference(too.outline).area < 0.005 * too.outline.area
+    assert sum(len(p.interiors) for p in slice_part(solid, SliceOptions(layer_height=1.0))[0].regions) == 5
