@@ -61,3 +61,103 @@ def layer_configurations(n_layers: int, pattern: str, available: tuple[str, ...]
                              f"({', '.join(available)}), so letters A–{chr(ord('A') + len(available) - 1)}")
         names = [available[i] for i in idx]
     return [names[i % len(names)] for i in range(n_layers)]
+
+
+# --------------------------------------------------------------------------- half-spacing phase shift
+
+#: Shift of a phase-shifted layer's offsets, as a fraction of the road width: half a spacing puts
+#: every road of the shifted layer over a seam between two roads of the layer below.
+PHASE_FRACTION = 0.5
+
+
+def layer_phase(layer_index: int, enabled: bool) -> int:
+    """0 for an unshifted layer, 1 for a phase-shifted one (odd layers when ``enabled``)."""
+    return int(layer_index) % 2 if enabled else 0
+
+
+def shift_signs(family_set) -> tuple[dict[str, int], int]:
+    """The side each family's root moves to under a phase shift, consistent across shared knots.
+
+    Two linked knots share one position and tangent line, so their left normals agree when the
+    families travel the same way through the knot and are opposite when the link is reversed. Every
+    linked pair of families must therefore move with equal signs (plain link) or opposite signs
+    (reversed link) for the shared knot to move as one: a two-colouring of the link graph.
+    Within each connected group of families the first family (set order) moves towards the side
+    that holds most of its offsets (left, +1, on a tie); the others follow through the links, in
+    breadth-first order over families and links in set order, so the result is deterministic.
+
+    Returns:
+        ({family id: +1 (left of its root's travel) or -1 (right)}, number of links whose
+        orientation contradicts an earlier one — an odd cycle of reversed links; those knots are
+        made consistent by :meth:`geometry.families.FamilySet.synchronize` afterwards).
+    """
+    ids = [f.id for f in family_set.families]
+    adj: dict[str, list[tuple[str, int]]] = {fid: [] for fid in ids}
+    for lk in family_set.links:
+        rel = -1 if lk.reversed else 1
+        adj[lk.a[0]].append((lk.b[0], rel))
+        adj[lk.b[0]].append((lk.a[0], rel))
+    signs: dict[str, int] = {}
+    conflicts = 0
+    for f in family_set.families:
+        if f.id in signs:
+            continue
+        signs[f.id] = -1 if sum(1 if k > 0 else -1 if k < 0 else 0 for k in f.offsets) < 0 else 1
+        queue = [f.id]
+        while queue:
+            cur = queue.pop(0)
+            for other, rel in adj[cur]:
+                want = signs[cur] * rel
+                if other not in signs:
+                    signs[other] = want
+                    queue.append(other)
+                elif signs[other] != want:
+                    conflicts += 1
+    # Each contradicting link was seen from both of its ends.
+    return signs, conflicts // 2
+
+
+def phase_shift_families(family_set, layer_index: int, road_width: float, fraction: float = PHASE_FRACTION):
+    """A layer's seeded families with every offset moved by ``fraction · road_width`` on odd layers.
+
+    Offsets are integer multiples of the spacing from their root (:class:`geometry.families.Family`
+    has no half-integer indices), so the shift moves the root instead: each root is replaced by its
+    Tiller–Hansen offset at ``± fraction · road_width`` mm (:func:`geometry.families.offset_spline`),
+    and the offset indices are kept. Because a Tiller–Hansen offset keeps the knot tangents and the
+    control-polygon leg directions, offsetting the shifted root by ``k·w`` is the same construction
+    as offsetting the original root by ``(k ± fraction)·w``: every road of the family moves by the
+    same half spacing. The sign per family comes from :func:`shift_signs`, so linked knots move to
+    the same point; the set is then :meth:`~geometry.families.FamilySet.synchronize`-d so shared
+    knots, tangents and shared segments' handles stay bit-identical.
+
+    The kept spans (``tags["spans"]``, root parameters) are kept as they are: the shifted root has
+    the same parameterisation. Roads on one side of each family move ``fraction · w`` nearer to
+    whatever bounds them (the fitter's stay-inside term pushes back), and the other side gains the
+    same gap; this is the price of staggering the gaps between layers, and the study measures it.
+
+    Args:
+        family_set: the seeded :class:`~geometry.families.FamilySet` of one slice and configuration.
+        layer_index: the layer's index; even layers are returned unshifted.
+        road_width: w, mm.
+        fraction: of w; 0.5 (half a spacing) by default.
+
+    Returns:
+        A new FamilySet (the input is not modified); a shifted one carries ``tags["phase"] =
+        fraction`` and per family ``tags["phase_shift_mm"]`` (signed, + to the left of its root).
+    """
+    from geometry.families import FamilySet, offset_spline
+
+    out = family_set.copy()
+    if layer_phase(layer_index, True) == 0 or fraction == 0.0:
+        return out
+    signs, conflicts = shift_signs(family_set)
+    fams = []
+    for f in out.families:
+        d = signs[f.id] * float(fraction) * float(road_width)
+        g = f.with_root(offset_spline(f.root, d))
+        g.tags["phase_shift_mm"] = d
+        fams.append(g)
+    shifted = FamilySet(fams, list(out.links), dict(out.tags) | {"phase": float(fraction)})
+    if conflicts:
+        shifted.tags["phase_conflicts"] = conflicts
+    return shifted.synchronize()

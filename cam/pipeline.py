@@ -43,6 +43,8 @@ class PlanOptions:
         alternate: seeding configuration per layer (see
             :func:`cam.alternation.layer_configurations`); splines only.
         rotate_seams: stagger closed strands' starts between layers.
+        phase_shift: on odd layers move every family's offsets by half a road width
+            (:func:`cam.alternation.phase_shift_families`); splines only.
         ordering: ordering strategy, ``"improved"`` or ``"greedy"`` (the paper's).
     """
 
@@ -51,6 +53,7 @@ class PlanOptions:
     alternate: str = "AB"
     rotate_seams: bool = True
     ordering: str = "improved"
+    phase_shift: bool = False
 
     def __post_init__(self) -> None:
         if self.planner not in PLANNERS:
@@ -299,10 +302,11 @@ def _order_job(args):
 def run_splines(plan: Plan, process, options: PlanOptions, progress=None) -> None:
     """Seed, fit and order every layer in place (the spline planner), then link layers.
 
-    Distinct slices are seeded once; each (slice, configuration) pair is fitted
-    and ordered once and reused by every layer that has it.
+    Distinct slices are seeded once; each (slice, configuration, phase) triple is
+    fitted and ordered once and reused by every layer that has it.
     """
-    from cam.alternation import GOLDEN_FRACTION, layer_configurations
+    from cam.alternation import (GOLDEN_FRACTION, PHASE_FRACTION, layer_configurations, layer_phase,
+                                 phase_shift_families)
     from cam.fitting import FitOptions, fit_layers
     from cam.ordering import link_layers, rotate_starts
     from cam.seeding import CONFIGURATIONS, SeedOptions
@@ -317,6 +321,7 @@ def run_splines(plan: Plan, process, options: PlanOptions, progress=None) -> Non
     layers = [lp.layer for lp in plan.layers]
     n = len(layers)
     configs = layer_configurations(n, options.alternate, CONFIGURATIONS)
+    phases = [layer_phase(i, options.phase_shift) for i in range(n)]
 
     # Seed each distinct slice once.
     t0 = time.perf_counter()
@@ -333,42 +338,43 @@ def run_splines(plan: Plan, process, options: PlanOptions, progress=None) -> Non
                                                             for k, v in seeds[i][0].items()))
     plan.stages_run.append("seed")
 
-    # Fit each (slice, configuration) once; fit_layers reuses identical keys and warm-starts similar ones.
+    # Fit each (slice, configuration, phase) once; fit_layers reuses identical keys, warm-starts similar ones.
+    # A shifted layer (phase 1) fits the seeded set with its offsets moved by w/2.
     t0 = time.perf_counter()
-    keys = sorted({(plan.same_as[i], configs[i]) for i in range(n)})
+    keys = sorted({(plan.same_as[i], configs[i], phases[i]) for i in range(n)})
     fit_opts = FitOptions(min_radius=r_min if process.fiber.enabled else 0.0)
-    fits = fit_layers([(seeds[s][0][c], layers[s].polygon) for s, c in keys],
-                      [field.for_z(layers[s].z) for s, _ in keys], fit_opts, jobs=options.jobs)
+    fits = fit_layers([(phase_shift_families(seeds[s][0][c], ph, w), layers[s].polygon) for s, c, ph in keys],
+                      [field.for_z(layers[s].z) for s, _, _ in keys], fit_opts, jobs=options.jobs)
     plan.timings["fit"] = time.perf_counter() - t0
     infeasible = [(k, rep) for k, (_, rep) in zip(keys, fits) if not rep.constraint_satisfied]
     if infeasible:
-        (s, c), rep = infeasible[0]
+        (s, c, _), rep = infeasible[0]
         raise InputError(plan.inputs.part.source, f"layer {s} ({c}): {rep.message}")
     if progress is not None:
-        for (s, c), (_, rep) in zip(keys, fits):
-            progress(f"fit layer {s + 1}/{n} {c}: f {rep.f_before:.4f} -> {rep.f_after:.4f}, "
-                     f"{rep.iterations} evaluations, {rep.seconds:.2f} s")
+        for (s, c, ph), (_, rep) in zip(keys, fits):
+            progress(f"fit layer {s + 1}/{n} {c}{' shifted' if ph else ''}: f {rep.f_before:.4f} -> "
+                     f"{rep.f_after:.4f}, {rep.iterations} evaluations, {rep.seconds:.2f} s")
     plan.stages_run.append("fit")
 
     # Order each fitted set once.
     t0 = time.perf_counter()
     kind = FIBER if process.fiber.enabled else PLASTIC
     ordered = _map(_order_job, [(fitted, layers[s].polygon, r_min, options.ordering, kind)
-                                for (s, _), (fitted, _) in zip(keys, fits)], options.jobs)
+                                for (s, _, _), (fitted, _) in zip(keys, fits)], options.jobs)
     plan.timings["order"] = time.perf_counter() - t0
     plan.stages_run.append("order")
     by_key = {k: (fit, order) for k, fit, order in zip(keys, fits, ordered)}
 
     strand_layers = []
     for i, lp in enumerate(plan.layers):
-        key = (plan.same_as[i], configs[i])
+        key = (plan.same_as[i], configs[i], phases[i])
         (fitted, fit_rep), (strands, order_rep, order_s) = by_key[key]
-        first_use = next(j for j in range(n) if (plan.same_as[j], configs[j]) == key)
+        first_use = next(j for j in range(n) if (plan.same_as[j], configs[j], phases[j]) == key)
         if options.rotate_seams:
             strands = rotate_starts(strands, i, GOLDEN_FRACTION)
         strand_layers.append(strands)
         lp.reused_from = None if first_use == i else first_use
-        lp.info = {"name": "splines", "configuration": configs[i],
+        lp.info = {"name": "splines", "configuration": configs[i], "phase_shift": phases[i] * PHASE_FRACTION,
                    "fit": {k: v for k, v in fit_rep.to_dict().items() if k != "families"},
                    "order": order_rep}
         lp.timings = {} if first_use != i else {"fit": fit_rep.seconds, "order": order_s}
