@@ -76,6 +76,21 @@ __all__ = [
 #: Names of the configurations :func:`seed_layer` produces, in order.
 CONFIGURATIONS = ("branches", "loops")
 
+#: Roots keep a radius of curvature of at least r_min·(1 + this): the fitter asks for
+#: r_min·(1 + its radius_margin) on every offset and needs some room to move the root.
+ROOT_RADIUS_MARGIN = 0.05
+#: Offsets are kept only where their radius of curvature is at least r_min·(1 + this).
+SPAN_RADIUS_MARGIN = 0.01
+#: Centre lines are smoothed to r_min·(1 + this) before the root fit, leaving the cubic fit some
+#: room above the roots' limit.
+SMOOTH_RADIUS_MARGIN = 0.12
+
+
+
+
+
+
+
 
 @dataclass(frozen=True)
 class SeedOptions:
@@ -105,6 +120,11 @@ class SeedOptions:
     max_field_families: cap on field-seeded families per configuration.
     max_boundary_vertices: slices with more boundary vertices are simplified first.
     simplify: boundary simplification tolerance for such slices; default resolution/4.
+    min_radius: r_min, the smallest radius of curvature (mm) the fitter allows (default 3 mm, the
+        process default ``fiber.min_turning_radius``); 0 disables. Every root keeps a radius of at
+        least ``r_min·(1 + ROOT_RADIUS_MARGIN)`` everywhere (smoothed centre lines, arc-like merge
+        bends and loop corners), and offsets are kept (spans) only where their radius is at least
+        ``r_min·(1 + SPAN_RADIUS_MARGIN)``.
     """
 
     road_width: float = 0.9
@@ -125,6 +145,7 @@ class SeedOptions:
     max_field_families: int = 40
     max_boundary_vertices: int = 5000
     simplify: float | None = None
+    min_radius: float = 3.0
 
     def __post_init__(self) -> None:
         checks = [
@@ -145,6 +166,7 @@ class SeedOptions:
             (self.max_field_families >= 0, "max_field_families must be >= 0"),
             (self.max_boundary_vertices >= 16, "max_boundary_vertices must be >= 16"),
             (self.simplify is None or self.simplify >= 0, "simplify must be >= 0 mm"),
+            (self.min_radius >= 0 and math.isfinite(self.min_radius), "min_radius must be >= 0 mm"),
         ]
         for ok, reason in checks:
             if not ok:
@@ -173,6 +195,16 @@ class SeedOptions:
     @property
     def simplify_tolerance(self) -> float:
         return self.axis_resolution / 4 if self.simplify is None else float(self.simplify)
+
+    @property
+    def root_radius(self) -> float:
+        """Smallest radius of curvature of any root, mm (0: no limit)."""
+        return float(self.min_radius) * (1.0 + ROOT_RADIUS_MARGIN)
+
+    @property
+    def span_radius(self) -> float:
+        """Smallest radius of curvature of any offset inside its kept spans, mm (0: no limit)."""
+        return float(self.min_radius) * (1.0 + SPAN_RADIUS_MARGIN)
 
 
 @dataclass
@@ -237,6 +269,125 @@ def _tangents(q: np.ndarray, s: np.ndarray, window: float, closed: bool, total: 
     return d / np.maximum(nrm, 1e-12)
 
 
+def _window_index(n: int, half: int, closed: bool) -> tuple[np.ndarray, np.ndarray]:
+    """Neighbour indices ``half`` samples before/after each sample (clamped on an open line)."""
+    idx = np.arange(n)
+    if closed:
+        return (idx - half) % n, (idx + half) % n
+    return np.maximum(idx - half, 0), np.minimum(idx + half, n - 1)
+
+
+def _menger_curvature(q: np.ndarray, stride: int, closed: bool) -> np.ndarray:
+    """(M,) curvature (1/mm) of the circle through samples i - stride, i, i + stride."""
+    lo, hi = _window_index(len(q), stride, closed)
+    ab, bc, ac = q - q[lo], q[hi] - q, q[hi] - q[lo]
+    cross = np.abs(ab[:, 0] * bc[:, 1] - ab[:, 1] * bc[:, 0])
+    den = np.linalg.norm(ab, axis=1) * np.linalg.norm(bc, axis=1) * np.linalg.norm(ac, axis=1)
+    return np.where(den > 1e-18, 2.0 * cross / np.maximum(den, 1e-18), 0.0)
+
+
+def _moving_average(q: np.ndarray, half: int, closed: bool) -> np.ndarray:
+    """Centred moving average over 2·half + 1 samples; an open line's windows shrink
+    symmetrically towards its ends, so the end points stay where they are."""
+    n = len(q)
+    if closed:
+        pad = np.vstack([q[n - half:], q, q[:half]]) if half < n else np.vstack([q] * 3)[n - half:2 * n + half]
+        c = np.vstack([np.zeros((1, 2)), np.cumsum(pad, axis=0)])
+        return (c[2 * half + 1:] - c[:-2 * half - 1]) / (2 * half + 1)
+    idx = np.arange(n)
+    hw = np.minimum(half, np.minimum(idx, n - 1 - idx))
+    c = np.vstack([np.zeros((1, 2)), np.cumsum(q, axis=0)])
+    return (c[idx + hw + 1] - c[idx - hw]) / (2 * hw + 1)[:, None]
+
+
+def _dilate(mask: np.ndarray, half: int, closed: bool) -> np.ndarray:
+    n = len(mask)
+    if half <= 0 or not mask.any():
+        return mask.copy()
+    m = mask.astype(np.int64)
+    if closed:
+        m = np.r_[m[n - half:], m, m[:half]] if half < n else np.ones(n + 2 * half, dtype=np.int64)
+        c = np.r_[0, np.cumsum(m)]
+        return (c[2 * half + 1:] - c[:-2 * half - 1]) > 0
+    c = np.r_[0, np.cumsum(m)]
+    idx = np.arange(n)
+    return (c[np.minimum(idx + half + 1, n)] - c[np.maximum(idx - half, 0)]) > 0
+
+
+def _limit_curvature(q: np.ndarray, closed: bool, radius: float, max_iter: int = 300) -> np.ndarray:
+    """Smooth an evenly sampled polyline (mm) only where its curvature exceeds 1/``radius``.
+
+    Where the circle through samples ``stride`` apart is tighter than ``radius``, those samples
+    (and ``stride`` neighbours) are replaced by a moving average over ±stride samples, coarse
+    strides first (a corner needs its turn spread over about radius·turn mm, which one-sample
+    smoothing reaches only after hundreds of passes), then finer ones for the small kinks left.
+    This is discrete curve-shortening: corners between diverging legs round off to at least
+    ``radius``; a hairpin narrower than 2·radius cannot, and is left as tight as it stays after
+    ``max_iter`` passes (callers check the fitted spline). An open line keeps its end points.
+    """
+    q = np.array(q, dtype=float)
+    n = len(q)
+    if n < 3 or radius <= 0:
+        return q
+    step = np.linalg.norm(np.diff(q, axis=0), axis=1)
+    h = float(np.median(step)) if len(step) else 1.0
+    kmax = 1.0 / radius
+    coarse = max(1, int(round(0.5 * radius / max(h, 1e-9))))
+    strides = sorted({coarse, max(1, coarse // 2), max(1, coarse // 4), 1}, reverse=True)
+    for stride in strides:
+        stride = min(stride, max(1, (n - 1) // 2))
+        for _ in range(max_iter):
+            bad = _menger_curvature(q, stride, closed) > kmax
+            if not closed:
+                bad[0] = bad[-1] = False
+            if not bad.any():
+                break
+            mask = _dilate(bad, stride, closed)
+            if not closed:
+                mask[0] = mask[-1] = False
+            q[mask] = _moving_average(q, stride, closed)[mask]
+    return q
+
+
+def _segment_min_radius(spline: Spline, n: int = 24) -> np.ndarray:
+    """(S,) smallest radius of curvature of each segment over ``n`` samples, mm; 0 at a cusp."""
+    k = np.abs(spline.segment_curvatures(n))
+    k = np.where(np.isfinite(k), k, np.inf)
+    with np.errstate(divide="ignore"):
+        return 1.0 / k.max(axis=1)
+
+
+_HANDLE_GRID = np.geomspace(0.12, 1.2, 14)
+_ARC_B1 = {24: bernstein(np.linspace(0.0, 1.0, 24), 1)}
+_ARC_B2 = {24: bernstein(np.linspace(0.0, 1.0, 24), 2)}
+
+
+def _arc_handles(p0, t0, p1, t1, n: int = 24) -> tuple[float, float, float]:
+    """Handle lengths (mm) of the cubic from (p0, tangent t0) to (p1, tangent t1) with the
+    largest smallest radius of curvature (the most arc-like bend between those ends), from a
+    grid of 0.12–1.2 chord. Returns (alpha, beta, its smallest radius in mm); callers compare
+    that with the ``radius`` (mm) they need."""
+    p0, p1 = np.asarray(p0, float), np.asarray(p1, float)
+    t0, t1 = np.asarray(t0, float), np.asarray(t1, float)
+    chord = float(np.linalg.norm(p1 - p0))
+    if chord <= 1e-9:
+        return 0.0, 0.0, 0.0
+    a, b = np.meshgrid(chord * _HANDLE_GRID, chord * _HANDLE_GRID, indexing="ij")
+    a, b = a.ravel(), b.ravel()
+    cp = np.empty((len(a), 4, 2))
+    cp[:, 0] = p0
+    cp[:, 1] = p0 + a[:, None] * t0
+    cp[:, 2] = p1 - b[:, None] * t1
+    cp[:, 3] = p1
+    B1, B2 = _ARC_B1[n], _ARC_B2[n]
+    k = np.abs(curvature_from_derivatives(B1 @ cp, B2 @ cp))
+    k = np.where(np.isfinite(k), k, np.inf).max(axis=1)
+    with np.errstate(divide="ignore"):
+        r = 1.0 / k
+    i = int(np.argmax(r))
+    return float(a[i]), float(b[i]), float(r[i])
+
+
 def _fit_segments(q, s, knot_idx, tang, closed):
     """Least-squares handle lengths for each segment between consecutive knot indices, with
     knot positions and tangents given. Returns d_plus, d_minus per knot and max error per segment."""
@@ -290,7 +441,7 @@ def _fit_segments(q, s, knot_idx, tang, closed):
 
 
 def fit_root(points, closed: bool = False, tolerance: float = 0.15, max_knots: int = 40,
-             required=(), spacing: float | None = None) -> tuple[Spline, np.ndarray]:
+             required=(), spacing: float | None = None, min_radius: float = 0.0) -> tuple[Spline, np.ndarray]:
     """Least-squares C¹ cubic spline through a polyline with as few knots as fit it.
 
     Knots lie on the (resampled) polyline, with the polyline's smoothed tangent; the handle
@@ -305,6 +456,12 @@ def fit_root(points, closed: bool = False, tolerance: float = 0.15, max_knots: i
         max_knots: knot budget.
         required: arc lengths (mm from the start) where a knot must sit (e.g. at a junction).
         spacing: resampling step, mm (default tolerance-based).
+        min_radius: smallest radius of curvature of the spline, mm (0: no limit). The polyline is
+            first smoothed where it turns tighter (:func:`_limit_curvature`; the tolerance is then
+            measured from the smoothed line), and segments still tighter after the least-squares
+            fit get arc-like handles (:func:`_arc_handles`) or are split, beyond ``max_knots`` if
+            need be: the radius wins over the knot budget. A hairpin narrower than 2·min_radius
+            cannot be smoothed with its legs in place and stays tighter (check the result).
 
     Returns:
         (spline, required_knots): the Spline and the knot index of each ``required`` entry.
@@ -318,6 +475,11 @@ def fit_root(points, closed: bool = False, tolerance: float = 0.15, max_knots: i
         raise ValueError("fit_root needs a polyline of positive length")
     h = spacing or max(min(0.25, length / 16), 1e-3)
     q, s = _resample(pts, h, closed)
+    if min_radius > 0:
+        # Sample i keeps its index, so the required arc lengths still find their knots.
+        q = _limit_curvature(q, closed, min_radius * (1.0 + SMOOTH_RADIUS_MARGIN))
+        s = np.r_[0.0, np.cumsum(np.linalg.norm(np.diff(q, axis=0), axis=1))]
+        length = float(s[-1] + (np.linalg.norm(q[0] - q[-1]) if closed else 0.0))
     total = length
     tang = _tangents(q, s, window=max(1.0, 4 * h), closed=closed, total=total)
     req_in = [int(np.argmin(np.abs(s - float(r)))) for r in required]  # input order
@@ -337,6 +499,16 @@ def fit_root(points, closed: bool = False, tolerance: float = 0.15, max_knots: i
         req_map = req_in
         base = np.r_[np.round(np.linspace(0, len(q) - 1, n0)).astype(int), np.asarray(req_map, dtype=int)]
     knots = np.unique(base % len(q))
+    fixed = set()
+    if min_radius > 0:
+        # A segment much shorter than its tangents' smoothing window has tangents that disagree
+        # with its chord: no handle lengths keep it wide. Keep knots at least 1 mm apart.
+        gap = max(1, int(math.ceil(1.0 / h)))
+        req_map = _snap_indices(req_map, gap, len(q), closed)
+        fixed = set(int(r) for r in req_map) | (set() if closed else {0, len(q) - 1})
+        knots = _spaced_knots(np.round(np.linspace(0, len(q) - (0 if closed else 1), n0,
+                                                   endpoint=not closed)).astype(int) % len(q),
+                              fixed, gap, len(q), closed)
     while True:
         d_plus, d_minus, err = _fit_segments(q, s, knots, tang[knots], closed)
         bad = np.flatnonzero(err > tolerance)
@@ -354,50 +526,162 @@ def fit_root(points, closed: bool = False, tolerance: float = 0.15, max_knots: i
             break
         new = new[: max_knots - len(knots)]
         knots = np.unique(np.r_[knots, new])
+    if min_radius > 0:
+        knots, d_plus, d_minus = _repair_radius(q, s, knots, tang, d_plus, d_minus, closed, min_radius,
+                                                max_knots=max(2 * max_knots, len(knots) + 8),
+                                                fixed=fixed, gap=gap)
     ang = np.arctan2(tang[knots, 1], tang[knots, 0])
     spline = Spline(q[knots], ang, d_plus, d_minus, closed=closed)
     where = np.array([int(np.searchsorted(knots, r)) for r in req_map], dtype=int)
     return spline, where
 
 
+def _snap_indices(idx, gap: int, n: int, closed: bool) -> list[int]:
+    """Sample indices (input order kept) with any index closer than ``gap`` samples to an earlier
+    kept one (or, open, to an end) moved onto it: two knots that close would make a sliver."""
+    idx = [int(i) for i in idx]
+    out = list(idx)
+    kept: list[int] = [] if closed else [0, n - 1]
+    for i in np.argsort(idx, kind="stable"):
+        v = idx[i]
+        near = [k for k in kept if min(abs(v - k), n - abs(v - k)) < gap] if closed else \
+            [k for k in kept if abs(v - k) < gap]
+        if near:
+            out[i] = min(near, key=lambda k: abs(v - k))
+        else:
+            kept.append(v)
+    return out
+
+
+def _spaced_knots(base: np.ndarray, fixed: set[int], gap: int, n: int, closed: bool) -> np.ndarray:
+    """Sorted knot sample indices: all ``fixed`` ones plus those of ``base`` at least ``gap``
+    samples from every fixed one."""
+    fx = np.array(sorted(fixed), dtype=int)
+    keep = []
+    for b in np.unique(base):
+        if fx.size:
+            d = np.abs(fx - b)
+            if closed:
+                d = np.minimum(d, n - d)
+            if d.min() < gap:
+                continue
+        keep.append(int(b))
+    return np.unique(np.r_[fx, np.asarray(keep, dtype=int)]).astype(int)
+
+
+def _repair_radius(q, s, knots, tang, d_plus, d_minus, closed: bool, radius: float, max_knots: int,
+                   fixed: set[int] = frozenset(), gap: int = 1, rounds: int = 8):
+    """Give every segment tighter than ``radius`` (mm) arc-like handles, and split (at the middle
+    sample) those where no handle lengths suffice; a segment too short to split loses one of its
+    end knots (not a ``fixed`` one) instead. Returns knots, d_plus, d_minus."""
+    d_plus, d_minus = d_plus.copy(), d_minus.copy()
+    for _ in range(rounds):
+        ang = np.arctan2(tang[knots, 1], tang[knots, 0])
+        sp = Spline(q[knots], ang, d_plus, d_minus, closed=closed)
+        bad = np.flatnonzero(_segment_min_radius(sp) < radius)
+        if bad.size == 0:
+            break
+        split, drop = [], set()
+        for a in bad:
+            b = (a + 1) % len(knots)
+            ia, ib = knots[a], knots[b]
+            al, be, r = _arc_handles(q[ia], tang[ia], q[ib], tang[ib])
+            if r >= radius:
+                d_plus[a], d_minus[b] = al, be
+                continue
+            if closed and ib <= ia:
+                ib += len(q)
+            if ib - ia >= 2 * gap:
+                split.append(((ia + ib) // 2) % len(q))
+            else:
+                free = [k for k in (knots[b], knots[a]) if int(k) not in fixed]
+                if free:
+                    drop.add(int(free[0]))
+        if not split and not drop:
+            continue
+        if split and len(knots) >= max_knots and not drop:
+            break
+        knots = np.array([k for k in knots if int(k) not in drop], dtype=int)
+        knots = np.unique(np.r_[knots, split[: max(0, max_knots - len(knots))]]).astype(int)
+        d_plus, d_minus, _ = _fit_segments(q, s, knots, tang[knots], closed)
+    if not closed:
+        d_minus[0] = d_plus[0]
+        d_plus[-1] = d_minus[-1]
+    return knots, d_plus, d_minus
+
+
 # ==========================================================================================
 # offset refinement (cheap: distances to the dense root polyline)
 
 
-def _segment_offset_errors(root: Spline, distances, n: int = 9) -> np.ndarray:
+def _local_foot(root: Spline, q: np.ndarray, u0: np.ndarray, iters: int = 5) -> np.ndarray:
+    """(M, 2) root points nearest to ``q`` locally: Newton on (r(u) − q)·r'(u) = 0 from ``u0``,
+    steps capped at 1/4 segment (as :func:`geometry.families._foot_parameters`, with the
+    control points evaluated once)."""
+    cp = root.control_points()
+    S = root.n_segments
+    u = np.asarray(u0, dtype=float).copy()
+    for _ in range(iters + 1):
+        seg = np.minimum(np.floor(u).astype(int), S - 1)
+        t = u - seg
+        c = cp[seg]
+        r = np.einsum("mj,mjd->md", bernstein(t, 0), c)
+        if _ == iters:
+            return r
+        d1 = np.einsum("mj,mjd->md", bernstein(t, 1), c)
+        d2 = np.einsum("mj,mjd->md", bernstein(t, 2), c)
+        diff = r - q
+        f = np.sum(diff * d1, axis=1)
+        sp2 = np.sum(d1 * d1, axis=1)
+        fp = sp2 + np.sum(diff * d2, axis=1)
+        fp = np.where(fp > 0.1 * sp2, fp, sp2 + 1e-300)
+        u = u - np.clip(f / fp, -0.25, 0.25)
+        u = np.mod(u, S) if root.closed else np.clip(u, 0.0, S)
+    return r
+
+
+def _segment_offset_errors(root: Spline, distances, n: int = 9, r_min: float = 0.0) -> np.ndarray:
     """(S,) largest |distance to root - |d|| over the given signed offset distances, mm;
-    segments where an offset folds (d κ ≥ 1) are skipped. Distances to the root are taken to
-    a dense sampling of it (0.1 mm apart: error below h²/8d = 0.002 mm at d ≥ w = 0.9 mm)."""
+    segments where an offset folds (d κ ≥ 0.9) are skipped, and with ``r_min`` > 0 (mm) also
+    those where it turns tighter than r_min (1/|κ| − d < r_min on the inside of a turn): the
+    packer keeps no span there, so their accuracy does not matter. The distance is to the
+    root's *local* foot point (Newton from the same parameter, as Tiller–Hansen keeps the knot
+    correspondence), not to the nearest root point: an offset wider than the member comes
+    closer to another stretch of the same root, which is no offset error and must not split."""
     S = root.n_segments
     t = np.linspace(0.0, 1.0, n)
     u = (np.arange(S)[:, None] + t[None, :]).ravel()
     u = np.minimum(u, np.repeat(np.arange(S) + 1.0 - 1e-9, n))
-    per = np.maximum(np.ceil(root.segment_lengths() / 0.1).astype(int), 2)
-    first = np.repeat(np.cumsum(per) - per, per)
-    dense_u = np.repeat(np.arange(S), per) + (np.arange(per.sum()) - first) / np.repeat(per, per)
-    tree = cKDTree(root.evaluate(np.r_[dense_u, S]))
     kappa = root.curvature(u).reshape(S, n)
+    ds = [float(d) for d in distances if d != 0]
     err = np.zeros(S)
-    for d in distances:
-        if d == 0:
-            continue
-        q = offset_spline(root, d).evaluate(u)
-        dist = tree.query(q)[0].reshape(S, n)
-        e = np.abs(dist - abs(d)).max(axis=1)
-        folded = np.any(d * kappa >= 0.9, axis=1)
+    if not ds:
+        return err
+    q = np.vstack([offset_spline(root, d).evaluate(u) for d in ds])
+    dist = np.linalg.norm(q - _local_foot(root, q, np.tile(u, len(ds))), axis=1).reshape(len(ds), S, n)
+    for i, d in enumerate(ds):
+        e = np.abs(dist[i] - abs(d)).max(axis=1)
+        folded = np.any(d * kappa >= np.minimum(0.9, 1.0 - r_min * np.abs(kappa)), axis=1)
         err = np.maximum(err, np.where(folded, 0.0, e))
     return err
 
 
 def _refine_root(root: Spline, distances, tol: float, max_rounds: int = 4,
-                 frozen: set[int] | None = None) -> tuple[Spline, np.ndarray]:
+                 frozen: set[int] | None = None, r_min: float = 0.0,
+                 step: float | None = None) -> tuple[Spline, np.ndarray]:
     """Split root segments at t=1/2 until offsets at ``distances`` are within ``tol`` mm.
-    ``frozen`` segments (shared with another family) are never split. Returns the root and
-    the new index of every original knot."""
+    ``frozen`` segments (shared with another family) are never split. With ``r_min`` > 0 (mm)
+    every offset ``step`` mm apart out to the largest |distance| is checked, each only where
+    it keeps a radius ≥ r_min (elsewhere the packer drops it anyway): the inner offsets of a
+    bend no longer force splits. Returns the root and the new index of every original knot."""
+    if r_min > 0 and step:
+        lo, hi = min(min(distances), 0.0), max(max(distances), 0.0)
+        distances = [k * step for k in range(int(math.floor(lo / step + 1e-9)), int(math.ceil(hi / step - 1e-9)) + 1)
+                     if k != 0]
     where = np.arange(root.n_knots)
     frozen_knots = set() if not frozen else {int(k) for k in frozen}  # knot index of frozen seg start
     for _ in range(max_rounds):
-        err = _segment_offset_errors(root, distances)
+        err = _segment_offset_errors(root, distances, r_min=r_min)
         bad = [int(s) for s in np.flatnonzero(err > tol) if int(s) not in frozen_knots]
         if not bad:
             break
@@ -453,10 +737,30 @@ class _Packer:
         seg = np.repeat(np.arange(root.n_segments), counts)
         first = np.repeat(np.cumsum(counts) - counts, counts)
         t = (np.arange(counts.sum()) - first) / np.repeat(counts, counts)
+        dt = 1.0 / np.repeat(counts, counts)
         if not root.closed:
             seg = np.r_[seg, root.n_segments - 1]
             t = np.r_[t, 1.0]
-        return seg + t, seg, t
+            dt = np.r_[dt, 0.0]
+        return seg + t, seg, t, dt
+
+    def _wide_enough(self, ocp: np.ndarray, o1: np.ndarray, o2: np.ndarray, t: np.ndarray,
+                     dt: np.ndarray, closed: bool) -> np.ndarray:
+        """Samples where the offset's radius of curvature is at least ``opts.span_radius`` at
+        the sample and half way to both neighbours (so the whole stretch between two kept
+        samples is checked, not only its ends)."""
+        r_req = self.opts.span_radius
+        k_at = np.abs(curvature_from_derivatives(o1, o2))
+        tm = t + 0.5 * dt
+        k_mid = np.abs(curvature_from_derivatives(np.einsum("mj,mjd->md", bernstein(tm, 1), ocp),
+                                                  np.einsum("mj,mjd->md", bernstein(tm, 2), ocp)))
+        with np.errstate(invalid="ignore"):
+            ok_at = np.isfinite(k_at) & (k_at * r_req <= 1.0)
+            ok_mid = np.isfinite(k_mid) & (k_mid * r_req <= 1.0)
+        prev = np.roll(ok_mid, 1)
+        if not closed:
+            prev[0] = True
+        return ok_at & ok_mid & prev
 
     def place(self, cand: _Candidate, give_up: int = 2):
         """Try every offset of the candidate; returns (spans {k: [(u0, u1, full)]}, kept length mm,
@@ -471,7 +775,7 @@ class _Packer:
         fam_pts = np.zeros((0, 2))
         total = 0.0
         misses = {1: 0, -1: 0}
-        u, seg, t = self._grid(root, max(abs(k) for k in cand.order) * w)
+        u, seg, t, dt = self._grid(root, max(abs(k) for k in cand.order) * w)
         B0, B1, B2 = bernstein(t, 0), bernstein(t, 1), bernstein(t, 2)
         rcp = root.control_points()[seg]
         r1 = np.einsum("mj,mjd->md", B1, rcp)
@@ -488,6 +792,8 @@ class _Packer:
             keep = shapely.contains_xy(self.inner, xy[:, 0], xy[:, 1])
             if d != 0:
                 keep &= ~(d * kappa >= 0.95) & (np.sum(r1 * o1, axis=1) > 0)
+            if self.opts.span_radius > 0 and keep.any():
+                keep &= self._wide_enough(ocp, o1, np.einsum("mj,mjd->md", B2, ocp), t, dt, off.closed)
             if self.tree is not None and keep.any():
                 dist, _ = self.tree.query(xy[keep])
                 sub = keep.copy()
@@ -795,7 +1101,10 @@ def _stroke_candidates(ma: MedialAxis, grp: _Groups, field, opts: SeedOptions, a
                            g_start=g_start, g_end=g_end))
 
     cands: list[_Candidate] = []
-    knot_at: dict[tuple[int, int], tuple[int, int]] = {}  # (group, stroke) -> knot index in body fit
+    knot_at: dict[tuple[int, int], int] = {}  # (group, stroke) -> knot index in body fit
+    side_at: dict[tuple[int, int], list[int]] = {}  # (group, stroke) -> knots one tangent length away
+    ends_groups = {body[e] for body in bodies for e in ("g_start", "g_end") if body[e] is not None}
+    reach = _merge_reach(opts)
     fits = []
     for si, body in enumerate(bodies):
         pts = np.vstack(body["pts"])
@@ -803,27 +1112,39 @@ def _stroke_candidates(ma: MedialAxis, grp: _Groups, field, opts: SeedOptions, a
         if _polyline_length(pts) < max(opts.min_family_length * 0.5, 2 * w):
             fits.append(None)
             continue
-        # Required knots where the stroke passes through a junction (merge targets).
+        # Required knots where the stroke passes through a junction (merge targets). With a
+        # radius limit, a stroke ending there joins the through member one arc tangent length
+        # past the junction (a 90° join of radius R needs about R), so knots go there too.
         s = _cum(pts)
         req, req_groups = [], []
         for g, _pos in body["passes"]:
             i = int(np.argmin(np.linalg.norm(pts - grp.centre[g], axis=1)))
             req.append(float(s[i]))
-            req_groups.append(g)
+            req_groups.append((g, 0))
+            if reach > 0 and g in ends_groups:
+                for side in (-1, 1):
+                    r_side = float(s[i]) + side * reach
+                    if (0.0 < r_side < s[-1]) or closed:
+                        req.append(r_side % s[-1] if closed else r_side)
+                        req_groups.append((g, side))
         closed = body["closed"]
         if closed:
             pts_fit = pts[:-1] if np.allclose(pts[0], pts[-1]) else pts
         else:
             pts_fit = pts
         try:
-            spline, where = fit_root(pts_fit, closed, opts.fit_tolerance, opts.max_knots, required=req)
+            spline, where = fit_root(pts_fit, closed, opts.fit_tolerance, opts.max_knots, required=req,
+                    min_radius=opts.root_radius)
         except ValueError:
             fits.append(None)
             continue
         m = _offset_count(rad, w, cap)
-        spline, mapping = _refine_root(spline, [-(m + 1) * w, (m + 1) * w], opts.refine_tolerance * w)
-        for g, k in zip(req_groups, where):
-            knot_at.setdefault((g, si), int(mapping[k]))
+        spline, mapping = _refine_root(spline, [-(m + 1) * w, (m + 1) * w], opts.refine_tolerance * w, r_min=opts.min_radius, step=w)
+        for (g, side), k in zip(req_groups, where):
+            if side == 0:
+                knot_at.setdefault((g, si), int(mapping[k]))
+            else:
+                side_at.setdefault((g, si), []).append(int(mapping[k]))
         fits.append((spline, rad))
 
     # Which stroke passes through each group (for merges): prefer the longest.
@@ -851,8 +1172,9 @@ def _stroke_candidates(ma: MedialAxis, grp: _Groups, field, opts: SeedOptions, a
                 continue
             tgt = through[g]
             tspline = fits[tgt][0]
-            tk = knot_at[(g, tgt)]
-            merges.append((end, tgt, tk, tspline.knots[tk].copy(), float(tspline.angles[tk]), grp.radius[g]))
+            targets = [(tk, tspline.knots[tk].copy(), float(tspline.angles[tk]))
+                       for tk in [knot_at[(g, tgt)]] + side_at.get((g, tgt), [])]
+            merges.append((end, tgt, targets, grp.radius[g]))
         spline, link_specs = _attach_merges(spline, merges, opts)
         m = _offset_count(rad, w, cap)
         order = [0] + [k for i in range(1, m + 2) for k in (i, -i)]
@@ -875,36 +1197,87 @@ def _stroke_candidates(ma: MedialAxis, grp: _Groups, field, opts: SeedOptions, a
     return cands
 
 
+def _merge_reach(opts: SeedOptions) -> float:
+    """Distance (mm) from a junction to the extra merge knots of a through member: a little more
+    than the tangent length R·tan(θ/2) of a join turning by θ ≤ 90° at radius R (0: no limit)."""
+    return 1.2 * opts.root_radius
+
+
+def _cut_end(s: Spline, cut_len: float) -> Spline:
+    """The spline up to arc length ``cut_len`` (mm) from its start, cut at a knot when the cut
+    falls within 2 % of a segment's end (no sliver segments)."""
+    u_cut = float(s.parameters_at_lengths(np.array([cut_len]))[0])
+    seg = min(int(u_cut), s.n_segments - 1)
+    t = u_cut - seg
+    if 0.02 < t < 0.98:
+        s = s.split(seg, t)
+        keep = seg + 2
+    else:
+        keep = seg + (1 if t <= 0.02 else 2)
+    keep = max(2, min(keep, s.n_knots))
+    return Spline(s.knots[:keep], s.angles[:keep], s.d_plus[:keep].copy(), s.d_minus[:keep].copy(), False)
+
+
+def _bend_to(s: Spline, pos, ang: float, alpha: float, beta: float) -> Spline:
+    """``s`` extended by one segment to knot ``pos`` with tangent angle ``ang`` and handles."""
+    d_plus = s.d_plus.copy()
+    d_plus[-1] = alpha
+    return Spline(np.vstack([s.knots, pos]), np.r_[s.angles, math.atan2(math.sin(ang), math.cos(ang))],
+                  np.r_[d_plus, beta], np.r_[s.d_minus, beta], False)
+
+
 def _attach_merges(spline: Spline, merges, opts: SeedOptions):
     """Bend a stroke's end(s) onto a through member's knot (paper Fig. 5). Each merge is
-    (end "start"|"end", target stroke, target knot, knot position, knot angle, junction radius).
+    (end "start"|"end", target stroke, [(target knot, position, angle), ...], junction radius).
     The stroke leaves its centre line ``merge_radius`` junction radii before its end and joins
-    the target knot along the target's tangent line, in whichever sense turns less.
+    a target knot along the target's tangent line.
+
+    Without a radius limit the join goes to the first target (the junction knot) in whichever
+    sense turns less, handles 0.38 chord. With one (``opts.root_radius``), every target and sense
+    is tried with arc-like handles (:func:`_arc_handles`), leaving the centre line earlier and
+    earlier until the bend keeps the radius; the shortest such bend wins. If none does, the end
+    is not merged (the stroke ends on its centre line, no link): no kink is ever made.
     Returns the spline and link specs (my knot, target stroke, target knot, reversed)."""
     done = {}
-    for end, tgt, tk, pos, ang, r_j in sorted(merges, key=lambda m: m[0] != "end"):
+    radius = opts.root_radius
+    for end, tgt, targets, r_j in sorted(merges, key=lambda m: m[0] != "end"):
         s = spline if end == "end" else spline.reversed()
         length = s.length()
-        cut_len = max(length - max(opts.merge_radius * r_j, opts.w), 0.5 * length)
-        u_cut = float(s.parameters_at_lengths(np.array([cut_len]))[0])
-        seg = min(int(u_cut), s.n_segments - 1)
-        t = u_cut - seg
-        if 0.02 < t < 0.98:
-            s = s.split(seg, t)
-            keep = seg + 2
+        base = max(opts.merge_radius * r_j, opts.w)
+        if radius <= 0:
+            tk, pos, ang = targets[0]
+            body = _cut_end(s, max(length - base, 0.5 * length))
+            t_end = np.array([math.cos(body.angles[-1]), math.sin(body.angles[-1])])
+            rev = float(np.dot(t_end, np.array([math.cos(ang), math.sin(ang)]))) < 0
+            hd = max(0.38 * float(np.linalg.norm(pos - body.knots[-1])), 1e-3)
+            s = _bend_to(body, pos, ang + math.pi if rev else ang, hd, hd)
         else:
-            keep = seg + (1 if t <= 0.02 else 2)
-        keep = max(2, min(keep, s.n_knots))
-        knots, angles = s.knots[:keep], s.angles[:keep]
-        d_plus, d_minus = s.d_plus[:keep].copy(), s.d_minus[:keep].copy()
-        t_end = np.array([math.cos(angles[-1]), math.sin(angles[-1])])
-        t_tgt = np.array([math.cos(ang), math.sin(ang)])
-        rev = float(np.dot(t_end, t_tgt)) < 0
-        a_new = ang + math.pi if rev else ang
-        hd = max(0.38 * float(np.linalg.norm(pos - knots[-1])), 1e-3)
-        d_plus[-1] = hd
-        s = Spline(np.vstack([knots, pos]), np.r_[angles, math.atan2(math.sin(a_new), math.cos(a_new))],
-                   np.r_[d_plus, hd], np.r_[d_minus, hd], False)
+            best = None
+            for factor in (1.0, 1.5, 2.0, 3.0, 4.0, 6.0):
+                cut = base * factor
+                if cut > 0.5 * length:
+                    break
+                body = _cut_end(s, length - cut)
+                p0 = body.knots[-1]
+                t0 = np.array([math.cos(body.angles[-1]), math.sin(body.angles[-1])])
+                for tk, pos, ang in targets:
+                    for rev in (False, True):
+                        a_new = ang + math.pi if rev else ang
+                        t1 = np.array([math.cos(a_new), math.sin(a_new)])
+                        if float(np.dot(pos - p0, t1)) < 0 and float(np.dot(pos - p0, t0)) < 0:
+                            continue  # the knot lies behind both tangents: a loop, not a bend
+                        al, be, r = _arc_handles(p0, t0, pos, t1)
+                        if r < radius:
+                            continue
+                        bend = _bend_to(body, pos, a_new, al, be)
+                        blen = float(bend.segment_lengths()[-1])
+                        if best is None or blen < best[0]:
+                            best = (blen, bend, tk, rev)
+                if best is not None:
+                    break
+            if best is None:
+                continue
+            _, s, tk, rev = best
         spline = s if end == "end" else s.reversed()
         # Reversing back turns the start knot's angle by pi, so its orientation flips too.
         done[end] = (tgt, tk, rev if end == "end" else not rev)
@@ -933,29 +1306,95 @@ def _branch_piece(ma: MedialAxis, b: int, grp: _Groups, opts: SeedOptions):
     p, r = _trim_polyline(br.points, br.radius, cut[0], cut[1])
     if len(p) < 2:
         return None
-    spline, _ = fit_root(p, False, opts.fit_tolerance, opts.max_knots)
+    spline, _ = fit_root(p, False, opts.fit_tolerance, opts.max_knots,
+                    min_radius=opts.root_radius)
     return spline, r
 
 
-def _join_pieces(pieces: list[Spline]) -> Spline:
-    """A closed spline through consecutive open pieces, joined by one corner segment each."""
+def _trim_piece(s: Spline, start_cut: float, end_cut: float) -> Spline | None:
+    """``s`` without ``start_cut`` mm at its start and ``end_cut`` mm at its end; None when less
+    than 2 mm would be left."""
+    length = s.length()
+    if length - start_cut - end_cut < 2.0:
+        return None
+    if end_cut > 0:
+        s = _cut_end(s, length - end_cut)
+    if start_cut > 0:
+        s = _cut_end(s.reversed(), s.length() - start_cut).reversed()
+    return s
+
+
+def _piece_end(s: Spline, d: int, at_end: bool) -> tuple[np.ndarray, np.ndarray]:
+    """Position and unit tangent (direction of travel ``d`` = ±1) of a piece's first/last knot."""
+    i = -1 if (at_end == (d > 0)) else 0
+    a = float(s.angles[i]) + (0.0 if d > 0 else math.pi)
+    return s.knots[i], np.array([math.cos(a), math.sin(a)])
+
+
+def _corner_handles(p: Spline, nxt: Spline, radius: float) -> tuple[float, float, float]:
+    """Handles (mm) of the corner segment from the end of ``p`` to the start of ``nxt`` and its
+    smallest radius: 0.38 chord without a radius limit, else arc-like (:func:`_arc_handles`)."""
+    p0, p1 = p.knots[-1], nxt.knots[0]
+    if radius <= 0:
+        hd = max(0.38 * float(np.linalg.norm(p1 - p0)), 1e-3)
+        return hd, hd, 0.0
+    t0 = np.array([math.cos(p.angles[-1]), math.sin(p.angles[-1])])
+    t1 = np.array([math.cos(nxt.angles[0]), math.sin(nxt.angles[0])])
+    return _arc_handles(p0, t0, p1, t1)
+
+
+def _join_pieces(pieces: list[Spline], radius: float = 0.0) -> Spline:
+    """A closed spline through consecutive open pieces, joined by one corner segment each
+    (arc-like handles keeping ``radius`` mm where they can, see :func:`_corner_handles`)."""
     knots, angles, dp, dm = [], [], [], []
-    for i, p in enumerate(pieces):
-        nxt = pieces[(i + 1) % len(pieces)]
-        chord = float(np.linalg.norm(nxt.knots[0] - p.knots[-1]))
-        hd = max(0.38 * chord, 1e-3)
-        k_dp = p.d_plus.copy()
-        k_dm = p.d_minus.copy()
-        k_dp[-1] = hd
+    for p in pieces:
         knots.append(p.knots)
         angles.append(p.angles)
-        dp.append(k_dp)
-        dm.append(k_dm)
+        dp.append(p.d_plus.copy())
+        dm.append(p.d_minus.copy())
     for i, p in enumerate(pieces):
-        prev = pieces[i - 1]
-        chord = float(np.linalg.norm(p.knots[0] - prev.knots[-1]))
-        dm[i][0] = max(0.38 * chord, 1e-3)
+        j = (i + 1) % len(pieces)
+        al, be, _ = _corner_handles(p, pieces[j], radius)
+        dp[i][-1] = al
+        dm[j][0] = be
     return Spline(np.vstack(knots), np.concatenate(angles), np.concatenate(dp), np.concatenate(dm), True)
+
+
+def _trim_for_corners(loops, pieces: dict, radius: float, step: float, rounds: int = 10) -> dict:
+    """Shorten cycle pieces at their junction ends until every loop corner can turn at
+    ``radius`` mm or more (a sharp truss node needs its corner tangent length R·tan(θ/2) free on
+    both members). Pieces are shared by the loops on both sides of a member, so an end is
+    trimmed as much as its tightest corner needs. Returns the trimmed pieces (None: too short)."""
+    base = {b: pc for b, pc in pieces.items() if pc is not None}
+    trim: dict[tuple[int, bool], float] = {}
+    cur = dict(pieces)
+    memo: dict[tuple, float] = {}  # corners whose two piece ends did not change keep their radius
+    for _ in range(rounds):
+        bad = set()
+        for branches, dirs, _kind, _cyc in loops:
+            seq = [(b, d) for b, d in zip(branches, dirs) if cur.get(b) is not None]
+            if len(seq) == 1 and len(branches) == 1:
+                continue  # a lone loop branch: fitted as a closed loop, no corner
+            for i, (b, d) in enumerate(seq):
+                nb, nd = seq[(i + 1) % len(seq)]
+                key = (b, d, trim.get((b, d > 0), 0.0), nb, nd, trim.get((nb, nd < 0), 0.0))
+                if key not in memo:
+                    p0, t0 = _piece_end(cur[b][0], d, True)
+                    p1, t1 = _piece_end(cur[nb][0], nd, False)
+                    memo[key] = _arc_handles(p0, t0, p1, t1)[2]
+                if memo[key] < radius:
+                    bad.add((b, d > 0))
+                    bad.add((nb, nd < 0))
+        if not bad:
+            break
+        for key in bad:
+            trim[key] = trim.get(key, 0.0) + step
+        for b, (spline, r) in base.items():
+            t0, t1 = trim.get((b, False), 0.0), trim.get((b, True), 0.0)
+            if t0 or t1:
+                cut = _trim_piece(spline, t0, t1)
+                cur[b] = None if cut is None else (cut, r)
+    return cur
 
 
 def _loop_candidates(ma: MedialAxis, grp: _Groups, field, opts: SeedOptions, cap: int,
@@ -985,9 +1424,11 @@ def _loop_candidates(ma: MedialAxis, grp: _Groups, field, opts: SeedOptions, cap
         if got is not None:
             spline, r = got
             dmax = min(cap + 1, math.ceil(reach[b] / w) + 1) * w
-            spline, _ = _refine_root(spline, [-dmax, dmax], opts.refine_tolerance * w)
+            spline, _ = _refine_root(spline, [-dmax, dmax], opts.refine_tolerance * w, r_min=opts.min_radius, step=w)
             got = (spline, r)
         pieces[b] = got
+    if opts.root_radius > 0:
+        pieces = _trim_for_corners(loops, pieces, opts.root_radius, 0.5 * opts.root_radius)
 
     cands = []
     used_keys: dict[int, list] = {}  # branch -> [(family id, its knot indices, direction)]
@@ -1002,11 +1443,12 @@ def _loop_candidates(ma: MedialAxis, grp: _Groups, field, opts: SeedOptions, cap
         if not seq:
             if cyc is not None and len(branches) == 1 and ma.branches[branches[0]].is_loop:
                 # A junction-free loop (annulus): fit the whole loop.
-                root, _ = fit_root(cyc.points, True, opts.fit_tolerance, opts.max_knots)
+                root, _ = fit_root(cyc.points, True, opts.fit_tolerance, opts.max_knots,
+                    min_radius=opts.root_radius)
                 rad = cyc.radius
                 n_in = min(cap, math.ceil(float(rad.max()) / w) + 1)
                 dmax = (n_in + 1) * w
-                root, _ = _refine_root(root, [-dmax, dmax], opts.refine_tolerance * w)
+                root, _ = _refine_root(root, [-dmax, dmax], opts.refine_tolerance * w, r_min=opts.min_radius, step=w)
                 sgn = 1 if root.signed_area() > 0 else -1
                 if kind == "cycle":
                     # A loop on no other cycle is also its own outer walk: rings on both sides.
@@ -1014,7 +1456,7 @@ def _loop_candidates(ma: MedialAxis, grp: _Groups, field, opts: SeedOptions, cap
                     fam = Family(root, w, tuple(order), id=fid, tags={"source": "cycle"})
                     cands.append(_Candidate(fam, order, "cycle", True, []))
             continue
-        root = _join_pieces([s for _, _, s, _ in seq])
+        root = _join_pieces([s for _, _, s, _ in seq], opts.root_radius)
         if root.n_knots < 3:
             continue
         rad = np.concatenate([r for *_, r in seq])
@@ -1026,7 +1468,7 @@ def _loop_candidates(ma: MedialAxis, grp: _Groups, field, opts: SeedOptions, cap
         for b, d, s, _ in seq:
             frozen.update(range(start, start + s.n_knots - 1))
             start += s.n_knots
-        root, where = _refine_root(root, [-dmax, dmax], opts.refine_tolerance * w, frozen=frozen)
+        root, where = _refine_root(root, [-dmax, dmax], opts.refine_tolerance * w, frozen=frozen, r_min=opts.min_radius, step=w)
         sgn = 1 if root.signed_area() > 0 else -1
         # Cycles step towards their hole (left of a CCW loop); the outer walk steps outwards.
         inward = sgn if kind == "cycle" else -sgn
@@ -1166,13 +1608,14 @@ def _field_fill(packer: _Packer, polygon, field, opts: SeedOptions, prefix: str,
             blocked[np.linalg.norm(grid - grid[seed_i], axis=1) < max(free[seed_i], 2 * w)] = True
             continue
         try:
-            root, _ = fit_root(line, False, opts.fit_tolerance, opts.max_knots)
+            root, _ = fit_root(line, False, opts.fit_tolerance, opts.max_knots,
+                    min_radius=opts.root_radius)
         except ValueError:
             blocked[seed_i] = True
             continue
         m = min(opts.max_offsets, int(math.ceil(2 * free[seed_i] / w)) + 2)
         dmax = (m + 1) * w
-        root, _ = _refine_root(root, [-dmax, dmax], opts.refine_tolerance * w)
+        root, _ = _refine_root(root, [-dmax, dmax], opts.refine_tolerance * w, r_min=opts.min_radius, step=w)
         order = [0] + [k for i in range(1, m + 1) for k in (i, -i)]
         fam = Family(root, w, tuple(range(-m, m + 1)), id=f"{prefix}{added}", tags={"source": "field"})
         cand = _Candidate(fam, order, "field", True, [])
@@ -1298,7 +1741,7 @@ def _prepare_polygon(polygon, opts: SeedOptions, warnings: list[str]):
     return polygon, parts
 
 
-def _finish(cands_placed, links_all, tags) -> FamilySet:
+def _finish(cands_placed, links_all, tags, opts: SeedOptions | None = None) -> FamilySet:
     fams = []
     placed_ids = set()
     for cand, spans, _length in cands_placed:
@@ -1317,8 +1760,58 @@ def _finish(cands_placed, links_all, tags) -> FamilySet:
                 continue
             seen.add(key)
             links.append(KnotLink((fid, int(knot)), (oid, int(oknot)), bool(rev)))
-    fs = FamilySet(fams, links, dict(tags))
-    return fs.synchronize()
+    fs = FamilySet(fams, links, dict(tags)).synchronize()
+    if opts is not None and opts.min_radius > 0:
+        fs = _enforce_span_radius(fs, opts)
+    return fs
+
+
+def _span_runs(off: Spline, closed: bool, S: int, u0: float, u1: float, r_min: float,
+               piece_min: float, n: int = 64) -> list[list[float]]:
+    """Sub-ranges of the parameter range [u0, u1] (global root parameter, may wrap on a closed
+    family) where ``off`` keeps a radius of curvature ≥ ``r_min`` mm at ``n`` samples per
+    segment, each at least ``piece_min`` mm long."""
+    m = max(int(math.ceil((u1 - u0) * n)), 2)
+    u = np.linspace(u0, u1, m + 1)
+    uu = np.mod(u, S) if closed else np.clip(u, 0.0, S)
+    k = np.abs(off.curvature(uu))
+    with np.errstate(invalid="ignore"):
+        ok = np.isfinite(k) & (k * r_min <= 1.0)
+    if ok.all():
+        return [[float(u0), float(u1)]]
+    xy = off.evaluate(uu)
+    step = np.r_[0.0, np.cumsum(np.linalg.norm(np.diff(xy, axis=0), axis=1))]
+    out = []
+    for a, b, _full in _runs(ok, False):
+        if step[b] - step[a] >= piece_min:
+            out.append([float(u[a]), float(u[b])])
+    return out
+
+
+def _enforce_span_radius(fs: FamilySet, opts: SeedOptions) -> FamilySet:
+    """Cut every kept span of every offset to where its radius of curvature is ≥ r_min (dense
+    check on the final, synchronised roots: the packer checked a coarser grid); offsets left
+    without a span are unlisted and families left without any are dropped."""
+    fams = []
+    for f in fs.families:
+        spans = f.tags.get("spans", {})
+        S = f.root.n_segments
+        new_spans = {}
+        for k in f.offsets:
+            off = f.offset(k)
+            kept = []
+            for u0, u1 in spans.get(str(k), []):
+                kept += _span_runs(off, f.closed, S, u0, u1, opts.min_radius, opts.piece_min)
+            if kept:
+                new_spans[str(k)] = kept
+        if not new_spans:
+            continue
+        tags = dict(f.tags)
+        tags["spans"] = new_spans
+        fams.append(Family(f.root, f.spacing, tuple(sorted(int(k) for k in new_spans)), f.id, tags))
+    ids = {f.id for f in fams}
+    links = [lk for lk in fs.links if lk.a[0] in ids and lk.b[0] in ids]
+    return FamilySet(fams, links, dict(fs.tags))
 
 
 def _run_configuration(name: str, parts_info, polygon, field, opts: SeedOptions) -> tuple[FamilySet, list[Strand]]:
@@ -1377,7 +1870,7 @@ def _run_configuration(name: str, parts_info, polygon, field, opts: SeedOptions)
                     merged.setdefault(k, []).extend(v)
                 placed[cand.family.id] = (cand, {k: sorted(v) for k, v in merged.items()}, old[2] + length)
             packer.commit(pts)
-    fs = _finish(list(placed.values()), links_all, {"configuration": name})
+    fs = _finish(list(placed.values()), links_all, {"configuration": name}, opts)
     for f in fs.families:
         f.tags["configuration"] = name
     return fs, family_strands(fs)

@@ -100,9 +100,10 @@ def _truss_junction():
     return shapely.union(chord, diagonal).buffer(0)
 
 
-def test_truss_junction_families_share_control_points():
+@pytest.mark.parametrize("min_radius", [3.0, 0.0])
+def test_truss_junction_families_share_control_points(min_radius):
     poly = _truss_junction()
-    res = seed_layer(poly, None, road_width=W)
+    res = seed_layer(poly, None, road_width=W, min_radius=min_radius)
     fs = res.configurations["branches"]
     assert len(fs.families) >= 2
     assert fs.links, "a member ending at the junction must share a knot with the through member"
@@ -118,6 +119,10 @@ def test_truss_junction_families_share_control_points():
     vm = fs.variables()
     n_free = sum(int(f.root.free_mask().sum()) for f in fs.families)
     assert vm.size < n_free
+    if min_radius > 0:
+        # The merge bend onto the shared knot is an arc no tighter than r_min, not a kink.
+        for f in fs.families:
+            assert f.root.min_radius(64) >= min_radius
 
 
 def test_annulus_seeds_one_closed_family_of_concentric_offsets():
@@ -167,15 +172,88 @@ def test_huge_boundary_is_simplified():
 # ------------------------------------------------------------------------------ fixtures
 
 
+# Covered fraction the radius rule (r_min = 3 mm) leaves: the MBB holes have corners far
+# tighter than 3 mm and the L bracket's holes a radius of 2.5 mm, and the rings of "loops"
+# stepping towards them are cut there (measured 85.9 % and 85.4 %, 91.0 % and 91.6 % without
+# the rule); everything else keeps the issue's 90 % target.
+COVERED_MIN = {("mbb", "loops"): 0.85, ("l_bracket", "loops"): 0.85}
+
+
 @pytest.mark.parametrize("name", ["mbb", "plate_hole", "l_bracket"])
 def test_coverage_targets_on_fixtures(fixture_seeds, name):
     _poly, res = fixture_seeds[name]
     for config in CONFIGURATIONS:
         q = res.quality[config]
-        assert q["covered"] >= 0.90, (config, q)
+        assert q["covered"] >= COVERED_MIN.get((name, config), 0.90), (config, q)
         assert q["overlap"] <= 0.05, (config, q)
         assert q["outside"] <= 0.03, (config, q)
         assert q["families"] >= 1 and q["knots"] >= 2
+
+
+def _span_radii(fam, n=64):
+    """Smallest radius of curvature (mm) of every kept span of every offset, sampled n per
+    root segment (0 at a cusp)."""
+    S = fam.root.n_segments
+    out = []
+    for k in fam.offsets:
+        off = fam.offset(k)
+        for u0, u1 in fam.tags["spans"][str(k)]:
+            u = np.linspace(u0, u1, max(int(math.ceil((u1 - u0) * n)), 2) + 1)
+            kappa = np.abs(off.curvature(np.mod(u, S) if fam.closed else u))
+            kappa = np.where(np.isfinite(kappa), kappa, np.inf)
+            out.append(1.0 / kappa.max() if kappa.max() > 0 else math.inf)
+    return out
+
+
+@pytest.mark.parametrize("name", ["mbb", "plate_hole"])
+def test_kept_spans_and_roots_keep_the_minimum_radius(fixture_seeds, name):
+    _poly, res = fixture_seeds[name]
+    r_min = SeedOptions().min_radius
+    for config in CONFIGURATIONS:
+        for fam in res.configurations[config].families:
+            radii = _span_radii(fam)
+            assert radii and min(radii) >= 0.99 * r_min, (config, fam.id, min(radii))
+            # The root itself keeps the radius everywhere, spans or not (the fitter moves it).
+            u = np.linspace(0, fam.root.n_segments, 64 * fam.root.n_segments + 1)
+            kappa = np.abs(fam.root.curvature(u))
+            assert np.all(np.isfinite(kappa)) and 1.0 / kappa.max() >= r_min, (config, fam.id)
+
+
+def test_min_radius_zero_keeps_tight_seeds():
+    poly, fld = _field_for("mbb")
+    res = seed_layer(poly, fld, SeedOptions(min_radius=0.0))
+    radii = [r for c in CONFIGURATIONS for f in res.configurations[c].families for r in _span_radii(f)]
+    # Without the rule, merge bends, loop corners and inner rings at the holes turn far tighter
+    # than any fiber can, and the coverage is the unconstrained one.
+    assert min(radii) < 0.5
+    for config in CONFIGURATIONS:
+        assert res.quality[config]["covered"] >= 0.90, res.quality[config]
+    with pytest.raises(InputError):
+        SeedOptions(min_radius=-1.0)
+
+
+def test_fit_root_limits_curvature_at_a_corner():
+    # An L-shaped centre line: a right-angle corner the fit must round to >= min_radius.
+    a = np.column_stack([np.linspace(0, 30, 121), np.zeros(121)])
+    b = np.column_stack([np.full(120, 30.0), np.linspace(0.25, 30, 120)])
+    pts = np.vstack([a, b])
+    r_min = 3.15
+    spline, _ = fit_root(pts, tolerance=0.1, min_radius=r_min)
+    u = np.linspace(0, spline.n_segments, 200 * spline.n_segments + 1)
+    assert 1.0 / np.abs(spline.curvature(u)).max() >= r_min
+    # Away from the corner the root still follows the polyline within the tolerance.
+    far = np.hypot(pts[:, 0] - 30, pts[:, 1]) > 3 * r_min
+    dense = spline.evaluate(np.linspace(0, spline.n_segments, 4000))
+    d = shapely.distance(shapely.points(pts[far]), shapely.LineString(dense))
+    assert d.max() <= 0.1 + 0.02
+    # ... and the corner is cut not much more than by a circular arc of r_min, r_min (sqrt(2) - 1)
+    # (smoothing spreads the turn a little more than an arc between straight legs would).
+    cut = shapely.distance(shapely.Point(30, 0), shapely.LineString(dense))
+    assert r_min * (math.sqrt(2) - 1) <= cut <= 1.6 * r_min * (math.sqrt(2) - 1)
+    # Without the limit the corner stays sharp.
+    sharp, _ = fit_root(pts, tolerance=0.1)
+    u = np.linspace(0, sharp.n_segments, 200 * sharp.n_segments + 1)
+    assert 1.0 / np.nanmax(np.abs(sharp.curvature(u))) < r_min
 
 
 def test_configurations_differ(fixture_seeds):
