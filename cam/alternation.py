@@ -70,21 +70,43 @@ def layer_configurations(n_layers: int, pattern: str, available: tuple[str, ...]
 PHASE_FRACTION = 0.5
 
 
+#: Radii of curvature beyond this (mm) count as straight when comparing shift directions.
+_STRAIGHT_RADIUS = 1e6
+
+
 def layer_phase(layer_index: int, enabled: bool) -> int:
     """0 for an unshifted layer, 1 for a phase-shifted one (odd layers when ``enabled``)."""
     return int(layer_index) % 2 if enabled else 0
 
 
-def shift_signs(family_set) -> tuple[dict[str, int], int]:
+def _tightest_radius(family, distance: float) -> float:
+    """Smallest radius of curvature (mm) over a family's listed roads after moving its root by ``distance``."""
+    from geometry.families import offset_spline
+
+    root = offset_spline(family.root, distance)
+    r = min(offset_spline(root, family.distance(k)).min_radius(16) for k in family.offsets)
+    # Rounding leaves straight roads a huge finite radius; they must compare equal, as straight.
+    return min(r, _STRAIGHT_RADIUS)
+
+
+def shift_signs(family_set, road_width: float = 1.0, fraction: float = PHASE_FRACTION) -> tuple[dict[str, int], int]:
     """The side each family's root moves to under a phase shift, consistent across shared knots.
 
     Two linked knots share one position and tangent line, so their left normals agree when the
     families travel the same way through the knot and are opposite when the link is reversed. Every
     linked pair of families must therefore move with equal signs (plain link) or opposite signs
-    (reversed link) for the shared knot to move as one: a two-colouring of the link graph.
-    Within each connected group of families the first family (set order) moves towards the side
-    that holds most of its offsets (left, +1, on a tie); the others follow through the links, in
-    breadth-first order over families and links in set order, so the result is deterministic.
+    (reversed link) for the shared knot to move as one: a two-colouring of the link graph, found
+    breadth first over families and links in set order. That leaves one free choice per connected
+    group of families, the direction of the whole group: it goes the way whose tightest road (the
+    smallest radius of curvature over every listed offset of the group's families, after the
+    shift) is the larger, because moving rings towards their centre of curvature can push a road
+    below the fiber's minimum turning radius; on a tie (straight roads) the group's first family
+    moves to its left.
+
+    Args:
+        family_set: a :class:`~geometry.families.FamilySet`.
+        road_width, fraction: the shift is ``fraction · road_width`` mm (used to compare the two
+            directions).
 
     Returns:
         ({family id: +1 (left of its root's travel) or -1 (right)}, number of links whose
@@ -99,20 +121,28 @@ def shift_signs(family_set) -> tuple[dict[str, int], int]:
         adj[lk.b[0]].append((lk.a[0], rel))
     signs: dict[str, int] = {}
     conflicts = 0
+    d = float(fraction) * float(road_width)
     for f in family_set.families:
         if f.id in signs:
             continue
-        signs[f.id] = -1 if sum(1 if k > 0 else -1 if k < 0 else 0 for k in f.offsets) < 0 else 1
-        queue = [f.id]
+        signs[f.id] = 1
+        group, queue = [f.id], [f.id]
         while queue:
             cur = queue.pop(0)
             for other, rel in adj[cur]:
                 want = signs[cur] * rel
                 if other not in signs:
                     signs[other] = want
+                    group.append(other)
                     queue.append(other)
                 elif signs[other] != want:
                     conflicts += 1
+        members = [family_set.family(fid) for fid in group]
+        left = min(_tightest_radius(m, signs[m.id] * d) for m in members)
+        right = min(_tightest_radius(m, -signs[m.id] * d) for m in members)
+        if right > left * (1 + 1e-9):
+            for fid in group:
+                signs[fid] = -signs[fid]
     # Each contradicting link was seen from both of its ends.
     return signs, conflicts // 2
 
@@ -126,8 +156,8 @@ def phase_shift_families(family_set, layer_index: int, road_width: float, fracti
     and the offset indices are kept. Because a Tiller–Hansen offset keeps the knot tangents and the
     control-polygon leg directions, offsetting the shifted root by ``k·w`` is the same construction
     as offsetting the original root by ``(k ± fraction)·w``: every road of the family moves by the
-    same half spacing. The sign per family comes from :func:`shift_signs`, so linked knots move to
-    the same point; the set is then :meth:`~geometry.families.FamilySet.synchronize`-d so shared
+    same half spacing. The sign per family comes from :func:`shift_signs` (linked knots move to the
+    same point; each linked group moves the way that keeps its tightest road loosest); the set is then :meth:`~geometry.families.FamilySet.synchronize`-d so shared
     knots, tangents and shared segments' handles stay bit-identical.
 
     The kept spans (``tags["spans"]``, root parameters) are kept as they are: the shifted root has
@@ -150,7 +180,7 @@ def phase_shift_families(family_set, layer_index: int, road_width: float, fracti
     out = family_set.copy()
     if layer_phase(layer_index, True) == 0 or fraction == 0.0:
         return out
-    signs, conflicts = shift_signs(family_set)
+    signs, conflicts = shift_signs(family_set, road_width, fraction)
     fams = []
     for f in out.families:
         d = signs[f.id] * float(fraction) * float(road_width)

@@ -101,6 +101,24 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out-dir", default="out", metavar="DIR", help="where the table and figure go (default out/)")
     p.add_argument("--preview-layer", type=int, default=0, metavar="K", help="layer drawn in the figure (default 0)")
     p.set_defaults(func=cmd_compare)
+
+    p = sub.add_parser("study", help="layer-alternation study: plan variants (patterns x parameters), table and figure")
+    _add_part_options(p)
+    _add_process_options(p)
+    p.add_argument("--alternate", default="A,AB", metavar="LIST",
+                   help="comma-separated alternation patterns to compare, e.g. A,AB,ABC (names joined by +, "
+                        "e.g. loops+branches); default A,AB")
+    p.add_argument("--vary", action="extend", nargs="+", default=[], metavar="KEY=V1,V2",
+                   help="also vary a parameter over values (cross product), e.g. road-width=0.8,0.9 "
+                        "fiber.min_turning_radius=2,3 phase-shift=off,on")
+    p.add_argument("--planner", choices=("splines", "streamlines", "poisson"), default="splines",
+                   help="toolpath planner of every variant (default splines)")
+    p.add_argument("--no-rotate-seams", action="store_true", help="keep closed strands' starts in place between layers")
+    p.add_argument("--phase-shift", action="store_true", help="shift odd layers' offsets by half a road width")
+    p.add_argument("--ordering", choices=("improved", "greedy"), default="improved", help="road ordering")
+    p.add_argument("--out-dir", default="out", metavar="DIR",
+                   help="where DIR/<part>.study.csv, .json and .png go (default out/)")
+    p.set_defaults(func=cmd_study)
     return parser
 
 
@@ -340,6 +358,31 @@ def cmd_compare(args) -> int:
     write_text(csv_path, table_csv(rows))
     print(md, end="")
     progress(f"wrote {md_path}, {csv_path}" + (f", {fig_path}" if done else ""))
+    return 0
+
+
+def cmd_study(args) -> int:
+    from cam.pipeline import PlanOptions, load_inputs
+    from cam.study import build_variants, output_paths, run_study, table_markdown, write_outputs
+
+    progress = _progress(args)
+    process = _load_process(args)
+    base = PlanOptions(planner=args.planner, jobs=1, rotate_seams=not args.no_rotate_seams,
+                       phase_shift=args.phase_shift, ordering=args.ordering)
+    variants = build_variants(args.alternate, args.vary, process, base, _slice_options(args, process))
+    if args.jobs < 1:
+        from geometry.errors import InputError
+
+        raise InputError(None, f"--jobs must be at least 1, got {args.jobs}")
+    inputs = load_inputs(args.part, args.field, args.too_threshold)
+    paths = output_paths(args.out_dir, Path(args.part).stem, [args.part, args.field, args.config])
+    rows = run_study(args.part, args.field, variants, args.jobs, progress, inputs=inputs)
+    write_outputs(rows, paths, args.part, args.field)
+    print(table_markdown(rows), end="")
+    for r in rows:
+        for w in r.get("warnings", []):
+            progress.warn(f"{r['variant']}: {w}")
+    progress(f"wrote {', '.join(str(p) for p in paths)}")
     return 0
 
 

@@ -299,6 +299,27 @@ def _order_job(args):
     return strands, rep.to_dict(), time.perf_counter() - t0
 
 
+def _unshift_infeasible(plan: Plan, keys: list, fits: list, seeds: dict, layers: list, field, fit_opts,
+                        jobs: int) -> set:
+    """Replace, in place, phase-shifted fits that break r_min by the unshifted fit of that slice and configuration.
+
+    Moving rings by w/2 can tighten a road that the fitter then cannot bring back within r_min; such a
+    layer is printed unshifted (with a warning) rather than failing the plan. Returns the keys replaced.
+    """
+    from cam.fitting import fit_layers
+
+    bad = [j for j, ((_, _, ph), (_, rep)) in enumerate(zip(keys, fits)) if ph and not rep.constraint_satisfied]
+    missing = sorted({(keys[j][0], keys[j][1], 0) for j in bad} - set(keys))
+    refit = dict(zip(missing, fit_layers([(seeds[s][0][c], layers[s].polygon) for s, c, _ in missing],
+                                         [field.for_z(layers[s].z) for s, _, _ in missing], fit_opts, jobs=jobs)))
+    for j in bad:
+        s, c, _ = keys[j]
+        fits[j] = refit[(s, c, 0)] if (s, c, 0) in refit else fits[keys.index((s, c, 0))]
+        plan.warnings.append(f"layer {s} ({c}): the half-spacing phase shift breaks the minimum turning radius "
+                             f"after fitting; those layers are printed unshifted")
+    return {keys[j] for j in bad}
+
+
 def run_splines(plan: Plan, process, options: PlanOptions, progress=None) -> None:
     """Seed, fit and order every layer in place (the spline planner), then link layers.
 
@@ -345,6 +366,7 @@ def run_splines(plan: Plan, process, options: PlanOptions, progress=None) -> Non
     fit_opts = FitOptions(min_radius=r_min if process.fiber.enabled else 0.0)
     fits = fit_layers([(phase_shift_families(seeds[s][0][c], ph, w), layers[s].polygon) for s, c, ph in keys],
                       [field.for_z(layers[s].z) for s, _, _ in keys], fit_opts, jobs=options.jobs)
+    unshifted = _unshift_infeasible(plan, keys, fits, seeds, layers, field, fit_opts, options.jobs)
     plan.timings["fit"] = time.perf_counter() - t0
     infeasible = [(k, rep) for k, (_, rep) in zip(keys, fits) if not rep.constraint_satisfied]
     if infeasible:
@@ -374,7 +396,8 @@ def run_splines(plan: Plan, process, options: PlanOptions, progress=None) -> Non
             strands = rotate_starts(strands, i, GOLDEN_FRACTION)
         strand_layers.append(strands)
         lp.reused_from = None if first_use == i else first_use
-        lp.info = {"name": "splines", "configuration": configs[i], "phase_shift": phases[i] * PHASE_FRACTION,
+        lp.info = {"name": "splines", "configuration": configs[i],
+                   "phase_shift": 0.0 if key in unshifted else phases[i] * PHASE_FRACTION,
                    "fit": {k: v for k, v in fit_rep.to_dict().items() if k != "families"},
                    "order": order_rep}
         lp.timings = {} if first_use != i else {"fit": fit_rep.seconds, "order": order_s}

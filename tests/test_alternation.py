@@ -59,35 +59,39 @@ def test_even_layers_are_an_unchanged_copy():
     assert "phase" not in same.tags
 
 
-def test_every_offset_moves_by_half_a_spacing_towards_the_side_of_most_offsets():
-    # Two offsets on the right, one on the left: the family moves right (-1).
+def test_every_offset_moves_by_half_a_spacing():
     fam = Family(wavy(), W, (-2, -1, 0, 1), id="a")
     fs = FamilySet([fam])
     shifted = phase_shift_families(fs, 1, W)
     g = shifted.families[0]
-    assert g.offsets == fam.offsets and g.tags["phase_shift_mm"] == pytest.approx(-W / 2)
+    side = np.sign(g.tags["phase_shift_mm"])
+    assert g.offsets == fam.offsets and abs(g.tags["phase_shift_mm"]) == pytest.approx(W / 2)
     assert shifted.tags["phase"] == 0.5 and fs.families[0].tags == {}  # the input is untouched
     u = np.linspace(0.0, fam.root.n_segments, 81)
     for k in fam.offsets:
-        # Offsetting the shifted root by k w is the original root offset by (k - 1/2) w ...
-        expect = offset_spline(fam.root, (k - 0.5) * W)
+        # Offsetting the shifted root by k w is the original root offset by (k ± 1/2) w ...
+        expect = offset_spline(fam.root, (k + side * 0.5) * W)
         assert np.allclose(g.offset(k).params(), expect.params(), atol=1e-9)
-        # ... and the road really lies half a spacing from the unshifted road, on the right.
+        # ... and the road really lies half a spacing from the unshifted road, on that side.
         p_old, p_new = fam.offset(k).evaluate(u), g.offset(k).evaluate(u)
         nearest = np.min(np.linalg.norm(p_new[:, None, :] - fam.offset(k).sample(64)[0][None], axis=2), axis=1)
         assert np.allclose(nearest[5:-5], W / 2, atol=0.02 * W)
         t, v = fam.offset(k).evaluate(u, 1), p_new - p_old
-        assert np.all((t[:, 0] * v[:, 1] - t[:, 1] * v[:, 0])[5:-5] < 0)
+        assert np.all(side * (t[:, 0] * v[:, 1] - t[:, 1] * v[:, 0])[5:-5] > 0)
 
 
-def test_closed_rings_shift_radially_by_half_a_spacing():
-    ring = Family.closed_family(Spline.circle((0.0, 0.0), 15.0, n_segments=8), W, n_inward=4)
+@pytest.mark.parametrize("reverse", [False, True])
+def test_rings_move_away_from_their_centre_so_the_tightest_ring_loosens(reverse):
+    root = Spline.circle((0.0, 0.0), 6.0, n_segments=8)
+    ring = Family.closed_family(root.reversed() if reverse else root, W, n_inward=4)
     shifted = phase_shift_families(FamilySet([ring]), 3, W).families[0]
     for k in ring.offsets:
         r_old = np.linalg.norm(ring.offset(k).sample(32)[0], axis=1)
         r_new = np.linalg.norm(shifted.offset(k).sample(32)[0], axis=1)
-        # Inward, where its rings are; Tiller–Hansen on 8 segments is within 2 % of w.
-        assert np.allclose(r_new, r_old - W / 2, atol=0.02 * W)
+        # Outward, whichever way the ring runs; Tiller–Hansen on 8 segments is within 2 % of w.
+        assert np.allclose(r_new, r_old + W / 2, atol=0.02 * W)
+    tightest = min(shifted.offset(k).min_radius() for k in ring.offsets)
+    assert tightest > min(ring.offset(k).min_radius() for k in ring.offsets) + 0.4 * W
 
 
 def linked_set():
@@ -106,12 +110,13 @@ def linked_set():
 
 def test_linked_families_move_together_and_keep_their_shared_knots_shared():
     fs = linked_set()
-    signs, conflicts = shift_signs(fs)
-    assert signs == {"trunk": 1, "plain": 1, "rev": -1, "loose": -1} and conflicts == 0
+    signs, conflicts = shift_signs(fs, W)
+    # Plain links move with the trunk, reversed ones the other way round; the straight loose one goes left.
+    assert signs["plain"] == signs["trunk"] == -signs["rev"] and signs["loose"] == 1 and conflicts == 0
     shifted = phase_shift_families(fs, 1, W)
     roots = {f.id: f.root for f in shifted.families}
-    # The shared knot moved half a spacing (+y, the trunk's left) and is one point with one tangent line.
-    assert np.allclose(roots["trunk"].knots[1], [10.0, W / 2])
+    # The shared knot moved half a spacing across the trunk and is one point with one tangent line.
+    assert np.allclose(roots["trunk"].knots[1], [10.0, signs["trunk"] * W / 2])
     assert np.array_equal(roots["plain"].knots[1], roots["trunk"].knots[1])
     assert np.array_equal(roots["rev"].knots[1], roots["trunk"].knots[1])
     assert roots["plain"].angles[1] == roots["trunk"].angles[1]
@@ -133,7 +138,7 @@ def test_contradicting_link_orientations_are_counted_and_synchronised():
     # A plain link between the strokes contradicts the two links through the trunk (plain vs reversed).
     fs.links.append(KnotLink(("plain", 0), ("rev", 0)))
     fs.synchronize()
-    signs, conflicts = shift_signs(fs)
+    signs, conflicts = shift_signs(fs, W)
     assert conflicts == 1
     shifted = phase_shift_families(fs, 1, W)
     assert shifted.tags["phase_conflicts"] == 1
