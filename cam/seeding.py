@@ -35,6 +35,23 @@ The paper's user draws the initial families by hand; here they come from the sli
    the seed with the most free room and the longest free streamline first, its root a fit of the
    streamline, offsets on both sides as far as they stay aligned and free.
 
+**Minimum turning radius** (``min_radius`` = r_min, default 3 mm; 0 disables): the fitter
+(:mod:`cam.fitting`) requires r ≥ r_min on every printed offset, and cannot recover from a
+seed with near-cusps, so the seed already keeps it:
+
+- every root keeps r ≥ r_min·(1 + :data:`ROOT_RADIUS_MARGIN`) everywhere: centre lines and
+  streamlines are smoothed where they turn tighter before the least-squares fit
+  (:func:`fit_root`), segments still too tight get arc-like handles or are split, and knots
+  stay ≥ 1 mm apart (a sliver segment's tangents disagree with its chord: a cusp);
+- a merge bend leaves the centre line early enough to join the through member as an arc of at
+  least that radius — onto the junction knot or onto one of two extra knots one tangent length
+  (1.2 R) either side of it — or, if no such bend exists, the stroke is not merged (no link);
+- a loop's corner pieces are trimmed back from the truss node until the corner can turn at
+  that radius;
+- an offset is kept (spans) only where its own radius is ≥ r_min·(1 + :data:`SPAN_RADIUS_MARGIN`)
+  (inner offsets of a bend of radius R turn at about R − k·w), checked on the packing grid and
+  again densely on the final roots.
+
 The quality of each configuration before fitting is measured with :func:`cam.metrics.coverage`
 on the kept road pieces (roads of width w, flat caps): covered, overlap and outside fractions of
 the slice, plus the number of families and knots.
@@ -640,29 +657,36 @@ def _local_foot(root: Spline, q: np.ndarray, u0: np.ndarray, iters: int = 5) -> 
     return r
 
 
-def _segment_offset_errors(root: Spline, distances, n: int = 9, r_min: float = 0.0) -> np.ndarray:
+def _segment_offset_errors(root: Spline, distances, n: int = 9, r_min: float = 0.0,
+                           segments: np.ndarray | None = None) -> np.ndarray:
     """(S,) largest |distance to root - |d|| over the given signed offset distances, mm;
     segments where an offset folds (d κ ≥ 0.9) are skipped, and with ``r_min`` > 0 (mm) also
     those where it turns tighter than r_min (1/|κ| − d < r_min on the inside of a turn): the
     packer keeps no span there, so their accuracy does not matter. The distance is to the
     root's *local* foot point (Newton from the same parameter, as Tiller–Hansen keeps the knot
     correspondence), not to the nearest root point: an offset wider than the member comes
-    closer to another stretch of the same root, which is no offset error and must not split."""
+    closer to another stretch of the same root, which is no offset error and must not split.
+    A Tiller–Hansen offset segment depends on its own root segment only, so ``segments``
+    restricts the check to those (the others report 0)."""
     S = root.n_segments
+    segs = np.arange(S) if segments is None else np.asarray(segments, dtype=int)
     t = np.linspace(0.0, 1.0, n)
-    u = (np.arange(S)[:, None] + t[None, :]).ravel()
-    u = np.minimum(u, np.repeat(np.arange(S) + 1.0 - 1e-9, n))
-    kappa = root.curvature(u).reshape(S, n)
+    u = (segs[:, None] + t[None, :]).ravel()
+    u = np.minimum(u, np.repeat(segs + 1.0 - 1e-9, n))
+    m = len(segs)
+    kappa = root.curvature(u).reshape(m, n)
     ds = [float(d) for d in distances if d != 0]
     err = np.zeros(S)
-    if not ds:
+    if not ds or m == 0:
         return err
     q = np.vstack([offset_spline(root, d).evaluate(u) for d in ds])
-    dist = np.linalg.norm(q - _local_foot(root, q, np.tile(u, len(ds))), axis=1).reshape(len(ds), S, n)
+    dist = np.linalg.norm(q - _local_foot(root, q, np.tile(u, len(ds))), axis=1).reshape(len(ds), m, n)
+    sub = np.zeros(m)
     for i, d in enumerate(ds):
         e = np.abs(dist[i] - abs(d)).max(axis=1)
         folded = np.any(d * kappa >= np.minimum(0.9, 1.0 - r_min * np.abs(kappa)), axis=1)
-        err = np.maximum(err, np.where(folded, 0.0, e))
+        sub = np.maximum(sub, np.where(folded, 0.0, e))
+    err[segs] = sub
     return err
 
 
@@ -680,14 +704,16 @@ def _refine_root(root: Spline, distances, tol: float, max_rounds: int = 4,
                      if k != 0]
     where = np.arange(root.n_knots)
     frozen_knots = set() if not frozen else {int(k) for k in frozen}  # knot index of frozen seg start
+    check = None  # segments to (re)check: all, then only the halves of those just split
     for _ in range(max_rounds):
-        err = _segment_offset_errors(root, distances, r_min=r_min)
+        err = _segment_offset_errors(root, distances, r_min=r_min, segments=check)
         bad = [int(s) for s in np.flatnonzero(err > tol) if int(s) not in frozen_knots]
         if not bad:
             break
         root, mapping = split_segments(root, bad)
         where = mapping[where]
         frozen_knots = {int(mapping[k]) for k in frozen_knots}
+        check = np.array(sorted({int(mapping[b]) + i for b in bad for i in (0, 1)}), dtype=int)
     return root, where
 
 
