@@ -212,7 +212,8 @@ def cmd_seed(args) -> int:
         raise InputError(args.part, f"--layer {k} is outside 0..{len(plan.layers) - 1}")
     layer = plan.layers[k].layer
     field = None if inputs.field is None else inputs.field.for_z(layer.z)
-    result = seed_layer(layer.polygon, field, SeedOptions(road_width=process.process.road_width))
+    result = seed_layer(layer.polygon, field, SeedOptions(road_width=process.process.road_width,
+                                                          min_radius=process.fiber.min_turning_radius))
     for w in result.warnings:
         progress.warn(w)
     fs = result.configurations[name]

@@ -347,7 +347,7 @@ def run_splines(plan: Plan, process, options: PlanOptions, progress=None) -> Non
     # Seed each distinct slice once.
     t0 = time.perf_counter()
     distinct = sorted(set(plan.same_as))
-    seed_opts = SeedOptions(road_width=w)
+    seed_opts = SeedOptions(road_width=w, min_radius=r_min if process.fiber.enabled else 0.0)
     seeds = dict(zip(distinct, _map(_seed_job, [(layers[i].polygon, field.for_z(layers[i].z), seed_opts)
                                                 for i in distinct], options.jobs)))
     plan.timings["seed"] = time.perf_counter() - t0
