@@ -16,7 +16,7 @@ import pytest
 
 from cam.cli import main
 from cam.pipeline import PlanOptions, Inputs
-from cam.process import load_process
+from cam.process import load_process, process_from_dict
 from cam.study import (build_variants, output_paths, parse_vary, resolve_key, run_study, table_csv, table_markdown,
                        write_outputs)
 from geometry.errors import InputError
@@ -42,7 +42,10 @@ def plate(tmp_path_factory):
 @pytest.fixture(scope="module")
 def spline_study(plate):
     part, fld = plate
-    variants = build_variants("A,AB", [], load_process(None), PlanOptions(planner="splines"), PLATE_LAYERS)
+    # Seam rotation and layer continuation off: the A layers are then identical (a strand carried into the
+    # next layer leaves no seam there), and AB differs by its configurations alone.
+    process = process_from_dict({"machine": {"allow_layer_continuation": False}})
+    variants = build_variants("A,AB", [], process, PlanOptions(planner="splines", rotate_seams=False), PLATE_LAYERS)
     return run_study(part, fld, variants, jobs=2)
 
 
