@@ -84,6 +84,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--alternate", default="AB", metavar="PATTERN",
                    help="seeding configuration per layer: A, AB (default), ABC… or names, e.g. branches,loops")
     p.add_argument("--no-rotate-seams", action="store_true", help="keep closed strands' starts in place between layers")
+    p.add_argument("--phase-shift", action="store_true", help="shift every family by half a road width on odd layers")
     p.add_argument("--ordering", choices=("improved", "greedy"), default="improved",
                    help="road ordering: improved (greedy + 2-opt/Or-opt, default) or greedy (the paper's)")
     p.add_argument("--out-dir", default="out", metavar="DIR", help="where outputs go by default (default out/)")
@@ -285,7 +286,8 @@ def cmd_plan(args) -> int:
 
     progress = _progress(args)
     options = PlanOptions(planner=args.planner, jobs=args.jobs, alternate=args.alternate,
-                          rotate_seams=not args.no_rotate_seams, ordering=args.ordering)
+                          rotate_seams=not args.no_rotate_seams, phase_shift=args.phase_shift,
+                          ordering=args.ordering)
     process = _load_process(args)
     inputs = load_inputs(args.part, args.field, args.too_threshold)
     stem = Path(args.part).stem
