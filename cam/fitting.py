@@ -72,6 +72,7 @@ __all__ = [
     "fit_families",
     "alignment_eq5",
     "offset_min_radii",
+    "family_spans",
     "fit_family_file",
     "fit_cache_key",
     "fit_layers",
@@ -109,8 +110,10 @@ class FitOptions:
         curvature_samples: samples per segment of every offset for the radius constraint, at
             Chebyshev–Lobatto nodes (both ends included, denser there, where short handles peak).
         constraint: ``"segment"`` (one KS aggregate per offset segment, default), ``"sample"`` (one
-            constraint per sample) or ``"family"`` (one KS aggregate per family, the literal eq. 6).
-        ks_rho: sharpness of the KS aggregate (on r_min²κ² − 1, dimensionless).
+            constraint per sample), ``"offset"`` (one per listed offset) or ``"family"`` (one KS
+            aggregate per family, the literal eq. 6).
+        ks_rho: sharpness of the KS aggregate (on r_min²κ² − 1, dimensionless; the constraint is imposed
+            as log((1 + r_min²κ²)/2) ≤ 0, aggregated with 2·ks_rho, which gives the same margin).
         radius_margin: the fitter asks for ``r_min·(1 + radius_margin)`` so the radius between samples
             stays above r_min; the report checks r_min·(1 − radius_tolerance) at 64 samples/segment.
         radius_tolerance: relative shortfall of the sampled min radius still counted as satisfied.
@@ -123,6 +126,16 @@ class FitOptions:
         knot_move: knots move at most this fraction of their shorter adjacent chord (per coordinate).
         grid_step: signed-distance grid spacing, mm (default: half the smallest road spacing, at most
             0.5 mm; bilinear interpolation of exact distances is then within ~0.05 mm near the boundary).
+        use_spans: for families with ``tags["spans"]`` (kept pieces, see :func:`family_spans`), sample the
+            objective, eq. 5, the radius constraint and the report only inside the spans; ``False``
+            treats every listed offset as whole.
+        length_weight: weight λ of the road-length term ``λ · Σ_o (n_o/N) · max(0, 1 − L_o/L0_o)²``
+            (L_o the sampled length of offset o, L0_o its length at the start, n_o/N its share of the
+            samples): eq. 5 is a mean, so without it the fitter gains by sliding free end knots inward
+            to drop badly aligned road. 0 disables it; ignored when ``paper_exact``.
+        max_segment_constraints: with ``constraint="segment"``, a problem with more offset segments than
+            this is aggregated per offset instead (``"offset"``): NLopt's CCSA dual has one variable per
+            constraint and took minutes per iteration on automatically seeded layers (~1500 segments).
     """
 
     min_radius: float = 3.0
@@ -144,12 +157,15 @@ class FitOptions:
     handle_max: float = 0.6
     knot_move: float = 1.0
     grid_step: float | None = None
+    use_spans: bool = True
+    length_weight: float = 20.0
+    max_segment_constraints: int = 400
 
     def __post_init__(self) -> None:
         if self.algorithm not in ALGORITHMS:
             raise ValueError(f"algorithm must be one of {ALGORITHMS}, got {self.algorithm!r}")
-        if self.constraint not in ("segment", "sample", "family"):
-            raise ValueError(f"constraint must be 'segment', 'sample' or 'family', got {self.constraint!r}")
+        if self.constraint not in ("segment", "sample", "family", "offset"):
+            raise ValueError(f"constraint must be 'segment', 'sample', 'offset' or 'family', got {self.constraint!r}")
         if not self.min_radius >= 0:
             raise ValueError(f"min_radius must be >= 0 mm, got {self.min_radius}")
         if self.samples_per_segment < 1 or self.curvature_samples < 2:
@@ -158,6 +174,8 @@ class FitOptions:
             raise ValueError("need 0 < handle_min < handle_max")
         if self.max_eval < 1:
             raise ValueError("max_eval must be >= 1")
+        if not self.length_weight >= 0:
+            raise ValueError(f"length_weight must be >= 0, got {self.length_weight}")
 
     @property
     def inside_terms(self) -> bool:
@@ -315,13 +333,62 @@ def _min_radius_of(spline: Spline, n: int = 64) -> float:
     return 1.0 / kmax if kmax > 0 else math.inf
 
 
-def offset_min_radii(family_set: FamilySet, n_per_segment: int = 64) -> dict[str, tuple[float, int]]:
-    """Per family id: (smallest radius of curvature over its listed offsets in mm, the offset index)."""
+def family_spans(fam) -> dict[int, np.ndarray] | None:
+    """The kept parameter ranges of a family's offsets, or None for a family without spans.
+
+    ``tags["spans"] = {"k": [[u0, u1], ...]}`` (u the global root parameter in [0, S], S the number of
+    root segments; a closed family's range may run past S and wraps), as written by
+    :mod:`cam.seeding`. Returns ``{k: (R, 2) array}`` for every listed offset (empty when it has none).
+    Spans are in root parameter u, which keeps its meaning when knots move, so a fitted set keeps them.
+    """
+    spans = fam.tags.get("spans") if isinstance(fam.tags, dict) else None
+    if spans is None:
+        return None
+    return {k: np.asarray(spans.get(str(k), []), dtype=float).reshape(-1, 2) for k in fam.offsets}
+
+
+def _span_mask(ranges: np.ndarray | None, u: np.ndarray, S: int, closed: bool, pad: float = 0.0) -> np.ndarray:
+    """Which global parameters ``u`` (in [0, S]) lie in the ranges (widened by ``pad``); all without ranges."""
+    u = np.asarray(u, dtype=float)
+    if ranges is None:
+        return np.ones(u.shape, dtype=bool)
+    if ranges.size == 0:
+        return np.zeros(u.shape, dtype=bool)
+    lo, hi = ranges[:, 0] - pad, ranges[:, 1] + pad
+    shifts = (-S, 0, S) if closed else (0,)
+    m = np.zeros(u.shape, dtype=bool)
+    for sh in shifts:
+        v = (u + sh)[..., None]
+        m |= np.any((v >= lo) & (v <= hi), axis=-1)
+    return m
+
+
+def _offset_mask(fam, k: int, u: np.ndarray, use_spans: bool, pad: float = 0.0) -> np.ndarray:
+    spans = family_spans(fam) if use_spans else None
+    return _span_mask(None if spans is None else spans[k], u, fam.root.n_segments, fam.closed, pad)
+
+
+def offset_min_radii(family_set: FamilySet, n_per_segment: int = 64,
+                     use_spans: bool = True) -> dict[str, tuple[float, int]]:
+    """Per family id: (smallest radius of curvature over its listed offsets in mm, the offset index).
+
+    With ``use_spans`` a family with spans is measured only inside them (the road that gets printed).
+    """
     out = {}
+    t = np.linspace(0.0, 1.0, n_per_segment)
     for fam in family_set.families:
         best = (math.inf, fam.offsets[0])
+        S = fam.root.n_segments
+        u = (np.arange(S)[:, None] + t[None, :])
         for k in fam.offsets:
-            r = _min_radius_of(fam.offset(k), n_per_segment)
+            off = fam.offset(k)
+            kap = np.abs(off.segment_curvatures(n_per_segment))
+            kap = np.where(np.isnan(kap), np.inf, kap)
+            m = _offset_mask(fam, k, u, use_spans)
+            if not m.any():
+                continue
+            kmax = float(kap[m].max())
+            r = 1.0 / kmax if kmax > 0 else math.inf
             if r < best[0]:
                 best = (r, k)
         out[fam.id] = best
@@ -337,11 +404,12 @@ def _mid_params(n: int) -> np.ndarray:
 
 
 def alignment_eq5(family_set: FamilySet, field, samples_per_segment: int = 16,
-                  per_family: bool = False):
+                  per_family: bool = False, use_spans: bool = True):
     """The paper's eq. 5: mean |t̂·v| over ``samples_per_segment`` mid-cell samples of every segment of
     every listed offset of every family (t̂ unit road direction, v = ``field.direction``). In [0, 1].
 
-    With ``per_family`` returns ``(f, {family_id: f_family})``.
+    With ``use_spans`` (default) a family with ``tags["spans"]`` counts only the samples inside its
+    spans (the kept pieces). With ``per_family`` returns ``(f, {family_id: f_family})``.
     """
     t = _mid_params(samples_per_segment)
     B0, B1 = bernstein(t, 0), bernstein(t, 1)
@@ -351,10 +419,13 @@ def alignment_eq5(family_set: FamilySet, field, samples_per_segment: int = 16,
         E = offset_spline(fam.root, 1.0).control_points() - cp0
         d = np.array([fam.distance(k) for k in fam.offsets])
         cp = cp0[None] + d[:, None, None, None] * E[None]  # (O,S,4,2)
-        p = np.einsum("tj,osjc->ostc", B0, cp).reshape(-1, 2)
-        d1 = np.einsum("tj,osjc->ostc", B1, cp).reshape(-1, 2)
+        S = fam.root.n_segments
+        u = np.arange(S)[:, None] + t[None, :]
+        mask = np.stack([_offset_mask(fam, k, u, use_spans) for k in fam.offsets]).ravel()
+        p = np.einsum("tj,osjc->ostc", B0, cp).reshape(-1, 2)[mask]
+        d1 = np.einsum("tj,osjc->ostc", B1, cp).reshape(-1, 2)[mask]
         sp_ = np.hypot(d1[:, 0], d1[:, 1])
-        v = field.direction(p)
+        v = field.direction(p) if len(p) else np.zeros((0, 2))
         with np.errstate(invalid="ignore", divide="ignore"):
             dot = np.abs(np.sum(d1 * v, axis=1)) / sp_
         dots.append(np.nan_to_num(dot, nan=0.0))
@@ -363,7 +434,7 @@ def alignment_eq5(family_set: FamilySet, field, samples_per_segment: int = 16,
     f = float(allv.mean()) if allv.size else math.nan
     if not per_family:
         return f
-    return f, {fam.id: float(dd.mean()) for fam, dd in zip(family_set.families, dots)}
+    return f, {fam.id: (float(dd.mean()) if dd.size else math.nan) for fam, dd in zip(family_set.families, dots)}
 
 
 # ================================================================================ the problem
@@ -423,22 +494,54 @@ class _Problem:
         self.B0m, self.B1m = bernstein(self.tm, 0), bernstein(self.tm, 1)
         self.B1c, self.B2c = bernstein(self.tc, 1), bernstein(self.tc, 2)
         seg0 = np.cumsum([0] + [r.n_segments for r in self.roots])
-        inst_seg, inst_d, inst_fam, inst_w = [], [], [], []
+        # An instance is kept where its offset has road: inside the spans of a family with spans (the
+        # constraint samples widened by one node gap, so the radius between samples is guarded too).
+        pad = float(np.max(np.diff(self.tc))) if nc > 1 else 0.0
+        inst_seg, inst_d, inst_fam, inst_w, inst_grp, wm, cm = [], [], [], [], [], [], []
+        n_grp = 0
         for fi, fam in enumerate(fs.families):
             S = fam.root.n_segments
+            spans = family_spans(fam) if options.use_spans else None
+            a = np.arange(S)
             for k in fam.offsets:
-                inst_seg.append(seg0[fi] + np.arange(S))
-                inst_d.append(np.full(S, fam.distance(k)))
-                inst_fam.append(np.full(S, fi))
-                inst_w.append(np.full(S, fam.spacing))
-        self.inst_seg = np.concatenate(inst_seg)
-        self.inst_d = np.concatenate(inst_d)
-        self.inst_fam = np.concatenate(inst_fam)
-        self.inst_w = np.concatenate(inst_w)
+                rng = None if spans is None else spans[k]
+                mo = _span_mask(rng, a[:, None] + self.tm[None, :], S, fam.closed)
+                mc = _span_mask(rng, a[:, None] + self.tc[None, :], S, fam.closed, pad)
+                keep = mc.any(axis=1) | mo.any(axis=1)
+                if not keep.any():
+                    continue
+                inst_seg.append(seg0[fi] + a[keep])
+                inst_d.append(np.full(keep.sum(), fam.distance(k)))
+                inst_fam.append(np.full(keep.sum(), fi))
+                inst_w.append(np.full(keep.sum(), fam.spacing))
+                inst_grp.append(np.full(keep.sum(), n_grp))
+                wm.append(mo[keep])
+                cm.append(mc[keep])
+                n_grp += 1
+        cat = lambda lst, dt, shape: np.concatenate(lst) if lst else np.zeros(shape, dtype=dt)  # noqa: E731
+        self.inst_seg = cat(inst_seg, np.intp, 0)
+        self.inst_d = cat(inst_d, float, 0)
+        self.inst_fam = cat(inst_fam, np.intp, 0)
+        self.inst_w = cat(inst_w, float, 0)
+        self.inst_grp = cat(inst_grp, np.intp, 0)
+        self.n_grp = n_grp
         self.I = self.inst_seg.size
+        # Objective sample weights (1 inside the spans) and constraint sample masks, (I, T) / (I, Tc).
+        self.wm = cat(wm, float, (0, n)).astype(float)
+        self.cmask = cat(cm, bool, (0, nc))
+        self.N = max(float(self.wm.sum()), 1.0)
+        self.grp_n = np.bincount(self.inst_grp, self.wm.sum(axis=1), n_grp) if n_grp else np.zeros(0)
+        # Families with constraint samples (one KS aggregate each in "family" mode), compactly numbered.
+        fam_present = np.unique(self.inst_fam[self.cmask.any(axis=1)]) if self.I else np.zeros(0, np.intp)
+        self.fam_row = np.full(len(fs.families), -1, dtype=np.intp)
+        self.fam_row[fam_present] = np.arange(fam_present.size)
+        self.n_fam_rows = int(fam_present.size)
+        self.L0 = None
         self.r_req = options.min_radius * (1.0 + options.radius_margin)
         self.exact = options.paper_exact
         self.aggregation = "family" if options.paper_exact else options.constraint
+        if self.aggregation == "segment" and self.I > options.max_segment_constraints:
+            self.aggregation = "offset"
         self.inside = options.inside_terms and boundary is not None
         self.grid = None
         self.knot_vars = np.zeros((0, 2), dtype=np.intp)
@@ -450,6 +553,13 @@ class _Problem:
         self._x = None
         self._cache = None
         self.n_eval = 0
+        self.length_term = options.length_weight > 0 and not options.paper_exact and self.I > 0
+        if self.length_term:
+            # Reference lengths: the start's sampled length of every offset (inside its spans).
+            self.L0 = np.maximum(self.evaluate(self.x0)["L"], 1e-9)
+            self._x = None
+            self._cache = None
+            self.n_eval = 0
 
     # ------------------------------------------------------------------ setup
     def _setup_boundary(self, geom) -> None:
@@ -619,15 +729,29 @@ class _Problem:
             h = 0.5 * (1.0 + c2 * c + s2 * s)
             dh_dphi = c2 * s - s2 * c
             dh_dp = 0.5 * np.stack([c2 * cx + s2 * sx, c2 * cy + s2 * sy], axis=1)
-        obj = -h.sum() / N
-        gp = -dh_dp / N
-        gd1 = -(dh_dphi / q / N)[:, None] * np.stack([-b, a], axis=1)
+        # Samples outside the spans weigh nothing; N counts the samples inside.
+        wt = self.wm.ravel()
+        N = self.N
+        obj = -np.dot(wt, h) / N
+        gp = -(wt / N)[:, None] * dh_dp
+        gd1 = -(wt * dh_dphi / q / N)[:, None] * np.stack([-b, a], axis=1)
         if self.inside:
             sd, gsd = self.grid(p)
             w = np.repeat(self.inst_w, T)
             e = np.maximum(0.0, sd + 0.5 * w) / w
-            obj += opt.outside_weight * np.sum(e * e) / N
-            gp = gp + ((2.0 * opt.outside_weight / N) * e / w)[:, None] * gsd
+            obj += opt.outside_weight * np.dot(wt, e * e) / N
+            gp = gp + ((2.0 * opt.outside_weight / N) * wt * e / w)[:, None] * gsd
+        # Sampled length of every offset (midpoint rule in t: each sample stands for 1/T of a segment).
+        speed = np.sqrt(q)
+        grp = np.repeat(self.inst_grp, T)
+        L = np.bincount(grp, wt * speed / T, self.n_grp)
+        out["L"] = L
+        if self.length_term and self.L0 is not None:
+            shrink = np.maximum(0.0, 1.0 - L / self.L0)
+            lam = opt.length_weight
+            obj += lam * np.dot(self.grp_n, shrink * shrink) / N
+            dL = -2.0 * lam * self.grp_n * shrink / self.L0 / N  # d penalty / d L per offset
+            gd1 = gd1 + (dL[grp] * wt / T / speed)[:, None] * d1
         Gcp = (np.matmul(self.B0m.T, gp.reshape(I, T, 2))
                + np.matmul(self.B1m.T, gd1.reshape(I, T, 2)))
         out["obj"], out["Gcp"] = obj, Gcp
@@ -640,11 +764,17 @@ class _Problem:
         q = np.maximum(a * a + b * b, 1e-300)
         q3 = q * q * q
         r2 = self.r_req ** 2 if self.r_req > 0 else 1.0
-        out["g"] = r2 * cross * cross / q3 - 1.0  # (I, Tc)
-        dg_da = r2 * (2 * cross * g2 * q - 6 * a * cross * cross) / (q3 * q)
-        dg_db = r2 * (-2 * cross * e2 * q - 6 * b * cross * cross) / (q3 * q)
-        dg_de = -2 * r2 * cross * b / q3
-        dg_dg = 2 * r2 * cross * a / q3
+        # The constraint is log((1 + r²κ²)/2) ≤ 0: the same bound, ≈ (r²κ² − 1)/2 near it, but only
+        # logarithmic in a near-cusp of a seed (r²κ² ~ 1e9 there), which left NLopt's CCSA dual so badly
+        # scaled that one iteration took minutes. Samples outside the spans are pushed far below any
+        # aggregate (their KS weight is 0).
+        rk = r2 * cross * cross / q3
+        inv = 1.0 / (1.0 + rk)
+        out["g"] = np.where(self.cmask, np.log1p(rk) - math.log(2.0), -1e3)  # (I, Tc)
+        dg_da = inv * r2 * (2 * cross * g2 * q - 6 * a * cross * cross) / (q3 * q)
+        dg_db = inv * r2 * (-2 * cross * e2 * q - 6 * b * cross * cross) / (q3 * q)
+        dg_de = -2 * inv * r2 * cross * b / q3
+        dg_dg = 2 * inv * r2 * cross * a / q3
         out["gd1"] = np.stack([dg_da, dg_db], axis=-1)  # (I, Tc, 2): dg/dx', dg/dx''
         out["gd2"] = np.stack([dg_de, dg_dg], axis=-1)
         self._cache = out
@@ -659,7 +789,7 @@ class _Problem:
     # ------------------------------------------------------------ constraints
     def _ks(self, g: np.ndarray, groups: np.ndarray, n_groups: int):
         """KS aggregate of g (K,) per group; returns values (G,) and per-element weights (K,)."""
-        rho = self.opt.ks_rho
+        rho = 2.0 * self.opt.ks_rho  # on log((1 + r²κ²)/2) ≈ (r²κ² − 1)/2: the same margin as ks_rho on r²κ² − 1
         gmax = np.full(n_groups, -np.inf)
         np.maximum.at(gmax, groups, g)
         ex = np.exp(rho * (g - gmax[groups]))
@@ -669,7 +799,8 @@ class _Problem:
     def n_constraints(self) -> int:
         m = self.knot_vars.shape[0]
         if self.opt.min_radius > 0:
-            m += {"sample": self.I * self.tc.size, "segment": self.I}.get(self.aggregation, len(self.fs.families))
+            m += {"sample": int(self.cmask.sum()), "segment": self.I,
+                  "offset": self.n_grp}.get(self.aggregation, self.n_fam_rows)
         return m
 
     def objective(self, x, grad):
@@ -686,22 +817,34 @@ class _Problem:
             g = ev["g"]
             I, Tc = g.shape
             if self.aggregation == "sample":
-                parts.append(g.ravel())
+                cm = self.cmask.ravel()
+                parts.append(g.ravel()[cm])
                 if need:
-                    rr = np.arange(I * Tc)
+                    M = int(cm.sum())
                     Gs = (self.B1c[None, :, :, None] * ev["gd1"][:, :, None, :]
                           + self.B2c[None, :, :, None] * ev["gd2"][:, :, None, :])  # (I, Tc, 4, 2)
-                    jacs.append(self._jac_x(np.repeat(self.inst_seg, Tc), np.repeat(self.inst_d, Tc),
-                                            Gs.reshape(I * Tc, 4, 2), rr, I * Tc))
+                    jacs.append(self._jac_x(np.repeat(self.inst_seg, Tc)[cm], np.repeat(self.inst_d, Tc)[cm],
+                                            Gs.reshape(I * Tc, 4, 2)[cm], np.arange(M), M))
             else:
-                per_seg = self.aggregation == "segment"
-                groups = np.repeat(np.arange(I) if per_seg else self.inst_fam, Tc)
-                n_g = I if per_seg else len(self.fs.families)
-                val, w = self._ks(g.ravel(), groups, n_g)
+                per_seg = self.aggregation in ("segment", "offset")
+                if self.aggregation == "segment":
+                    rows, n_g = np.arange(I), I
+                elif self.aggregation == "offset":
+                    rows, n_g = self.inst_grp, self.n_grp
+                else:
+                    rows, n_g = self.fam_row[self.inst_fam], self.n_fam_rows
+                if per_seg:
+                    val, w = self._ks(g.ravel(), np.repeat(rows, Tc), n_g)
+                    w = w.reshape(I, Tc)
+                else:
+                    live = rows >= 0
+                    val, wl = self._ks(g[live].ravel(), np.repeat(rows[live], Tc), n_g)
+                    w = np.zeros((I, Tc))
+                    w[live] = wl.reshape(-1, Tc)
+                    rows = np.maximum(rows, 0)
                 parts.append(val)
                 if need:
-                    Gi = self._weighted_cp_grad(ev, w.reshape(I, Tc), slice(None))
-                    rows = np.arange(I) if per_seg else self.inst_fam
+                    Gi = self._weighted_cp_grad(ev, w, slice(None))
                     jacs.append(self._jac_x(self.inst_seg, self.inst_d, Gi, rows, n_g))
         if self.knot_vars.size:
             P = x[self.knot_vars]
@@ -794,10 +937,11 @@ def fit_families(family_set: FamilySet, field, options: FitOptions | None = None
     seed = family_set.copy().synchronize()
     fs = _apply_start(seed, start) if start is not None else seed
     n_rep = 64
-    f_before, fam_before = alignment_eq5(seed, field, options.samples_per_segment, per_family=True)
-    r_before = offset_min_radii(seed, n_rep)
+    spans = options.use_spans
+    f_before, fam_before = alignment_eq5(seed, field, options.samples_per_segment, per_family=True, use_spans=spans)
+    r_before = offset_min_radii(seed, n_rep, spans)
     prob = _Problem(fs, field, options, boundary)
-    outside = (lambda s: _outside_fraction(s, prob.grid)) if prob.grid is not None else (lambda s: None)
+    outside = (lambda s: _outside_fraction(s, prob.grid, use_spans=spans)) if prob.grid is not None else (lambda s: None)
     out_before = outside(seed)
     seed_prob = prob if start is None else _Problem(seed, field, options, boundary)
     obj_before = seed_prob.objective(seed_prob.x0, np.zeros(0))
@@ -818,8 +962,8 @@ def fit_families(family_set: FamilySet, field, options: FitOptions | None = None
     iterations = prob.n_eval
     fitted = fs.with_variables(prob.vm, x)
     obj_after = prob.objective(x, np.zeros(0))
-    f_after, fam_after = alignment_eq5(fitted, field, options.samples_per_segment, per_family=True)
-    r_after = offset_min_radii(fitted, n_rep)
+    f_after, fam_after = alignment_eq5(fitted, field, options.samples_per_segment, per_family=True, use_spans=spans)
+    r_after = offset_min_radii(fitted, n_rep, spans)
     r_min = options.min_radius
     fams = []
     for fi, fam in enumerate(fitted.families):
@@ -846,15 +990,20 @@ def fit_families(family_set: FamilySet, field, options: FitOptions | None = None
     return fitted, report
 
 
-def _outside_fraction(fs: FamilySet, grid: _DistanceGrid, n: int = 16) -> float:
-    """Fraction of road-centre samples (mid-cell, every listed offset) outside the slice."""
+def _outside_fraction(fs: FamilySet, grid: _DistanceGrid, n: int = 16, use_spans: bool = True) -> float:
+    """Fraction of road-centre samples (mid-cell, every listed offset, inside its spans) outside the slice."""
     t = _mid_params(n)
     B0 = bernstein(t, 0)
     pts = []
     for fam in fs.families:
+        u = np.arange(fam.root.n_segments)[:, None] + t[None, :]
         for k in fam.offsets:
-            pts.append(np.einsum("tj,sjc->stc", B0, fam.offset(k).control_points()).reshape(-1, 2))
-    sd, _ = grid(np.concatenate(pts))
+            m = _offset_mask(fam, k, u, use_spans).ravel()
+            pts.append(np.einsum("tj,sjc->stc", B0, fam.offset(k).control_points()).reshape(-1, 2)[m])
+    pts = np.concatenate(pts) if pts else np.zeros((0, 2))
+    if not len(pts):
+        return 0.0
+    sd, _ = grid(pts)
     return float(np.mean(sd > 0))
 
 
@@ -866,9 +1015,12 @@ def _reachable_radius(fs: FamilySet, field, options: FitOptions, boundary, fi: i
     prob = _Problem(fs, field, opts, boundary)
     V, I = prob.V, prob.I
     if V == 0:
-        return offset_min_radii(fs)[fs.families[fi].id][0]
-    rows = np.r_[np.flatnonzero(prob.inst_fam == fi), I + np.arange(prob.knot_vars.shape[0])]
-    curv = (rows < I).astype(float)
+        return offset_min_radii(fs, use_spans=options.use_spans)[fs.families[fi].id][0]
+    own = (np.flatnonzero(prob.inst_fam == fi) if prob.aggregation == "segment"
+           else np.unique(prob.inst_grp[prob.inst_fam == fi]))
+    n_curv = I if prob.aggregation == "segment" else prob.n_grp
+    rows = np.r_[own, n_curv + np.arange(prob.knot_vars.shape[0])]
+    curv = (rows < n_curv).astype(float)
     m = prob.n_constraints()
 
     def cons(result, z, grad):
@@ -906,7 +1058,7 @@ def _reachable_radius(fs: FamilySet, field, options: FitOptions, boundary, fi: i
     if prob.knot_vars.size and prob.max_violation(x) > 1e-6 and (
             np.max(prob.grid(x[prob.knot_vars])[0] - prob.knot_limit) > 1e-6):
         x = x0
-    return offset_min_radii(fs.with_variables(prob.vm, x))[fs.families[fi].id][0]
+    return offset_min_radii(fs.with_variables(prob.vm, x), use_spans=options.use_spans)[fs.families[fi].id][0]
 
 
 # ==================================================================================== files, CLI

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 
@@ -9,8 +10,8 @@ import numpy as np
 import pytest
 import shapely
 
-from cam.fitting import (FitOptions, InfeasibleFit, _Problem, alignment_eq5, fit_cache_key, fit_families,
-                         fit_family_file, fit_layers, offset_min_radii)
+from cam.fitting import (FitOptions, InfeasibleFit, _Problem, alignment_eq5, family_spans, fit_cache_key,
+                         fit_families, fit_family_file, fit_layers, offset_min_radii)
 from geometry.bezier import Spline
 from geometry.families import Family, FamilySet, KnotLink
 from geometry.family_file import read_families, write_families
@@ -132,6 +133,115 @@ def test_analytic_gradients_match_finite_differences(opts):
     assert np.abs(g).max() > 0 and np.abs(J).max() > 0
     assert np.abs(g - gf).max() <= 1e-6 * np.abs(gf).max()
     assert np.abs(J - Jf).max() <= 1e-6 * np.abs(Jf).max()
+
+
+SPANS_A = {"-2": [[0.3, 2.6]], "-1": [[0.0, 1.4], [1.8, 3.0]], "0": [[0.0, 3.0]], "1": [[0.5, 2.2]],
+           "2": [[1.1, 1.9]]}
+SPANS_B = {"1": [[0.2, 1.7]], "2": [[0.0, 2.0]]}
+
+
+def with_spans(fs: FamilySet, spans: dict) -> FamilySet:
+    out = fs.copy()
+    for f in out.families:
+        if f.id in spans:
+            f.tags["spans"] = spans[f.id]
+    return out
+
+
+@pytest.mark.parametrize("opts", [FitOptions(min_radius=4), FitOptions(min_radius=4, constraint="sample"),
+                                  FitOptions(min_radius=4, constraint="family"),
+                                  FitOptions(min_radius=4, paper_exact=True)],
+                         ids=["segment", "sample", "family", "paper_exact"])
+def test_analytic_gradients_with_spans_and_length_term(opts):
+    """Span-masked objective, length term and constraints, through shared reversed knots."""
+    fs, field, poly = gradient_cases()
+    fs = with_spans(fs, {"a": SPANS_A, "b": SPANS_B})
+    prob = _Problem(fs, field, opts, poly)
+    whole = _Problem(fs, field, dataclasses.replace(opts, use_spans=False), poly)
+    assert 0 < prob.wm.sum() < whole.wm.sum() and prob.I < whole.I
+    if not opts.paper_exact:
+        assert prob.length_term
+    x = prob.x0 + np.random.default_rng(1).normal(0.0, 0.05, prob.V)
+    if prob.length_term:  # some offsets shorter than at the start: the length term is active
+        assert np.any(prob.evaluate(x)["L"] < prob.L0)
+    g = np.zeros(prob.V)
+    prob.objective(x, g)
+    m = prob.n_constraints()
+    c, J = np.zeros(m), np.zeros((m, prob.V))
+    prob.constraints(c, x, J)
+    h = 1e-6
+    gf, Jf = np.zeros(prob.V), np.zeros((m, prob.V))
+    for i in range(prob.V):
+        xp, xm = x.copy(), x.copy()
+        xp[i] += h
+        xm[i] -= h
+        gf[i] = (prob.objective(xp, np.zeros(0)) - prob.objective(xm, np.zeros(0))) / (2 * h)
+        cp, cm = np.zeros(m), np.zeros(m)
+        prob.constraints(cp, xp, np.zeros(0))
+        prob.constraints(cm, xm, np.zeros(0))
+        Jf[:, i] = (cp - cm) / (2 * h)
+    assert np.abs(g).max() > 0 and np.abs(J).max() > 0
+    assert np.abs(g - gf).max() <= 1e-6 * np.abs(gf).max()
+    assert np.abs(J - Jf).max() <= 1e-6 * np.abs(Jf).max()
+
+
+def test_eq5_with_spans_counts_only_samples_inside_them():
+    fs, field, _ = gradient_cases()
+    fs = with_spans(fs, {"a": SPANS_A})  # b has no spans: whole offsets
+    n = 16
+    dots = []
+    for fam in fs.families:
+        spans = fam.tags.get("spans")
+        for k in fam.offsets:
+            off = fam.offset(k)
+            u = (np.arange(off.n_segments)[:, None] + (np.arange(n) + 0.5)[None, :] / n).ravel()
+            if spans is not None:
+                u = u[[any(a <= v <= b for a, b in spans.get(str(k), [])) for v in u]]
+            d1 = off.evaluate(u, 1)
+            t = d1 / np.linalg.norm(d1, axis=1)[:, None]
+            dots.append(np.abs(np.sum(t * field.direction(off.evaluate(u)), axis=1)))
+    assert alignment_eq5(fs, field) == pytest.approx(float(np.concatenate(dots).mean()), abs=1e-12)
+    assert alignment_eq5(fs, field, use_spans=False) == pytest.approx(eq5_reference(fs, field), abs=1e-12)
+    assert family_spans(fs.families[1]) is None
+    assert set(family_spans(fs.families[0])) == set(fs.families[0].offsets)
+
+
+def test_field_outside_the_spans_does_not_change_the_fit():
+    """Only the kept pieces are fitted: a field that differs only away from them gives the same fit,
+    and the spans (root parameters) come back unchanged on the fitted set."""
+    fs = straight_set(n_left=1, n_right=1)
+    spans = {"-1": [[0.0, 1.0]], "0": [[0.0, 1.2]], "1": [[0.2, 0.9]]}
+    fs.families[0].tags["spans"] = spans
+    base = OrientationField.from_function(lambda p: 0.2 + 0.01 * p[:, 1], (-15, -15, 45, 15), 0.5)
+    wild = OrientationField.from_function(lambda p: np.where(p[:, 0] > 27.0, 1.4, 0.2 + 0.01 * p[:, 1]),
+                                          (-15, -15, 45, 15), 0.5)
+    a, ra = fit_families(fs, base, FitOptions(min_radius=3.0))
+    b, rb = fit_families(fs, wild, FitOptions(min_radius=3.0))
+    assert np.array_equal(a.families[0].root.params(), b.families[0].root.params())
+    assert ra.f_after == rb.f_after > 0.99 > ra.f_before
+    assert a.families[0].tags["spans"] == spans
+    # whole offsets do see the far field
+    c, _ = fit_families(fs, wild, FitOptions(min_radius=3.0, use_spans=False))
+    assert not np.allclose(c.families[0].root.params(), a.families[0].root.params())
+
+
+def test_length_term_keeps_free_ends_from_sliding_inward():
+    """eq. 5 is a mean: with a noisy field beyond x = 20 mm the fit drops road by pulling the free end
+    in; the length term keeps every offset at its seed length."""
+    fs = straight_set(n_left=1, n_right=1)
+
+    def theta(p):
+        noise = np.mod(np.sin(p[:, 0] * 12.9898 + p[:, 1] * 78.233) * 43758.5453, 1.0) * np.pi - np.pi / 2
+        return np.where(p[:, 0] > 20.0, noise, 0.0)
+
+    field = OrientationField.from_function(theta, (-15, -15, 45, 15), 0.5)
+    L0 = np.array([fs.families[0].offset(k).length() for k in fs.families[0].offsets])
+    free, _ = fit_families(fs, field, FitOptions(min_radius=3.0, length_weight=0.0))
+    kept, _ = fit_families(fs, field, FitOptions(min_radius=3.0))
+    L_free = np.array([free.families[0].offset(k).length() for k in free.families[0].offsets])
+    L_kept = np.array([kept.families[0].offset(k).length() for k in kept.families[0].offsets])
+    assert np.all(L_free < 0.98 * L0)
+    assert np.all(L_kept > 0.995 * L0)
 
 
 def test_offset_control_points_are_affine_in_distance():
