@@ -62,6 +62,7 @@ __all__ = [
     "TurnInfo",
     "OrderingReport",
     "build_graph",
+    "offset_pieces",
     "graph_edge_counts",
     "skip_sequences",
     "OrderingStrategy",
@@ -112,6 +113,12 @@ class OrderingOptions:
         compare_unpruned: also order the unpruned graph and put its result in the report.
         max_starts: :class:`ImprovedTSP` tries at most this many start nodes.
         kind: strand kind to emit, ``"fiber"`` or ``"plastic"``.
+        use_spans: families with ``tags["spans"]`` (kept pieces from :mod:`cam.seeding`) are printed
+            only along their pieces (``False``: whole offsets, as for families without spans).
+        stagger: largest along-road offset, mm, between two piece ends joined by a U-turn (the shorter
+            piece is prolonged straight by up to this much); default 1.5·w of the family.
+        bridge_length: longest stretch of offset, mm, a piece may be prolonged to reach a knot it shares
+            with another family (a *bridge* into that family); default 6·w of the family.
     """
 
     r_min: float | None = None
@@ -123,6 +130,9 @@ class OrderingOptions:
     compare_unpruned: bool = True
     max_starts: int = 64
     kind: str = FIBER
+    use_spans: bool = True
+    stagger: float | None = None
+    bridge_length: float | None = None
 
     def __post_init__(self) -> None:
         if self.turn_policy not in POLICIES:
@@ -283,6 +293,25 @@ def _arc_points(center, radius, a0, a1, tol):
     return np.asarray(center) + radius * np.stack([np.cos(a), np.sin(a)], axis=1)
 
 
+def _staggered_uturn(e0, e1, v, r_min, loop: bool, tol: float):
+    """U-turn from e0 (arriving along unit v) to e1 (leaving along -v) when e1 is not level with e0:
+    the end that lies behind is prolonged straight (along v) to the other's level, then :func:`_uturn`.
+    Returns (points excluding e0, kind, radius)."""
+    e0, e1, v = np.asarray(e0, float), np.asarray(e1, float), np.asarray(v, float)
+    delta = float((e1 - e0) @ v)
+    if abs(delta) <= 1e-6:
+        return _uturn(e0, e1, v, r_min, loop, tol)
+    front = max(delta, 0.0)
+    a = e0 + front * v
+    b = e1 + (front - delta) * v
+    pts, kind, rad = _uturn(a, b, v, r_min, loop, tol)
+    parts = [a[None, :]] if front > 1e-9 else []
+    parts.append(pts)
+    if front - delta > 1e-9:
+        parts.append(e1[None, :])
+    return np.vstack(parts), kind, rad
+
+
 def _uturn(e0, e1, v, r_min, loop: bool, tol: float):
     """U-turn from end e0 (arriving along unit v) to end e1 (leaving along -v).
 
@@ -422,8 +451,8 @@ def _merge_map(fs: FamilySet) -> dict:
     return rep
 
 
-def _travel_keys(fs: FamilySet) -> set:
-    """Viable travel node keys (before merging) under the paper's three rules."""
+def _closed_shared_knots(fs: FamilySet) -> dict:
+    """Per family index: the knots it shares with another closed family (it being closed)."""
     idx = {f.id: i for i, f in enumerate(fs.families)}
     shared: dict = {i: set() for i in range(len(fs.families))}
     for group in fs.knot_groups():
@@ -432,8 +461,16 @@ def _travel_keys(fs: FamilySet) -> set:
         if len(fams) > 1:
             for fi, knot in closed_members:
                 shared[fi].add(int(knot))
+    return shared
+
+
+def _travel_keys(fs: FamilySet, include=None) -> set:
+    """Viable travel node keys (before merging) under the paper's three rules (families in ``include``)."""
+    shared = _closed_shared_knots(fs)
     keys = set()
     for fi, fam in enumerate(fs.families):
+        if include is not None and not include[fi]:
+            continue
         n = fam.root.n_knots
         if not fam.closed:
             for k in fam.offsets:
@@ -453,29 +490,103 @@ def graph_edge_counts(G: nx.Graph) -> dict:
     return dict(G.graph["edge_counts"])
 
 
+def offset_pieces(fam, use_spans: bool = True) -> dict[int, list[tuple[float, float]]]:
+    """The kept pieces of every listed offset as root-parameter ranges ``(u0, u1)``, sorted and merged.
+
+    From ``tags["spans"]`` (:mod:`cam.seeding`; u the global root parameter in [0, S], S the number of
+    root segments). A closed family's ranges start in [0, S) and may run past S (they wrap); a whole
+    ring is ``(0, S)``. Families without spans (or ``use_spans=False``) give every offset whole.
+    """
+    S = fam.root.n_segments
+    spans = fam.tags.get("spans") if use_spans and isinstance(fam.tags, dict) else None
+    out: dict[int, list[tuple[float, float]]] = {}
+    for k in fam.offsets:
+        if spans is None:
+            out[int(k)] = [(0.0, float(S))]
+            continue
+        rng = []
+        for u0, u1 in spans.get(str(k), []):
+            u0, u1 = float(u0), float(u1)
+            if u1 - u0 <= 1e-9:
+                continue
+            if fam.closed:
+                if u1 - u0 >= S - 1e-9:
+                    rng = [(0.0, float(S))]
+                    break
+                sh = math.floor(u0 / S) * S
+                u0, u1 = u0 - sh, u1 - sh
+            else:
+                u0, u1 = max(0.0, u0), min(float(S), u1)
+            rng.append((u0, u1))
+        rng.sort()
+        merged: list[list[float]] = []
+        for u0, u1 in rng:
+            if merged and u0 <= merged[-1][1] + 1e-9:
+                merged[-1][1] = max(merged[-1][1], u1)
+            else:
+                merged.append([u0, u1])
+        if fam.closed and len(merged) > 1 and merged[-1][1] >= merged[0][0] + S - 1e-9:
+            last = merged.pop()
+            first = merged.pop(0)
+            merged.append([last[0], max(last[1], first[1] + S)])
+        if fam.closed and any(b - a >= S - 1e-9 for a, b in merged):
+            merged = [[0.0, float(S)]]
+        out[int(k)] = [(float(a), float(b)) for a, b in merged]
+    return out
+
+
+def _has_spans(fam, use_spans: bool) -> bool:
+    return bool(use_spans) and isinstance(fam.tags, dict) and fam.tags.get("spans") is not None
+
+
+def _ukey(fi: int, k: int, u: float, S: int, closed: bool):
+    """Node key of parameter u on offset k: the knot index when u is a knot, else u itself (float)."""
+    if closed:
+        u = u % S
+    r = round(u)
+    if abs(u - r) < 1e-7:
+        return (fi, int(k), int(r) % S if closed else int(r))
+    return (fi, int(k), float(u))
+
+
+def _unit(v):
+    v = np.asarray(v, float)
+    n = np.hypot(v[..., 0], v[..., 1])
+    return v / np.maximum(n, _EPS)[..., None]
+
+
 def build_graph(family_set: FamilySet, pruned: bool = True, *, r_min: float | None = None,
-                turn_policy: str | None = None, travel_edges: bool | None = None) -> nx.Graph:
+                turn_policy: str | None = None, travel_edges: bool | None = None, use_spans: bool = True,
+                stagger: float | None = None, bridge_length: float | None = None) -> nx.Graph:
     """The paper's ordering graph of one layer (§2.4, Fig. 6c/7).
 
     Args:
-        family_set: the layer's families (offsets as listed, untrimmed), links = shared knots.
+        family_set: the layer's families, links = shared knots. A family with ``tags["spans"]`` is
+            represented by its kept pieces only (see :func:`offset_pieces` and the module docstring).
         pruned: travel edges only between the viable travel nodes of the paper's three rules;
             ``False`` makes every node a travel node.
         r_min: minimum turning radius, mm; with ``turn_policy`` it decides the U-turn connections
             of open families whose neighbouring offsets are closer than 2·r_min.
         turn_policy: ``None`` or ``"loop"`` (keep neighbour U-turns; realised as omegas when tight),
-            ``"skip"`` (U-turn connections between consecutive offsets of :func:`skip_sequences`),
-            ``"cut"`` (no tight U-turn connection).
+            ``"skip"`` (U-turn connections between consecutive offsets of :func:`skip_sequences`; for
+            pieces, between offsets at least 2·r_min apart), ``"cut"`` (no tight U-turn connection).
         travel_edges: materialise travel edges (default: when there are at most
             :data:`MAX_MATERIALIZED_TRAVEL_NODES` travel nodes); their count is reported either way.
+        use_spans: honour ``tags["spans"]`` (``False``: whole offsets for every family).
+        stagger: largest along-road offset (mm) of two piece ends joined by a U-turn; default 1.5·w.
+        bridge_length: longest prolongation (mm) of a piece to a knot shared with another family;
+            default 6·w.
 
     Returns:
         ``networkx.Graph``; nodes carry ``pos`` (mm), ``members`` (merged keys) and ``travel``;
         edges carry ``kind`` and ``weight`` (road −1, connection 0, travel = distance mm), roads
-        ``family``/``offset``/``segment``/``start`` (node at the segment's t = 0), connections
-        ``family``/``offsets``/``knot``/``turn`` (``"uturn"`` or ``"lane"``)/``span`` (mm).
-        ``G.graph`` holds ``family_set``, ``pruned``, ``r_min``, ``turn_policy``,
-        ``travel_nodes`` (sorted), ``edge_counts`` and ``skip_sequences``.
+        ``family``/``offset``/``segment``/``start`` (node at the road's start), ``u0``/``u1`` (root
+        parameters at start and end), ``t0``/``t1`` (unit tangents there, in the start→end direction)
+        and ``length`` (mm); connections ``family``/``offsets``/``knot``/``turn`` (``"uturn"``,
+        ``"lane"`` or ``"bridge"``)/``span`` (mm) and ``ends`` (node -> offset index).
+        Node keys are ``(family, k, knot)`` for knots and ``(family, k, u)`` (u a float) for piece
+        ends between knots. ``G.graph`` holds ``family_set``, ``pruned``, ``r_min``, ``turn_policy``,
+        ``travel_nodes`` (sorted), ``edge_counts``, ``skip_sequences`` and ``pieces``.
     """
     if turn_policy not in (None, "loop", "skip", "cut"):
         raise ValueError(f"build_graph needs a concrete turn policy (loop, skip, cut) or None, not {turn_policy!r}")
@@ -484,45 +595,87 @@ def build_graph(family_set: FamilySet, pruned: bool = True, *, r_min: float | No
     canon = lambda key: rep.get(key, key)  # noqa: E731
     G = nx.Graph()
     offsets: dict = {}
+    pieces: dict = {}
+    spanned = [_has_spans(f, use_spans) for f in fs.families]
+    on_road: dict = {}      # (fi, k) -> {knot: role} with role "lo" (piece starts), "hi" (ends), "in"
+    piece_ends: list = []   # (fi, k, u, role, node key) of piece ends of span families
+
+    def add_node(key, pos):
+        c = canon(key)
+        if c not in G:
+            G.add_node(c, pos=None, members=[], travel=False)
+        if key not in G.nodes[c]["members"]:
+            G.nodes[c]["members"].append(key)
+        if G.nodes[c]["pos"] is None or c == key:
+            G.nodes[c]["pos"] = np.asarray(pos, float).copy()
+        return c
+
+    n_road = n_conn = 0
     for fi, fam in enumerate(fs.families):
+        S = fam.root.n_segments
+        pcs = offset_pieces(fam, spanned[fi])
+        pieces[fi] = pcs
         for k in fam.offsets:
             sp = fam.offset(k)
             offsets[(fi, int(k))] = sp
-            for i in range(sp.n_knots):
-                key = (fi, int(k), i)
-                c = canon(key)
-                if c not in G:
-                    G.add_node(c, pos=offsets[(c[0], c[1])].knots[c[2]].copy() if (c[0], c[1]) in offsets
-                               else sp.knots[i].copy(), members=[], travel=False)
-                G.nodes[c]["members"].append(key)
-    # a canonical key may belong to an offset built later: fix positions once all offsets exist
-    for c in G.nodes:
-        G.nodes[c]["pos"] = offsets[(c[0], c[1])].knots[c[2]].copy()
-    n_road = n_conn = 0
-    for fi, fam in enumerate(fs.families):
         for k in fam.offsets:
             sp = offsets[(fi, int(k))]
-            n = sp.n_knots
-            for s in range(sp.n_segments):
-                a, b = canon((fi, int(k), s)), canon((fi, int(k), (s + 1) % n))
-                if a == b or G.has_edge(a, b):
-                    continue  # shared segment: one road, printed once
-                G.add_edge(a, b, kind="road", weight=-1.0, family=fi, offset=int(k), segment=s, start=a)
-                n_road += 1
+            roles = on_road.setdefault((fi, int(k)), {})
+            for u0, u1 in pcs[int(k)]:
+                whole_ring = fam.closed and u1 - u0 >= S - 1e-9
+                inner = np.arange(math.floor(u0 + 1e-7) + 1, math.ceil(u1 - 1e-7))
+                brk = np.r_[u0, inner, u1].astype(float)
+                pos = sp.evaluate(np.mod(brk, S) if fam.closed else brk)
+                d1 = _unit(sp.evaluate(np.mod(brk, S) if fam.closed else brk, 1))
+                keys = [_ukey(fi, k, u, S, fam.closed) for u in brk]
+                tan = sp.tangents()
+                for j, key in enumerate(keys):  # at knots: the knot's own tangent, exactly
+                    if not isinstance(key[2], float):
+                        d1[j] = tan[key[2]]
+                nodes = [add_node(key, p) for key, p in zip(keys, pos)]
+                for j, key in enumerate(keys):
+                    if isinstance(key[2], int) and not isinstance(key[2], bool):
+                        role = "in" if (whole_ring or 0 < j < len(keys) - 1) else ("lo" if j == 0 else "hi")
+                        if role == "in" or roles.get(key[2], role) != role:
+                            roles[key[2]] = "in"
+                        else:
+                            roles[key[2]] = role
+                if spanned[fi] and not whole_ring:
+                    piece_ends.append((fi, int(k), u0, "lo", nodes[0], pos[0], d1[0]))
+                    piece_ends.append((fi, int(k), u1, "hi", nodes[-1], pos[-1], d1[-1]))
+                for j in range(len(brk) - 1):
+                    a, b = nodes[j], nodes[j + 1]
+                    if a == b or G.has_edge(a, b):
+                        continue  # shared segment: one road, printed once
+                    ua, ub = brk[j], brk[j + 1]
+                    seg = int(math.floor(ua + 1e-9)) % S if fam.closed else min(int(math.floor(ua + 1e-9)), S - 1)
+                    q = sp.evaluate(np.linspace(ua, ub, 9) % S if fam.closed else np.linspace(ua, ub, 9))
+                    length = float(np.hypot(*np.diff(q, axis=0).T).sum())
+                    G.add_edge(a, b, kind="road", weight=-1.0, family=fi, offset=int(k), segment=seg, start=a,
+                               u0=float(ua), u1=float(ub), t0=d1[j].copy(), t1=d1[j + 1].copy(), length=length)
+                    n_road += 1
+    for c in G.nodes:  # a canonical key may belong to an offset built later
+        fi, k, i = c
+        if isinstance(i, int) and (fi, k) in offsets:
+            G.nodes[c]["pos"] = offsets[(fi, k)].knots[i].copy()
+
+    def add_conn(fi, k1, k2, a, b, i, turn, span, extra=None):
+        if a == b or G.has_edge(a, b) or a not in G or b not in G:
+            return 0
+        d = dict(kind="connection", weight=0.0, family=fi, offsets=(k1, k2), knot=i, turn=turn, span=span,
+                 ends={a: k1, b: k2})
+        if extra:
+            d.update(extra)
+        G.add_edge(a, b, **d)
+        return 1
+
     skip_seq: dict = {}
     for fi, fam in enumerate(fs.families):
         ks = list(fam.offsets)
         n = fam.root.n_knots
+        if spanned[fi]:
+            continue
         ends = () if fam.closed else (0, n - 1)
-
-        def add_conn(k1, k2, i, turn):
-            a, b = canon((fi, k1, i)), canon((fi, k2, i))
-            if a == b or G.has_edge(a, b):
-                return 0
-            G.add_edge(a, b, kind="connection", weight=0.0, family=fi, offsets=(k1, k2), knot=i, turn=turn,
-                       span=abs(k2 - k1) * fam.spacing)
-            return 1
-
         needs_skip = (turn_policy == "skip" and not fam.closed and len(ks) > 1
                       and any(_tight((b - a) * fam.spacing, r_min) for a, b in zip(ks, ks[1:])))
         for a_k, b_k in zip(ks, ks[1:]):
@@ -531,35 +684,142 @@ def build_graph(family_set: FamilySet, pruned: bool = True, *, r_min: float | No
                 is_end = i in ends
                 if is_end and (needs_skip or (tight and turn_policy == "cut")):
                     continue
-                n_conn += add_conn(a_k, b_k, i, "uturn" if is_end else "lane")
+                n_conn += add_conn(fi, a_k, b_k, canon((fi, a_k, i)), canon((fi, b_k, i)), i,
+                                   "uturn" if is_end else "lane", abs(b_k - a_k) * fam.spacing)
         if needs_skip:
             seqs = skip_sequences([k * fam.spacing for k in ks], 2.0 * r_min * (1.0 - RADIUS_SLACK))
             skip_seq[fam.id] = [[ks[j] for j in seq] for seq in seqs]
             for seq in skip_seq[fam.id]:
                 for k1, k2 in zip(seq, seq[1:]):
                     for i in ends:
-                        n_conn += add_conn(k1, k2, i, "uturn")
-    tkeys = _travel_keys(fs) if pruned else {m for c in G.nodes for m in G.nodes[c]["members"]}
-    tnodes = sorted({canon(k) for k in tkeys if canon(k) in G})
+                        n_conn += add_conn(fi, k1, k2, canon((fi, k1, i)), canon((fi, k2, i)), i, "uturn",
+                                           abs(k2 - k1) * fam.spacing)
+    # ---- span families: lane changes at corresponding knots, U-turns between matching piece ends
+    ends_by_fam: dict = {}
+    for e in piece_ends:
+        ends_by_fam.setdefault(e[0], []).append(e)
+    for fi, fam in enumerate(fs.families):
+        if not spanned[fi]:
+            continue
+        w = fam.spacing
+        ks = list(fam.offsets)
+        allowed = _uturn_steps(w, r_min, turn_policy, max(ks) - min(ks) if ks else 0)
+        for a_k, b_k in zip(ks, ks[1:]):
+            if b_k - a_k != 1:
+                continue
+            ra, rb = on_road.get((fi, a_k), {}), on_road.get((fi, b_k), {})
+            for i in sorted(set(ra) & set(rb)):
+                same_end = ra[i] == rb[i] and ra[i] != "in"
+                if same_end and 1 not in allowed:
+                    continue
+                n_conn += add_conn(fi, a_k, b_k, canon((fi, a_k, i)), canon((fi, b_k, i)), i,
+                                   "uturn" if same_end else "lane", w)
+        E = ends_by_fam.get(fi, [])
+        if len(E) < 2 or not allowed:
+            continue
+        smax = 1.5 * w if stagger is None else float(stagger)
+        K = np.array([e[1] for e in E])
+        hi = np.array([e[3] == "hi" for e in E])
+        P = np.array([e[5] for e in E])
+        T = np.array([e[6] for e in E]) * np.where(hi, 1.0, -1.0)[:, None]  # arrival direction
+        dk = np.abs(K[:, None] - K[None, :])
+        D = P[None, :, :] - P[:, None, :]
+        along = np.einsum("ijc,ic->ij", D, T)
+        lat = np.abs(D[..., 0] * T[:, None, 1] - D[..., 1] * T[:, None, 0])
+        par = np.einsum("ic,jc->ij", T, T)
+        ok = (hi[:, None] == hi[None, :]) & np.isin(dk, list(allowed)) & (np.abs(along) <= smax)
+        ok &= (np.abs(lat - dk * w) <= 0.35 * w) & (par > 0.9)
+        ok = np.triu(ok, 1)
+        for i, j in zip(*np.nonzero(ok)):
+            A, B = E[i], E[j]
+            n_conn += add_conn(fi, A[1], B[1], A[4], B[4], None, "uturn", float(dk[i, j] * w))
+    # ---- bridges: a piece ending near a knot shared with another family carries on to that knot
+    idx = {f.id: i for i, f in enumerate(fs.families)}
+    for group in fs.knot_groups():
+        for fid, knot, _rev in group:
+            fa = idx[fid]
+            if not spanned[fa]:
+                continue
+            fam = fs.families[fa]
+            S = fam.root.n_segments
+            blen = 6.0 * fam.spacing if bridge_length is None else float(bridge_length)
+            for (ef, ek, eu, role, node, epos, etan) in ends_by_fam.get(fa, []):
+                # the piece must face the knot: its upper end below the knot, or its lower end above
+                du = (knot - eu) if role == "hi" else (eu - knot)
+                if fam.closed:
+                    du = du % S
+                if not 0 < du <= 3.0:
+                    continue
+                target = canon((fa, ek, knot))
+                if target not in G or target == node:
+                    continue
+                # the knot must be on road of another offset (filling a gap of this one would overlap)
+                if not any(G.edges[target, y]["kind"] == "road"
+                           and (G.edges[target, y]["family"], G.edges[target, y]["offset"]) != (fa, ek)
+                           for y in G.neighbors(target)):
+                    continue
+                ub = eu + du if role == "hi" else eu - du
+                sp = offsets[(fa, ek)]
+                uu = np.linspace(eu, ub, 17)
+                q = sp.evaluate(np.mod(uu, S) if fam.closed else uu)
+                if float(np.hypot(*np.diff(q, axis=0).T).sum()) > blen:
+                    continue
+                sgn = 1.0 if role == "hi" else -1.0
+                tend = _unit(sp.evaluate(np.array([ub % S if fam.closed else ub]), 1))[0] * sgn
+                n_conn += add_conn(fa, ek, ek, node, target, knot, "bridge", 0.0,
+                                   {"bridge": {"from": node, "family": fa, "offset": ek, "ua": float(eu),
+                                               "ub": float(ub), "leave": etan * sgn, "arrive": tend}})
+    # ---- travel nodes
+    tkeys = set()
+    if pruned:
+        tkeys = _travel_keys(fs, [not s for s in spanned])
+        for fi, fam in enumerate(fs.families):
+            if not spanned[fi]:
+                continue
+            tkeys.update(e[4] for e in ends_by_fam.get(fi, []))
+            if fam.closed:
+                rings = [k for k, p in pieces[fi].items() if p and p[0][1] - p[0][0] >= fam.root.n_segments - 1e-9]
+                if rings:
+                    far = max(abs(k) for k in rings)
+                    shared = _closed_shared_knots(fs).get(fi, set())
+                    knots = sorted(shared) if shared else range(fam.root.n_knots)
+                    for k in rings:
+                        if abs(k) == far:
+                            tkeys.update((fi, int(k), int(i)) for i in knots)
+    else:
+        tkeys = {m for c in G.nodes for m in G.nodes[c]["members"]}
+    tnodes = sorted({canon(k) for k in tkeys if canon(k) in G and G.degree(canon(k)) > 0})
     for c in tnodes:
         G.nodes[c]["travel"] = True
-    T = len(tnodes)
+    Tn = len(tnodes)
     adjacent = sum(1 for a, b in G.edges if G.nodes[a]["travel"] and G.nodes[b]["travel"])
-    n_travel = T * (T - 1) // 2 - adjacent
+    n_travel = Tn * (Tn - 1) // 2 - adjacent
     if travel_edges is None:
-        travel_edges = T <= MAX_MATERIALIZED_TRAVEL_NODES
-    if travel_edges and T > 1:
+        travel_edges = Tn <= MAX_MATERIALIZED_TRAVEL_NODES
+    if travel_edges and Tn > 1:
         P = np.array([G.nodes[c]["pos"] for c in tnodes])
         D = np.hypot(P[:, None, 0] - P[None, :, 0], P[:, None, 1] - P[None, :, 1])
-        iu, ju = np.triu_indices(T, 1)
+        iu, ju = np.triu_indices(Tn, 1)
         G.add_edges_from((tnodes[i], tnodes[j], {"kind": "travel", "weight": float(D[i, j])})
                          for i, j in zip(iu, ju) if not G.has_edge(tnodes[i], tnodes[j]))
     G.graph.update(family_set=fs, pruned=bool(pruned), r_min=r_min, turn_policy=turn_policy,
-                   travel_nodes=tnodes, skip_sequences=skip_seq, offsets=offsets,
-                   edge_counts={"nodes": G.number_of_nodes(), "travel_nodes": T, "road": n_road,
+                   travel_nodes=tnodes, skip_sequences=skip_seq, offsets=offsets, pieces=pieces,
+                   edge_counts={"nodes": G.number_of_nodes(), "travel_nodes": Tn, "road": n_road,
                                 "connection": n_conn, "travel": n_travel,
                                 "total": n_road + n_conn + n_travel})
     return G
+
+
+def _uturn_steps(w: float, r_min: float | None, policy: str | None, max_dk: int) -> set:
+    """Offset-index steps a U-turn between piece ends may make under ``policy``."""
+    if not _tight(w, r_min):
+        return {1}
+    if policy == "cut":
+        return set()
+    if policy == "skip":
+        m = int(math.ceil(2.0 * r_min * (1.0 - RADIUS_SLACK) / w - 1e-9))
+        return set(range(m, min(max_dk, 2 * m + 1) + 1))
+    return {1}
 
 
 # ---------------------------------------------------------------------------------------------
@@ -577,16 +837,16 @@ class _Ctx:
         self.index = {c: j for j, c in enumerate(self.nodes)}
         self.pos = np.array([G.nodes[c]["pos"] for c in self.nodes]).reshape(-1, 2)
         self.travel = np.array([G.nodes[c]["travel"] for c in self.nodes], dtype=bool)
-        tang = {key: sp.tangents() for key, sp in self.offsets.items()}
-        roads = sorted((d["family"], d["offset"], d["segment"], a, b, d["start"])
-                       for a, b, d in G.edges(data=True) if d["kind"] == "road")
-        self.road = []  # (family, offset, segment, start node j, end node j)
+        roads = sorted(((d["family"], d["offset"], d["u0"], a, b, d)
+                        for a, b, d in G.edges(data=True) if d["kind"] == "road"), key=lambda r: r[:3])
+        # (family, offset, segment, start node j, end node j, u at start, u at end, length mm)
+        self.road = []
         self.node_roads: list[list[tuple[int, int, np.ndarray, np.ndarray]]] = [[] for _ in self.nodes]
-        for e, (fi, k, s, a, b, start) in enumerate(roads):
+        for e, (fi, k, _u, a, b, d) in enumerate(roads):
+            start = d["start"]
             ja, jb = self.index[start], self.index[b if start == a else a]
-            n = self.offsets[(fi, k)].n_knots
-            t0, t1 = tang[(fi, k)][s], tang[(fi, k)][(s + 1) % n]
-            self.road.append((fi, k, s, ja, jb))
+            t0, t1 = d["t0"], d["t1"]
+            self.road.append((fi, k, d["segment"], ja, jb, d["u0"], d["u1"], d["length"]))
             # (edge, other end, leaving tangent, arriving tangent at the other end)
             self.node_roads[ja].append((e, jb, t0, t1))
             self.node_roads[jb].append((e, ja, -t1, -t0))
@@ -599,6 +859,15 @@ class _Ctx:
             self.node_conns[jb].append((d["span"], ja, d))
         for lst in self.node_conns:
             lst.sort(key=lambda x: (x[0], x[1]))
+        # bridges: direction of leaving and of arriving, per node they are walked from
+        self.bridge_dirs: dict = {}
+        for a, b, d in G.edges(data=True):
+            if d["kind"] == "connection" and d["turn"] == "bridge":
+                br = d["bridge"]
+                src_ = self.index[br["from"]]
+                dst = self.index[b if br["from"] == a else a]
+                self.bridge_dirs[(src_, dst)] = (br["leave"], br["arrive"])
+                self.bridge_dirs[(dst, src_)] = (-br["arrive"], -br["leave"])
         self.n_roads = len(self.road)
 
     def default_start(self, start_point) -> int:
@@ -648,6 +917,19 @@ def _walk(ctx: _Ctx, start: int) -> _Walk:
                 best = (key, e, other, arrive)
         return best
 
+    def run_length(j, want, cap=200):
+        """Unprinted road (mm) a strand entering node j along ``want`` prints before it must turn."""
+        total, seen = 0.0, set()
+        while len(seen) < cap:
+            nxt = road_options(j, want, None)
+            if nxt is None or nxt[1] in seen:
+                break
+            _, e, other, arrive = nxt
+            seen.add(e)
+            total += ctx.road[e][7]
+            j, want = other, arrive
+        return total
+
     while left > 0:
         best = road_options(cur, v, last_fo)
         if best is not None:
@@ -667,13 +949,22 @@ def _walk(ctx: _Ctx, start: int) -> _Walk:
             for span, y, d in ctx.node_conns[cur]:
                 if remaining[y] <= 0:
                     continue
-                want = -v if d["turn"] == "uturn" else v
+                if d["turn"] == "bridge":
+                    leave, want = ctx.bridge_dirs[(cur, y)]
+                    if float(leave @ v) < _COS_CONTINUE:
+                        continue
+                else:
+                    want = -v if d["turn"] == "uturn" else v
+                if taken is not None and span > taken[0]:
+                    break
                 nxt = road_options(y, want, None)
                 if nxt is not None:
-                    taken = (y, d, want)
-                    break
+                    # among equally wide connections, the one that leads on along the most unprinted road
+                    run = run_length(y, want)
+                    if taken is None or run > taken[1] + 1e-9:
+                        taken = (span, run, y, d, want)
         if taken is not None:
-            y, d, want = taken
+            _, _, y, d, want = taken
             steps.append(("conn", cur, y, d))
             v = want
             last_fo = None
@@ -765,13 +1056,14 @@ class _Realiser:
 
     def segment(self, e, frm, blend=None):
         """Points of road ``e`` walked from node ``frm`` (first point included)."""
-        fi, k, s, ja, jb = self.ctx.road[e]
+        fi, k, s, ja, jb, ua, ub = self.ctx.road[e][:7]
         sp = _Curve(self.curve((fi, k)))
         fwd = frm == ja
         tol = self.opts.chord_tol
+        du = ub - ua
 
         def par(t):
-            return s + t if fwd else s + 1.0 - t
+            return ua + du * t if fwd else ub - du * t
 
         if blend is None:
             pts, _ = sample_adaptive(lambda t: sp.evaluate(par(t)), 0.0, 1.0, tol)
@@ -825,11 +1117,26 @@ class _Realiser:
             conns.append(n_pts - 1)
             fi = d["family"]
             k_from, k_to = d["offsets"] if self._on(frm, fi, d["offsets"][0]) else d["offsets"][::-1]
-            if d["turn"] == "uturn":
+            if "ends" in d:
+                k_from, k_to = d["ends"][ctx.nodes[frm]], d["ends"][ctx.nodes[to]]
+            if d["turn"] == "bridge":
+                br = d["bridge"]
+                fwd = ctx.nodes[frm] == br["from"]
+                ua, ub = (br["ua"], br["ub"]) if fwd else (br["ub"], br["ua"])
+                f = self.curve((br["family"], br["offset"]))
+                pts, _ = sample_adaptive(f, ua, ub, self.opts.chord_tol)
+                pts = pts[1:]
+                pts[-1] = ctx.pos[to]
+                r = discrete_turning_radii(np.vstack([chunks[-1][-1:], pts]))
+                turns.append(TurnInfo("bridge", fams[fi].id, (k_from, k_to), float(r.min()) if r.size else math.inf,
+                                      0.0, _outside(pts, self.opts.boundary), index, n_pts - 1))
+                chunks.append(pts)
+                n_pts += len(pts)
+            elif d["turn"] == "uturn":
                 prev = np.vstack(chunks[-2:]) if len(chunks) > 1 else chunks[-1]
                 e0 = prev[-1]
                 v = self._arrival(steps, si)
-                pts, kind, rad = _uturn(e0, ctx.pos[to], v, self.r_min, self.loop, self.opts.chord_tol)
+                pts, kind, rad = _staggered_uturn(e0, ctx.pos[to], v, self.r_min, self.loop, self.opts.chord_tol)
                 reach = float(np.max((pts - e0) @ v))
                 turns.append(TurnInfo(kind, fams[fi].id, (k_from, k_to), rad, max(reach, 0.0),
                                       _outside(pts, self.opts.boundary), index, n_pts - 1))
@@ -877,7 +1184,7 @@ class _Realiser:
         for st in steps[si:]:
             if st[0] != "road" or self.ctx.road[st[1]][:2] != key:
                 break
-            total += float(self.seglen(key)[self.ctx.road[st[1]][2]])
+            total += float(self.ctx.road[st[1]][7])
         return total
 
     def _finish_lane(self, b, turns):
@@ -905,11 +1212,11 @@ def _min_radius(strands) -> float:
     return float(np.min(np.concatenate(rs))) if rs else math.inf
 
 
-def _tight_anywhere(fs: FamilySet, r_min: float | None) -> bool:
+def _tight_anywhere(fs: FamilySet, r_min: float | None, use_spans: bool = True) -> bool:
     if r_min is None:
         return False
     for fam in fs.families:
-        if not fam.closed and any(_tight((b - a) * fam.spacing, r_min) for a, b in zip(fam.offsets, fam.offsets[1:])):
+        if (not fam.closed or _has_spans(fam, use_spans)) and any(_tight((b - a) * fam.spacing, r_min) for a, b in zip(fam.offsets, fam.offsets[1:])):
             return True
     return False
 
@@ -979,11 +1286,12 @@ class OrderingStrategy(ABC):
         else:
             fs = source
             pruned = opts.pruned
-            if _tight_anywhere(fs, opts.r_min):
+            if _tight_anywhere(fs, opts.r_min, opts.use_spans):
                 pols = ("skip", "loop", "cut") if opts.turn_policy == "auto" else (opts.turn_policy,)
             else:
                 pols = ("loop",) if opts.r_min is not None else (None,)
-            graphs = {str(p): build_graph(fs, pruned, r_min=opts.r_min, turn_policy=p) for p in pols}
+            graphs = {str(p): build_graph(fs, pruned, r_min=opts.r_min, turn_policy=p, use_spans=opts.use_spans,
+                                          stagger=opts.stagger, bridge_length=opts.bridge_length) for p in pols}
         results = {}
         for name, G in graphs.items():
             strands, turns, walk = self._run(G, opts)
@@ -996,7 +1304,7 @@ class OrderingStrategy(ABC):
         strands, turns, walk, G, _, _ = results[best]
         strands = self._finish(strands, turns, opts)
         rep = OrderingReport(
-            strategy=self.name, policy="direct" if best in ("None",) or not _tight_anywhere(fs, opts.r_min) else best,
+            strategy=self.name, policy="direct" if best in ("None",) or not _tight_anywhere(fs, opts.r_min, opts.use_spans) else best,
             strands=len(strands), travel_length=strand_travel(strands),
             extruded_length=float(sum(s.length for s in strands)), min_radius=_min_radius(strands),
             edges=graph_edge_counts(G), turns=turns, fallback_travels=walk.fallbacks,
@@ -1004,7 +1312,8 @@ class OrderingStrategy(ABC):
                                 "travel_length": strand_travel(r[0])} for n, r in results.items()})
         if opts.compare_unpruned and pruned:
             Gu = build_graph(fs, False, r_min=G.graph["r_min"], turn_policy=G.graph["turn_policy"],
-                             travel_edges=False)
+                             travel_edges=False, use_spans=opts.use_spans, stagger=opts.stagger,
+                             bridge_length=opts.bridge_length)
             su, tu, _ = self._run(Gu, opts)
             su = self._finish(su, tu, opts)
             rep.edges_unpruned = graph_edge_counts(Gu)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -21,6 +22,7 @@ from cam.ordering import (
     skip_sequences,
     strand_travel,
 )
+from cam.seeding import family_strands
 from cam.strands import Strand
 from geometry.bezier import Spline
 from geometry.families import Family, FamilySet, KnotLink
@@ -303,3 +305,131 @@ def test_layer_continuation_rule_and_cut_counts():
     assert rep.continuations == 1 and rep.cuts_per_layer == [1, 2, 1] and rep.cuts_total == 4
     _, off = link_layers(layers, r_min, h, enabled=False)
     assert off.continuations == 0 and off.cuts_total == 5
+
+
+# ------------------------------------------------------------------------- kept pieces (spans)
+
+
+def spanned(fam: Family, spans: dict) -> Family:
+    f = fam.copy()
+    f.tags["spans"] = {str(k): v for k, v in spans.items()}
+    f.offsets = tuple(sorted(int(k) for k in spans))
+    return f
+
+
+def piece_points(fam: Family, n: int = 400, margin: float = 0.3):
+    """Dense samples of every kept piece, and of the stretches of the offsets farther than ``margin``
+    (root parameter) from every piece."""
+    S = fam.root.n_segments
+    on, off = [], []
+    for k in fam.offsets:
+        sp = fam.offset(k)
+        u = np.linspace(0.0, S, n * S + 1)
+        inside = np.zeros(u.size, bool)
+        near = np.zeros(u.size, bool)
+        for u0, u1 in fam.tags["spans"][str(k)]:
+            for sh in ((-S, 0, S) if fam.closed else (0,)):
+                inside |= (u + sh >= u0) & (u + sh <= u1)
+                near |= (u + sh >= u0 - margin) & (u + sh <= u1 + margin)
+        on.append(sp.evaluate(u[inside]))
+        off.append(sp.evaluate(u[~near]))
+    return np.vstack(on), np.vstack(off)
+
+
+def test_whole_spans_order_like_no_spans():
+    w = 6.0
+    fam = straight_family(4, w)
+    whole = spanned(fam, {k: [[0.0, 3.0]] for k in fam.offsets})
+    opts = OrderingOptions(r_min=3.0, compare_unpruned=False)
+    a, ra = GreedyTSP(opts).order_with_report(FamilySet([fam]))
+    b, rb = GreedyTSP(opts).order_with_report(FamilySet([whole]))
+    assert len(a) == len(b) == 1
+    assert [s.points.tolist() for s in a] == [s.points.tolist() for s in b]
+    assert ra.edges == rb.edges
+
+
+def test_pieces_are_printed_and_nothing_else():
+    """Offsets cut into pieces: strands run along the pieces only, joined by U-turns between
+    piece ends of neighbouring offsets that end at about the same root parameter."""
+    w, r_min = 6.0, 3.0
+    fam = spanned(straight_family(4, w), {0: [[0.0, 3.0]], 1: [[0.0, 3.0]], 2: [[0.0, 1.0], [2.1, 3.0]],
+                                          3: [[0.0, 1.1], [2.0, 3.0]]})
+    G = build_graph(FamilySet([fam]), r_min=r_min, turn_policy="loop")
+    floats = sorted(c for c in G.nodes if isinstance(c[2], float))
+    assert floats == [(0, 2, 2.1), (0, 3, 1.1)]  # piece ends between knots are nodes...
+    ends = {(0, k, i) for k in range(4) for i in (0, 3)} | set(floats) | {(0, 2, 1), (0, 3, 2)}
+    assert set(G.graph["travel_nodes"]) == ends                # ... and the viable travel nodes
+    strands, rep = GreedyTSP(OrderingOptions(r_min=r_min, compare_unpruned=False)).order_with_report(
+        FamilySet([fam]))
+    assert len(strands) == 2
+    assert {t.kind for t in rep.turns} == {"semicircle"} and len(rep.turns) == 4
+    assert all(t.radius >= r_min for t in rep.turns)
+    on, off = piece_points(fam, margin=0.45)
+    lines = shapely.MultiLineString([s.path() for s in strands])
+    assert shapely.distance(shapely.points(on), lines).max() <= TOL + 1e-9  # every piece printed
+    assert len(off) and shapely.distance(shapely.points(off), lines).min() > 1.0  # no road in the gaps
+    # pieces + semicircles of radius w/2 + the straight prolongation of staggered ends (1 mm each here)
+    pieces = sum(s.length for s in family_strands(FamilySet([fam])))
+    assert pieces + 4 * math.pi * w / 2 - 0.01 <= sum(s.length for s in strands) <= pieces + 4 * (
+        math.pi * w / 2 + 1.0) + 0.01
+
+
+def test_tight_pieces_keep_r_min_with_every_policy():
+    w, r_min = 0.9, 3.0
+    n = 10
+    fam = spanned(straight_family(n, w), {k: [[0.15 + 0.02 * (k % 3), 2.9 - 0.03 * (k % 2)]] for k in range(n)})
+    fs = FamilySet([fam])
+    box = shapely.box(-5, -5, 35, 15)
+    out = {}
+    for pol in ("loop", "skip", "cut", "auto"):
+        out[pol] = GreedyTSP(OrderingOptions(r_min=r_min, turn_policy=pol, boundary=box,
+                                             compare_unpruned=False)).order_with_report(fs)
+    on, _ = piece_points(fam)
+    for pol, (strands, rep) in out.items():
+        for s in strands:
+            r = discrete_turning_radii(s.points)
+            assert r.size == 0 or r.min() >= r_min * 0.99, pol
+        lines = shapely.MultiLineString([s.path() for s in strands])
+        assert shapely.distance(shapely.points(on), lines).max() <= TOL + 1e-9, pol
+    assert len(out["cut"][0]) == n
+    assert len(out["loop"][0]) == 1 and {t.kind for t in out["loop"][1].turns} == {"omega"}
+    # skip: turns only between offsets >= 2 r_min apart (7 offsets of 0.9 mm)
+    assert all(abs(t.offsets[1] - t.offsets[0]) * w >= 2 * r_min * 0.99 for t in out["skip"][1].turns)
+    assert len(out["skip"][0]) < n
+    assert out["auto"][1].strands == min(r.strands for _, r in out.values())
+
+
+def test_partial_rings_serpentine_into_one_strand():
+    w, r_min = 4.0, 1.5
+    ring = Family.closed_family(Spline.circle((0, 0), 30, 8), w, n_inward=3, id="ring")
+    fam = spanned(ring, {k: [[6.5, 13.5]] for k in ring.offsets})  # arcs running past S = 8 (wrap)
+    strands, rep = GreedyTSP(OrderingOptions(r_min=r_min, compare_unpruned=False)).order_with_report(
+        FamilySet([fam]))
+    assert len(strands) == 1 and not strands[0].closed
+    assert {t.kind for t in rep.turns} == {"semicircle"} and len(rep.turns) == len(fam.offsets) - 1
+    on, off = piece_points(fam)
+    lines = shapely.MultiLineString([s.path() for s in strands])
+    assert shapely.distance(shapely.points(on), lines).max() <= TOL + 1e-9
+    assert shapely.distance(shapely.points(off), lines).min() >= w / 2 - 1e-9
+
+
+def test_piece_ending_near_a_shared_knot_flows_into_the_other_family():
+    """A stroke merging into a member (paper Fig. 5, as the seeder makes them) stops short of the
+    knot it shares; a bridge along its offset carries the strand into the member."""
+    a_root = polyline_spline(np.c_[np.linspace(0, 40, 5), np.zeros(5)])
+    b_root = Spline(np.array([[-10.0, 14.0], [6.0, 5.0], [20.0, 0.0]]), np.array([-0.6, -0.45, 0.0]),
+                    np.array([6.0, 5.0, 4.0]), np.array([4.0, 5.0, 4.0]))
+    a = Family(a_root, 1.0, (0,), "member", {"spans": {"0": [[2.0, 4.0]]}})
+    b = Family(b_root, 1.0, (0,), "stroke", {"spans": {"0": [[0.0, 1.6]]}})
+    fs = FamilySet([a, b], [KnotLink(("member", 2), ("stroke", 2))]).synchronize()
+    opts = OrderingOptions(r_min=3.0, compare_unpruned=False)
+    strands, rep = GreedyTSP(opts).order_with_report(fs)
+    assert len(strands) == 1
+    bridges = [t for t in rep.turns if t.kind == "bridge"]
+    assert len(bridges) == 1 and bridges[0].radius >= 3.0 * 0.99
+    # without the bridge the two pieces are two strands
+    no_bridge, _ = GreedyTSP(replace(opts, bridge_length=0.1)).order_with_report(fs)
+    assert len(no_bridge) == 2
+    # the bridge is the stroke's own offset between its piece end and the shared knot
+    q = fs.family("stroke").offset(0).evaluate(np.linspace(1.6, 2.0, 50))
+    assert shapely.distance(shapely.points(q), shapely.LineString(strands[0].path())).max() <= TOL + 1e-9
