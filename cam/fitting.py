@@ -49,17 +49,16 @@ import hashlib
 import json
 import math
 import os
-import tempfile
 import time
 from collections.abc import Sequence
 from concurrent.futures import ProcessPoolExecutor
-from dataclasses import dataclass, field
-from pathlib import Path
+from dataclasses import dataclass
 
 import nlopt
 import numpy as np
 import shapely
 
+from cam.outputs import write_text
 from geometry.bezier import Spline, bernstein
 from geometry.errors import InputError
 from geometry.families import FamilySet, offset_spline
@@ -1062,21 +1061,6 @@ def _reachable_radius(fs: FamilySet, field, options: FitOptions, boundary, fi: i
 
 
 # ==================================================================================== files, CLI
-def _atomic_write_text(path: Path, text: str) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=str(path.parent))
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as fh:
-            fh.write(text)
-        os.replace(tmp, path)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except OSError:
-            pass
-        raise
-
-
 def fit_family_file(in_path: str | os.PathLike, field_path: str | os.PathLike, out_path: str | os.PathLike,
                     min_radius: float | None = None, *, options: FitOptions | None = None,
                     boundary=None, z: float | None = None, allow_infeasible: bool = False) -> FitReport:
@@ -1118,7 +1102,7 @@ def fit_family_file(in_path: str | os.PathLike, field_path: str | os.PathLike, o
                           "r_min_mm": report.r_min, "constraint_satisfied": report.constraint_satisfied,
                           "algorithm": report.algorithm}
     text = json.dumps(familyset_to_dict(fitted), indent=1, allow_nan=False)
-    _atomic_write_text(Path(out_path), text + "\n")
+    write_text(out_path, text + "\n")
     return report
 
 
