@@ -79,7 +79,13 @@ __all__ = [
 ]
 
 #: NLopt algorithms the fitter accepts (they all support inequality constraints and bounds).
-ALGORITHMS = ("LD_MMA", "LD_CCSAQ", "LD_SLSQP", "LN_COBYLA")
+#: ``AUGLAG_LBFGS`` is an augmented Lagrangian loop (:func:`_run_auglag`) whose bound-constrained
+#: subproblems NLopt's ``LD_LBFGS`` solves: the constraints move into the objective, so a step costs
+#: the same whatever the number of constraints, where the CCSA dual (MMA, CCSAQ) has one variable per
+#: constraint and took ~10 s per step on automatically seeded layers (~900 variables, ~220 constraints).
+#: NLopt's own ``AUGLAG`` stopped on its tolerances while still infeasible (a kink of radius 1e-4 mm
+#: against r_min = 2 mm), so the loop is ours: it raises the penalty until the constraints hold.
+ALGORITHMS = ("AUGLAG_LBFGS", "LD_MMA", "LD_CCSAQ", "LD_SLSQP", "LN_COBYLA")
 
 _NLOPT_RESULTS = {
     1: "SUCCESS", 2: "STOPVAL_REACHED", 3: "FTOL_REACHED", 4: "XTOL_REACHED", 5: "MAXEVAL_REACHED",
@@ -92,6 +98,18 @@ _NLOPT_RESULTS = {
 #: take minutes to restore, so larger problems go straight to MMA.
 SLSQP_MAX_VARIABLES = 200
 
+#: Cap on evaluations of one augmented-Lagrangian subproblem (``AUGLAG_LBFGS``); the whole budget is
+#: :attr:`FitOptions.max_eval`.
+AUGLAG_INNER_EVALS = 200
+#: Largest constraint value counted as feasible by the augmented Lagrangian (the radius constraint is
+#: log((1 + r²κ²)/2) ≈ relative radius shortfall, already asked with ``radius_margin``; knots in mm).
+AUGLAG_FEASIBILITY = 1e-4
+#: Initial and largest penalty weights (the objective is an alignment mean in [−1, 0]).
+AUGLAG_RHO0 = 10.0
+AUGLAG_RHO_MAX = 1e8
+#: Cap on augmented-Lagrangian outer iterations (each updates the multipliers).
+AUGLAG_MAX_OUTER = 60
+
 
 @dataclass(frozen=True)
 class FitOptions:
@@ -100,9 +118,10 @@ class FitOptions:
     Attributes:
         min_radius: r_min, the smallest radius of curvature (mm) allowed on any offset; 0 disables the
             constraint. Default 3 mm, the process default ``fiber.min_turning_radius``.
-        algorithm: NLopt algorithm name, one of :data:`ALGORITHMS`; gradient-based ``LD_MMA`` by default
+        algorithm: NLopt algorithm name, one of :data:`ALGORITHMS`; gradient-based ``AUGLAG_LBFGS``
+            (augmented Lagrangian over NLopt's L-BFGS) by default
             (see the README for the benchmark against ``LN_COBYLA``).
-        max_eval: cap on objective evaluations.
+        max_eval: cap on objective evaluations (all subproblems together for ``AUGLAG_LBFGS``).
         xtol: relative tolerance on the variables (NLopt ``xtol_rel``).
         ftol: relative tolerance on the objective (NLopt ``ftol_rel``).
         samples_per_segment: samples per segment of every offset for the objective (and eq. 5).
@@ -138,8 +157,8 @@ class FitOptions:
     """
 
     min_radius: float = 3.0
-    algorithm: str = "LD_MMA"
-    max_eval: int = 300
+    algorithm: str = "AUGLAG_LBFGS"
+    max_eval: int = 1000
     xtol: float = 1e-4
     ftol: float = 1e-7
     samples_per_segment: int = 16
@@ -868,7 +887,86 @@ class _Problem:
         return float(out.max())
 
 
+def _run_auglag(prob: _Problem, options: FitOptions, x0: np.ndarray, max_eval: int):
+    """Augmented Lagrangian (Powell–Hestenes–Rockafellar) for ``min obj s.t. c ≤ 0`` within the bounds.
+
+    Each subproblem ``obj + Σ (max(0, λ + ρc)² − λ²) / 2ρ`` is solved by NLopt's bounded ``LD_LBFGS``;
+    then λ ← max(0, λ + ρc), and ρ grows tenfold whenever the violation did not fall to a quarter.
+    Stops when the point is feasible (max c ≤ :data:`AUGLAG_FEASIBILITY`) and the objective moved less
+    than ``ftol`` (relative), or the budget is spent; returns the best feasible point seen (the least
+    violating one when none was).
+    """
+    m = prob.n_constraints()
+    lam = np.zeros(m)
+    rho = AUGLAG_RHO0
+    c = np.zeros(m)
+    J = np.zeros((m, prob.V))
+    best = [None, math.inf, math.inf]  # x, objective, violation
+
+    def note(x, f, viol):
+        feasible = viol <= AUGLAG_FEASIBILITY
+        b_feasible = best[2] <= AUGLAG_FEASIBILITY
+        if (feasible and (not b_feasible or f < best[1])) or (not feasible and not b_feasible and viol < best[2]):
+            best[:] = [x.copy(), f, viol]
+
+    def lagrangian(x, grad):
+        gf = np.zeros(prob.V) if grad.size else np.zeros(0)
+        f = prob.objective(x, gf)
+        if m:
+            prob.constraints(c, x, J if grad.size else np.zeros(0))
+            sh = np.maximum(0.0, lam + rho * c)
+            val = f + float(sh @ sh - lam @ lam) / (2.0 * rho)
+            if grad.size:
+                grad[:] = gf + J.T @ sh
+            note(x, f, float(c.max()))
+        else:
+            val = f
+            if grad.size:
+                grad[:] = gf
+            note(x, f, 0.0)
+        return val
+
+    x = np.clip(x0, prob.lb, prob.ub)
+    f_prev, viol_prev, code = math.inf, math.inf, 5
+    for _outer in range(AUGLAG_MAX_OUTER):
+        if prob.n_eval >= max_eval:
+            break
+        n_before = prob.n_eval
+        opt = nlopt.opt(nlopt.LD_LBFGS, prob.V)
+        opt.set_lower_bounds(prob.lb)
+        opt.set_upper_bounds(prob.ub)
+        opt.set_min_objective(lagrangian)
+        opt.set_xtol_rel(options.xtol * 1e-2)
+        opt.set_ftol_rel(options.ftol * 1e-2)
+        opt.set_maxeval(int(max(1, min(AUGLAG_INNER_EVALS, max_eval - prob.n_eval))))
+        try:
+            x = np.asarray(opt.optimize(x), dtype=float)
+        except (RuntimeError, ValueError) + ((nlopt.exception,) if hasattr(nlopt, "exception") else ()):
+            # A failed line search (e.g. on a noisy field) still leaves the best point in `best`.
+            x = best[0].copy() if best[0] is not None else x
+        f = prob.objective(x, np.zeros(0))
+        if m:
+            prob.constraints(c, x, np.zeros(0))
+            viol = float(c.max())
+            lam = np.maximum(0.0, lam + rho * c)
+        else:
+            viol = 0.0
+        note(x, f, viol)
+        if prob.n_eval == n_before and viol > AUGLAG_FEASIBILITY and rho >= AUGLAG_RHO_MAX:
+            code = -4  # the subproblem no longer moves and the penalty is at its cap
+            break
+        if viol <= AUGLAG_FEASIBILITY and abs(f - f_prev) <= options.ftol * max(abs(f), 1e-12) * 1e2:
+            code = 3
+            break
+        if viol > AUGLAG_FEASIBILITY and viol > 0.25 * viol_prev:
+            rho = min(rho * 10.0, AUGLAG_RHO_MAX)
+        f_prev, viol_prev = f, viol
+    return (best[0] if best[0] is not None else x), _NLOPT_RESULTS.get(code, str(code))
+
+
 def _run_nlopt(prob: _Problem, options: FitOptions, x0: np.ndarray, max_eval: int):
+    if options.algorithm == "AUGLAG_LBFGS":
+        return _run_auglag(prob, options, x0, max_eval)
     algo = getattr(nlopt, options.algorithm)
     opt = nlopt.opt(algo, prob.V)
     opt.set_lower_bounds(prob.lb)
@@ -886,14 +984,29 @@ def _run_nlopt(prob: _Problem, options: FitOptions, x0: np.ndarray, max_eval: in
     if options.algorithm == "LN_COBYLA":
         # COBYLA's initial trust region: a tenth of each variable's box.
         opt.set_initial_step(np.maximum(0.1 * (prob.ub - prob.lb), 1e-6))
+    # nlopt >= 2.8 raises its own exception classes (not RuntimeError) on failure.
+    failures = (RuntimeError, ValueError) + ((nlopt.exception,) if hasattr(nlopt, "exception") else ())
     try:
         x = opt.optimize(x0)
         code = opt.last_optimize_result()
     except nlopt.RoundoffLimited:
-        x, code = prob._x.copy() if prob._x is not None else x0, -4
-    except (RuntimeError, ValueError):
-        x, code = prob._x.copy() if prob._x is not None else x0, -1
+        x, code = _fallback(prob, x0), -4
+    except failures:
+        # e.g. L-BFGS's line search failing on a noisy field: keep the last point only if it is no worse.
+        x, code = _fallback(prob, x0), -1
     return np.asarray(x, dtype=float), _NLOPT_RESULTS.get(int(code), str(code))
+
+
+def _fallback(prob: _Problem, x0: np.ndarray) -> np.ndarray:
+    """After a failed run: the last evaluated point if it is no worse than ``x0`` (objective and
+    constraint violation), else ``x0``."""
+    if prob._x is None:
+        return x0
+    x = prob._x.copy()
+    tol = 1e-9
+    ok_v = max(prob.max_violation(x), 0.0) <= max(prob.max_violation(x0), 0.0) + tol
+    ok_f = prob.objective(x, np.zeros(0)) <= prob.objective(x0, np.zeros(0)) + tol
+    return x if ok_v and ok_f else x0
 
 
 def _apply_start(fs: FamilySet, start: FamilySet) -> FamilySet:

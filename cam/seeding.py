@@ -158,6 +158,7 @@ class SeedOptions:
     junction_turn: float = math.radians(60.0)
     merge_radius: float = 0.8
     max_misalignment: float = math.radians(40.0)
+    plug_misalignment: float = math.radians(90.0)
     field_fill: bool = True
     max_field_families: int = 40
     max_boundary_vertices: int = 5000
@@ -728,6 +729,7 @@ class _Candidate:
     source: str
     filter_field: bool = True
     links: list[tuple[int, str, int, bool]] = dc_field(default_factory=list)  # (my knot, other id, knot, rev)
+    cos_limit: float | None = None  # alignment filter threshold (cos of angle); None: max_misalignment
 
 
 class _Packer:
@@ -831,7 +833,7 @@ class _Packer:
                 sub[keep] = dist >= thr
                 keep = sub
             if self.field is not None and cand.filter_field and keep.any():
-                keep &= self._aligned(o1, xy, off.closed)
+                keep &= self._aligned(o1, xy, off.closed, cand.cos_limit)
             pieces = _runs(keep, off.closed)
             step = np.linalg.norm(np.diff(np.vstack([xy, xy[:1]]) if off.closed else xy, axis=0), axis=1)
             good = []
@@ -864,7 +866,7 @@ class _Packer:
             fam_tree = cKDTree(fam_pts)
         return spans, total, (np.vstack(kept_pts) if kept_pts else np.zeros((0, 2)))
 
-    def _aligned(self, tv: np.ndarray, xy: np.ndarray, closed: bool) -> np.ndarray:
+    def _aligned(self, tv: np.ndarray, xy: np.ndarray, closed: bool, cos_limit: float | None = None) -> np.ndarray:
         """Samples where the road runs within max_misalignment of the field, judged on the mean
         |t·v| over ±2 w of road (TOO fields are noisy cell by cell; a road is not broken for
         one stray cell). Misaligned stretches shorter than 6 w are kept too: cutting them out
@@ -886,7 +888,7 @@ class _Packer:
         lo = np.searchsorted(s, s - 2 * w, side="left")
         hi = np.searchsorted(s, s + 2 * w, side="right")
         mean = (c[hi] - c[lo]) / np.maximum(cw[hi] - cw[lo], 1e-12)
-        ok3 = mean >= self.cos_mis
+        ok3 = mean >= (self.cos_mis if cos_limit is None else cos_limit)
         if closed:
             ok = ok3[n:2 * n].copy()
             s_loc = s[n:2 * n + 1] - s[n]
@@ -1229,17 +1231,24 @@ def _merge_reach(opts: SeedOptions) -> float:
     return 1.2 * opts.root_radius
 
 
+#: Shortest segment a cut may leave, mm: a sliver segment under wide offsets turns its offsets into
+#: near-cusps that the fit cannot move without breaking r_min (a 0.125 mm one did on the MBB).
+MIN_CUT_SEGMENT = 1.0
+
+
 def _cut_end(s: Spline, cut_len: float) -> Spline:
     """The spline up to arc length ``cut_len`` (mm) from its start, cut at a knot when the cut
-    falls within 2 % of a segment's end (no sliver segments)."""
+    falls within 2 % or :data:`MIN_CUT_SEGMENT` of a segment's end (no sliver segments)."""
     u_cut = float(s.parameters_at_lengths(np.array([cut_len]))[0])
     seg = min(int(u_cut), s.n_segments - 1)
     t = u_cut - seg
-    if 0.02 < t < 0.98:
+    seg_len = float(s.segment_lengths()[seg])
+    edge = max(0.02, min(0.49, MIN_CUT_SEGMENT / max(seg_len, 1e-9)))
+    if edge < t < 1.0 - edge:
         s = s.split(seg, t)
         keep = seg + 2
     else:
-        keep = seg + (1 if t <= 0.02 else 2)
+        keep = seg + (1 if t <= 0.5 else 2)
     keep = max(2, min(keep, s.n_knots))
     return Spline(s.knots[:keep], s.angles[:keep], s.d_plus[:keep].copy(), s.d_minus[:keep].copy(), False)
 
@@ -1881,7 +1890,8 @@ def _run_configuration(name: str, parts_info, polygon, field, opts: SeedOptions)
         # Plug: where neither a skeleton road aligned with the field nor a field-seeded one
         # found room, the skeleton roads are laid after all (coverage before alignment).
         for cand in skeleton:
-            plug = dataclasses.replace(cand, filter_field=False)
+            plug = (dataclasses.replace(cand, cos_limit=math.cos(opts.plug_misalignment))
+                    if opts.plug_misalignment < math.pi / 2 else dataclasses.replace(cand, filter_field=False))
             spans, length, pts = packer.place(plug, give_up=len(plug.order))
             if not spans:
                 continue

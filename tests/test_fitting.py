@@ -236,8 +236,10 @@ def test_length_term_keeps_free_ends_from_sliding_inward():
 
     field = OrientationField.from_function(theta, (-15, -15, 45, 15), 0.5)
     L0 = np.array([fs.families[0].offset(k).length() for k in fs.families[0].offsets])
-    free, _ = fit_families(fs, field, FitOptions(min_radius=3.0, length_weight=0.0))
-    kept, _ = fit_families(fs, field, FitOptions(min_radius=3.0))
+    # The property is the objective's, so both fits use MMA: its conservative steps slide along the
+    # noisy field, where L-BFGS's line search (the default AUGLAG_LBFGS) stops at once.
+    free, _ = fit_families(fs, field, FitOptions(min_radius=3.0, length_weight=0.0, algorithm="LD_MMA"))
+    kept, _ = fit_families(fs, field, FitOptions(min_radius=3.0, algorithm="LD_MMA"))
     L_free = np.array([free.families[0].offset(k).length() for k in free.families[0].offsets])
     L_kept = np.array([kept.families[0].offset(k).length() for k in kept.families[0].offsets])
     assert np.all(L_free < 0.98 * L0)
