@@ -2,8 +2,8 @@
 
 Conventions (all lengths mm, speeds mm/s in parameters, F in mm/min in the output):
 
-- Coordinates: strands are in the part's XY; ``machine.placement_offset`` is added here and only
-  here. G-code Z is the *top* of each layer, ``z_top = layer.z + layer.height / 2`` (``layer.z`` is
+- Coordinates: strands are in the part's XY; the placement (:func:`placement`: the toolpath centred
+  on the bed, or ``machine.placement_offset``) is added here and only here. G-code Z is the *top* of each layer, ``z_top = layer.z + layer.height / 2`` (``layer.z`` is
   mid-layer from the part's lowest point, so for contiguous layers ``z_top`` is the cumulative sum
   of layer heights), plus the offset's Z.
 - E: a road of width ``process.road_width`` and the layer's height has cross-section A
@@ -473,7 +473,7 @@ def build_gcode(layers: Sequence[LayerToolpath], process: Process, summary: dict
     """
     pp, mach, fib = process.process, process.machine, process.fiber
     stats = GcodeStats(layers=len(layers))
-    off = np.asarray(mach.placement_offset, dtype=float)
+    off = placement(layers, process)
     _check_layers(layers, process)
     plan = _plan(layers, process, stats)
     w = _Writer(process)
@@ -484,7 +484,8 @@ def build_gcode(layers: Sequence[LayerToolpath], process: Process, summary: dict
     w.emit(f";FLAVOR:{_FLAVOR_NAMES[mach.flavor]}")
     w.emit(f";LAYER_COUNT:{len(layers)}")
     w.emit("; E mode: " + ("relative (M83)" if pp.relative_e else "absolute (M82, G92 E0 at each layer)"))
-    w.emit("; Z = layer top (layer.z + layer.height/2) + placement_offset z; XY = part XY + placement_offset")
+    w.emit("; Z = layer top (layer.z + layer.height/2) + placement_offset z; XY = part XY + placement "
+           f"({mach.placement}: {_f(off[0], 3)}, {_f(off[1], 3)})")
     for sec, vals in process.to_dict().items():
         for key, val in vals.items():
             w.emit(f"; {sec}.{key} = {json.dumps(val, sort_keys=True)}")
@@ -638,9 +639,29 @@ def _emit_path(w: _Writer, pts: np.ndarray, arcs: bool, tol: float, speed: float
     return total
 
 
+def placement(layers: Sequence[LayerToolpath], process: Process) -> np.ndarray:
+    """The (x, y, z) offset, mm, added to part coordinates in the G-code.
+
+    ``machine.placement = "center"`` centres the XY extent of every layer's strands on the bed
+    (rounded to 1 µm so the G-code does not depend on float noise) and takes Z from
+    ``machine.placement_offset``; ``"offset"`` is ``machine.placement_offset`` as given.
+    """
+    mach = process.machine
+    off = np.asarray(mach.placement_offset, dtype=float).copy()
+    if mach.placement == "center":
+        pts = [s.points for layer in layers for s in layer.strands if len(s.points)]
+        if pts:
+            xy = np.vstack(pts)
+            mid = 0.5 * (xy.min(axis=0) + xy.max(axis=0))
+            off[:2] = np.round(0.5 * np.asarray(mach.bed_size, dtype=float) - mid, 3)
+        else:
+            off[:2] = 0.0
+    return off
+
+
 def _check_layers(layers: Sequence[LayerToolpath], process: Process) -> None:
     mach = process.machine
-    off = np.asarray(mach.placement_offset, dtype=float)
+    off = placement(layers, process)
     bx, by = mach.bed_size
     prev = -math.inf
     for layer in layers:
@@ -667,7 +688,9 @@ def _check_layers(layers: Sequence[LayerToolpath], process: Process) -> None:
             p = xy[int(np.argmax(out))]
             raise InputError(None, f"layer {layer.index}: point ({p[0]:.3f}, {p[1]:.3f}) mm lies outside the bed "
                                    f"[0, {bx:g}] x [0, {by:g}] after placement offset "
-                                   f"({off[0]:g}, {off[1]:g}, {off[2]:g}); adjust machine.placement_offset")
+                                   f"({off[0]:g}, {off[1]:g}, {off[2]:g}); "
+                                   + ("the toolpath is larger than the bed" if mach.placement == "center"
+                                      else "adjust machine.placement_offset or use machine.placement = \"center\""))
 
 
 def _flatten(d: dict, prefix: str = "") -> list[tuple[str, Any]]:

@@ -32,6 +32,7 @@ from geometry.errors import InputError
 
 PROFILE_DIR = Path(__file__).with_name("profiles")
 
+PLACEMENTS = ("center", "offset")
 FLAVORS = ("marlin", "klipper", "reprap")
 CROSS_SECTIONS = ("rectangle", "stadium")
 SHORT_STRAND_POLICIES = ("drop", "plastic")
@@ -83,8 +84,11 @@ class Machine:
                                        "[0, X] x [0, Y]", gt=0)
     max_height: float = _p(250.0, "mm", "printable Z extent; the highest Z (layer top + travel lift) must not exceed it",
                            gt=0)
+    placement: str = _p("center", "", "center: the toolpath's XY extent is centred on the bed (placement_offset adds "
+                        "only its Z); offset: placement_offset is added to the part's X, Y, Z", choices=PLACEMENTS)
     placement_offset: tuple[float, float, float] = _p((0.0, 0.0, 0.0), "mm", "added to the part's X, Y, Z (part "
-                                                      "coordinates, z from its lowest point) when writing G-code only")
+                                                      "coordinates, z from its lowest point) when writing G-code "
+                                                      "only; X and Y only with placement = offset")
     start_gcode: str = _p("", "", "template emitted before the first layer, {placeholders} from the parameters; "
                           "empty = the flavor's default")
     end_gcode: str = _p("", "", "template emitted after the last layer; empty = the flavor's default")
@@ -211,7 +215,8 @@ class Process:
             sec = getattr(self, name)
             for f in dataclasses.fields(sec):
                 v = getattr(sec, f.name)
-                if isinstance(v, (tuple, str)) and f.name not in ("flavor", "cross_section", "short_strand_policy"):
+                if isinstance(v, (tuple, str)) and f.name not in ("flavor", "cross_section", "short_strand_policy",
+                                                                  "placement"):
                     continue
                 key = "fiber_enabled" if (name, f.name) == ("fiber", "enabled") else f.name
                 vals[key] = v

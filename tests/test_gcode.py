@@ -16,6 +16,7 @@ from gcodeparser import parse_gcode_lines
 
 from cam.gcode import (
     LayerToolpath,
+    placement,
     build_gcode,
     fit_arcs,
     polyline_from_curve,
@@ -35,7 +36,7 @@ OFFSET = (100.0, 90.0, 0.0)
 def make_process(**sections):
     """Marlin CF test machine with small dead/min lengths; ``sections`` override {section: {key: value}}."""
     data = {
-        "machine": {"flavor": "marlin", "bed_size": list(BED), "placement_offset": list(OFFSET), "max_height": 100.0},
+        "machine": {"flavor": "marlin", "bed_size": list(BED), "placement": "offset", "placement_offset": list(OFFSET), "max_height": 100.0},
         "fiber": {"dead_length": 10.0, "min_strand_length": 12.0, "short_strand_policy": "drop",
                   "cut_gcode": "M400\nM280 P0 S90\nG4 P200\nM280 P0 S0"},
         "process": {"layer_height": 0.3, "first_layer_height": 0.3, "road_width": 0.9, "chord_tolerance": 0.01},
@@ -369,6 +370,27 @@ def test_every_coordinate_inside_the_bed_and_outside_raises():
     far[2].strands.append(Strand(np.array([[0.0, 0.0], [101.0, 0.0]])))
     with pytest.raises(InputError, match="layer 2"):
         write_gcode(far, proc)
+
+
+def test_center_placement_centres_the_toolpath_on_the_bed():
+    """placement = center puts the middle of the strands' XY extent at the bed centre, whatever the
+    part's own coordinates, and keeps the offset's Z."""
+    layers = sample_layers()
+    for layer in layers:
+        for s in layer.strands:
+            s.points = s.points + np.array([-300.0, 1000.0])  # far off any bed in part coordinates
+    proc = make_process(machine={"placement": "center", "placement_offset": [7.0, 7.0, 0.2]})
+    r = replay(write_gcode(layers, proc))
+    pts = np.vstack([s.points for layer in layers for s in layer.strands])
+    mid = 0.5 * (pts.min(axis=0) + pts.max(axis=0))
+    off = np.array(BED) / 2 - mid
+    xy = np.array(r["xy"])
+    assert np.allclose(np.round(off, 3), placement(layers, proc)[:2])
+    assert (xy >= 0).all() and (xy[:, 0] <= BED[0]).all() and (xy[:, 1] <= BED[1]).all()
+    # every move lands inside the strands' extent shifted by the offset, which is centred on the bed
+    assert (xy - off >= pts.min(axis=0) - 0.01).all() and (xy - off <= pts.max(axis=0) + 0.01).all()
+    assert np.allclose(0.5 * (pts.min(axis=0) + pts.max(axis=0)) + off, np.array(BED) / 2)
+    assert placement(layers, proc)[2] == 0.2
 
 
 def test_layer_z_is_the_layer_top_plus_offset():
