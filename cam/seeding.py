@@ -132,7 +132,13 @@ class SeedOptions:
     merge_radius: a stroke ending at a junction leaves its centre line this many junction
         radii before the junction and bends onto the through member's knot.
     max_misalignment: with a field, skeleton-seeded roads are kept only where they are within
-        this angle of the field (the field fill takes over elsewhere).
+        this angle of the field (the field fill takes over elsewhere), judged on the mean |t·v|
+        over ±2 w of road.
+    misaligned_keep: misaligned stretches shorter than this many w are kept all the same (0: none;
+        keeping 6 w of corner road cost the MBB 0.07 of alignment for 3 % coverage).
+    plug_misalignment: the last pass lays skeleton roads where neither an aligned skeleton road
+        nor a field-seeded one found room, where they are within this angle of the field
+        (pi/2: anywhere, coverage before alignment).
     field_fill: seed the region still uncovered along the field (needs a field).
     max_field_families: cap on field-seeded families per configuration.
     max_boundary_vertices: slices with more boundary vertices are simplified first.
@@ -149,7 +155,7 @@ class SeedOptions:
     fit_tolerance: float = 0.15
     max_knots: int = 40
     refine_tolerance: float = 0.02
-    min_family_length: float = 10.0
+    min_family_length: float = 5.0
     min_piece_length: float | None = None
     edge_margin: float | None = None
     overlap_tolerance: float = 0.12
@@ -158,7 +164,8 @@ class SeedOptions:
     junction_turn: float = math.radians(60.0)
     merge_radius: float = 0.8
     max_misalignment: float = math.radians(40.0)
-    plug_misalignment: float = math.radians(90.0)
+    plug_misalignment: float = math.radians(60.0)
+    misaligned_keep: float = 0.0
     field_fill: bool = True
     max_field_families: int = 40
     max_boundary_vertices: int = 5000
@@ -901,7 +908,7 @@ class _Packer:
             idx = np.arange(a0, b0 + 1 + (n if b0 < a0 else 0))
             seg_len = s_loc[np.minimum(idx[-1] + 1, len(s_loc) - 1)] - s_loc[idx[0]] if b0 >= a0 else \
                 (s_loc[-1] - s_loc[a0]) + s_loc[min(b0 + 1, len(s_loc) - 1)]
-            if seg_len < 6.0 * w:
+            if seg_len < self.opts.misaligned_keep * w:
                 ok[idx % n] = True
         return ok
 
