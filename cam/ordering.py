@@ -119,6 +119,20 @@ class OrderingOptions:
             piece is prolonged straight by up to this much); default 1.5·w of the family.
         bridge_length: longest stretch of offset, mm, a piece may be prolonged to reach a knot it shares
             with another family (a *bridge* into that family); default 6·w of the family.
+        join_gap: longest gap, mm, between consecutive pieces of one offset that a *join* prints over
+            (the offset itself is printed across the gap); default 2·w.
+        link_length: longest *link*, mm: a smooth cubic from a piece end to the start of another
+            piece (any family) that it meets nearly head-on; default 2·r_min (4·w without r_min).
+        guard: audit every candidate connection before the walk and drop those that add overlap with
+            other roads (more than ``max_connection_overlap``), leave ``boundary`` (more than
+            ``max_connection_outside``), or turn tighter than r_min (−1 %); connections the walk then
+            uses are checked against each other too. Default (``None``): on for ``"auto"``, off for
+            an explicit policy, whose radius rule is still audited.
+        max_connection_overlap: largest area, mm², a connection may share with roads other than the two
+            it joins (and with other connections); default 0.15·w². A lane change's own wedge over the
+            offset it leaves (about w·L/2, what a spiral between rings costs) is not counted.
+        max_connection_outside: largest area, mm², of a connection's road outside ``boundary``;
+            default 0.15·w².
     """
 
     r_min: float | None = None
@@ -133,6 +147,11 @@ class OrderingOptions:
     use_spans: bool = True
     stagger: float | None = None
     bridge_length: float | None = None
+    join_gap: float | None = None
+    link_length: float | None = None
+    guard: bool | None = None
+    max_connection_overlap: float | None = None
+    max_connection_outside: float | None = None
 
     def __post_init__(self) -> None:
         if self.turn_policy not in POLICIES:
@@ -174,7 +193,11 @@ class OrderingReport:
 
     ``strands`` counts continuous depositions, so a layer needs ``strands`` fiber cuts when no strand
     continues into the next layer (the last cut of the layer included): strands = cuts between
-    strands + 1. ``edges`` / ``edges_unpruned`` count graph edges by kind.
+    strands + 1. ``edges`` / ``edges_unpruned`` count graph edges by kind. ``connections`` tells per
+    connection kind (``semicircle``, ``omega``, ``skip``, ``lane``, ``bridge``, ``join``, ``link``)
+    how many the graph offered (``candidates``), why the audit dropped the others (``dropped``:
+    ``radius``, ``overlap``, ``outside``, ``conflict``, ``unreachable``) and how many strands use
+    (``used``: each one is a cut saved); ``guarded`` whether overlap and outside were audited.
     """
 
     strategy: str
@@ -190,6 +213,8 @@ class OrderingReport:
     edges_unpruned: dict | None = None
     unpruned_strands: int | None = None
     unpruned_travel_length: float | None = None
+    guarded: bool = False
+    connections: dict = field(default_factory=dict)
 
     @property
     def cuts(self) -> int:
@@ -200,7 +225,7 @@ class OrderingReport:
         d = {k: getattr(self, k) for k in ("strategy", "policy", "strands", "travel_length",
                                            "extruded_length", "min_radius", "edges", "fallback_travels",
                                            "policies_tried", "edges_unpruned", "unpruned_strands",
-                                           "unpruned_travel_length")}
+                                           "unpruned_travel_length", "guarded", "connections")}
         d["cuts"] = self.cuts
         d["turns"] = {
             "count": len(self.turns),
@@ -557,7 +582,8 @@ def _unit(v):
 
 def build_graph(family_set: FamilySet, pruned: bool = True, *, r_min: float | None = None,
                 turn_policy: str | None = None, travel_edges: bool | None = None, use_spans: bool = True,
-                stagger: float | None = None, bridge_length: float | None = None) -> nx.Graph:
+                stagger: float | None = None, bridge_length: float | None = None, join_gap: float | None = None,
+                link_length: float | None = None) -> nx.Graph:
     """The paper's ordering graph of one layer (§2.4, Fig. 6c/7).
 
     Args:
@@ -569,13 +595,18 @@ def build_graph(family_set: FamilySet, pruned: bool = True, *, r_min: float | No
             of open families whose neighbouring offsets are closer than 2·r_min.
         turn_policy: ``None`` or ``"loop"`` (keep neighbour U-turns; realised as omegas when tight),
             ``"skip"`` (U-turn connections between consecutive offsets of :func:`skip_sequences`; for
-            pieces, between offsets at least 2·r_min apart), ``"cut"`` (no tight U-turn connection).
+            pieces, between offsets at least 2·r_min apart), ``"cut"`` (no tight U-turn connection),
+            ``"auto"`` (the candidates of both ``"loop"`` and ``"skip"``, for an audited walk).
         travel_edges: materialise travel edges (default: when there are at most
             :data:`MAX_MATERIALIZED_TRAVEL_NODES` travel nodes); their count is reported either way.
         use_spans: honour ``tags["spans"]`` (``False``: whole offsets for every family).
         stagger: largest along-road offset (mm) of two piece ends joined by a U-turn; default 1.5·w.
         bridge_length: longest prolongation (mm) of a piece to a knot shared with another family;
             default 6·w.
+        join_gap: longest gap (mm) between consecutive pieces of one offset printed over by a *join*;
+            default 2·w.
+        link_length: longest *link* (mm), a cubic from a piece end to another piece's end that it
+            meets nearly head-on within the radius rule; default 2·r_min (4·w without r_min).
 
     Returns:
         ``networkx.Graph``; nodes carry ``pos`` (mm), ``members`` (merged keys) and ``travel``;
@@ -583,13 +614,15 @@ def build_graph(family_set: FamilySet, pruned: bool = True, *, r_min: float | No
         ``family``/``offset``/``segment``/``start`` (node at the road's start), ``u0``/``u1`` (root
         parameters at start and end), ``t0``/``t1`` (unit tangents there, in the start→end direction)
         and ``length`` (mm); connections ``family``/``offsets``/``knot``/``turn`` (``"uturn"``,
-        ``"lane"`` or ``"bridge"``)/``span`` (mm) and ``ends`` (node -> offset index).
+        ``"lane"``, ``"bridge"``, ``"join"`` or ``"link"``)/``span`` (mm) and ``ends`` (node -> offset
+        index); bridges, joins and links also ``bridge`` (``from`` node, ``leave``/``arrive`` unit
+        directions, and the offset stretch ``family``/``offset``/``ua``/``ub`` or the ``points``).
         Node keys are ``(family, k, knot)`` for knots and ``(family, k, u)`` (u a float) for piece
         ends between knots. ``G.graph`` holds ``family_set``, ``pruned``, ``r_min``, ``turn_policy``,
         ``travel_nodes`` (sorted), ``edge_counts``, ``skip_sequences`` and ``pieces``.
     """
-    if turn_policy not in (None, "loop", "skip", "cut"):
-        raise ValueError(f"build_graph needs a concrete turn policy (loop, skip, cut) or None, not {turn_policy!r}")
+    if turn_policy not in (None, "loop", "skip", "cut", "auto"):
+        raise ValueError(f"build_graph needs a turn policy (loop, skip, cut, auto) or None, not {turn_policy!r}")
     fs = family_set
     rep = _merge_map(fs)
     canon = lambda key: rep.get(key, key)  # noqa: E731
@@ -676,13 +709,13 @@ def build_graph(family_set: FamilySet, pruned: bool = True, *, r_min: float | No
         if spanned[fi]:
             continue
         ends = () if fam.closed else (0, n - 1)
-        needs_skip = (turn_policy == "skip" and not fam.closed and len(ks) > 1
+        needs_skip = (turn_policy in ("skip", "auto") and not fam.closed and len(ks) > 1
                       and any(_tight((b - a) * fam.spacing, r_min) for a, b in zip(ks, ks[1:])))
         for a_k, b_k in zip(ks, ks[1:]):
             tight = _tight((b_k - a_k) * fam.spacing, r_min)
             for i in range(n):
                 is_end = i in ends
-                if is_end and (needs_skip or (tight and turn_policy == "cut")):
+                if is_end and ((needs_skip and turn_policy == "skip") or (tight and turn_policy == "cut")):
                     continue
                 n_conn += add_conn(fi, a_k, b_k, canon((fi, a_k, i)), canon((fi, b_k, i)), i,
                                    "uturn" if is_end else "lane", abs(b_k - a_k) * fam.spacing)
@@ -712,6 +745,9 @@ def build_graph(family_set: FamilySet, pruned: bool = True, *, r_min: float | No
                 same_end = ra[i] == rb[i] and ra[i] != "in"
                 if same_end and 1 not in allowed:
                     continue
+                if turn_policy == "auto" and ra[i] == rb[i] == "in" and not (
+                        pieces[fi][a_k] == [(0.0, float(fam.root.n_segments))] == pieces[fi][b_k]):
+                    continue  # a mid-road lane (other than a spiral's) blends over road still to print
                 n_conn += add_conn(fi, a_k, b_k, canon((fi, a_k, i)), canon((fi, b_k, i)), i,
                                    "uturn" if same_end else "lane", w)
         E = ends_by_fam.get(fi, [])
@@ -769,6 +805,65 @@ def build_graph(family_set: FamilySet, pruned: bool = True, *, r_min: float | No
                 n_conn += add_conn(fa, ek, ek, node, target, knot, "bridge", 0.0,
                                    {"bridge": {"from": node, "family": fa, "offset": ek, "ua": float(eu),
                                                "ub": float(ub), "leave": etan * sgn, "arrive": tend}})
+    # ---- joins: consecutive pieces of one offset across a short gap, printed along the offset
+    for fi, fam in enumerate(fs.families):
+        if not spanned[fi]:
+            continue
+        S = fam.root.n_segments
+        gmax = 2.0 * fam.spacing if join_gap is None else float(join_gap)
+        for k in fam.offsets:
+            pcs = pieces[fi][int(k)]
+            if len(pcs) < 2 and not (fam.closed and len(pcs) == 1 and pcs[0][1] - pcs[0][0] < S - 1e-9):
+                continue
+            by_u = {(e[2], e[3]): e for e in ends_by_fam.get(fi, []) if e[1] == int(k)}
+            pairs = list(zip(pcs, pcs[1:]))
+            if fam.closed and pcs[-1][1] - pcs[0][0] < S - 1e-9:
+                pairs.append((pcs[-1], (pcs[0][0] + S, pcs[0][1] + S)))
+            for (a0, a1), (b0, b1) in pairs:
+                A, B = by_u.get((a1, "hi")), by_u.get((b0 - S if b0 >= S else b0, "lo"))
+                if A is None or B is None or b0 <= a1:
+                    continue
+                sp = offsets[(fi, int(k))]
+                uu = np.linspace(a1, b0, 17)
+                q = sp.evaluate(np.mod(uu, S) if fam.closed else uu)
+                gap = float(np.hypot(*np.diff(q, axis=0).T).sum())
+                if gap > gmax:
+                    continue
+                n_conn += add_conn(fi, int(k), int(k), A[4], B[4], None, "join", gap,
+                                   {"bridge": {"from": A[4], "family": fi, "offset": int(k), "ua": float(a1),
+                                               "ub": float(b0), "leave": np.asarray(A[6], float),
+                                               "arrive": np.asarray(B[6], float)}})
+    # ---- links: a piece end to another piece's end it meets nearly head-on, by a smooth cubic
+    allE = [e for fi in range(len(fs.families)) for e in ends_by_fam.get(fi, [])]
+    if allE:
+        lmax = (2.0 * r_min if r_min is not None else 4.0 * max(f.spacing for f in fs.families)) \
+            if link_length is None else float(link_length)
+        P = np.array([e[5] for e in allE])
+        O = _unit(np.array([e[6] for e in allE]) * np.where([e[3] == "hi" for e in allE], 1.0, -1.0)[:, None])
+        D = P[None, :, :] - P[:, None, :]
+        dist = np.hypot(D[..., 0], D[..., 1])
+        C = D / np.maximum(dist, _EPS)[..., None]
+        out_ok = np.einsum("ic,ijc->ij", O, C)            # leaving end i along its outward direction
+        in_ok = -np.einsum("jc,ijc->ij", O, C)            # entering end j against its outward direction
+        ang = np.arccos(np.clip(out_ok, -1, 1)) + np.arccos(np.clip(in_ok, -1, 1))
+        rr = r_min if r_min is not None else 0.0
+        ok = (dist > 1e-6) & (dist <= lmax) & (out_ok > 0.7) & (in_ok > 0.7) & (ang * rr <= dist)
+        for i in range(len(allE)):
+            js = np.flatnonzero(ok[i])
+            js = js[np.argsort(dist[i, js], kind="stable")][:3]
+            for j in js:
+                A, B = allE[i], allE[int(j)]
+                if A[4] == B[4] or G.has_edge(A[4], B[4]):
+                    continue
+                if A[0] == B[0] and A[1] == B[1] and _same_piece(pieces[A[0]][A[1]], A[2], B[2]):
+                    continue
+                h = dist[i, j] / 3.0
+                cp = np.array([P[i], P[i] + O[i] * h, P[int(j)] + O[int(j)] * h, P[int(j)]])
+                pts, _ = sample_adaptive(lambda t, cp=cp: _cubic(cp, t), 0.0, 1.0, 0.01)
+                n_conn += add_conn(A[0], A[1], B[1], A[4], B[4], None, "link", float(dist[i, j]),
+                                   {"bridge": {"from": A[4], "points": pts, "leave": O[i].copy(),
+                                               "arrive": -O[int(j)]},
+                                    "ends": {A[4]: A[1], B[4]: B[1]}})
     # ---- travel nodes
     tkeys = set()
     if pruned:
@@ -803,6 +898,7 @@ def build_graph(family_set: FamilySet, pruned: bool = True, *, r_min: float | No
         G.add_edges_from((tnodes[i], tnodes[j], {"kind": "travel", "weight": float(D[i, j])})
                          for i, j in zip(iu, ju) if not G.has_edge(tnodes[i], tnodes[j]))
     G.graph.update(family_set=fs, pruned=bool(pruned), r_min=r_min, turn_policy=turn_policy,
+                   spacing={fi: f.spacing for fi, f in enumerate(fs.families)},
                    travel_nodes=tnodes, skip_sequences=skip_seq, offsets=offsets, pieces=pieces,
                    edge_counts={"nodes": G.number_of_nodes(), "travel_nodes": Tn, "road": n_road,
                                 "connection": n_conn, "travel": n_travel,
@@ -816,10 +912,23 @@ def _uturn_steps(w: float, r_min: float | None, policy: str | None, max_dk: int)
         return {1}
     if policy == "cut":
         return set()
-    if policy == "skip":
+    if policy in ("skip", "auto"):
         m = int(math.ceil(2.0 * r_min * (1.0 - RADIUS_SLACK) / w - 1e-9))
-        return set(range(m, min(max_dk, 2 * m + 1) + 1))
+        return set(range(m, min(max_dk, 2 * m + 1) + 1)) | ({1} if policy == "auto" else set())
     return {1}
+
+
+def _same_piece(pcs, ua: float, ub: float) -> bool:
+    """Whether root parameters ua and ub are the two ends of one piece in ``pcs``."""
+    lo, hi = min(ua, ub), max(ua, ub)
+    return any(abs(a - lo) < 1e-9 and abs(b - hi) < 1e-9 for a, b in pcs)
+
+
+def _cubic(cp, t):
+    """Points (n, 2) of the cubic Bézier with control points ``cp`` (4, 2) at parameters t."""
+    t = np.asarray(t, float)[:, None]
+    m = 1.0 - t
+    return m ** 3 * cp[0] + 3 * m * m * t * cp[1] + 3 * m * t * t * cp[2] + t ** 3 * cp[3]
 
 
 # ---------------------------------------------------------------------------------------------
@@ -862,13 +971,26 @@ class _Ctx:
         # bridges: direction of leaving and of arriving, per node they are walked from
         self.bridge_dirs: dict = {}
         for a, b, d in G.edges(data=True):
-            if d["kind"] == "connection" and d["turn"] == "bridge":
+            if d["kind"] == "connection" and "bridge" in d:
                 br = d["bridge"]
                 src_ = self.index[br["from"]]
                 dst = self.index[b if br["from"] == a else a]
                 self.bridge_dirs[(src_, dst)] = (br["leave"], br["arrive"])
                 self.bridge_dirs[(dst, src_)] = (-br["arrive"], -br["leave"])
         self.n_roads = len(self.road)
+
+    def drop_connections(self, audit) -> None:
+        """Forget the connections the audit did not keep; mark one-way lanes (``only_from``)."""
+        for j, lst in enumerate(self.node_conns):
+            keep = []
+            for span, y, d in lst:
+                key = frozenset((self.nodes[j], self.nodes[y]))
+                if audit.verdict.get(key, "ok") != "ok":
+                    continue
+                if key in audit.only_from:
+                    d["only_from"] = audit.only_from[key]
+                keep.append((span, y, d))
+            self.node_conns[j] = keep
 
     def default_start(self, start_point) -> int:
         if start_point is None:
@@ -949,7 +1071,9 @@ def _walk(ctx: _Ctx, start: int) -> _Walk:
             for span, y, d in ctx.node_conns[cur]:
                 if remaining[y] <= 0:
                     continue
-                if d["turn"] == "bridge":
+                if "only_from" in d and ctx.nodes[cur] not in d["only_from"]:
+                    continue
+                if "bridge" in d:
                     leave, want = ctx.bridge_dirs[(cur, y)]
                     if float(leave @ v) < _COS_CONTINUE:
                         continue
@@ -997,12 +1121,13 @@ def _walk(ctx: _Ctx, start: int) -> _Walk:
 
 def _lane_length(span: float, r_min: float | None, kappa: float) -> float | None:
     """Arc length (mm) of a cosine lane change by ``span`` mm keeping radius ≥ r_min on a road of
-    curvature up to ``kappa`` (1/mm): lateral curvature span·π²/(2L²) ≤ 0.9·(1/r_min − κ)."""
+    curvature up to ``kappa`` (1/mm): lateral curvature span·π²/(2L²) ≤ 0.75·(1/r_min − κ) (the margin
+    keeps the windowed radius of :func:`cam.metrics.turning_radii` within r_min too)."""
     r = r_min if r_min is not None else max(span, 1e-3)
     room = 1.0 / r - kappa
     if room <= 0.0:
         return None
-    return math.sqrt(span * math.pi ** 2 / 2.0 / (0.9 * room))
+    return math.sqrt(span * math.pi ** 2 / 2.0 / (0.75 * room))
 
 
 def _outside(points: np.ndarray, boundary) -> float | None:
@@ -1025,10 +1150,11 @@ class _Realiser:
     def __init__(self, ctx: _Ctx, opts: OrderingOptions):
         self.ctx, self.opts = ctx, opts
         self.r_min = ctx.G.graph["r_min"] if ctx.G.graph["r_min"] is not None else opts.r_min
-        self.loop = ctx.G.graph["turn_policy"] in ("loop", None) and opts.r_min is not None
+        self.loop = ctx.G.graph["turn_policy"] in ("loop", "auto", None) and opts.r_min is not None
         self._kappa: dict = {}
         self._seglen: dict = {}
         self._curves: dict = {}
+        self._segs: dict = {}
 
     def kappa(self, key) -> float:
         if key not in self._kappa:
@@ -1066,8 +1192,11 @@ class _Realiser:
             return ua + du * t if fwd else ub - du * t
 
         if blend is None:
-            pts, _ = sample_adaptive(lambda t: sp.evaluate(par(t)), 0.0, 1.0, tol)
-            return pts
+            key = (e, fwd)
+            if key not in self._segs:
+                pts, _ = sample_adaptive(lambda t: sp.evaluate(par(t)), 0.0, 1.0, tol)
+                self._segs[key] = pts
+            return self._segs[key]
         src = _Curve(self.curve((fi, blend["from"])))
         tt = np.linspace(0.0, 1.0, 65)
         q = sp.evaluate(par(tt))
@@ -1119,16 +1248,23 @@ class _Realiser:
             k_from, k_to = d["offsets"] if self._on(frm, fi, d["offsets"][0]) else d["offsets"][::-1]
             if "ends" in d:
                 k_from, k_to = d["ends"][ctx.nodes[frm]], d["ends"][ctx.nodes[to]]
-            if d["turn"] == "bridge":
+            if "bridge" in d:
                 br = d["bridge"]
                 fwd = ctx.nodes[frm] == br["from"]
-                ua, ub = (br["ua"], br["ub"]) if fwd else (br["ub"], br["ua"])
-                f = self.curve((br["family"], br["offset"]))
-                pts, _ = sample_adaptive(f, ua, ub, self.opts.chord_tol)
-                pts = pts[1:]
+                if "points" in br:
+                    pts = br["points"] if fwd else br["points"][::-1]
+                    pts = pts[1:].copy()
+                else:
+                    ua, ub = (br["ua"], br["ub"]) if fwd else (br["ub"], br["ua"])
+                    S = fams[br["family"]].root.n_segments
+                    f = self.curve((br["family"], br["offset"]))
+                    if fams[br["family"]].closed:
+                        f = (lambda u, g=f, S=S: g(np.mod(u, S)))
+                    pts, _ = sample_adaptive(f, ua, ub, self.opts.chord_tol)
+                    pts = pts[1:]
                 pts[-1] = ctx.pos[to]
                 r = discrete_turning_radii(np.vstack([chunks[-1][-1:], pts]))
-                turns.append(TurnInfo("bridge", fams[fi].id, (k_from, k_to), float(r.min()) if r.size else math.inf,
+                turns.append(TurnInfo(d["turn"], fams[fi].id, (k_from, k_to), float(r.min()) if r.size else math.inf,
                                       0.0, _outside(pts, self.opts.boundary), index, n_pts - 1))
                 chunks.append(pts)
                 n_pts += len(pts)
@@ -1203,6 +1339,259 @@ class _Realiser:
 
 
 # ---------------------------------------------------------------------------------------------
+# connection audit (guard)
+
+
+@dataclass
+class _Audit:
+    """Result of :func:`_audit_graph`: per connection edge its verdict and the footprint walked."""
+
+    verdict: dict            # frozenset({a, b}) -> "ok" or the reason it was dropped
+    only_from: dict          # frozenset -> nodes it may be taken from (direction-dependent lanes)
+    footprint: dict          # (frozenset, from node) -> shapely polygon of the connection's road
+    kinds: dict              # frozenset -> connection kind (turn, or "omega"/"semicircle" for U-turns)
+
+
+def _conn_kind(d, G) -> str:
+    if d["turn"] != "uturn":
+        return d["turn"]
+    r_min = G.graph["r_min"]
+    return "omega" if (_tight(d["span"], r_min) and G.graph["turn_policy"] in ("loop", "auto", None)) else \
+        ("skip" if abs(d["offsets"][1] - d["offsets"][0]) > 1 else "semicircle")
+
+
+def _road_footprints(ctx: _Ctx, real: "_Realiser"):
+    """Flat-capped footprints (width w of the road's family) of every road edge, and their STRtree."""
+    lines = []
+    for e, (fi, k, _s, ja, _jb, *_rest) in enumerate(ctx.road):
+        lines.append(shapely.LineString(real.segment(e, ja)))
+    half = np.array([ctx.G.graph["spacing"][r[0]] / 2.0 for r in ctx.road])
+    fps = shapely.buffer(np.array(lines, dtype=object), half, cap_style="flat", join_style="round")
+    return fps, shapely.STRtree(fps)
+
+
+def _probe_steps(ctx: _Ctx, real: "_Realiser", x: int, y: int, d: dict, skip_roads=()):
+    """Steps of a short strand that arrives at node x on a road, takes connection (x, y) and leaves y
+    on the road the walk would take (for a lane, all the roads its blend covers); None when the
+    connection cannot be walked from x."""
+    fi = d["family"]
+    key_x = d["ends"][ctx.nodes[x]] if "ends" in d else (
+        d["offsets"][0] if real._on(x, fi, d["offsets"][0]) else d["offsets"][1])
+    key_y = d["ends"][ctx.nodes[y]] if "ends" in d else (
+        d["offsets"][1] if key_x == d["offsets"][0] else d["offsets"][0])
+    bridge = "bridge" in d
+    best = None
+    for e, other, leave, _arrive in ctx.node_roads[x]:
+        if e in skip_roads:
+            continue
+        v = -np.asarray(leave, float)
+        if bridge:
+            if float(v @ ctx.bridge_dirs[(x, y)][0]) < _COS_CONTINUE:
+                continue
+        rank = (0 if ctx.road[e][:2] == (fi, key_x) else 1, e)
+        if not bridge and rank[0]:
+            continue
+        if best is None or rank < best[0]:
+            best = (rank, e, other, v)
+    if best is None:
+        return None
+    _, e_in, other, v = best
+    v = v / max(float(np.hypot(*v)), _EPS)
+    want = ctx.bridge_dirs[(x, y)][1] if bridge else (-v if d["turn"] == "uturn" else v)
+    steps = [("road", e_in, other, x), ("conn", x, y, d)]
+    cur, need = y, None
+    if d["turn"] == "lane":
+        kap = max(real.kappa((fi, key_x)), real.kappa((fi, key_y)))
+        need = _lane_length(d["span"], real.r_min, kap) or 0.0
+    done = 0.0
+    for _ in range(64):
+        nxt = None
+        for e, o2, leave, arrive in ctx.node_roads[cur]:
+            if float(leave @ want) < _COS_CONTINUE or any(s[0] == "road" and s[1] == e for s in steps):
+                continue
+            rank = (0 if (not bridge and ctx.road[e][:2] == (fi, key_y)) else 1, -float(leave @ want), e)
+            if nxt is None or rank < nxt[0]:
+                nxt = (rank, e, o2, arrive)
+        if nxt is None:
+            break
+        _, e, o2, arrive = nxt
+        steps.append(("road", e, cur, o2))
+        done += ctx.road[e][7]
+        cur, want = o2, arrive
+        if need is None or done >= need or ctx.road[e][:2] != (fi, key_y):
+            break
+    if steps[-1][0] != "road":
+        return None
+    return other, steps
+
+
+def _audit_graph(G: nx.Graph, ctx: _Ctx, real: "_Realiser", opts: OrderingOptions, guard: bool) -> _Audit:
+    """Realise every connection of G on its own (with the roads it joins) and judge it.
+
+    A connection is dropped when it turns tighter than r_min (−1 %, :func:`cam.metrics.turning_radii`
+    with the metrics' 1 mm window, over the connection and 0.5 mm either side), and with ``guard``
+    when its road (width w, flat caps) shares more than ``max_connection_overlap`` mm² with roads
+    other than those it joins, or has more than ``max_connection_outside`` mm² outside ``boundary``.
+    Lanes are judged per direction (a blend laid over the wrong neighbour is direction-dependent).
+    """
+    from cam.metrics import RADIUS_WINDOW, turning_radii
+
+    verdict, only_from, footprint, kinds = {}, {}, {}, {}
+    r_min = real.r_min
+    fps = tree = None
+    if guard:
+        fps, tree = _road_footprints(ctx, real)
+    for a, b, d in sorted(G.edges(data=True), key=lambda x: (x[0], x[1])):
+        if d["kind"] != "connection":
+            continue
+        key = frozenset((a, b))
+        kinds[key] = _conn_kind(d, G)
+        ja, jb = ctx.index[a], ctx.index[b]
+        if d["turn"] == "lane":
+            dirs = [(ja, jb), (jb, ja)]
+        elif "bridge" in d:
+            src = ctx.index[d["bridge"]["from"]]
+            dirs = [(src, jb if src == ja else ja)]
+        else:
+            dirs = [(ja, jb)]
+        w = G.graph["spacing"][d["family"]]
+        reasons, good = [], []
+        probes = []
+        for x, y in dirs:
+            tried: set = set()
+            for _ in range(2 if d["turn"] == "lane" else 1):  # a ring's lane: either sense of travel
+                probe = _probe_steps(ctx, real, x, y, d, tried)
+                if probe is None:
+                    break
+                tried.add(probe[1][0][1])
+                probes.append((x, y, probe))
+            if not tried:
+                reasons.append("unreachable")
+        done_x: set = set()
+        for x, y, (start, steps) in probes:
+            if x in done_x:
+                continue
+            strand, _ = real.strand(start, steps, -1)
+            P = strand.points
+            n_in = len(real.segment(steps[0][1], steps[0][2]))
+            i0 = n_in - 1
+            if d["turn"] == "lane":
+                i1 = len(P) - 1
+            else:
+                n_out = len(real.segment(steps[2][1], steps[2][2]))
+                i1 = max(len(P) - n_out, i0 + 1)
+            sec = P[i0:i1 + 1]
+            if r_min is not None:
+                rad = turning_radii(P, window=RADIUS_WINDOW)
+                s = np.r_[0.0, np.cumsum(np.hypot(*np.diff(P, axis=0).T))]
+                near = (s >= s[i0] - RADIUS_WINDOW / 2) & (s <= s[min(i1, len(s) - 1)] + RADIUS_WINDOW / 2)
+                if len(rad) == len(P) and near.any() and float(rad[near].min()) < r_min * (1.0 - RADIUS_SLACK):
+                    reasons.append("radius")
+                    continue
+            if len(sec) < 2:
+                good.append((x, None))
+                done_x.add(x)
+                continue
+            fp = shapely.LineString(sec).buffer(w / 2.0, cap_style="flat", join_style="round")
+            if guard:
+                own = {st[1] for st in steps if st[0] == "road"}
+                if d["turn"] == "lane":  # its own wedge over the offset it leaves (a spiral's price)
+                    own.update(e for e, *_ in ctx.node_roads[x] if ctx.road[e][:2] == ctx.road[steps[0][1]][:2])
+                near_roads = [int(i) for i in tree.query(fp) if int(i) not in own]
+                ov = 0.0
+                if near_roads:
+                    inter = shapely.intersection(fp, fps[near_roads])
+                    inter = inter[shapely.area(inter) > 0]
+                    ov = float(shapely.union_all(inter).area) if len(inter) else 0.0
+                lim = 0.15 * w * w if opts.max_connection_overlap is None else opts.max_connection_overlap
+                if ov > lim:
+                    reasons.append("overlap")
+                    continue
+                if opts.boundary is not None:
+                    out = float(shapely.difference(fp, opts.boundary).area)
+                    lim = 0.15 * w * w if opts.max_connection_outside is None else opts.max_connection_outside
+                    if out > lim:
+                        reasons.append("outside")
+                        continue
+            good.append((x, fp))
+            done_x.add(x)
+        if not good:
+            verdict[key] = reasons[0] if reasons else "unreachable"
+            continue
+        verdict[key] = "ok"
+        for x, fp in good:
+            footprint[(key, ctx.nodes[x])] = fp
+        if d["turn"] == "lane" and len(good) < len(dirs):
+            only_from[key] = {ctx.nodes[x] for x, _ in good}
+    return _Audit(verdict, only_from, footprint, kinds)
+
+
+def _connection_summary(G: nx.Graph, audit: "_Audit | None", walk: "_Walk", ctx: _Ctx) -> dict:
+    """Per connection kind: candidates, dropped by reason, used by the walk."""
+    out: dict = {}
+    for a, b, d in G.edges(data=True):
+        if d["kind"] != "connection":
+            continue
+        key = frozenset((a, b))
+        kind = audit.kinds.get(key, d["turn"]) if audit is not None else _conn_kind(d, G)
+        row = out.setdefault(kind, {"candidates": 0, "dropped": {}, "used": 0})
+        row["candidates"] += 1
+        v = audit.verdict.get(key, "ok") if audit is not None else "ok"
+        if v != "ok":
+            row["dropped"][v] = row["dropped"].get(v, 0) + 1
+    for _start, steps in walk.strands:
+        for st in steps:
+            if st[0] == "conn":
+                key = frozenset((ctx.nodes[st[1]], ctx.nodes[st[2]]))
+                kind = audit.kinds.get(key, st[3]["turn"]) if audit is not None else _conn_kind(st[3], G)
+                out.setdefault(kind, {"candidates": 0, "dropped": {}, "used": 0})["used"] += 1
+    return {k: out[k] for k in sorted(out)}
+
+
+def _apply_audit(G: nx.Graph, audit: _Audit, extra_drop=()) -> None:
+    """Drop from G the connections the audit rejected (and ``extra_drop``); mark one-way lanes."""
+    drop = []
+    for a, b, d in G.edges(data=True):
+        if d["kind"] != "connection":
+            continue
+        key = frozenset((a, b))
+        if audit.verdict.get(key, "ok") != "ok" or key in extra_drop:
+            drop.append((a, b))
+        elif key in audit.only_from:
+            d["only_from"] = audit.only_from[key]
+    G.remove_edges_from(drop)
+
+
+def _conflicts(walk: "_Walk", ctx: _Ctx, audit: _Audit, opts: OrderingOptions) -> set:
+    """Connections used by the walk whose roads overlap another used connection's road; of each such
+    pair the one the walk took later is returned (as an edge key)."""
+    used = []
+    for _start, steps in walk.strands:
+        for st in steps:
+            if st[0] == "conn":
+                key = frozenset((ctx.nodes[st[1]], ctx.nodes[st[2]]))
+                fp = audit.footprint.get((key, ctx.nodes[st[1]]))
+                if fp is None:
+                    fp = next((v for (k2, _n), v in audit.footprint.items() if k2 == key), None)
+                if fp is not None:
+                    used.append((key, fp, st[3]["family"], st[3]["turn"]))
+    if len(used) < 2:
+        return set()
+    arr = np.array([u[1] for u in used], dtype=object)
+    i, j = shapely.STRtree(arr).query(arr, predicate="intersects")
+    keep = i < j
+    bad = set()
+    for p, q in zip(i[keep], j[keep]):
+        w = ctx.G.graph["spacing"][used[q][2]]
+        lim = 0.15 * w * w if opts.max_connection_overlap is None else opts.max_connection_overlap
+        if used[p][2] == used[q][2] and used[p][3] == used[q][3] == "lane":
+            continue  # a spiral's lanes between successive rings abut by design
+        if used[p][0] not in bad and float(shapely.intersection(arr[p], arr[q]).area) > lim:
+            bad.add(used[q][0])
+    return bad
+
+
+# ---------------------------------------------------------------------------------------------
 # strategies
 
 
@@ -1247,13 +1636,33 @@ class OrderingStrategy(ABC):
         """Order a :class:`FamilySet` or a graph from :func:`build_graph` into strands (mm)."""
         return self.order_with_report(source, options)[0]
 
-    def _run(self, G: nx.Graph, opts: OrderingOptions):
+    def _run(self, G: nx.Graph, opts: OrderingOptions, guard: bool = False, audit: "_Audit | None" = None,
+             cache: dict | None = None):
+        """Audit (radius always when r_min is set, overlap/outside with ``guard``), walk, re-walk without
+        connections that conflict with each other, realise. Returns (strands, turns, walk, audit, ctx)."""
         ctx = _Ctx(G)
         if ctx.n_roads == 0:
-            return [], [], _Walk([], 0.0, 0)
+            return [], [], _Walk([], 0.0, 0), audit, ctx
+        real = _Realiser(ctx, opts)
+        if cache is not None:
+            real._segs = cache
+        self._segment_cache = real._segs
+        if audit is None and (guard or real.r_min is not None):
+            audit = _audit_graph(G, ctx, real, opts, guard)
+        if audit is not None:
+            ctx.drop_connections(audit)
         walk = self.solve(ctx, opts)
-        strands, turns = _Realiser(ctx, opts).run(walk)
-        return strands, turns, walk
+        if audit is not None and guard:
+            for _ in range(4):
+                bad = _conflicts(walk, ctx, audit, opts)
+                if not bad:
+                    break
+                for key in bad:
+                    audit.verdict[key] = "conflict"
+                ctx.drop_connections(audit)
+                walk = self.solve(ctx, opts)
+        strands, turns = real.run(walk)
+        return strands, turns, walk, audit, ctx
 
     def _finish(self, strands, turns, opts):
         """:meth:`improve`, then renumber the turns' strand and point indices to the new order."""
@@ -1272,14 +1681,18 @@ class OrderingStrategy(ABC):
     def order_with_report(self, source, options: OrderingOptions | None = None):
         """Strands and an :class:`OrderingReport`; ``source`` is a FamilySet or a built graph.
 
-        With a FamilySet and ``turn_policy="auto"`` every policy is tried where some open family has
-        neighbouring offsets closer than 2·r_min, and the best kept: turns that respect r_min (−1 %),
-        then fewest strands, then the smallest distance outside ``boundary`` (or reach beyond the
-        ends), then the shortest travel.
+        Every connection is audited first (see :class:`OrderingOptions`, ``guard``). With a FamilySet
+        and ``turn_policy="auto"`` (guarded, the default) one graph holds every candidate connection —
+        neighbour U-turns, skip U-turns, lane changes, bridges, joins and links — and the audit keeps
+        those that add no overlap, stay inside the part and keep r_min, so the walk's fewest strands
+        come at no cost to the layer. With ``guard=False``, ``"auto"`` tries the skip, loop and cut
+        graphs and keeps the best: turns that respect r_min (−1 %), then fewest strands, then the
+        smallest distance outside ``boundary`` (or reach beyond the ends), then the shortest travel.
         """
         opts = options or self.options
+        guard = opts.guard if opts.guard is not None else opts.turn_policy == "auto"
         if isinstance(source, nx.Graph):
-            G = source
+            G = source.copy()
             graphs = {str(G.graph["turn_policy"]): G}
             fs = G.graph["family_set"]
             pruned = G.graph["pruned"]
@@ -1287,21 +1700,25 @@ class OrderingStrategy(ABC):
             fs = source
             pruned = opts.pruned
             if _tight_anywhere(fs, opts.r_min, opts.use_spans):
-                pols = ("skip", "loop", "cut") if opts.turn_policy == "auto" else (opts.turn_policy,)
+                if opts.turn_policy == "auto":
+                    pols = ("auto",) if guard else ("skip", "loop", "cut")
+                else:
+                    pols = (opts.turn_policy,)
             else:
                 pols = ("loop",) if opts.r_min is not None else (None,)
             graphs = {str(p): build_graph(fs, pruned, r_min=opts.r_min, turn_policy=p, use_spans=opts.use_spans,
-                                          stagger=opts.stagger, bridge_length=opts.bridge_length) for p in pols}
+                                          stagger=opts.stagger, bridge_length=opts.bridge_length,
+                                          join_gap=opts.join_gap, link_length=opts.link_length) for p in pols}
         results = {}
         for name, G in graphs.items():
-            strands, turns, walk = self._run(G, opts)
+            strands, turns, walk, audit, ctx = self._run(G, opts, guard)
             r_ok = all(t.radius >= opts.r_min * (1 - RADIUS_SLACK) for t in turns) if opts.r_min else True
             excursion = max((t.outside if t.outside is not None else t.reach for t in turns), default=0.0)
-            results[name] = (strands, turns, walk, G, r_ok, excursion)
+            results[name] = (strands, turns, walk, G, r_ok, excursion, audit, ctx)
         rank = {n: (not r[4], len(r[0]), round(r[5], 9), strand_travel(r[0]), i)
                 for i, (n, r) in enumerate(results.items())}
         best = min(results, key=lambda n: rank[n])
-        strands, turns, walk, G, _, _ = results[best]
+        strands, turns, walk, G, _, _, audit, ctx = results[best]
         strands = self._finish(strands, turns, opts)
         rep = OrderingReport(
             strategy=self.name, policy="direct" if best in ("None",) or not _tight_anywhere(fs, opts.r_min, opts.use_spans) else best,
@@ -1309,12 +1726,14 @@ class OrderingStrategy(ABC):
             extruded_length=float(sum(s.length for s in strands)), min_radius=_min_radius(strands),
             edges=graph_edge_counts(G), turns=turns, fallback_travels=walk.fallbacks,
             policies_tried={n: {"strands": len(r[0]), "radius_ok": r[4], "excursion": r[5],
-                                "travel_length": strand_travel(r[0])} for n, r in results.items()})
+                                "travel_length": strand_travel(r[0])} for n, r in results.items()},
+            guarded=bool(guard), connections=_connection_summary(G, audit, walk, ctx))
         if opts.compare_unpruned and pruned:
             Gu = build_graph(fs, False, r_min=G.graph["r_min"], turn_policy=G.graph["turn_policy"],
                              travel_edges=False, use_spans=opts.use_spans, stagger=opts.stagger,
-                             bridge_length=opts.bridge_length)
-            su, tu, _ = self._run(Gu, opts)
+                             bridge_length=opts.bridge_length, join_gap=opts.join_gap, link_length=opts.link_length)
+            au = None if audit is None else _Audit(dict(audit.verdict), audit.only_from, audit.footprint, audit.kinds)
+            su, tu, _, _, _ = self._run(Gu, opts, guard, au, cache=self._segment_cache)
             su = self._finish(su, tu, opts)
             rep.edges_unpruned = graph_edge_counts(Gu)
             rep.unpruned_strands = len(su)

@@ -178,8 +178,16 @@ def test_tight_spacing_policies():
     assert sorted({k for t in rep.turns for k in t.offsets}) == list(fam.offsets)
     strands, rep = out["cut"]
     assert len(strands) == 10 and not rep.turns
+    # the roads end on the part's edge, so every turn would leave it: the guarded auto cuts instead
     strands, rep = out["auto"]
-    assert len(strands) == 1 and rep.policy in ("skip", "loop")
+    assert rep.guarded and len(strands) == 10 and not rep.turns
+    conns = rep.connections
+    assert conns["omega"]["dropped"].get("outside", 0) > 0 and conns["skip"]["dropped"].get("outside", 0) > 0
+    assert all(row["used"] == 0 for row in conns.values())
+    # unguarded, auto ranks the policies by strands, then by how far they leave the part
+    strands, rep = GreedyTSP(OrderingOptions(r_min=r_min, boundary=box, compare_unpruned=False,
+                                             guard=False)).order_with_report(fs)
+    assert len(strands) == 1 and rep.policy in ("skip", "loop") and not rep.guarded
     tried = rep.policies_tried
     assert tried["cut"]["strands"] == 10 and rep.strands == min(v["strands"] for v in tried.values())
     # auto keeps the policy that leaves the part least among the one-strand ones
@@ -201,7 +209,10 @@ def test_skip_sequences_visit_every_offset_with_wide_gaps():
 def test_concentric_rings_spiral_into_one_strand_within_r_min():
     w, r_min = 0.9, 3.0
     fam = rings(5, w)
-    strands, rep = GreedyTSP(OrderingOptions(r_min=r_min)).order_with_report(FamilySet([fam]))
+    # the guard judges lanes per direction, which leaves the greedy one strand short of the spiral here
+    guarded, grep = GreedyTSP(OrderingOptions(r_min=r_min)).order_with_report(FamilySet([fam]))
+    assert len(guarded) <= 2 and grep.connections["lane"]["used"] >= len(fam.offsets) - 2
+    strands, rep = GreedyTSP(OrderingOptions(r_min=r_min, guard=False)).order_with_report(FamilySet([fam]))
     assert len(strands) == 1
     s = strands[0]
     assert len(s.connections) == len(fam.offsets) - 1
@@ -396,7 +407,10 @@ def test_tight_pieces_keep_r_min_with_every_policy():
     # skip: turns only between offsets >= 2 r_min apart (7 offsets of 0.9 mm)
     assert all(abs(t.offsets[1] - t.offsets[0]) * w >= 2 * r_min * 0.99 for t in out["skip"][1].turns)
     assert len(out["skip"][0]) < n
-    assert out["auto"][1].strands == min(r.strands for _, r in out.values())
+    # guarded auto: no omega (they overlap each other beyond the ends), some skip turns, fewer strands than cut
+    auto = out["auto"][1]
+    assert auto.guarded and auto.connections["omega"]["used"] == 0 and auto.connections["skip"]["used"] > 0
+    assert auto.strands < out["cut"][1].strands
 
 
 def test_partial_rings_serpentine_into_one_strand():
@@ -428,8 +442,58 @@ def test_piece_ending_near_a_shared_knot_flows_into_the_other_family():
     bridges = [t for t in rep.turns if t.kind == "bridge"]
     assert len(bridges) == 1 and bridges[0].radius >= 3.0 * 0.99
     # without the bridge the two pieces are two strands
-    no_bridge, _ = GreedyTSP(replace(opts, bridge_length=0.1)).order_with_report(fs)
+    no_bridge, _ = GreedyTSP(replace(opts, bridge_length=0.1, link_length=0.1)).order_with_report(fs)
     assert len(no_bridge) == 2
     # the bridge is the stroke's own offset between its piece end and the shared knot
     q = fs.family("stroke").offset(0).evaluate(np.linspace(1.6, 2.0, 50))
     assert shapely.distance(shapely.points(q), shapely.LineString(strands[0].path())).max() <= TOL + 1e-9
+
+
+# ------------------------------------------------------------------- the MBB fixture, seeded and fitted
+
+
+@pytest.fixture(scope="module")
+def mbb_layer():
+    """Layer 0 of the MBB fixture through the real pipeline: slice, seed (r_min 3 mm, road 0.9 mm), fit."""
+    from cam.fitting import FitOptions, fit_families
+    from cam.pipeline import load_inputs, run_slicing
+    from cam.seeding import SeedOptions, seed_layer
+    from geometry.slicing import SliceOptions
+
+    inp = load_inputs("fixtures/mbb/too.npz")
+    layer = run_slicing(inp, SliceOptions()).layers[0].layer
+    field = inp.field.for_z(layer.z)
+    res = seed_layer(layer.polygon, field, SeedOptions(road_width=0.9, min_radius=3.0), quality=False)
+    name = sorted(res.configurations)[0]
+    fitted, _ = fit_families(res.configurations[name], field, FitOptions(min_radius=3.0), boundary=layer.polygon)
+    opts = OrderingOptions(r_min=3.0, boundary=layer.polygon, kind="fiber", compare_unpruned=True)
+    strands, rep = order_layer(fitted, "improved", opts)
+    return dict(polygon=layer.polygon, field=field, fitted=fitted, strands=strands, report=rep)
+
+
+def test_mbb_pruned_graph_gives_fewer_strands_than_unpruned(mbb_layer):
+    rep = mbb_layer["report"]
+    assert rep.guarded and rep.strands == len(mbb_layer["strands"])
+    assert rep.strands < rep.unpruned_strands
+    # every used connection is a cut saved against printing each kept piece on its own
+    pieces = len(family_strands(mbb_layer["fitted"]))
+    assert rep.strands == pieces - sum(row["used"] for row in rep.connections.values()) < pieces
+
+
+def test_mbb_strands_keep_r_min_including_turns(mbb_layer):
+    from cam.metrics import min_turning_radius
+
+    # the metrics' windowed radius over whole strands, so every turn, join, link and bridge is included
+    assert min_turning_radius(mbb_layer["strands"]) >= 3.0 * 0.99
+    assert sum(len(s.connections) for s in mbb_layer["strands"]) == len(mbb_layer["report"].turns) > 0
+
+
+def test_mbb_ordering_keeps_overlap_outside_and_alignment(mbb_layer):
+    from cam.metrics import layer_metrics
+
+    args = (mbb_layer["polygon"], mbb_layer["field"], 0.9)
+    ordered = layer_metrics(mbb_layer["strands"], *args)
+    fitted = layer_metrics(family_strands(mbb_layer["fitted"]), *args)
+    assert ordered["overlap"] <= fitted["overlap"] + 0.03
+    assert ordered["outside"] <= fitted["outside"] + 0.02
+    assert abs(ordered["alignment"] - fitted["alignment"]) <= 0.01

@@ -1,0 +1,76 @@
+"""Benchmark ordering on layer 0 of the MBB fixture: strands and what ordering does to the layer.
+
+    python tools/bench_ordering.py [--sets DIR] [--policies auto,loop,skip,cut]
+
+Loads the seeded and fitted family sets of both seeding configurations (``DIR/{branches,loops}_{seed,fitted}.json``
+as written by ``geometry.family_file.write_families``; without ``--sets`` they are made here: slice, seed with
+r_min 3 mm and road 0.9 mm, fit), orders each with every policy (improved TSP, r_min 3 mm, the slice as
+boundary) and prints a Markdown table: strands, overlap, void, outside, alignment f (cam.metrics on the
+strands, roads 0.9 mm), min turning radius (cam.metrics, 1 mm window), connections used by kind, and
+wall-clock seconds of ``order_layer`` (pruned and unpruned graphs). The row ``pieces`` is the set's kept
+pieces printed one strand each, the reference the ordered rows are held to. Speed target: < 5 s per row.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+from pathlib import Path
+
+from cam.metrics import layer_metrics, min_turning_radius
+from cam.ordering import OrderingOptions, order_layer
+from cam.pipeline import load_inputs, run_slicing
+from cam.seeding import family_strands
+from geometry.family_file import read_families
+from geometry.slicing import SliceOptions
+
+ROOT = Path(__file__).resolve().parents[1]
+R_MIN, ROAD = 3.0, 0.9
+
+
+def load_sets(directory, layer, field):
+    if directory is not None:
+        d = Path(directory)
+        return {(c, st): read_families(d / f"{c}_{st}.json") for c in ("branches", "loops") for st in ("seed", "fitted")}
+    from cam.fitting import FitOptions, fit_families
+    from cam.seeding import SeedOptions, seed_layer
+
+    res = seed_layer(layer.polygon, field, SeedOptions(road_width=ROAD, min_radius=R_MIN), quality=False)
+    out = {}
+    for c, fs in sorted(res.configurations.items()):
+        out[(c, "seed")] = fs
+        out[(c, "fitted")] = fit_families(fs, field, FitOptions(min_radius=R_MIN), boundary=layer.polygon)[0]
+    return out
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--sets", default=None, help="folder with {branches,loops}_{seed,fitted}.json")
+    ap.add_argument("--policies", default="auto,loop,skip,cut")
+    args = ap.parse_args(argv)
+    inp = load_inputs(ROOT / "fixtures" / "mbb" / "too.npz")
+    layer = run_slicing(inp, SliceOptions()).layers[0].layer
+    field = inp.field.for_z(layer.z)
+    sets = load_sets(args.sets, layer, field)
+    print(f"MBB layer 0, r_min {R_MIN} mm, road {ROAD} mm\n")
+    print("| set | policy | strands | unpruned | overlap | void | outside | f | min radius mm | connections used | s |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|")
+    for (conf, stage), fs in sets.items():
+        m = layer_metrics(family_strands(fs), layer.polygon, field, ROAD)
+        print(f"| {conf} {stage} | pieces | {m['strands']} | | {m['overlap']:.4f} | {m['void']:.4f} | "
+              f"{m['outside']:.4f} | {m['alignment']:.4f} | {m['min_turning_radius_mm']:.2f} | | |")
+        for pol in args.policies.split(","):
+            t0 = time.perf_counter()
+            strands, rep = order_layer(fs, "improved", OrderingOptions(r_min=R_MIN, boundary=layer.polygon,
+                                                                       turn_policy=pol, compare_unpruned=True))
+            dt = time.perf_counter() - t0
+            m = layer_metrics(strands, layer.polygon, field, ROAD)
+            used = ", ".join(f"{k} {v['used']}" for k, v in rep.connections.items() if v["used"])
+            print(f"| {conf} {stage} | {pol} | {len(strands)} | {rep.unpruned_strands} | {m['overlap']:.4f} | "
+                  f"{m['void']:.4f} | {m['outside']:.4f} | {m['alignment']:.4f} | "
+                  f"{min_turning_radius(strands):.2f} | {used} | {dt:.1f} |")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
