@@ -98,6 +98,9 @@ _NLOPT_RESULTS = {
 #: take minutes to restore, so larger problems go straight to MMA.
 SLSQP_MAX_VARIABLES = 200
 
+#: Cap on evaluations of the search for the largest reachable radius of an infeasible family.
+REACHABLE_EVALS = 200
+
 #: Cap on evaluations of one augmented-Lagrangian subproblem (``AUGLAG_LBFGS``); the whole budget is
 #: :attr:`FitOptions.max_eval`.
 AUGLAG_INNER_EVALS = 200
@@ -1131,7 +1134,12 @@ def _reachable_radius(fs: FamilySet, field, options: FitOptions, boundary, fi: i
     own = (np.flatnonzero(prob.inst_fam == fi) if prob.aggregation == "segment"
            else np.unique(prob.inst_grp[prob.inst_fam == fi]))
     n_curv = I if prob.aggregation == "segment" else prob.n_grp
-    rows = np.r_[own, n_curv + np.arange(prob.knot_vars.shape[0])]
+    # Side constraints of this family's own free knots only (others' knots don't bound its radius).
+    kk = prob.k0[fi]
+    own_vars = prob.pidx[kk:kk + prob.roots[fi].n_knots, :2]
+    own_knots = np.flatnonzero(np.isin(prob.knot_vars[:, 0], own_vars[own_vars >= 0])) if prob.knot_vars.size \
+        else np.zeros(0, dtype=np.intp)
+    rows = np.r_[own, n_curv + own_knots]
     curv = (rows < n_curv).astype(float)
     m = prob.n_constraints()
 
@@ -1154,17 +1162,21 @@ def _reachable_radius(fs: FamilySet, field, options: FitOptions, boundary, fi: i
     c0 = np.zeros(m)
     prob.constraints(c0, x0, np.zeros(0))
     t0 = float(c0[rows][curv > 0].max(initial=0.0)) + 1e-3
-    opt = nlopt.opt(nlopt.LD_SLSQP, V + 1)
+    # SLSQP's dense quasi-Newton step is cubic in the variables (a whole auto-seeded layer took
+    # minutes); beyond SLSQP_MAX_VARIABLES MMA, whose dual has one variable per (own) constraint.
+    small = V + 1 <= SLSQP_MAX_VARIABLES
+    opt = nlopt.opt(nlopt.LD_SLSQP if small else nlopt.LD_MMA, V + 1)
     opt.set_lower_bounds(np.r_[prob.lb, -1.0])
     opt.set_upper_bounds(np.r_[prob.ub, max(t0, 1.0) * 10.0])
     opt.set_min_objective(obj)
     opt.add_inequality_mconstraint(cons, np.full(rows.size, 1e-8))
-    opt.set_maxeval(int(options.max_eval))
+    opt.set_maxeval(int(min(options.max_eval, REACHABLE_EVALS)))
     opt.set_xtol_rel(1e-6)
     opt.set_ftol_rel(1e-9)
+    failures = (RuntimeError, ValueError) + ((nlopt.exception,) if hasattr(nlopt, "exception") else ())
     try:
         z = opt.optimize(np.r_[x0, t0])
-    except (RuntimeError, ValueError):
+    except failures:
         z = np.r_[x0, t0]
     x = z[:V]
     if prob.knot_vars.size and prob.max_violation(x) > 1e-6 and (
