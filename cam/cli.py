@@ -11,6 +11,9 @@ import sys
 import time
 from pathlib import Path
 
+#: cam.ordering.POLICIES (and cam.pipeline.TURN_POLICIES), here so --help imports neither (tested equal).
+TURN_POLICIES = ("auto", "loop", "skip", "cut")
+
 EXIT_INPUT = 2
 
 
@@ -87,6 +90,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--phase-shift", action="store_true", help="shift every family by half a road width on odd layers")
     p.add_argument("--ordering", choices=("improved", "greedy"), default="improved",
                    help="road ordering: improved (greedy + 2-opt/Or-opt, default) or greedy (the paper's)")
+    p.add_argument("--turn-policy", choices=TURN_POLICIES, default="auto",
+                   help="joining neighbouring roads closer than 2 r_min: auto (default: every connection audited "
+                        "for radius, overlap and outside area), loop (omega turns), skip (j -> j+k), cut")
     p.add_argument("--out-dir", default="out", metavar="DIR", help="where outputs go by default (default out/)")
     p.add_argument("-o", "--output", metavar="FILE", help="G-code file (default DIR/<part>.gcode)")
     p.add_argument("--report", metavar="FILE", help="report JSON (default DIR/<part>.report.json)")
@@ -117,6 +123,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-rotate-seams", action="store_true", help="keep closed strands' starts in place between layers")
     p.add_argument("--phase-shift", action="store_true", help="shift odd layers' offsets by half a road width")
     p.add_argument("--ordering", choices=("improved", "greedy"), default="improved", help="road ordering")
+    p.add_argument("--turn-policy", choices=TURN_POLICIES, default="auto",
+                   help="joining neighbouring roads closer than 2 r_min: auto (default), loop, skip, cut")
     p.add_argument("--out-dir", default="out", metavar="DIR",
                    help="where DIR/<part>.study.csv, .json and .png go (default out/)")
     p.set_defaults(func=cmd_study)
@@ -287,7 +295,7 @@ def cmd_plan(args) -> int:
     progress = _progress(args)
     options = PlanOptions(planner=args.planner, jobs=args.jobs, alternate=args.alternate,
                           rotate_seams=not args.no_rotate_seams, phase_shift=args.phase_shift,
-                          ordering=args.ordering)
+                          ordering=args.ordering, turn_policy=args.turn_policy)
     process = _load_process(args)
     inputs = load_inputs(args.part, args.field, args.too_threshold)
     stem = Path(args.part).stem
@@ -371,7 +379,7 @@ def cmd_study(args) -> int:
     progress = _progress(args)
     process = _load_process(args)
     base = PlanOptions(planner=args.planner, jobs=1, rotate_seams=not args.no_rotate_seams,
-                       phase_shift=args.phase_shift, ordering=args.ordering)
+                       phase_shift=args.phase_shift, ordering=args.ordering, turn_policy=args.turn_policy)
     variants = build_variants(args.alternate, args.vary, process, base, _slice_options(args, process))
     if args.jobs < 1:
         from geometry.errors import InputError

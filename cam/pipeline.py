@@ -19,6 +19,8 @@ from geometry.slicing import Layer, SliceOptions, identical_slices, slice_part
 
 #: Planners ``plan`` can run; baselines emit strands like the spline planner.
 PLANNERS = ("splines", "streamlines", "poisson")
+#: cam.ordering.POLICIES, repeated here so the CLI need not import the ordering stage (tested equal).
+TURN_POLICIES = ("auto", "loop", "skip", "cut")
 
 
 
@@ -46,6 +48,9 @@ class PlanOptions:
         phase_shift: on odd layers move every family's offsets by half a road width
             (:func:`cam.alternation.phase_shift_families`); splines only.
         ordering: ordering strategy, ``"improved"`` or ``"greedy"`` (the paper's).
+        turn_policy: how neighbouring roads closer than 2·r_min are joined
+            (:data:`cam.ordering.POLICIES`): ``"auto"`` (every connection audited for radius, overlap
+            and outside area), ``"loop"``, ``"skip"`` or ``"cut"``; splines only.
     """
 
     planner: str = "splines"
@@ -54,12 +59,15 @@ class PlanOptions:
     rotate_seams: bool = True
     ordering: str = "improved"
     phase_shift: bool = False
+    turn_policy: str = "auto"
 
     def __post_init__(self) -> None:
         if self.planner not in PLANNERS:
             raise InputError(None, f"unknown planner {self.planner!r}; expected one of {', '.join(PLANNERS)}")
         if self.jobs < 1:
             raise InputError(None, f"--jobs must be at least 1, got {self.jobs}")
+        if self.turn_policy not in TURN_POLICIES:
+            raise InputError(None, f"unknown turn policy {self.turn_policy!r}; expected one of {', '.join(TURN_POLICIES)}")
 
 
 @dataclass
@@ -292,10 +300,10 @@ def _seed_job(args):
 def _order_job(args):
     from cam.ordering import OrderingOptions, order_layer
 
-    fitted, polygon, r_min, strategy, kind = args
+    fitted, polygon, r_min, strategy, kind, policy = args
     t0 = time.perf_counter()
     strands, rep = order_layer(fitted, strategy, OrderingOptions(r_min=r_min, boundary=polygon, kind=kind,
-                                                                 compare_unpruned=True))
+                                                                 compare_unpruned=True, turn_policy=policy))
     return strands, rep.to_dict(), time.perf_counter() - t0
 
 
@@ -381,7 +389,7 @@ def run_splines(plan: Plan, process, options: PlanOptions, progress=None) -> Non
     # Order each fitted set once.
     t0 = time.perf_counter()
     kind = FIBER if process.fiber.enabled else PLASTIC
-    ordered = _map(_order_job, [(fitted, layers[s].polygon, r_min, options.ordering, kind)
+    ordered = _map(_order_job, [(fitted, layers[s].polygon, r_min, options.ordering, kind, options.turn_policy)
                                 for (s, _, _), (fitted, _) in zip(keys, fits)], options.jobs)
     plan.timings["order"] = time.perf_counter() - t0
     plan.stages_run.append("order")

@@ -33,7 +33,7 @@ VARY_ALIASES = {
     "r_min": "fiber.min_turning_radius",
 }
 #: Plan options that can be varied besides the process parameters: name -> type.
-PLAN_KEYS = {"planner": str, "ordering": str, "rotate_seams": bool, "phase_shift": bool}
+PLAN_KEYS = {"planner": str, "ordering": str, "rotate_seams": bool, "phase_shift": bool, "turn_policy": str}
 _TRUE = {"1", "true", "yes", "on"}
 _FALSE = {"0", "false", "no", "off"}
 
@@ -79,7 +79,7 @@ def resolve_key(key: str) -> str:
     """The canonical name of a ``--vary`` key: ``section.key`` for process parameters, ``plan.key`` else.
 
     Accepts ``road-width``, ``road_width``, ``process.road_width``, aliases (``min-radius``) and the
-    plan options ``planner``, ``ordering``, ``rotate-seams``, ``phase-shift``.
+    plan options ``planner``, ``ordering``, ``rotate-seams``, ``phase-shift``, ``turn-policy``.
 
     Raises:
         InputError: an unknown or ambiguous key.

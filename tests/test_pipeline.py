@@ -67,3 +67,16 @@ def test_cli_plan_with_a_baseline_writes_identical_gcode_twice(tmp_path):
     report = json.loads((tmp_path / "a" / "too.report.json").read_text())
     assert report["gcode"]["layers"] == len(report["layers"])
     assert "gcode" in report["stages_run"]
+
+
+def test_turn_policies_are_the_ordering_stage_policies():
+    """The CLI and the pipeline repeat cam.ordering.POLICIES (so --help imports no stage); they agree, and
+    an unknown policy is a clear input error."""
+    import cam.cli
+    import cam.pipeline
+    from cam.ordering import POLICIES
+
+    assert cam.cli.TURN_POLICIES == cam.pipeline.TURN_POLICIES == POLICIES
+    assert PlanOptions(turn_policy="cut").turn_policy == "cut"
+    with pytest.raises(InputError, match="turn policy"):
+        PlanOptions(turn_policy="zigzag")
