@@ -373,6 +373,22 @@ def test_mbb_fixture_reaches_f_098(mbb_fit):
     assert rep.iterations > 0 and rep.seconds > 0
 
 
+def test_automatically_seeded_mbb_layer_fits_under_r_min(mbb):
+    """Both seeded configurations of the MBB (hundreds of variables and constraints, where MMA's dual
+    stalled for minutes) fit with r_min held on every family, no worse than the seed, in few evaluations."""
+    from cam.seeding import SeedOptions, seed_layer
+
+    _, field, outline = mbb
+    seeds = seed_layer(outline, field, SeedOptions(min_radius=3.0), quality=False).configurations
+    for name, seeded in seeds.items():
+        _, rep = fit_families(seeded, field, FitOptions(min_radius=3.0), outline)
+        assert rep.n_variables > 200 and rep.n_constraints > 100, name
+        assert rep.constraint_satisfied, (name, rep.message)
+        assert min(rep.min_radius.values()) >= 3.0 * 0.99, name
+        assert rep.f_after >= rep.f_before - 1e-9 and rep.f_after >= 0.96, (name, rep.f_after)
+        assert rep.iterations <= FitOptions().max_eval, name
+
+
 def test_mbb_boundary_terms_cost_little_alignment(mbb, mbb_fit):
     fs, field, outline = mbb
     _, rep_in = mbb_fit
