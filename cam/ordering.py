@@ -32,9 +32,13 @@ semicircle of radius s/2 when s ≥ 2·r_min. Tighter neighbours follow ``turn_p
 ``"loop"`` (an omega: three arcs of radius r_min, bulging beyond the ends and possibly out of the
 part), ``"skip"`` (each family's offsets are visited in an interleaved order whose consecutive
 offsets are ≥ 2·r_min apart, so every turn is a semicircle of radius ≥ r_min; the turns of one end
-then cross each other beyond the ends), ``"cut"`` (no turn: the strand ends), or ``"auto"`` (the
-policy with the fewest strands whose turns all respect r_min, then the smallest excursion beyond
-the part or beyond the ends). Lane changes between rings of closed families are cosine-profile
+then cross each other beyond the ends), ``"cut"`` (no turn: the strand ends), or ``"auto"``: every
+candidate of every kind (U-turns of both kinds, lanes, bridges, joins, links) is realised and priced
+— overlap with other roads, area outside the slice, misalignment — and the connections are admitted
+cheapest first while the walk that uses them keeps within the layer's damage budget
+(``OrderingOptions.budget_*``: overlap +3 % of the slice, outside +2 %, alignment f −0.01); r_min is
+kept by every connection. (Unguarded, ``"auto"`` is the policy with the fewest strands whose turns all
+respect r_min, then the smallest excursion beyond the part or beyond the ends.) Lane changes between rings of closed families are cosine-profile
 blends of the two offsets, long enough that the added lateral curvature stays within r_min.
 
 **Strands** are polylines sampled from the splines with chord error ≤ ``chord_tol`` (0.01 mm),
@@ -53,7 +57,7 @@ import numpy as np
 import shapely
 
 from cam.strands import FIBER, Strand
-from geometry.bezier import Spline, eval_at
+from geometry.bezier import eval_at
 from geometry.families import FamilySet
 
 __all__ = [
@@ -123,16 +127,28 @@ class OrderingOptions:
             (the offset itself is printed across the gap); default 2·w.
         link_length: longest *link*, mm: a smooth cubic from a piece end to the start of another
             piece (any family) that it meets nearly head-on; default 2·r_min (4·w without r_min).
-        guard: audit every candidate connection before the walk and drop those that add overlap with
-            other roads (more than ``max_connection_overlap``), leave ``boundary`` (more than
-            ``max_connection_outside``), or turn tighter than r_min (−1 %); connections the walk then
-            uses are checked against each other too. Default (``None``): on for ``"auto"``, off for
-            an explicit policy, whose radius rule is still audited.
-        max_connection_overlap: largest area, mm², a connection may share with roads other than the two
-            it joins (and with other connections); default 0.15·w². A lane change's own wedge over the
-            offset it leaves (about w·L/2, what a spiral between rings costs) is not counted.
-        max_connection_outside: largest area, mm², of a connection's road outside ``boundary``;
-            default 0.15·w².
+        guard: audit every candidate connection before the walk and spend the layer's damage budget
+            (``budget_*``) on them: each connection is priced by what its own road adds (overlap with
+            other roads and with itself, area outside ``boundary``, misalignment), connections are
+            admitted cheapest first and the walk keeps the most that fit the budget together (their
+            roads' overlap with each other included); every connection also keeps r_min (−1 %).
+            Default (``None``): on for ``"auto"``, off for an explicit policy, whose radius rule is
+            still audited.
+        max_connection_overlap: optional cap, mm², on the area one connection may share with roads
+            other than the two it joins (and with itself); a connection above it is dropped whatever
+            the budget. Default ``None``: no cap, the budget alone decides.
+        max_connection_outside: optional cap, mm², on one connection's road outside ``boundary``.
+        budget_overlap: with ``guard``, the overlap the connections may add to the layer, as a fraction
+            of the slice area (``boundary``; without it, of the roads' own area) — the figure
+            :func:`cam.metrics.coverage` reports, roads of width w; default 0.03; ``None``: unlimited.
+        budget_outside: with ``guard``, the share of the deposited area the connections may add
+            outside ``boundary`` (:func:`cam.metrics.coverage`'s ``outside``); default 0.02.
+        budget_alignment: with ``guard``, how much the connections may lower the alignment f (paper
+            eq. 5, :func:`cam.metrics.alignment`) of the roads; default 0.01. A U-turn is about
+            (1 − 2/π)·π·r ≈ 1.1·r mm of misalignment, so this allows roughly one per 110·r mm of road:
+            on short serpentines ``None`` (or ``guard=False``) keeps the paper's turns.
+        field: orientation field (``direction(xy) -> (N, 2)``) the alignment budget is measured in;
+            default ``None``: the direction of the nearest road (the roads follow the field).
     """
 
     r_min: float | None = None
@@ -152,6 +168,10 @@ class OrderingOptions:
     guard: bool | None = None
     max_connection_overlap: float | None = None
     max_connection_outside: float | None = None
+    budget_overlap: float | None = 0.03
+    budget_outside: float | None = 0.02
+    budget_alignment: float | None = 0.01
+    field: object | None = None
 
     def __post_init__(self) -> None:
         if self.turn_policy not in POLICIES:
@@ -160,6 +180,9 @@ class OrderingOptions:
             raise ValueError(f"r_min must be > 0 mm, not {self.r_min}")
         if not self.chord_tol > 0:
             raise ValueError(f"chord_tol must be > 0 mm, not {self.chord_tol}")
+        for name in ("budget_overlap", "budget_outside", "budget_alignment"):
+            if getattr(self, name) is not None and not getattr(self, name) >= 0:
+                raise ValueError(f"{name} must be >= 0, not {getattr(self, name)}")
 
 
 @dataclass
@@ -196,8 +219,12 @@ class OrderingReport:
     strands + 1. ``edges`` / ``edges_unpruned`` count graph edges by kind. ``connections`` tells per
     connection kind (``semicircle``, ``omega``, ``skip``, ``lane``, ``bridge``, ``join``, ``link``)
     how many the graph offered (``candidates``), why the audit dropped the others (``dropped``:
-    ``radius``, ``overlap``, ``outside``, ``conflict``, ``unreachable``) and how many strands use
-    (``used``: each one is a cut saved); ``guarded`` whether overlap and outside were audited.
+    ``radius``, ``unreachable``, ``budget`` — priced out of the layer's damage budget —, and
+    ``overlap``/``outside`` under the optional per-connection caps) and how many strands use
+    (``used``: each one is a cut saved); ``guarded`` whether the budget was spent. ``budget`` (guarded
+    only) gives per budget (``overlap`` and ``outside`` mm², ``alignment`` mm of misalignment, see
+    :class:`OrderingOptions`) the ``limit`` and what the used connections ``spent``, and the roads' own
+    ``reference_f``, ``road_length`` mm, ``slice_area`` and ``deposited_area`` mm², and which ``field``.
     """
 
     strategy: str
@@ -215,6 +242,7 @@ class OrderingReport:
     unpruned_travel_length: float | None = None
     guarded: bool = False
     connections: dict = field(default_factory=dict)
+    budget: dict | None = None
 
     @property
     def cuts(self) -> int:
@@ -225,7 +253,7 @@ class OrderingReport:
         d = {k: getattr(self, k) for k in ("strategy", "policy", "strands", "travel_length",
                                            "extruded_length", "min_radius", "edges", "fallback_travels",
                                            "policies_tried", "edges_unpruned", "unpruned_strands",
-                                           "unpruned_travel_length", "guarded", "connections")}
+                                           "unpruned_travel_length", "guarded", "connections", "budget")}
         d["cuts"] = self.cuts
         d["turns"] = {
             "count": len(self.turns),
@@ -980,8 +1008,11 @@ class _Ctx:
         self.n_roads = len(self.road)
 
     def drop_connections(self, audit) -> None:
-        """Forget the connections the audit did not keep; mark one-way lanes (``only_from``)."""
-        for j, lst in enumerate(self.node_conns):
+        """Keep only the connections the audit passed; mark one-way lanes (``only_from``). With a damage
+        budget, each node's connections are tried cheapest first (share of the budget, then span)."""
+        if not hasattr(self, "_all_conns"):
+            self._all_conns = [list(lst) for lst in self.node_conns]
+        for j, lst in enumerate(self._all_conns):
             keep = []
             for span, y, d in lst:
                 key = frozenset((self.nodes[j], self.nodes[y]))
@@ -989,7 +1020,11 @@ class _Ctx:
                     continue
                 if key in audit.only_from:
                     d["only_from"] = audit.only_from[key]
-                keep.append((span, y, d))
+                rank = span
+                if audit.budget is not None:
+                    rank = audit.budget.score(audit.damage_from(key, self.nodes[j]))
+                keep.append((rank, y, d))
+            keep.sort(key=lambda x: (x[0], x[1]))
             self.node_conns[j] = keep
 
     def default_start(self, start_point) -> int:
@@ -1008,10 +1043,14 @@ class _Walk:
     strands: list  # each: (start node, [steps]); step = ("road", e, from, to) | ("conn", from, to, data)
     travel: float
     fallbacks: int
+    spent: np.ndarray | None = None  # damage of the used connections (see _spent)
 
 
-def _walk(ctx: _Ctx, start: int) -> _Walk:
-    """The paper's greedy (edge-covering form, see the module docstring) from node ``start``."""
+def _walk(ctx: _Ctx, start: int, bound: tuple | None = None) -> _Walk | None:
+    """The paper's greedy (edge-covering form, see the module docstring) from node ``start``.
+
+    With ``bound`` = (strands, travel mm) the walk gives up (returns None) as soon as it can no longer
+    end at or below that key: both only grow along a walk."""
     printed = np.zeros(ctx.n_roads, dtype=bool)
     remaining = np.array([len(r) for r in ctx.node_roads], dtype=int)
     left = ctx.n_roads
@@ -1106,6 +1145,8 @@ def _walk(ctx: _Ctx, start: int) -> _Walk:
         d = np.hypot(*(ctx.pos[pool] - ctx.pos[cur]).T)
         j = int(pool[np.argmin(d)])
         travel += float(d.min())
+        if bound is not None and (len(strands) + 1, round(travel, 9)) > bound:
+            return None
         cur = start_node = j
         v = None
         last_fo = None
@@ -1343,6 +1384,34 @@ class _Realiser:
 
 
 @dataclass
+class _Budget:
+    """A layer's damage budget (:class:`OrderingOptions` ``budget_*``) in absolute units, and the roads' own
+    figures it is measured against. A connection's damage is the vector (overlap mm², outside mm²,
+    misalignment mm) of :func:`_audit_graph`; the limits are those of the whole layer."""
+
+    overlap: float          # mm²: budget_overlap × slice area
+    outside: float          # mm²: budget_outside × area deposited by the roads alone
+    alignment: float        # mm: budget_alignment × road length (see _audit_graph for the misalignment)
+    slice_area: float       # mm²
+    deposited_area: float   # mm², roads alone
+    road_length: float      # mm, roads alone
+    reference_f: float      # alignment f of the roads alone
+    field: str              # "given" (OrderingOptions.field) or "roads" (the roads' own directions)
+
+    def limits(self) -> np.ndarray:
+        return np.array([self.overlap, self.outside, self.alignment])
+
+    def score(self, damage) -> float:
+        """Share of the budget one connection spends: the sum over the three budgets of damage / limit,
+        a connection printed along the field credited for the alignment it adds (never below 0)."""
+        if damage is None:
+            return 0.0
+        dm = np.asarray(damage, float)
+        lim = self.limits()
+        return max(float(np.sum(np.where(dm != 0, dm / np.maximum(lim, _EPS), 0.0))), 0.0)
+
+
+@dataclass
 class _Audit:
     """Result of :func:`_audit_graph`: per connection edge its verdict and the footprint walked."""
 
@@ -1350,6 +1419,73 @@ class _Audit:
     only_from: dict          # frozenset -> nodes it may be taken from (direction-dependent lanes)
     footprint: dict          # (frozenset, from node) -> shapely polygon of the connection's road
     kinds: dict              # frozenset -> connection kind (turn, or "omega"/"semicircle" for U-turns)
+    damage: dict = field(default_factory=dict)  # (frozenset, from node) -> (overlap mm², outside mm², misalignment mm)
+    budget: _Budget | None = None
+
+    def damage_from(self, key, node):
+        """Damage of connection ``key`` walked from ``node`` (U-turns are audited one way only: then
+        the other way's)."""
+        dm = self.damage.get((key, node))
+        if dm is None:
+            (other,) = key - {node} if len(key) == 2 else (node,)
+            dm = self.damage.get((key, other))
+        return dm
+
+    def footprint_from(self, key, node):
+        fp = self.footprint.get((key, node))
+        if fp is None:
+            (other,) = key - {node} if len(key) == 2 else (node,)
+            fp = self.footprint.get((key, other))
+        return fp
+
+    def copy(self) -> "_Audit":
+        return _Audit(dict(self.verdict), self.only_from, self.footprint, self.kinds, self.damage, self.budget)
+
+
+class _RoadField:
+    """Stand-in orientation field when none is given: the direction of the nearest road sample (the
+    roads were fitted to the field, so near them this is the field up to their own misalignment)."""
+
+    def __init__(self, xy: np.ndarray, tangents: np.ndarray):
+        from scipy.spatial import cKDTree
+
+        self._tree = cKDTree(xy)
+        self._t = tangents
+
+    def direction(self, xy) -> np.ndarray:
+        _, i = self._tree.query(np.asarray(xy, float).reshape(-1, 2))
+        return self._t[i]
+
+
+def _self_overlap(points: np.ndarray, w: float) -> float:
+    """Area (mm²) a road of width w along ``points`` lays twice over itself, counted as
+    :func:`cam.metrics.coverage` does: cut mid-segment each time the accumulated turning passes
+    :data:`cam.metrics.PIECE_TURN`, flat-capped pieces, union of their pairwise intersections."""
+    from cam.metrics import PIECE_TURN
+
+    d = np.diff(points, axis=0)
+    ok = np.hypot(d[:, 0], d[:, 1]) > 1e-9
+    p = np.vstack([points[:1], points[1:][ok]])
+    d = d[ok]
+    if len(d) < 3:
+        return 0.0
+    a = np.arctan2(d[:, 1], d[:, 0])
+    turn = np.abs((np.diff(a) + math.pi) % (2 * math.pi) - math.pi)
+    pid = np.floor(np.r_[0.0, np.cumsum(turn)] / PIECE_TURN).astype(int)  # per segment
+    cuts = np.flatnonzero(np.diff(pid)) + 1
+    if not cuts.size:
+        return 0.0
+    pieces, lo, start = [], 0, p[0][None, :]
+    for c in cuts:
+        mid = 0.5 * (p[c] + p[c + 1])
+        pieces.append(np.vstack([start, p[lo + 1:c + 1], mid]))
+        start, lo = mid[None, :], c
+    pieces.append(np.vstack([start, p[lo + 1:]]))
+    polys = shapely.buffer(np.array([shapely.LineString(q) for q in pieces], dtype=object), w / 2.0,
+                           cap_style="flat", join_style="round")
+    inter = [shapely.intersection(polys[i], polys[j]) for i in range(len(polys)) for j in range(i + 1, len(polys))]
+    inter = [g for g in inter if g.area > 0]
+    return float(shapely.union_all(inter).area) if inter else 0.0
 
 
 def _conn_kind(d, G) -> str:
@@ -1426,24 +1562,34 @@ def _probe_steps(ctx: _Ctx, real: "_Realiser", x: int, y: int, d: dict, skip_roa
 
 
 def _audit_graph(G: nx.Graph, ctx: _Ctx, real: "_Realiser", opts: OrderingOptions, guard: bool) -> _Audit:
-    """Realise every connection of G on its own (with the roads it joins) and judge it.
+    """Realise every connection of G on its own (with the roads it joins), judge it and price it.
 
     A connection is dropped when it turns tighter than r_min (−1 %, :func:`cam.metrics.turning_radii`
-    with the metrics' 1 mm window, over the connection and 0.5 mm either side), and with ``guard``
-    when its road (width w, flat caps) shares more than ``max_connection_overlap`` mm² with roads
-    other than those it joins, or has more than ``max_connection_outside`` mm² outside ``boundary``.
+    with the metrics' 1 mm window, over the connection and 0.5 mm either side). With ``guard`` each
+    passing connection also gets its *damage*, measured on its own road (width w, flat caps, from the
+    end of the road it leaves to the start of the road it enters):
+
+    - overlap, mm²: area shared with every road other than the two it joins, plus what it lays twice
+      over itself (:func:`_self_overlap`);
+    - outside, mm²: area outside ``boundary``;
+    - misalignment, mm: (f₀ − budget_alignment)·L − ∫|t̂·v| ds over its length L, f₀ the roads' own
+      alignment (eq. 5), v ``OrderingOptions.field`` (default: the nearest road's direction). Summed
+      over the used connections it must stay within budget_alignment × road length, which is exactly
+      f(roads + connections) ≥ f₀ − budget_alignment (negative: a connection along the field).
+
+    ``max_connection_overlap`` / ``max_connection_outside`` (when set) drop a connection outright.
     Lanes are judged per direction (a blend laid over the wrong neighbour is direction-dependent).
     """
-    from cam.metrics import RADIUS_WINDOW, turning_radii
+    from cam.metrics import ALIGNMENT_SPACING, RADIUS_WINDOW, sample_polyline, turning_radii
 
-    verdict, only_from, footprint, kinds = {}, {}, {}, {}
+    verdict, only_from, footprint, kinds, damage = {}, {}, {}, {}, {}
     r_min = real.r_min
     fps = tree = None
+    sections = []  # (key, from node, section points, overlap, outside)
     if guard:
         fps, tree = _road_footprints(ctx, real)
-    for a, b, d in sorted(G.edges(data=True), key=lambda x: (x[0], x[1])):
-        if d["kind"] != "connection":
-            continue
+    conns = [(a, b, d) for a, b, d in G.edges(data=True) if d["kind"] == "connection"]
+    for a, b, d in sorted(conns, key=lambda x: (x[0], x[1])):
         key = frozenset((a, b))
         kinds[key] = _conn_kind(d, G)
         ja, jb = ctx.index[a], ctx.index[b]
@@ -1491,28 +1637,24 @@ def _audit_graph(G: nx.Graph, ctx: _Ctx, real: "_Realiser", opts: OrderingOption
             if len(sec) < 2:
                 good.append((x, None))
                 done_x.add(x)
+                if guard:
+                    damage[(key, ctx.nodes[x])] = np.zeros(3)
                 continue
             fp = shapely.LineString(sec).buffer(w / 2.0, cap_style="flat", join_style="round")
             if guard:
                 own = {st[1] for st in steps if st[0] == "road"}
-                if d["turn"] == "lane":  # its own wedge over the offset it leaves (a spiral's price)
-                    own.update(e for e, *_ in ctx.node_roads[x] if ctx.road[e][:2] == ctx.road[steps[0][1]][:2])
                 near_roads = [int(i) for i in tree.query(fp) if int(i) not in own]
-                ov = 0.0
-                if near_roads:
-                    inter = shapely.intersection(fp, fps[near_roads])
-                    inter = inter[shapely.area(inter) > 0]
-                    ov = float(shapely.union_all(inter).area) if len(inter) else 0.0
-                lim = 0.15 * w * w if opts.max_connection_overlap is None else opts.max_connection_overlap
-                if ov > lim:
+                # summed, not united: the roads themselves barely overlap, and a sum errs on the safe side
+                ov = float(np.sum(shapely.area(shapely.intersection(fp, fps[near_roads])))) if near_roads else 0.0
+                ov += _self_overlap(sec, w)
+                if opts.max_connection_overlap is not None and ov > opts.max_connection_overlap:
                     reasons.append("overlap")
                     continue
-                if opts.boundary is not None:
-                    out = float(shapely.difference(fp, opts.boundary).area)
-                    lim = 0.15 * w * w if opts.max_connection_outside is None else opts.max_connection_outside
-                    if out > lim:
-                        reasons.append("outside")
-                        continue
+                out = float(shapely.difference(fp, opts.boundary).area) if opts.boundary is not None else 0.0
+                if opts.max_connection_outside is not None and out > opts.max_connection_outside:
+                    reasons.append("outside")
+                    continue
+                sections.append((key, ctx.nodes[x], sec, ov, out))
             good.append((x, fp))
             done_x.add(x)
         if not good:
@@ -1523,7 +1665,36 @@ def _audit_graph(G: nx.Graph, ctx: _Ctx, real: "_Realiser", opts: OrderingOption
             footprint[(key, ctx.nodes[x])] = fp
         if d["turn"] == "lane" and len(good) < len(dirs):
             only_from[key] = {ctx.nodes[x] for x, _ in good}
-    return _Audit(verdict, only_from, footprint, kinds)
+    budget = None
+    if guard:
+        # the roads alone: their alignment, length and deposited area, the budget's reference
+        road_pts = [real.segment(e, r[3]) for e, r in enumerate(ctx.road)]
+        smp = [sample_polyline(q, ALIGNMENT_SPACING) for q in road_pts]
+        lens = np.array([float(np.hypot(*np.diff(q, axis=0).T).sum()) for q in road_pts])
+        nsm = np.array([len(x) for x, _ in smp])
+        xy = np.concatenate([x for x, _ in smp]) if len(smp) else np.zeros((0, 2))
+        tg = np.concatenate([t for _, t in smp]) if len(smp) else np.zeros((0, 2))
+        fld = opts.field if opts.field is not None else _RoadField(xy, tg)
+        per = np.repeat(lens / np.maximum(nsm, 1), nsm)  # mm of road each sample stands for
+        L0 = float(lens.sum())
+        f0 = float(np.sum(np.abs(np.einsum("ij,ij->i", tg, fld.direction(xy))) * per) / L0) if L0 > 0 else 1.0
+        dep = float(np.sum(shapely.area(fps))) if fps is not None and len(fps) else 0.0  # (their overlap is ~0.1 %)
+        area = float(opts.boundary.area) if opts.boundary is not None else dep
+        lim = [math.inf if b is None else b * ref for b, ref in
+               ((opts.budget_overlap, area), (opts.budget_outside, dep), (opts.budget_alignment, L0))]
+        budget = _Budget(*lim, area, dep, L0, f0, "given" if opts.field is not None else "roads")
+        if sections:
+            smp = [sample_polyline(sec, ALIGNMENT_SPACING) for _, _, sec, _, _ in sections]
+            slen = np.array([float(np.hypot(*np.diff(sec, axis=0).T).sum()) for _, _, sec, _, _ in sections])
+            nsm = np.array([len(x) for x, _ in smp])
+            xy = np.concatenate([x for x, _ in smp])
+            tg = np.concatenate([t for _, t in smp])
+            dots = np.abs(np.einsum("ij,ij->i", tg, fld.direction(xy))) * np.repeat(slen / np.maximum(nsm, 1), nsm)
+            integral = np.add.reduceat(dots, np.r_[0, np.cumsum(nsm)[:-1]]) if len(dots) else np.zeros(len(nsm))
+            integral = np.where(nsm > 0, integral, 0.0)
+            for (key, node, _sec, ov, out), L, A in zip(sections, slen, integral):
+                damage[(key, node)] = np.array([ov, out, (f0 - (opts.budget_alignment or 0.0)) * L - A])
+    return _Audit(verdict, only_from, footprint, kinds, damage, budget)
 
 
 def _connection_summary(G: nx.Graph, audit: "_Audit | None", walk: "_Walk", ctx: _Ctx) -> dict:
@@ -1548,6 +1719,19 @@ def _connection_summary(G: nx.Graph, audit: "_Audit | None", walk: "_Walk", ctx:
     return {k: out[k] for k in sorted(out)}
 
 
+def _budget_summary(audit: "_Audit | None", walk: "_Walk") -> dict | None:
+    """The report's ``budget``: limits and what the walk's connections spent (see :class:`_Budget`)."""
+    if audit is None or audit.budget is None:
+        return None
+    b = audit.budget
+    spent = walk.spent if walk.spent is not None else np.zeros(3)
+    out = {name: {"limit": float(lim) if math.isfinite(lim) else None, "spent": float(sp)}
+           for name, lim, sp in zip(("overlap", "outside", "alignment"), b.limits(), spent)}
+    out.update(reference_f=b.reference_f, road_length=b.road_length, slice_area=b.slice_area,
+               deposited_area=b.deposited_area, field=b.field)
+    return out
+
+
 def _apply_audit(G: nx.Graph, audit: _Audit, extra_drop=()) -> None:
     """Drop from G the connections the audit rejected (and ``extra_drop``); mark one-way lanes."""
     drop = []
@@ -1562,33 +1746,28 @@ def _apply_audit(G: nx.Graph, audit: _Audit, extra_drop=()) -> None:
     G.remove_edges_from(drop)
 
 
-def _conflicts(walk: "_Walk", ctx: _Ctx, audit: _Audit, opts: OrderingOptions) -> set:
-    """Connections used by the walk whose roads overlap another used connection's road; of each such
-    pair the one the walk took later is returned (as an edge key)."""
-    used = []
+def _spent(walk: "_Walk", ctx: _Ctx, audit: _Audit) -> np.ndarray:
+    """Damage (overlap mm², outside mm², misalignment mm) of the connections a walk uses: their own
+    (see :func:`_audit_graph`) plus the area their roads share with each other."""
+    total = np.zeros(3)
+    fps = []
     for _start, steps in walk.strands:
         for st in steps:
             if st[0] == "conn":
                 key = frozenset((ctx.nodes[st[1]], ctx.nodes[st[2]]))
-                fp = audit.footprint.get((key, ctx.nodes[st[1]]))
-                if fp is None:
-                    fp = next((v for (k2, _n), v in audit.footprint.items() if k2 == key), None)
+                dm = audit.damage_from(key, ctx.nodes[st[1]])
+                if dm is not None:
+                    total += dm
+                fp = audit.footprint_from(key, ctx.nodes[st[1]])
                 if fp is not None:
-                    used.append((key, fp, st[3]["family"], st[3]["turn"]))
-    if len(used) < 2:
-        return set()
-    arr = np.array([u[1] for u in used], dtype=object)
-    i, j = shapely.STRtree(arr).query(arr, predicate="intersects")
-    keep = i < j
-    bad = set()
-    for p, q in zip(i[keep], j[keep]):
-        w = ctx.G.graph["spacing"][used[q][2]]
-        lim = 0.15 * w * w if opts.max_connection_overlap is None else opts.max_connection_overlap
-        if used[p][2] == used[q][2] and used[p][3] == used[q][3] == "lane":
-            continue  # a spiral's lanes between successive rings abut by design
-        if used[p][0] not in bad and float(shapely.intersection(arr[p], arr[q]).area) > lim:
-            bad.add(used[q][0])
-    return bad
+                    fps.append(fp)
+    if len(fps) > 1:
+        arr = np.array(fps, dtype=object)
+        i, j = shapely.STRtree(arr).query(arr, predicate="intersects")
+        keep = i < j
+        if keep.any():
+            total[0] += float(np.sum(shapely.area(shapely.intersection(arr[i[keep]], arr[j[keep]]))))
+    return total
 
 
 # ---------------------------------------------------------------------------------------------
@@ -1647,22 +1826,63 @@ class OrderingStrategy(ABC):
         if cache is not None:
             real._segs = cache
         self._segment_cache = real._segs
+        spend = audit is None and guard
         if audit is None and (guard or real.r_min is not None):
             audit = _audit_graph(G, ctx, real, opts, guard)
         if audit is not None:
             ctx.drop_connections(audit)
-        walk = self.solve(ctx, opts)
-        if audit is not None and guard:
-            for _ in range(4):
-                bad = _conflicts(walk, ctx, audit, opts)
-                if not bad:
-                    break
-                for key in bad:
-                    audit.verdict[key] = "conflict"
-                ctx.drop_connections(audit)
-                walk = self.solve(ctx, opts)
+        if spend and audit.budget is not None:
+            walk = self._spend_budget(ctx, opts, audit)
+        else:
+            walk = self.solve(ctx, opts)
+        if audit is not None and audit.budget is not None:
+            walk.spent = _spent(walk, ctx, audit)
         strands, turns = real.run(walk)
         return strands, turns, walk, audit, ctx
+
+    def _spend_budget(self, ctx: _Ctx, opts: OrderingOptions, audit: _Audit) -> "_Walk":
+        """Admit the audited connections cheapest first (share of the layer's budget per cut saved, see
+        :meth:`_Budget.score`) and keep the longest prefix whose walk stays within the budget.
+
+        The walk decides which admitted connections are used, so the prefix is found by bisection on
+        walks from a few start nodes (``max(4, max_starts // 8)``), then walked in full; if that walk
+        overspends, the best within-budget walk seen is kept. Connections left out are reported as
+        dropped for ``"budget"``."""
+        lim = audit.budget.limits() + 1e-9
+        ok = [k for k, v in audit.verdict.items() if v == "ok"]
+        cost = {k: min((audit.budget.score(dm) for (k2, _n), dm in audit.damage.items() if k2 == k), default=0.0)
+                for k in ok}
+        order = sorted(ok, key=lambda k: (cost[k], tuple(sorted(k))))
+        few = replace(opts, max_starts=max(4, opts.max_starts // 8))
+        seen: list = []
+
+        def attempt(p: int, o: OrderingOptions):
+            for i, k in enumerate(order):
+                audit.verdict[k] = "ok" if i < p else "budget"
+            ctx.drop_connections(audit)
+            walk = self.solve(ctx, o)
+            fits = bool(np.all(_spent(walk, ctx, audit) <= lim))
+            if fits:
+                seen.append(((len(walk.strands), round(walk.travel, 9), -p), p, walk))
+            return fits
+
+        n = len(order)
+        lo = hi = n
+        if not attempt(n, few):
+            lo = 0
+            while hi - lo > 1:
+                mid = (lo + hi) // 2
+                if attempt(mid, few):
+                    lo = mid
+                else:
+                    hi = mid
+        if few.max_starts < opts.max_starts or not seen:
+            attempt(lo, opts)  # prefix 0 (no connection) always fits, so ``seen`` is not empty
+        _, p, walk = min(seen, key=lambda s: s[0])
+        for i, k in enumerate(order):
+            audit.verdict[k] = "ok" if i < p else "budget"
+        ctx.drop_connections(audit)
+        return walk
 
     def _finish(self, strands, turns, opts):
         """:meth:`improve`, then renumber the turns' strand and point indices to the new order."""
@@ -1683,9 +1903,9 @@ class OrderingStrategy(ABC):
 
         Every connection is audited first (see :class:`OrderingOptions`, ``guard``). With a FamilySet
         and ``turn_policy="auto"`` (guarded, the default) one graph holds every candidate connection —
-        neighbour U-turns, skip U-turns, lane changes, bridges, joins and links — and the audit keeps
-        those that add no overlap, stay inside the part and keep r_min, so the walk's fewest strands
-        come at no cost to the layer. With ``guard=False``, ``"auto"`` tries the skip, loop and cut
+        neighbour U-turns, skip U-turns, lane changes, bridges, joins and links — the audit keeps those
+        that keep r_min and prices them, and the walk spends the layer's damage budget on the cheapest
+        (:meth:`_spend_budget`); the report's ``budget`` says what was spent. With ``guard=False``, ``"auto"`` tries the skip, loop and cut
         graphs and keeps the best: turns that respect r_min (−1 %), then fewest strands, then the
         smallest distance outside ``boundary`` (or reach beyond the ends), then the shortest travel.
         """
@@ -1727,12 +1947,13 @@ class OrderingStrategy(ABC):
             edges=graph_edge_counts(G), turns=turns, fallback_travels=walk.fallbacks,
             policies_tried={n: {"strands": len(r[0]), "radius_ok": r[4], "excursion": r[5],
                                 "travel_length": strand_travel(r[0])} for n, r in results.items()},
-            guarded=bool(guard), connections=_connection_summary(G, audit, walk, ctx))
+            guarded=bool(guard), connections=_connection_summary(G, audit, walk, ctx),
+            budget=_budget_summary(audit, walk))
         if opts.compare_unpruned and pruned:
             Gu = build_graph(fs, False, r_min=G.graph["r_min"], turn_policy=G.graph["turn_policy"],
                              travel_edges=False, use_spans=opts.use_spans, stagger=opts.stagger,
                              bridge_length=opts.bridge_length, join_gap=opts.join_gap, link_length=opts.link_length)
-            au = None if audit is None else _Audit(dict(audit.verdict), audit.only_from, audit.footprint, audit.kinds)
+            au = None if audit is None else audit.copy()
             su, tu, _, _, _ = self._run(Gu, opts, guard, au, cache=self._segment_cache)
             su = self._finish(su, tu, opts)
             rep.edges_unpruned = graph_edge_counts(Gu)
@@ -1787,7 +2008,9 @@ class ImprovedTSP(OrderingStrategy):
         starts = [default] + [int(j) for j in cand if j != default]
         best = None
         for j in starts:
-            w = _walk(ctx, j)
+            w = _walk(ctx, j, None if best is None else best[0])
+            if w is None:
+                continue
             key = (len(w.strands), round(w.travel, 9))
             if best is None or key < best[0]:
                 best = (key, w)

@@ -139,7 +139,8 @@ def test_pruned_graph_gives_fewer_strands_than_unpruned_on_mbb_like_set():
 def test_serpentine_with_wide_spacing_is_one_strand_with_half_spacing_uturns(n_offsets):
     w, r_min = 6.0, 3.0
     fam = straight_family(n_offsets, w)
-    strands, rep = GreedyTSP(OrderingOptions(r_min=r_min)).order_with_report(FamilySet([fam]))
+    # the paper's serpentine: its U-turns cost alignment, so the default budget (f −0.01) is lifted
+    strands, rep = GreedyTSP(OrderingOptions(r_min=r_min, budget_alignment=None)).order_with_report(FamilySet([fam]))
     assert len(strands) == 1 and rep.policy == "direct"
     s = strands[0]
     assert len(s.connections) == n_offsets - 1 == len(rep.turns)
@@ -178,12 +179,19 @@ def test_tight_spacing_policies():
     assert sorted({k for t in rep.turns for k in t.offsets}) == list(fam.offsets)
     strands, rep = out["cut"]
     assert len(strands) == 10 and not rep.turns
-    # the roads end on the part's edge, so every turn would leave it: the guarded auto cuts instead
+    # the roads end on the part's edge, so every turn leaves it: the guarded auto takes only the turns
+    # the layer's budget pays for, and the layer keeps the budget
+    from cam.metrics import alignment, coverage
+
     strands, rep = out["auto"]
-    assert rep.guarded and len(strands) == 10 and not rep.turns
-    conns = rep.connections
-    assert conns["omega"]["dropped"].get("outside", 0) > 0 and conns["skip"]["dropped"].get("outside", 0) > 0
-    assert all(row["used"] == 0 for row in conns.values())
+    assert rep.guarded and len(strands) <= len(out["cut"][0])
+    assert all(v["limit"] is None or v["spent"] <= v["limit"] + 1e-9
+               for v in (rep.budget[n] for n in ("overlap", "outside", "alignment")))
+    assert sum(row["dropped"].get("budget", 0) for row in rep.connections.values()) > 0
+    ref, got = coverage(out["cut"][0], box, w), coverage(strands, box, w)
+    assert got["overlap"] <= ref["overlap"] + 0.03 and got["outside"] <= ref["outside"] + 0.02
+    along = type("Along", (), {"direction": staticmethod(lambda xy: np.tile([1.0, 0.0], (len(xy), 1)))})()
+    assert alignment(strands, along) >= alignment(out["cut"][0], along) - 0.01
     # unguarded, auto ranks the policies by strands, then by how far they leave the part
     strands, rep = GreedyTSP(OrderingOptions(r_min=r_min, boundary=box, compare_unpruned=False,
                                              guard=False)).order_with_report(fs)
@@ -351,7 +359,7 @@ def test_whole_spans_order_like_no_spans():
     w = 6.0
     fam = straight_family(4, w)
     whole = spanned(fam, {k: [[0.0, 3.0]] for k in fam.offsets})
-    opts = OrderingOptions(r_min=3.0, compare_unpruned=False)
+    opts = OrderingOptions(r_min=3.0, compare_unpruned=False, budget_alignment=None)
     a, ra = GreedyTSP(opts).order_with_report(FamilySet([fam]))
     b, rb = GreedyTSP(opts).order_with_report(FamilySet([whole]))
     assert len(a) == len(b) == 1
@@ -370,8 +378,9 @@ def test_pieces_are_printed_and_nothing_else():
     assert floats == [(0, 2, 2.1), (0, 3, 1.1)]  # piece ends between knots are nodes...
     ends = {(0, k, i) for k in range(4) for i in (0, 3)} | set(floats) | {(0, 2, 1), (0, 3, 2)}
     assert set(G.graph["travel_nodes"]) == ends                # ... and the viable travel nodes
-    strands, rep = GreedyTSP(OrderingOptions(r_min=r_min, compare_unpruned=False)).order_with_report(
-        FamilySet([fam]))
+    # semicircles only: no join over the gaps (they would print there), no alignment budget
+    strands, rep = GreedyTSP(OrderingOptions(r_min=r_min, compare_unpruned=False, budget_alignment=None,
+                                             join_gap=1.0)).order_with_report(FamilySet([fam]))
     assert len(strands) == 2
     assert {t.kind for t in rep.turns} == {"semicircle"} and len(rep.turns) == 4
     assert all(t.radius >= r_min for t in rep.turns)
@@ -407,18 +416,27 @@ def test_tight_pieces_keep_r_min_with_every_policy():
     # skip: turns only between offsets >= 2 r_min apart (7 offsets of 0.9 mm)
     assert all(abs(t.offsets[1] - t.offsets[0]) * w >= 2 * r_min * 0.99 for t in out["skip"][1].turns)
     assert len(out["skip"][0]) < n
-    # guarded auto: no omega (they overlap each other beyond the ends), some skip turns, fewer strands than cut
+    # guarded auto: each skip turn costs ~1.1 r_min mm of misalignment, more than the default budget
+    # (f −0.01 of 272 mm of road): it cuts like "cut" and says why
     auto = out["auto"][1]
-    assert auto.guarded and auto.connections["omega"]["used"] == 0 and auto.connections["skip"]["used"] > 0
-    assert auto.strands < out["cut"][1].strands
+    assert auto.guarded and auto.strands == out["cut"][1].strands
+    assert auto.connections["skip"]["dropped"]["budget"] == auto.connections["skip"]["candidates"]
+    # without the alignment budget: skip turns, no omega (three arcs of r_min overlap the neighbours'
+    # turns), fewer strands than cut, within the overlap and outside budgets
+    free, rep = GreedyTSP(OrderingOptions(r_min=r_min, boundary=box, compare_unpruned=False,
+                                          budget_alignment=None)).order_with_report(fs)
+    assert rep.connections["omega"]["used"] == 0 and rep.connections["skip"]["used"] > 0
+    assert len(free) < out["cut"][1].strands
+    assert all(rep.budget[n]["spent"] <= rep.budget[n]["limit"] for n in ("overlap", "outside"))
+    assert rep.budget["alignment"]["limit"] is None and rep.budget["alignment"]["spent"] > 0.01 * 271.7
 
 
 def test_partial_rings_serpentine_into_one_strand():
     w, r_min = 4.0, 1.5
     ring = Family.closed_family(Spline.circle((0, 0), 30, 8), w, n_inward=3, id="ring")
     fam = spanned(ring, {k: [[6.5, 13.5]] for k in ring.offsets})  # arcs running past S = 8 (wrap)
-    strands, rep = GreedyTSP(OrderingOptions(r_min=r_min, compare_unpruned=False)).order_with_report(
-        FamilySet([fam]))
+    strands, rep = GreedyTSP(OrderingOptions(r_min=r_min, compare_unpruned=False, budget_alignment=None)
+                             ).order_with_report(FamilySet([fam]))
     assert len(strands) == 1 and not strands[0].closed
     assert {t.kind for t in rep.turns} == {"semicircle"} and len(rep.turns) == len(fam.offsets) - 1
     on, off = piece_points(fam)
@@ -466,9 +484,12 @@ def mbb_layer():
     res = seed_layer(layer.polygon, field, SeedOptions(road_width=0.9, min_radius=3.0), quality=False)
     name = sorted(res.configurations)[0]
     fitted, _ = fit_families(res.configurations[name], field, FitOptions(min_radius=3.0), boundary=layer.polygon)
-    opts = OrderingOptions(r_min=3.0, boundary=layer.polygon, kind="fiber", compare_unpruned=True)
+    opts = OrderingOptions(r_min=3.0, boundary=layer.polygon, kind="fiber", compare_unpruned=True, field=field)
     strands, rep = order_layer(fitted, "improved", opts)
-    return dict(polygon=layer.polygon, field=field, fitted=fitted, strands=strands, report=rep)
+    zero = replace(opts, budget_overlap=0.0, budget_outside=0.0, budget_alignment=0.0, compare_unpruned=False)
+    free_strands, _ = order_layer(fitted, "improved", zero)
+    return dict(polygon=layer.polygon, field=field, fitted=fitted, strands=strands, report=rep,
+                zero_damage=free_strands)
 
 
 def test_mbb_pruned_graph_gives_fewer_strands_than_unpruned(mbb_layer):
@@ -496,4 +517,21 @@ def test_mbb_ordering_keeps_overlap_outside_and_alignment(mbb_layer):
     fitted = layer_metrics(family_strands(mbb_layer["fitted"]), *args)
     assert ordered["overlap"] <= fitted["overlap"] + 0.03
     assert ordered["outside"] <= fitted["outside"] + 0.02
-    assert abs(ordered["alignment"] - fitted["alignment"]) <= 0.01
+    assert ordered["alignment"] >= fitted["alignment"] - 0.01
+    # the report's accounting agrees with the metrics: its overlap and outside err on the safe side,
+    # its misalignment is the f drop
+    b = mbb_layer["report"].budget
+    assert b["field"] == "given" and all(b[n]["spent"] <= b[n]["limit"] + 1e-9 for n in ("overlap", "outside", "alignment"))
+    assert ordered["overlap"] - fitted["overlap"] <= b["overlap"]["spent"] / b["slice_area"] + 0.002
+    assert ordered["outside"] - fitted["outside"] <= b["outside"]["spent"] / b["deposited_area"] + 0.002
+    assert ordered["alignment"] - fitted["alignment"] == pytest.approx(-b["alignment"]["spent"] / b["road_length"],
+                                                                        abs=0.002)
+
+
+def test_mbb_budget_buys_cuts_that_zero_damage_cannot(mbb_layer):
+    rep, pieces = mbb_layer["report"], len(family_strands(mbb_layer["fitted"]))
+    zero = len(mbb_layer["zero_damage"])
+    assert rep.strands < zero <= pieces
+    assert rep.strands <= 0.8 * pieces  # measured: 117 pieces -> 87 strands (zero damage: 116)
+    assert sum(row["dropped"].get("budget", 0) for row in rep.connections.values()) > 0
+    assert rep.connections["link"]["used"] > 0

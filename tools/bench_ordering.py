@@ -1,14 +1,16 @@
 """Benchmark ordering on layer 0 of the MBB fixture: strands and what ordering does to the layer.
 
-    python tools/bench_ordering.py [--sets DIR] [--policies auto,loop,skip,cut]
+    python tools/bench_ordering.py [--sets DIR] [--policies auto,loop,skip,cut] [--stages seed,fitted]
 
 Loads the seeded and fitted family sets of both seeding configurations (``DIR/{branches,loops}_{seed,fitted}.json``
 as written by ``geometry.family_file.write_families``; without ``--sets`` they are made here: slice, seed with
 r_min 3 mm and road 0.9 mm, fit), orders each with every policy (improved TSP, r_min 3 mm, the slice as
-boundary) and prints a Markdown table: strands, overlap, void, outside, alignment f (cam.metrics on the
-strands, roads 0.9 mm), min turning radius (cam.metrics, 1 mm window), connections used by kind, and
-wall-clock seconds of ``order_layer`` (pruned and unpruned graphs). The row ``pieces`` is the set's kept
-pieces printed one strand each, the reference the ordered rows are held to. Speed target: < 5 s per row.
+boundary, the layer's field for the alignment budget) and prints a Markdown table: strands, overlap,
+void, outside, alignment f (cam.metrics on the strands, roads 0.9 mm), min turning radius (cam.metrics,
+1 mm window), connections used by kind, wall-clock seconds of ``order_layer`` (pruned and unpruned
+graphs), and whether the row keeps the default damage budget against the pieces (overlap +0.03, outside
++0.02, f −0.01, r_min −1 %). The row ``pieces`` is the set's kept pieces printed one strand each, the
+reference the ordered rows are held to. Speed target: < 5 s per row.
 """
 
 from __future__ import annotations
@@ -47,28 +49,37 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--sets", default=None, help="folder with {branches,loops}_{seed,fitted}.json")
     ap.add_argument("--policies", default="auto,loop,skip,cut")
+    ap.add_argument("--stages", default="seed,fitted", help="which family sets: seed, fitted or both")
     args = ap.parse_args(argv)
     inp = load_inputs(ROOT / "fixtures" / "mbb" / "too.npz")
     layer = run_slicing(inp, SliceOptions()).layers[0].layer
     field = inp.field.for_z(layer.z)
     sets = load_sets(args.sets, layer, field)
     print(f"MBB layer 0, r_min {R_MIN} mm, road {ROAD} mm\n")
-    print("| set | policy | strands | unpruned | overlap | void | outside | f | min radius mm | connections used | s |")
-    print("|---|---|---|---|---|---|---|---|---|---|---|")
+    print("| set | policy | strands | unpruned | overlap | void | outside | f | min radius mm | connections used | s "
+          "| in budget |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|")
+    stages = args.stages.split(",")
     for (conf, stage), fs in sets.items():
-        m = layer_metrics(family_strands(fs), layer.polygon, field, ROAD)
-        print(f"| {conf} {stage} | pieces | {m['strands']} | | {m['overlap']:.4f} | {m['void']:.4f} | "
-              f"{m['outside']:.4f} | {m['alignment']:.4f} | {m['min_turning_radius_mm']:.2f} | | |")
+        if stage not in stages:
+            continue
+        ref = layer_metrics(family_strands(fs), layer.polygon, field, ROAD)
+        print(f"| {conf} {stage} | pieces | {ref['strands']} | | {ref['overlap']:.4f} | {ref['void']:.4f} | "
+              f"{ref['outside']:.4f} | {ref['alignment']:.4f} | {ref['min_turning_radius_mm']:.2f} | | | |")
         for pol in args.policies.split(","):
             t0 = time.perf_counter()
             strands, rep = order_layer(fs, "improved", OrderingOptions(r_min=R_MIN, boundary=layer.polygon,
-                                                                       turn_policy=pol, compare_unpruned=True))
+                                                                       turn_policy=pol, compare_unpruned=True,
+                                                                       field=field))
             dt = time.perf_counter() - t0
             m = layer_metrics(strands, layer.polygon, field, ROAD)
+            rmin = min_turning_radius(strands)
+            ok = (m["overlap"] <= ref["overlap"] + 0.03 and m["outside"] <= ref["outside"] + 0.02
+                  and m["alignment"] >= ref["alignment"] - 0.01 and rmin >= R_MIN * 0.99)
             used = ", ".join(f"{k} {v['used']}" for k, v in rep.connections.items() if v["used"])
             print(f"| {conf} {stage} | {pol} | {len(strands)} | {rep.unpruned_strands} | {m['overlap']:.4f} | "
                   f"{m['void']:.4f} | {m['outside']:.4f} | {m['alignment']:.4f} | "
-                  f"{min_turning_radius(strands):.2f} | {used} | {dt:.1f} |")
+                  f"{rmin:.2f} | {used} | {dt:.1f} | {'yes' if ok else 'no'} |")
     return 0
 
 
