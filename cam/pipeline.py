@@ -300,10 +300,12 @@ def _seed_job(args):
 def _order_job(args):
     from cam.ordering import OrderingOptions, order_layer
 
-    fitted, polygon, r_min, strategy, kind, policy = args
+    fitted, polygon, r_min, strategy, kind, policy, field = args
     t0 = time.perf_counter()
+    # The layer's field prices each connection's misalignment exactly (against the alignment budget).
     strands, rep = order_layer(fitted, strategy, OrderingOptions(r_min=r_min, boundary=polygon, kind=kind,
-                                                                 compare_unpruned=True, turn_policy=policy))
+                                                                 compare_unpruned=True, turn_policy=policy,
+                                                                 field=field))
     return strands, rep.to_dict(), time.perf_counter() - t0
 
 
@@ -389,7 +391,8 @@ def run_splines(plan: Plan, process, options: PlanOptions, progress=None) -> Non
     # Order each fitted set once.
     t0 = time.perf_counter()
     kind = FIBER if process.fiber.enabled else PLASTIC
-    ordered = _map(_order_job, [(fitted, layers[s].polygon, r_min, options.ordering, kind, options.turn_policy)
+    ordered = _map(_order_job, [(fitted, layers[s].polygon, r_min, options.ordering, kind, options.turn_policy,
+                                 field.for_z(layers[s].z))
                                 for (s, _, _), (fitted, _) in zip(keys, fits)], options.jobs)
     plan.timings["order"] = time.perf_counter() - t0
     plan.stages_run.append("order")
