@@ -80,3 +80,31 @@ def test_turn_policies_are_the_ordering_stage_policies():
     assert PlanOptions(turn_policy="cut").turn_policy == "cut"
     with pytest.raises(InputError, match="turn policy"):
         PlanOptions(turn_policy="zigzag")
+
+
+@pytest.fixture(scope="module")
+def spline_plan():
+    process = load_process("cfc_marlin")
+    inputs = load_inputs(str(MBB))
+    return plan(inputs, SliceOptions(layer_height=1.0, first_layer_height=1.0), process,
+                PlanOptions(planner="splines", alternate="AB")), process
+
+
+def test_spline_plan_of_the_mbb_keeps_r_min_and_its_gcode_agrees_with_the_report(spline_plan):
+    """The default planner end to end on the default part: both configurations, every strand (turns and
+    connections included) at r_min or wider, and the G-code's accounting equals the report's."""
+    from cam.metrics import min_turning_radius
+
+    result, process = spline_plan
+    r_min = process.fiber.min_turning_radius
+    assert [lp.info["configuration"] for lp in result.layers] == ["branches", "loops"]
+    for lp in result.layers:
+        assert lp.info["fit"]["constraint_satisfied"]
+        assert min_turning_radius(lp.strands) >= 0.99 * r_min
+        m = lp.metrics
+        assert m["alignment"] >= 0.96 and m["outside"] <= 0.03 and m["overlap"] <= 0.05, m
+    program = build_gcode(toolpath_layers(result), process, summary=result.totals)
+    assert program.stats.layers == 2 and program.text.count(";LAYER:") == 2
+    assert program.stats.extruded_length == pytest.approx(result.totals["extruded_mm"], rel=1e-3)
+    again = build_gcode(toolpath_layers(result), process, summary=result.totals)
+    assert again.text == program.text
