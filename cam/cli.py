@@ -93,6 +93,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--turn-policy", choices=TURN_POLICIES, default="auto",
                    help="joining neighbouring roads closer than 2 r_min: auto (default: every connection audited "
                         "for radius, overlap and outside area), loop (omega turns), skip (j -> j+k), cut")
+    p.add_argument("--alignment-budget", type=_budget, default=0.01, metavar="F",
+                   help="alignment f the ordering may give up per layer for fewer fiber cuts (default 0.01; "
+                        "none = unlimited)")
     p.add_argument("--out-dir", default="out", metavar="DIR", help="where outputs go by default (default out/)")
     p.add_argument("-o", "--output", metavar="FILE", help="G-code file (default DIR/<part>.gcode)")
     p.add_argument("--report", metavar="FILE", help="report JSON (default DIR/<part>.report.json)")
@@ -285,6 +288,15 @@ def cmd_fit(args) -> int:
     return 0
 
 
+def _budget(text: str) -> float | None:
+    if text.strip().lower() in ("none", "inf", "unlimited"):
+        return None
+    try:
+        return float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number or none, got {text!r}") from None
+
+
 def cmd_plan(args) -> int:
     from cam.gcode import build_gcode, write_gcode_file
     from cam.outputs import check_output, write_json
@@ -295,7 +307,8 @@ def cmd_plan(args) -> int:
     progress = _progress(args)
     options = PlanOptions(planner=args.planner, jobs=args.jobs, alternate=args.alternate,
                           rotate_seams=not args.no_rotate_seams, phase_shift=args.phase_shift,
-                          ordering=args.ordering, turn_policy=args.turn_policy)
+                          ordering=args.ordering, turn_policy=args.turn_policy,
+                          alignment_budget=args.alignment_budget)
     process = _load_process(args)
     inputs = load_inputs(args.part, args.field, args.too_threshold)
     stem = Path(args.part).stem

@@ -51,6 +51,8 @@ class PlanOptions:
         turn_policy: how neighbouring roads closer than 2·r_min are joined
             (:data:`cam.ordering.POLICIES`): ``"auto"`` (every connection audited for radius, overlap
             and outside area), ``"loop"``, ``"skip"`` or ``"cut"``; splines only.
+        alignment_budget: how much alignment f (eq. 5) the ordering's connections may cost a layer
+            in exchange for fewer fiber cuts (``OrderingOptions.budget_alignment``); None: unlimited.
     """
 
     planner: str = "splines"
@@ -60,6 +62,7 @@ class PlanOptions:
     ordering: str = "improved"
     phase_shift: bool = False
     turn_policy: str = "auto"
+    alignment_budget: float | None = 0.01
 
     def __post_init__(self) -> None:
         if self.planner not in PLANNERS:
@@ -68,6 +71,8 @@ class PlanOptions:
             raise InputError(None, f"--jobs must be at least 1, got {self.jobs}")
         if self.turn_policy not in TURN_POLICIES:
             raise InputError(None, f"unknown turn policy {self.turn_policy!r}; expected one of {', '.join(TURN_POLICIES)}")
+        if self.alignment_budget is not None and not (0.0 <= self.alignment_budget <= 1.0):
+            raise InputError(None, f"--alignment-budget must be in [0, 1] or none, got {self.alignment_budget}")
 
 
 @dataclass
@@ -300,12 +305,12 @@ def _seed_job(args):
 def _order_job(args):
     from cam.ordering import OrderingOptions, order_layer
 
-    fitted, polygon, r_min, strategy, kind, policy, field = args
+    fitted, polygon, r_min, strategy, kind, policy, field, budget = args
     t0 = time.perf_counter()
     # The layer's field prices each connection's misalignment exactly (against the alignment budget).
     strands, rep = order_layer(fitted, strategy, OrderingOptions(r_min=r_min, boundary=polygon, kind=kind,
                                                                  compare_unpruned=True, turn_policy=policy,
-                                                                 field=field))
+                                                                 field=field, budget_alignment=budget))
     return strands, rep.to_dict(), time.perf_counter() - t0
 
 
@@ -392,7 +397,7 @@ def run_splines(plan: Plan, process, options: PlanOptions, progress=None) -> Non
     t0 = time.perf_counter()
     kind = FIBER if process.fiber.enabled else PLASTIC
     ordered = _map(_order_job, [(fitted, layers[s].polygon, r_min, options.ordering, kind, options.turn_policy,
-                                 field.for_z(layers[s].z))
+                                 field.for_z(layers[s].z), options.alignment_budget)
                                 for (s, _, _), (fitted, _) in zip(keys, fits)], options.jobs)
     plan.timings["order"] = time.perf_counter() - t0
     plan.stages_run.append("order")

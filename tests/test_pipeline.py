@@ -80,6 +80,9 @@ def test_turn_policies_are_the_ordering_stage_policies():
     assert PlanOptions(turn_policy="cut").turn_policy == "cut"
     with pytest.raises(InputError, match="turn policy"):
         PlanOptions(turn_policy="zigzag")
+    assert PlanOptions().alignment_budget == 0.01 and PlanOptions(alignment_budget=None).alignment_budget is None
+    with pytest.raises(InputError, match="alignment-budget"):
+        PlanOptions(alignment_budget=-0.1)
 
 
 @pytest.fixture(scope="module")
