@@ -29,7 +29,11 @@ The paper's user draws the initial families by hand; here they come from the sli
    with a field — turns no more than ``max_misalignment`` away from it. The kept parameter
    ranges are stored per family in ``tags["spans"]`` (``{"k": [[u0, u1], ...]}``, global root
    parameter u) and ``offsets`` lists only the offsets with a span; a family whose kept road is
-   shorter than ``min_family_length`` is dropped. The fitter and the ordering can use the spans
+   shorter than ``min_family_length`` is dropped. Every kept piece is a printed strand (a fiber
+   cut), so pieces are few and long: skeleton families are packed in two rounds (long pieces of
+   every family first, then the short ones where room is left, the long ones growing into it),
+   pieces under ``min_piece_length`` are dropped, and later passes grow the pieces already kept
+   rather than adding new ones beside them. The fitter and the ordering can use the spans
    to print only those parts of each offset (see :func:`family_strands`).
 4. **Field fill** (with a field): whatever is left uncovered is seeded along field streamlines —
    the seed with the most free room and the longest free streamline first, its root a fit of the
@@ -121,7 +125,13 @@ class SeedOptions:
     refine_tolerance: offsets must be within this fraction of w of their true distance; root
         segments are split until they are (paper: Tiller–Hansen is crude on coarse splines).
     min_family_length: a family whose kept road length is shorter is dropped, mm.
-    min_piece_length: kept pieces of an offset shorter than this are dropped; default 3 w.
+    min_piece_length: kept pieces of an offset shorter than this are dropped; default 4 w (every
+        piece is a strand, i.e. a fiber cut; 3 w kept 30 more slivers on the MBB for 1 % coverage).
+    long_piece: skeleton families are packed in two rounds: first only pieces at least this long
+        (mm) for every family in priority order, then the shorter ones where room is left, the
+        long pieces growing into it; a short piece of an early family then no longer cuts a long
+        road of a later one in two (MBB branches: 117 -> 95 pieces, covered 0.887 -> 0.898).
+        Values at or below ``min_piece_length`` pack in one round.
     edge_margin: road centre lines stay at least this far inside the slice; default 0.1 w (a
         road may then stick out by w/2 - margin where it runs along the boundary).
     overlap_tolerance: two roads' centre lines stay at least (1 - this) * w apart.
@@ -138,7 +148,9 @@ class SeedOptions:
         keeping 6 w of corner road cost the MBB 0.07 of alignment for 3 % coverage).
     plug_misalignment: the last pass lays skeleton roads where neither an aligned skeleton road
         nor a field-seeded one found room, where they are within this angle of the field
-        (pi/2: anywhere, coverage before alignment).
+        (pi/2: anywhere, coverage before alignment); the pass grows the pieces already kept at
+        their ends (one strand, not a second one beyond a gap), so it is stricter than it was
+        when it only added separate pieces (60°): at 60° it cost the MBB loops 0.02 of f.
     field_fill: seed the region still uncovered along the field (needs a field).
     max_field_families: cap on field-seeded families per configuration.
     max_boundary_vertices: slices with more boundary vertices are simplified first.
@@ -164,8 +176,9 @@ class SeedOptions:
     junction_turn: float = math.radians(60.0)
     merge_radius: float = 0.8
     max_misalignment: float = math.radians(40.0)
-    plug_misalignment: float = math.radians(60.0)
+    plug_misalignment: float = math.radians(45.0)
     misaligned_keep: float = 0.0
+    long_piece: float = 15.0
     field_fill: bool = True
     max_field_families: int = 40
     max_boundary_vertices: int = 5000
@@ -188,6 +201,7 @@ class SeedOptions:
             (0 < self.junction_turn <= math.pi, "junction_turn must be in (0, pi]"),
             (self.merge_radius >= 0, "merge_radius must be >= 0"),
             (0 < self.max_misalignment <= math.pi / 2, "max_misalignment must be in (0, pi/2]"),
+            (self.long_piece >= 0, "long_piece must be >= 0 mm"),
             (self.max_field_families >= 0, "max_field_families must be >= 0"),
             (self.max_boundary_vertices >= 16, "max_boundary_vertices must be >= 16"),
             (self.simplify is None or self.simplify >= 0, "simplify must be >= 0 mm"),
@@ -207,7 +221,7 @@ class SeedOptions:
 
     @property
     def piece_min(self) -> float:
-        return 3.0 * self.w if self.min_piece_length is None else float(self.min_piece_length)
+        return 4.0 * self.w if self.min_piece_length is None else float(self.min_piece_length)
 
     @property
     def margin(self) -> float:
@@ -739,6 +753,14 @@ class _Candidate:
     cos_limit: float | None = None  # alignment filter threshold (cos of angle); None: max_misalignment
 
 
+@dataclass
+class _Samples:
+    """Kept road samples: xy (M, 2) mm and the offset each belongs to ("<family id> k=<k>")."""
+
+    xy: np.ndarray
+    owner: np.ndarray
+
+
 class _Packer:
     """Places candidate families one after another, keeping only free, inside, aligned road."""
 
@@ -750,6 +772,7 @@ class _Packer:
         shapely.prepare(self.inner)
         self.h = opts.w / 3
         self.pts = np.zeros((0, 2))
+        self.owner = np.zeros(0, dtype=object)  # offset ("<family id> k=<k>") of every sample
         self.tree: cKDTree | None = None
         self.cos_mis = math.cos(opts.max_misalignment)
 
@@ -797,17 +820,24 @@ class _Packer:
             prev[0] = True
         return ok_at & ok_mid & prev
 
-    def place(self, cand: _Candidate, give_up: int = 2):
+    def place(self, cand: _Candidate, give_up: int = 2, min_length: float | None = None,
+              prior: dict | None = None):
         """Try every offset of the candidate; returns (spans {k: [(u0, u1, full)]}, kept length mm,
-        kept samples)."""
+        new kept samples).
+
+        min_length: shortest piece kept, mm (default ``opts.piece_min``).
+        prior: spans of this family committed by an earlier call ({k: [(u0, u1, full)]}); they
+            are kept as they are, may grow into free room at their ends, and are included in the
+            returned spans (the length and samples returned count only the new road)."""
         fam = cand.family
         root = fam.root
         w = self.opts.w
         thr = (1.0 - self.opts.overlap_tolerance) * w
+        piece_min = self.opts.piece_min if min_length is None else float(min_length)
         spans: dict[int, list[tuple[float, float, bool]]] = {}
         kept_pts: list[np.ndarray] = []
-        fam_tree = None
-        fam_pts = np.zeros((0, 2))
+        kept_own: list[np.ndarray] = []
+        fam_trees: list[cKDTree] = []  # one per offset kept so far in this call
         total = 0.0
         misses = {1: 0, -1: 0}
         u, seg, t, dt = self._grid(root, max(abs(k) for k in cand.order) * w)
@@ -821,6 +851,8 @@ class _Packer:
                 continue
             d = fam.distance(k)
             off = fam.offset(k)
+            key = f"{fam.id} k={k}"
+            grow = bool(prior and prior.get(k))  # own committed pieces are no obstacle to their growing
             ocp = off.control_points()[seg]
             xy = np.einsum("mj,mjd->md", B0, ocp)
             o1 = np.einsum("mj,mjd->md", B1, ocp)
@@ -830,24 +862,28 @@ class _Packer:
             if self.opts.span_radius > 0 and keep.any():
                 keep &= self._wide_enough(ocp, o1, np.einsum("mj,mjd->md", B2, ocp), t, dt, off.closed)
             if self.tree is not None and keep.any():
-                dist, _ = self.tree.query(xy[keep])
                 sub = keep.copy()
-                sub[keep] = dist >= thr
+                sub[keep] = self._free(xy[keep], thr, key if grow else None)
                 keep = sub
-            if fam_tree is not None and keep.any():
-                dist, _ = fam_tree.query(xy[keep])
+            for ft in fam_trees:
+                if not keep.any():
+                    break
+                dist, _ = ft.query(xy[keep], distance_upper_bound=thr)
                 sub = keep.copy()
                 sub[keep] = dist >= thr
                 keep = sub
             if self.field is not None and cand.filter_field and keep.any():
                 keep &= self._aligned(o1, xy, off.closed, cand.cos_limit)
+            old = _span_mask(u, prior.get(k, []), root.n_segments, off.closed) if prior else None
+            if old is not None:
+                keep |= old
             pieces = _runs(keep, off.closed)
             step = np.linalg.norm(np.diff(np.vstack([xy, xy[:1]]) if off.closed else xy, axis=0), axis=1)
             good = []
             for a, b, full in pieces:
                 idx = np.arange(a, b + 1 + (len(u) if b < a else 0)) % len(u)
                 length = float(step[idx[:-1]].sum()) if not full else float(step.sum())
-                if length >= self.opts.piece_min:
+                if length >= piece_min or (old is not None and old[idx].any()):
                     good.append((a, b, full, length, idx))
             if not good:
                 if k != 0:
@@ -865,19 +901,22 @@ class _Packer:
                     if off.closed and u1 <= u0:
                         u1 += S
                     spans[k].append((u0, u1, False))
-                total += length
+                fresh = idx if old is None else idx[~old[idx]]
+                total += length if old is None else length * len(fresh) / max(len(idx), 1)
                 new_pts.append(xy[idx])
+                kept_pts.append(xy[fresh])
+                kept_own.append(np.full(len(fresh), key, dtype=object))
             kept = np.vstack(new_pts)
-            kept_pts.append(kept)
-            fam_pts = np.vstack([fam_pts, kept])
-            fam_tree = cKDTree(fam_pts)
-        return spans, total, (np.vstack(kept_pts) if kept_pts else np.zeros((0, 2)))
+            fam_trees.append(cKDTree(kept))
+        if not kept_pts:
+            return spans, total, _Samples(np.zeros((0, 2)), np.zeros(0, dtype=object))
+        return spans, total, _Samples(np.vstack(kept_pts), np.concatenate(kept_own))
 
     def _aligned(self, tv: np.ndarray, xy: np.ndarray, closed: bool, cos_limit: float | None = None) -> np.ndarray:
         """Samples where the road runs within max_misalignment of the field, judged on the mean
         |t·v| over ±2 w of road (TOO fields are noisy cell by cell; a road is not broken for
-        one stray cell). Misaligned stretches shorter than 6 w are kept too: cutting them out
-        would leave gaps too small to refill."""
+        one stray cell; a misaligned patch shorter than about w never opens a gap). Misaligned
+        stretches shorter than ``misaligned_keep`` w are kept too."""
         tv = tv / np.maximum(np.linalg.norm(tv, axis=1, keepdims=True), 1e-12)
         a = np.abs(np.sum(tv * self.field.direction(xy), axis=1))
         n = len(a)
@@ -912,10 +951,41 @@ class _Packer:
                 ok[idx % n] = True
         return ok
 
-    def commit(self, pts: np.ndarray) -> None:
-        if len(pts):
-            self.pts = np.vstack([self.pts, pts])
+    def _free(self, xy: np.ndarray, thr: float, skip: str | None = None) -> np.ndarray:
+        """Samples at least ``thr`` mm from every committed road sample, ignoring those of offset
+        ``skip`` ("<family id> k=<k>"): a road sampled h = w/3 apart has a few own samples within
+        thr of each point, so the nearest 16 within thr decide."""
+        if skip is None:
+            d, _ = self.tree.query(xy, distance_upper_bound=thr)
+            return d >= thr
+        d, i = self.tree.query(xy, k=16, distance_upper_bound=thr)
+        near = np.isfinite(d)
+        owner = np.where(near, self.owner[np.minimum(i, len(self.owner) - 1)], skip)
+        return ~np.any(near & (owner != skip), axis=1)
+
+    def commit(self, pts: "_Samples") -> None:
+        """Add kept road samples (from :meth:`place`) to the obstacles of later placements."""
+        if len(pts.xy):
+            self.pts = np.vstack([self.pts, pts.xy])
+            self.owner = np.r_[self.owner, pts.owner]
             self.tree = cKDTree(self.pts)
+
+
+def _span_mask(u: np.ndarray, spans, S: int, closed: bool) -> np.ndarray | None:
+    """Samples (global root parameters ``u``) inside the parameter ranges ``spans`` (u0, u1,
+    full) of one offset; a closed range may run past S and wraps. None when there are none."""
+    if not spans:
+        return None
+    m = np.zeros(len(u), dtype=bool)
+    eps = 1e-9
+    for u0, u1, full in spans:
+        if full:
+            m[:] = True
+            continue
+        m |= (u >= u0 - eps) & (u <= u1 + eps)
+        if closed and u1 > S:
+            m |= u <= u1 - S + eps
+    return m
 
 
 def _runs(keep: np.ndarray, closed: bool) -> list[tuple[int, int, bool]]:
@@ -1880,15 +1950,22 @@ def _run_configuration(name: str, parts_info, polygon, field, opts: SeedOptions)
             rank = {"cycle": 0, "outer": 1, "branch": 2}.get(c.source, 3)
             return (rank if name == "loops" else 0, -c.family.root.length())
         cands.sort(key=priority)
+        long_piece = max(opts.long_piece, opts.piece_min)
         for cand in cands:
             for my, oid, ok, rev in cand.links:
                 links_all.append(((cand.family.id, my), (oid, ok), rev))
-            spans, length, pts = packer.place(cand)
+            spans, length, pts = packer.place(cand, min_length=long_piece)
             skeleton.append(cand)
             if length < opts.min_family_length:
                 continue
             packer.commit(pts)
             placed[cand.family.id] = (cand, spans, length)
+        if long_piece > opts.piece_min:
+            # Second round: the short pieces, where the long ones of every family left room, and
+            # the long ones grown into it (a sliver placed first would have cut a later family's
+            # long road in two).
+            for cand in cands:
+                _place_more(packer, cand, placed, opts, cand)
     if field is not None:
         if opts.field_fill:
             def accept(cand, spans, length, pts):
@@ -1899,24 +1976,24 @@ def _run_configuration(name: str, parts_info, polygon, field, opts: SeedOptions)
         for cand in skeleton:
             plug = (dataclasses.replace(cand, cos_limit=math.cos(opts.plug_misalignment))
                     if opts.plug_misalignment < math.pi / 2 else dataclasses.replace(cand, filter_field=False))
-            spans, length, pts = packer.place(plug, give_up=len(plug.order))
-            if not spans:
-                continue
-            old = placed.get(cand.family.id)
-            if old is None:
-                if length < opts.min_family_length:
-                    continue
-                placed[cand.family.id] = (cand, spans, length)
-            else:
-                merged = {k: list(v) for k, v in old[1].items()}
-                for k, v in spans.items():
-                    merged.setdefault(k, []).extend(v)
-                placed[cand.family.id] = (cand, {k: sorted(v) for k, v in merged.items()}, old[2] + length)
-            packer.commit(pts)
+            _place_more(packer, cand, placed, opts, plug, give_up=len(plug.order))
     fs = _finish(list(placed.values()), links_all, {"configuration": name}, opts)
     for f in fs.families:
         f.tags["configuration"] = name
     return fs, family_strands(fs)
+
+
+def _place_more(packer: _Packer, cand: _Candidate, placed: dict, opts: SeedOptions,
+                filtered: _Candidate, give_up: int = 2) -> None:
+    """Place ``filtered`` (``cand`` or a copy with other filters) again, growing the spans
+    ``cand``'s family already has in ``placed`` and adding new pieces; records and commits."""
+    fid = cand.family.id
+    old = placed.get(fid)
+    spans, length, pts = packer.place(filtered, give_up=give_up, prior=old[1] if old else None)
+    if not spans or (old is None and length < opts.min_family_length):
+        return
+    placed[fid] = (cand, {k: sorted(v) for k, v in spans.items()}, (old[2] if old else 0.0) + length)
+    packer.commit(pts)
 
 
 def seed_layer(polygon, field=None, options: SeedOptions | None = None, quality: bool = True,

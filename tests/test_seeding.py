@@ -178,7 +178,8 @@ def test_huge_boundary_is_simplified():
 # the rule); everything else keeps the issue's 90 % target.
 # The MBB branches: alignment first by default (misaligned corner roads are not laid), which leaves
 # the beam's two sharp corners partly void; the coverage-first options reach 90 % (test below).
-COVERED_MIN = {("mbb", "loops"): 0.84, ("l_bracket", "loops"): 0.85, ("mbb", "branches"): 0.88}
+# The L bracket's loops lose about 1 % to the 4 w piece minimum (slivers dropped: 51 -> 45 pieces).
+COVERED_MIN = {("mbb", "loops"): 0.84, ("l_bracket", "loops"): 0.84, ("mbb", "branches"): 0.88}
 
 
 @pytest.mark.parametrize("name", ["mbb", "plate_hole", "l_bracket"])
@@ -236,8 +237,8 @@ def test_min_radius_zero_keeps_tight_seeds():
 
 def test_alignment_first_defaults_trade_corner_coverage_for_alignment(fixture_seeds):
     """Coverage-first options (misaligned corner stretches kept, plug anywhere) cover more of the MBB
-    but align worse (eq. 5) than the defaults, which drop road more than 40° (60° in the plug pass)
-    off the field."""
+    but align worse (eq. 5) than the defaults, which drop road more than 40° (45° in the plug pass)
+    off the field. (Two-round packing lifted the coverage-first options too: f 0.894 -> 0.946.)"""
     from cam.fitting import alignment_eq5
 
     poly, fld = _field_for("mbb")
@@ -245,9 +246,71 @@ def test_alignment_first_defaults_trade_corner_coverage_for_alignment(fixture_se
     loose = seed_layer(poly, fld, SeedOptions(misaligned_keep=6.0, plug_misalignment=math.pi / 2))
     f_default = alignment_eq5(default.configurations["branches"], fld)
     f_loose = alignment_eq5(loose.configurations["branches"], fld)
-    assert f_default >= f_loose + 0.03, (f_default, f_loose)
+    assert f_default >= f_loose + 0.02, (f_default, f_loose)
     assert f_default >= 0.95
     assert loose.quality["branches"]["covered"] >= 0.90 > default.quality["branches"]["covered"] - 0.02
+
+
+def test_mbb_pieces_are_few_and_long(fixture_seeds):
+    """Every kept piece is a strand (a fiber cut): the MBB seeds at most 85 / 115 pieces (117 /
+    122 before two-round packing and the 4 w piece minimum) while keeping the earlier coverage
+    (0.886 / 0.845) and alignment (f, eq. 5, >= 0.96); no piece is shorter than the minimum."""
+    from cam.fitting import alignment_eq5
+
+    _poly, fld = _field_for("mbb")
+    _p, res = fixture_seeds["mbb"]
+    bound = {"branches": (85, 0.886), "loops": (115, 0.845)}
+    for config, (most, covered) in bound.items():
+        q = res.quality[config]
+        assert q["pieces"] <= most, (config, q["pieces"])
+        assert q["covered"] >= covered, (config, q["covered"])
+        assert alignment_eq5(res.configurations[config], fld) >= 0.96, config
+        lengths = [s.length for s in res.strands[config]]
+        assert min(lengths) >= 0.99 * res.options.piece_min, (config, min(lengths))
+
+
+def test_two_round_packing_trades_slivers_for_long_roads(fixture_seeds):
+    """Long pieces of every family first, short ones after: fewer pieces on the MBB branches than
+    packing each family in one go (long_piece 0), with no less coverage and alignment."""
+    from cam.fitting import alignment_eq5
+
+    poly, fld = _field_for("mbb")
+    _p, two = fixture_seeds["mbb"]
+    one = seed_layer(poly, fld, long_piece=0.0)
+    q1, q2 = one.quality["branches"], two.quality["branches"]
+    assert q2["pieces"] <= 0.85 * q1["pieces"], (q1["pieces"], q2["pieces"])
+    assert q2["covered"] >= q1["covered"] - 0.002, (q1["covered"], q2["covered"])
+    assert alignment_eq5(two.configurations["branches"], fld) >= alignment_eq5(one.configurations["branches"], fld) - 0.002
+
+
+def test_placing_again_grows_kept_pieces_instead_of_adding_new_ones():
+    """A family placed again with its earlier spans (``prior``) grows them into free room: the
+    offset stays one piece, and only the new road is returned for committing."""
+    from cam.seeding import _Candidate, _Packer
+    from geometry.bezier import Spline
+    from geometry.families import Family
+
+    strip = box(0, -3, 60, 3)
+    opts = SeedOptions(road_width=W, min_radius=0.0)
+    root = Spline(np.array([[2.0, 0.0], [58.0, 0.0]]), np.zeros(2), np.full(2, 18.0), np.full(2, 18.0))
+    fam = Family(root, W, (0,), id="s")
+    packer = _Packer(strip, opts, None)
+    spans, length, kept = packer.place(_Candidate(fam, [0], "branch"))
+    assert len(spans[0]) == 1 and length == pytest.approx(56.0, abs=0.5)
+    # Only the middle third was kept (and committed) before.
+    middle = {0: [(0.33, 0.66, False)]}
+    packer2 = _Packer(strip, opts, None)
+    mid_pts = kept.xy[(kept.xy[:, 0] >= 2 + 0.33 * 56) & (kept.xy[:, 0] <= 2 + 0.66 * 56)]
+    packer2.commit(type(kept)(mid_pts, np.full(len(mid_pts), "s k=0", dtype=object)))
+    grown, new_len, new = packer2.place(_Candidate(fam, [0], "branch"), prior=middle)
+    assert len(grown[0]) == 1  # one piece over the whole offset, not three
+    u0, u1, _ = grown[0][0]
+    assert u0 < 0.01 and u1 > 0.99
+    assert new_len == pytest.approx(56.0 * 2 / 3, rel=0.05)
+    assert not np.any((new.xy[:, 0] > 2 + 0.34 * 56) & (new.xy[:, 0] < 2 + 0.65 * 56))
+    # Without the prior spans the committed middle is an obstacle: two pieces either side.
+    split, _, _ = packer2.place(_Candidate(fam, [0], "branch"))
+    assert len(split[0]) == 2
 
 
 def test_fit_root_limits_curvature_at_a_corner():

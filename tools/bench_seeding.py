@@ -3,7 +3,8 @@
 For the middle slice of each fixture, seeds every configuration and prints the CPU time of
 ``seed_layer`` without and with the quality report (median of ``--repeat`` runs) and the
 quality before fitting: covered / overlap / outside fractions, families, knots, strands
-(kept road pieces) and, with a field, the alignment f (eq. 5) of the seed. Targets (issue 4):
+(kept road pieces: each is a printed strand, i.e. a fiber cut) and, with a field, the alignment f
+(eq. 5, :func:`cam.fitting.alignment_eq5`, inside the kept spans) of the seed. Targets (issue 4):
 covered >= 90 %, overlap <= 5 %, outside <= 3 % on the MBB TOO outline, the plate with a hole
 and the L bracket; < 1 s per layer. ``--pictures DIR`` writes one preview per fixture and
 configuration.
@@ -22,19 +23,33 @@ from pathlib import Path
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
-from cam.metrics import alignment  # noqa: E402
+from cam.fitting import alignment_eq5  # noqa: E402
 from cam.seeding import CONFIGURATIONS, plot_seed, seed_layer  # noqa: E402
 from geometry.field import OrientationField, load_field  # noqa: E402
 from geometry.parts import load_part  # noqa: E402
 from geometry.slicing import slice_part  # noqa: E402
 
 TARGETS = {"mbb", "plate_hole", "l_bracket"}
+#: Most pieces per configuration on MBB layer 0 (117 / 122 before two-round packing).
+PIECES_MAX = {("mbb", "branches"): 85, ("mbb", "loops"): 115}
 
 
 def fixtures():
-    """(name, slice polygon, field or None) for the middle slice of each fixture."""
+    """(name, slice polygon, field or None): MBB layer 0 as the pipeline slices it (its TOO
+    outline), the plate with a hole (STEP + Kirsch field) at mid height, then the middle slice of
+    each other fixture."""
+    from cam.pipeline import SliceOptions, load_inputs, run_slicing
+
     out = []
-    for name in ("mbb", "cantilever"):
+    inp = load_inputs(str(REPO / "fixtures" / "mbb" / "too.npz"))
+    layer = run_slicing(inp, SliceOptions()).layers[0].layer
+    out.append(("mbb", layer.polygon, inp.field.for_z(layer.z)))
+    inp = load_inputs(str(REPO / "fixtures" / "parts" / "plate_hole.step"),
+                      str(REPO / "fixtures" / "plate_hole" / "kirsch.csv"))
+    layers = run_slicing(inp, SliceOptions()).layers
+    layer = layers[len(layers) // 2].layer
+    out.append(("plate_hole kirsch", layer.polygon, inp.field.for_z(layer.z)))
+    for name in ("cantilever",):
         part = load_part(REPO / "fixtures" / name / "too.npz")
         t = part.too
         out.append((name, part.outline, OrientationField.from_grid(t.x, t.y, t.theta, density=t.density)))
@@ -64,16 +79,19 @@ def main(argv=None) -> int:
             slow.append(time.process_time() - t0)
         for config in CONFIGURATIONS:
             q = res.quality[config]
-            f = f"{alignment(res.strands[config], fld):.4f}" if fld is not None else "-"
+            f = f"{alignment_eq5(res.configurations[config], fld):.4f}" if fld is not None else "-"
             print(f"| {name} | {config} | {statistics.median(fast):.2f} | {statistics.median(slow):.2f} | "
                   f"{100 * q['covered']:.1f} % | {100 * q['overlap']:.2f} % | {100 * q['outside']:.2f} % | "
                   f"{q['families']} | {q['knots']} | {q['pieces']} | {f} |")
             if name in TARGETS:
                 ok &= q["covered"] >= 0.90 and q["overlap"] <= 0.05 and q["outside"] <= 0.03
+            ok &= q["pieces"] <= PIECES_MAX.get((name, config), q["pieces"])
             if args.pictures is not None:
                 args.pictures.mkdir(parents=True, exist_ok=True)
-                plot_seed(args.pictures / f"seed_{name}_{config}.png", res.polygon, res, config, field=fld)
-    print("targets met" if ok else "TARGETS MISSED")
+                tag = name.replace(" ", "_")
+                plot_seed(args.pictures / f"seed_{tag}_{config}.png", res.polygon, res, config, field=fld)
+    print("targets met" if ok else "TARGETS MISSED (coverage 90 % / overlap 5 % / outside 3 % on the fixtures, "
+          "pieces on MBB layer 0)")
     return 0 if ok else 1
 
 
