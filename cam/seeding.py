@@ -775,6 +775,8 @@ class _Packer:
         self.owner = np.zeros(0, dtype=object)  # offset ("<family id> k=<k>") of every sample
         self.tree: cKDTree | None = None
         self.cos_mis = math.cos(opts.max_misalignment)
+        self._grids: dict[str, tuple] = {}
+        self._samples: dict[tuple[str, int], tuple] = {}
 
     def clearance(self, xy: np.ndarray) -> np.ndarray:
         """Distance (mm) from points to the nearest kept road centre line sample."""
@@ -820,6 +822,42 @@ class _Packer:
             prev[0] = True
         return ok_at & ok_mid & prev
 
+    def _family_grid(self, fam: Family, kmax: int) -> np.ndarray:
+        """The sample parameters u of ``fam`` (see :meth:`_grid`), for offsets up to ``kmax``;
+        cached per family, as a family is placed up to three times (two rounds, plug)."""
+        hit = self._grids.get(fam.id)
+        if hit is None or hit[0] < kmax:
+            u, seg, t, dt = self._grid(fam.root, kmax * self.opts.w)
+            B = (bernstein(t, 0), bernstein(t, 1), bernstein(t, 2))
+            rcp = fam.root.control_points()[seg]
+            r1 = np.einsum("mj,mjd->md", B[1], rcp)
+            kappa = curvature_from_derivatives(r1, np.einsum("mj,mjd->md", B[2], rcp))
+            hit = (kmax, u, seg, t, dt, B, r1, kappa)
+            self._grids[fam.id] = hit
+            self._samples = {key: v for key, v in self._samples.items() if key[0] != fam.id}
+        return hit[1]
+
+    def _offset_samples(self, fam: Family, k: int):
+        """(xy, tangent, ok) of offset k on the family's grid: positions and derivatives (mm)
+        and where the road may go whatever else is kept (inside the slice, not folded, radius
+        at least ``opts.span_radius``); cached per (family, k)."""
+        hit = self._samples.get((fam.id, k))
+        if hit is not None:
+            return hit
+        _kmax, _u, seg, t, dt, (B0, B1, B2), r1, kappa = self._grids[fam.id]
+        off = fam.offset(k)
+        d = fam.distance(k)
+        ocp = off.control_points()[seg]
+        xy = np.einsum("mj,mjd->md", B0, ocp)
+        o1 = np.einsum("mj,mjd->md", B1, ocp)
+        keep = shapely.contains_xy(self.inner, xy[:, 0], xy[:, 1])
+        if d != 0:
+            keep &= ~(d * kappa >= 0.95) & (np.sum(r1 * o1, axis=1) > 0)
+        if self.opts.span_radius > 0 and keep.any():
+            keep &= self._wide_enough(ocp, o1, np.einsum("mj,mjd->md", B2, ocp), t, dt, off.closed)
+        self._samples[(fam.id, k)] = (xy, o1, keep)
+        return xy, o1, keep
+
     def place(self, cand: _Candidate, give_up: int = 2, min_length: float | None = None,
               prior: dict | None = None):
         """Try every offset of the candidate; returns (spans {k: [(u0, u1, full)]}, kept length mm,
@@ -840,27 +878,15 @@ class _Packer:
         fam_trees: list[cKDTree] = []  # one per offset kept so far in this call
         total = 0.0
         misses = {1: 0, -1: 0}
-        u, seg, t, dt = self._grid(root, max(abs(k) for k in cand.order) * w)
-        B0, B1, B2 = bernstein(t, 0), bernstein(t, 1), bernstein(t, 2)
-        rcp = root.control_points()[seg]
-        r1 = np.einsum("mj,mjd->md", B1, rcp)
-        kappa = curvature_from_derivatives(r1, np.einsum("mj,mjd->md", B2, rcp))
+        u = self._family_grid(fam, max(abs(k) for k in cand.order))
         for k in cand.order:
             side = 1 if k >= 0 else -1
             if k != 0 and misses[side] >= give_up:
                 continue
-            d = fam.distance(k)
-            off = fam.offset(k)
             key = f"{fam.id} k={k}"
             grow = bool(prior and prior.get(k))  # own committed pieces are no obstacle to their growing
-            ocp = off.control_points()[seg]
-            xy = np.einsum("mj,mjd->md", B0, ocp)
-            o1 = np.einsum("mj,mjd->md", B1, ocp)
-            keep = shapely.contains_xy(self.inner, xy[:, 0], xy[:, 1])
-            if d != 0:
-                keep &= ~(d * kappa >= 0.95) & (np.sum(r1 * o1, axis=1) > 0)
-            if self.opts.span_radius > 0 and keep.any():
-                keep &= self._wide_enough(ocp, o1, np.einsum("mj,mjd->md", B2, ocp), t, dt, off.closed)
+            xy, o1, keep = self._offset_samples(fam, k)
+            keep = keep.copy()
             if self.tree is not None and keep.any():
                 sub = keep.copy()
                 sub[keep] = self._free(xy[keep], thr, key if grow else None)
@@ -873,12 +899,12 @@ class _Packer:
                 sub[keep] = dist >= thr
                 keep = sub
             if self.field is not None and cand.filter_field and keep.any():
-                keep &= self._aligned(o1, xy, off.closed, cand.cos_limit)
-            old = _span_mask(u, prior.get(k, []), root.n_segments, off.closed) if prior else None
+                keep &= self._aligned(o1, xy, fam.closed, cand.cos_limit)
+            old = _span_mask(u, prior.get(k, []), root.n_segments, fam.closed) if prior else None
             if old is not None:
                 keep |= old
-            pieces = _runs(keep, off.closed)
-            step = np.linalg.norm(np.diff(np.vstack([xy, xy[:1]]) if off.closed else xy, axis=0), axis=1)
+            pieces = _runs(keep, fam.closed)
+            step = np.linalg.norm(np.diff(np.vstack([xy, xy[:1]]) if fam.closed else xy, axis=0), axis=1)
             good = []
             for a, b, full in pieces:
                 idx = np.arange(a, b + 1 + (len(u) if b < a else 0)) % len(u)
@@ -890,7 +916,7 @@ class _Packer:
                     misses[side] += 1
                 continue
             misses[side] = 0
-            S = off.n_segments
+            S = root.n_segments
             spans[k] = []
             new_pts = []
             for a, b, full, length, idx in good:
@@ -898,7 +924,7 @@ class _Packer:
                     spans[k].append((0.0, float(S), True))
                 else:
                     u0, u1 = float(u[a]), float(u[b])
-                    if off.closed and u1 <= u0:
+                    if fam.closed and u1 <= u0:
                         u1 += S
                     spans[k].append((u0, u1, False))
                 fresh = idx if old is None else idx[~old[idx]]
