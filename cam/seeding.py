@@ -126,11 +126,12 @@ class SeedOptions:
         segments are split until they are (paper: Tiller–Hansen is crude on coarse splines).
     min_family_length: a family whose kept road length is shorter is dropped, mm.
     min_piece_length: kept pieces of an offset shorter than this are dropped; default 4 w (every
-        piece is a strand, i.e. a fiber cut; 3 w kept 30 more slivers on the MBB for 1 % coverage).
+        piece is a strand, i.e. a fiber cut; 3 w kept 11 / 7 more pieces on the MBB for about 1 % coverage).
     long_piece: skeleton families are packed in two rounds: first only pieces at least this long
         (mm) for every family in priority order, then the shorter ones where room is left, the
         long pieces growing into it; a short piece of an early family then no longer cuts a long
-        road of a later one in two (MBB branches: 117 -> 95 pieces, covered 0.887 -> 0.898).
+        road of a later one in two (MBB branches: 99 pieces in one round, 79 in two, covered
+        0.884 -> 0.888).
         Values at or below ``min_piece_length`` pack in one round.
     edge_margin: road centre lines stay at least this far inside the slice; default 0.1 w (a
         road may then stick out by w/2 - margin where it runs along the boundary).
