@@ -79,7 +79,7 @@ from shapely.geometry import MultiPolygon, Polygon
 from cam.strands import Strand
 from geometry.bezier import Spline, bernstein, curvature_from_derivatives
 from geometry.errors import InputError
-from geometry.families import Family, FamilySet, KnotLink, offset_spline, split_segments
+from geometry.families import Family, FamilySet, KnotLink, _polygon_turns, split_segments
 from geometry.medial_axis import END, MedialAxis, medial_axis
 
 __all__ = [
@@ -680,6 +680,37 @@ def _local_foot(root: Spline, q: np.ndarray, u0: np.ndarray, iters: int = 5) -> 
     return r
 
 
+def _offset_points(root: Spline, distances: list[float], u: np.ndarray) -> list[np.ndarray]:
+    """``[offset_spline(root, d).evaluate(u) for d in distances]`` (mm) without building the
+    offset splines: the turns, tangents, normals, segment split and Bernstein basis do not
+    depend on d and are computed once; the per-d arithmetic is the same, operation for
+    operation, so the points are bit-identical."""
+    a, b, alpha, beta, _, _ = _polygon_turns(root)
+    tan_a, tan_b = np.tan(0.5 * alpha), np.tan(0.5 * beta)
+    nrm = root.normals()
+    tng = root.tangents()  # offsets keep the root's angles, so its tangents
+    seg, t = root._split_param(np.asarray(u, dtype=float).ravel())
+    B = bernstein(t, 0)
+    out = []
+    for d in distances:
+        d = float(d)
+        if d == 0.0:
+            knots, d_plus, d_minus = root.knots, root.d_plus, root.d_minus
+        else:
+            d_plus = root.d_plus.copy()
+            d_minus = root.d_minus.copy()
+            d_plus[a] = root.d_plus[a] - d * tan_a
+            d_minus[b] = root.d_minus[b] - d * tan_b
+            knots = root.knots + d * nrm
+        cp = np.empty((len(a), 4, 2))
+        cp[:, 0] = knots[a]
+        cp[:, 1] = knots[a] + d_plus[a, None] * tng[a]
+        cp[:, 2] = knots[b] - d_minus[b, None] * tng[b]
+        cp[:, 3] = knots[b]
+        out.append(np.einsum("kj,kjd->kd", B, cp[seg]))
+    return out
+
+
 def _segment_offset_errors(root: Spline, distances, n: int = 9, r_min: float = 0.0,
                            segments: np.ndarray | None = None) -> np.ndarray:
     """(S,) largest |distance to root - |d|| over the given signed offset distances, mm;
@@ -702,7 +733,7 @@ def _segment_offset_errors(root: Spline, distances, n: int = 9, r_min: float = 0
     err = np.zeros(S)
     if not ds or m == 0:
         return err
-    q = np.vstack([offset_spline(root, d).evaluate(u) for d in ds])
+    q = np.vstack(_offset_points(root, ds, u))
     dist = np.linalg.norm(q - _local_foot(root, q, np.tile(u, len(ds))), axis=1).reshape(len(ds), m, n)
     sub = np.zeros(m)
     for i, d in enumerate(ds):
@@ -876,7 +907,8 @@ class _Packer:
         spans: dict[int, list[tuple[float, float, bool]]] = {}
         kept_pts: list[np.ndarray] = []
         kept_own: list[np.ndarray] = []
-        fam_trees: list[cKDTree] = []  # one per offset kept so far in this call
+        fam_pts: list[np.ndarray] = []  # samples of the offsets kept so far in this call
+        fam_tree: cKDTree | None = None  # their tree, built when next needed
         total = 0.0
         misses = {1: 0, -1: 0}
         u = self._family_grid(fam, max(abs(k) for k in cand.order))
@@ -892,10 +924,12 @@ class _Packer:
                 sub = keep.copy()
                 sub[keep] = self._free(xy[keep], thr, key if grow else None)
                 keep = sub
-            for ft in fam_trees:
-                if not keep.any():
-                    break
-                dist, _ = ft.query(xy[keep], distance_upper_bound=thr)
+            if fam_pts and keep.any():
+                if fam_tree is None:
+                    # One tree of every offset kept so far: a sample is free of them all iff
+                    # it is free of their union (the same pair distances decide).
+                    fam_tree = cKDTree(np.vstack(fam_pts))
+                dist, _ = fam_tree.query(xy[keep], distance_upper_bound=thr)
                 sub = keep.copy()
                 sub[keep] = dist >= thr
                 keep = sub
@@ -933,8 +967,8 @@ class _Packer:
                 new_pts.append(xy[idx])
                 kept_pts.append(xy[fresh])
                 kept_own.append(np.full(len(fresh), key, dtype=object))
-            kept = np.vstack(new_pts)
-            fam_trees.append(cKDTree(kept))
+            fam_pts.extend(new_pts)
+            fam_tree = None
         if not kept_pts:
             return spans, total, _Samples(np.zeros((0, 2)), np.zeros(0, dtype=object))
         return spans, total, _Samples(np.vstack(kept_pts), np.concatenate(kept_own))
