@@ -154,6 +154,9 @@ class FitOptions:
             (L_o the sampled length of offset o, L0_o its length at the start, n_o/N its share of the
             samples): eq. 5 is a mean, so without it the fitter gains by sliding free end knots inward
             to drop badly aligned road. 0 disables it; ignored when ``paper_exact``.
+        reachable_radius: when a family cannot keep r_min, search for the largest minimum radius it can
+            reach (a second optimisation, seconds per family on large layers) for the message; ``False``
+            reports only the radius reached, for callers that only need to know whether r_min holds.
         max_segment_constraints: with ``constraint="segment"``, a problem with more offset segments than
             this is aggregated per offset instead (``"offset"``): NLopt's CCSA dual has one variable per
             constraint and took minutes per iteration on automatically seeded layers (~1500 segments).
@@ -181,6 +184,7 @@ class FitOptions:
     use_spans: bool = True
     length_weight: float = 20.0
     max_segment_constraints: int = 400
+    reachable_radius: bool = True
 
     def __post_init__(self) -> None:
         if self.algorithm not in ALGORITHMS:
@@ -1089,11 +1093,13 @@ def fit_families(family_set: FamilySet, field, options: FitOptions | None = None
     for fi, fr in enumerate(fams):
         if fr.feasible:
             continue
-        reach = _reachable_radius(fs, field, options, boundary, fi, prob.x0)
-        fr.reachable_radius = max(reach, fr.min_radius_after, fr.min_radius_before)
-        messages.append(f"family {fr.id!r} cannot keep a turning radius of {r_min:g} mm: the tightest turn "
-                        f"(offset {fr.tightest_offset}) is {fr.min_radius_after:.3g} mm after fitting and "
-                        f"the largest minimum radius reachable is {fr.reachable_radius:.3g} mm")
+        msg = (f"family {fr.id!r} cannot keep a turning radius of {r_min:g} mm: the tightest turn "
+               f"(offset {fr.tightest_offset}) is {fr.min_radius_after:.3g} mm after fitting")
+        if options.reachable_radius:
+            reach = _reachable_radius(fs, field, options, boundary, fi, prob.x0)
+            fr.reachable_radius = max(reach, fr.min_radius_after, fr.min_radius_before)
+            msg += f" and the largest minimum radius reachable is {fr.reachable_radius:.3g} mm"
+        messages.append(msg)
     report = FitReport(
         f_before=f_before, f_after=f_after, objective_before=float(obj_before), objective_after=float(obj_after),
         min_radius={fr.id: fr.min_radius_after for fr in fams}, r_min=r_min,

@@ -7,6 +7,7 @@ local processes, and builds the report.
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field
@@ -379,8 +380,19 @@ def run_splines(plan: Plan, process, options: PlanOptions, progress=None) -> Non
     t0 = time.perf_counter()
     keys = sorted({(plan.same_as[i], configs[i], phases[i]) for i in range(n)})
     fit_opts = FitOptions(min_radius=r_min if process.fiber.enabled else 0.0)
-    fits = fit_layers([(phase_shift_families(seeds[s][0][c], ph, w), layers[s].polygon) for s, c, ph in keys],
-                      [field.for_z(layers[s].z) for s, _, _ in keys], fit_opts, jobs=options.jobs)
+    # A shifted fit that breaks r_min is replaced by the unshifted one, so it needs no reachable-radius
+    # search (which costs seconds per family on these layers): fit the two kinds separately.
+    fits = [None] * len(keys)
+    for shifted in (False, True):
+        idx = [j for j, k in enumerate(keys) if bool(k[2]) == shifted]
+        if not idx:
+            continue
+        opts = dataclasses.replace(fit_opts, reachable_radius=False) if shifted else fit_opts
+        got = fit_layers([(phase_shift_families(seeds[keys[j][0]][0][keys[j][1]], keys[j][2], w),
+                           layers[keys[j][0]].polygon) for j in idx],
+                         [field.for_z(layers[keys[j][0]].z) for j in idx], opts, jobs=options.jobs)
+        for j, res in zip(idx, got):
+            fits[j] = res
     unshifted = _unshift_infeasible(plan, keys, fits, seeds, layers, field, fit_opts, options.jobs)
     plan.timings["fit"] = time.perf_counter() - t0
     infeasible = [(k, rep) for k, (_, rep) in zip(keys, fits) if not rep.constraint_satisfied]

@@ -347,6 +347,15 @@ def test_infeasible_radius_names_family_and_reachable_radius(tmp_path):
     assert not out.exists()
 
 
+def test_infeasible_without_reachable_radius_search_reports_only_what_was_reached():
+    ring = Spline.circle((0.0, 0.0), 3.0, 6)
+    fs = FamilySet([Family.closed_family(ring, 0.9, 1, 1, id="ring")])
+    disc = shapely.Point(0.0, 0.0).buffer(5.0, quad_segs=64)
+    _, rep = fit_families(fs, circular_field(), FitOptions(min_radius=8.0, max_eval=120, reachable_radius=False), disc)
+    assert not rep.constraint_satisfied and "'ring'" in rep.message and "reachable" not in rep.message
+    assert rep.families[0].reachable_radius is None
+
+
 # --------------------------------------------------------------------------------------- the boundary
 def test_stay_inside_pulls_roads_into_the_slice():
     """A uniform field at 30° would rotate a strip out of its rectangle; the boundary terms keep it in."""
