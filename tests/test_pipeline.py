@@ -111,3 +111,22 @@ def test_spline_plan_of_the_mbb_keeps_r_min_and_its_gcode_agrees_with_the_report
     assert program.stats.extruded_length == pytest.approx(result.totals["extruded_mm"], rel=1e-3)
     again = build_gcode(toolpath_layers(result), process, summary=result.totals)
     assert again.text == program.text
+
+
+def test_phase_shift_moves_the_odd_layers_roads_by_half_a_spacing():
+    """With the phase shift the odd layer's roads lie between the even layer's (about w/2 from them); a
+    warm start from the unshifted fit used to undo the shift."""
+    import numpy as np
+    from scipy.spatial import cKDTree
+
+    from cam.metrics import sample_polyline
+
+    process = load_process("cfc_marlin")
+    inputs = load_inputs(str(MBB))
+    result = plan(inputs, SliceOptions(layer_height=1.0, first_layer_height=1.0), process,
+                  PlanOptions(planner="splines", alternate="A", phase_shift=True, rotate_seams=False))
+    w = process.process.road_width
+    assert result.layers[1].info["phase_shift"] == pytest.approx(0.5)
+    pts = [np.vstack([sample_polyline(s.points, 0.3, s.closed)[0] for s in lp.strands]) for lp in result.layers]
+    d, _ = cKDTree(pts[0]).query(pts[1])
+    assert np.median(d) == pytest.approx(w / 2, abs=0.15 * w)
