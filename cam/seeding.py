@@ -793,6 +793,33 @@ class _Samples:
     owner: np.ndarray
 
 
+class _TreeStack:
+    """KD-trees over a growing point set (mm), merged like a binary counter (a new tree
+    absorbs every tree not larger than it), so adding points costs O(log n) rebuilds of their
+    share instead of one rebuild of the whole set. A point is free of the set iff it is free
+    of every tree: the same pair distances decide as with one tree of all points."""
+
+    def __init__(self) -> None:
+        self.trees: list[cKDTree] = []
+
+    def add(self, pts: np.ndarray) -> None:
+        while self.trees and self.trees[-1].n <= len(pts):
+            pts = np.vstack([self.trees.pop().data, pts])
+        self.trees.append(cKDTree(pts))
+
+    def free(self, xy: np.ndarray, thr: float) -> np.ndarray:
+        """(M,) True where a point has no set point closer than ``thr`` mm."""
+        ok = np.ones(len(xy), dtype=bool)
+        for tree in self.trees:
+            if not ok.any():
+                break
+            dist, _ = tree.query(xy[ok], distance_upper_bound=thr)
+            sub = ok.copy()
+            sub[ok] = dist >= thr
+            ok = sub
+        return ok
+
+
 class _Packer:
     """Places candidate families one after another, keeping only free, inside, aligned road."""
 
@@ -805,10 +832,13 @@ class _Packer:
         self.h = opts.w / 3
         self.pts = np.zeros((0, 2))
         self.owner = np.zeros(0, dtype=object)  # offset ("<family id> k=<k>") of every sample
+        self._owner_ids: dict[str, int] = {}  # offset -> small int, so that owners compare fast
+        self.owner_id = np.zeros(0, dtype=np.int64)  # self.owner as those ints
         self.tree: cKDTree | None = None
         self.cos_mis = math.cos(opts.max_misalignment)
         self._grids: dict[str, tuple] = {}
         self._samples: dict[tuple[str, int], tuple] = {}
+        self._means: dict[tuple[str, int], tuple] = {}  # (family id, k) -> _alignment_means
 
     def clearance(self, xy: np.ndarray) -> np.ndarray:
         """Distance (mm) from points to the nearest kept road centre line sample."""
@@ -867,6 +897,7 @@ class _Packer:
             hit = (kmax, u, seg, t, dt, B, r1, kappa)
             self._grids[fam.id] = hit
             self._samples = {key: v for key, v in self._samples.items() if key[0] != fam.id}
+            self._means = {key: v for key, v in self._means.items() if key[0] != fam.id}
         return hit[1]
 
     def _offset_samples(self, fam: Family, k: int):
@@ -907,8 +938,7 @@ class _Packer:
         spans: dict[int, list[tuple[float, float, bool]]] = {}
         kept_pts: list[np.ndarray] = []
         kept_own: list[np.ndarray] = []
-        fam_pts: list[np.ndarray] = []  # samples of the offsets kept so far in this call
-        fam_tree: cKDTree | None = None  # their tree, built when next needed
+        fam_trees = _TreeStack()  # samples of the offsets kept so far in this call
         total = 0.0
         misses = {1: 0, -1: 0}
         u = self._family_grid(fam, max(abs(k) for k in cand.order))
@@ -924,17 +954,12 @@ class _Packer:
                 sub = keep.copy()
                 sub[keep] = self._free(xy[keep], thr, key if grow else None)
                 keep = sub
-            if fam_pts and keep.any():
-                if fam_tree is None:
-                    # One tree of every offset kept so far: a sample is free of them all iff
-                    # it is free of their union (the same pair distances decide).
-                    fam_tree = cKDTree(np.vstack(fam_pts))
-                dist, _ = fam_tree.query(xy[keep], distance_upper_bound=thr)
+            if fam_trees.trees and keep.any():
                 sub = keep.copy()
-                sub[keep] = dist >= thr
+                sub[keep] = fam_trees.free(xy[keep], thr)
                 keep = sub
             if self.field is not None and cand.filter_field and keep.any():
-                keep &= self._aligned(o1, xy, fam.closed, cand.cos_limit)
+                keep &= self._aligned(o1, xy, fam.closed, cand.cos_limit, cache=(fam.id, k))
             old = _span_mask(u, prior.get(k, []), root.n_segments, fam.closed) if prior else None
             if old is not None:
                 keep |= old
@@ -967,34 +992,29 @@ class _Packer:
                 new_pts.append(xy[idx])
                 kept_pts.append(xy[fresh])
                 kept_own.append(np.full(len(fresh), key, dtype=object))
-            fam_pts.extend(new_pts)
-            fam_tree = None
+            fam_trees.add(np.vstack(new_pts))
         if not kept_pts:
             return spans, total, _Samples(np.zeros((0, 2)), np.zeros(0, dtype=object))
         return spans, total, _Samples(np.vstack(kept_pts), np.concatenate(kept_own))
 
-    def _aligned(self, tv: np.ndarray, xy: np.ndarray, closed: bool, cos_limit: float | None = None) -> np.ndarray:
+    def _aligned(self, tv: np.ndarray, xy: np.ndarray, closed: bool, cos_limit: float | None = None,
+                 cache: tuple[str, int] | None = None) -> np.ndarray:
         """Samples where the road runs within max_misalignment of the field, judged on the mean
         |t·v| over ±2 w of road (TOO fields are noisy cell by cell; a road is not broken for
         one stray cell; a misaligned patch shorter than about w never opens a gap). Misaligned
-        stretches shorter than ``misaligned_keep`` w are kept too."""
-        tv = tv / np.maximum(np.linalg.norm(tv, axis=1, keepdims=True), 1e-12)
-        a = np.abs(np.sum(tv * self.field.direction(xy), axis=1))
-        n = len(a)
+        stretches shorter than ``misaligned_keep`` w are kept too.
+
+        cache: (family id, k) when ``tv``, ``xy`` are that offset's :meth:`_offset_samples`: the
+        windowed means (which do not depend on ``cos_limit``) are then kept with them, as a family
+        is placed up to three times."""
+        hit = self._means.get(cache) if cache is not None else None
+        if hit is None:
+            hit = self._alignment_means(tv, xy, closed)
+            if cache is not None:
+                self._means[cache] = hit
+        mean, s = hit
+        n = len(xy)
         w = self.opts.w
-        if closed:  # unroll one period on each side
-            xy3 = np.vstack([xy, xy, xy])
-            a3 = np.r_[a, a, a]
-        else:
-            xy3, a3 = xy, a
-        step = np.linalg.norm(np.diff(xy3, axis=0), axis=1)
-        s = np.r_[0.0, np.cumsum(step)]
-        ds = np.gradient(s) if len(s) > 1 else np.ones(1)
-        c = np.r_[0.0, np.cumsum(a3 * ds)]
-        cw = np.r_[0.0, np.cumsum(ds)]
-        lo = np.searchsorted(s, s - 2 * w, side="left")
-        hi = np.searchsorted(s, s + 2 * w, side="right")
-        mean = (c[hi] - c[lo]) / np.maximum(cw[hi] - cw[lo], 1e-12)
         ok3 = mean >= (self.cos_mis if cos_limit is None else cos_limit)
         if closed:
             ok = ok3[n:2 * n].copy()
@@ -1012,6 +1032,27 @@ class _Packer:
                 ok[idx % n] = True
         return ok
 
+    def _alignment_means(self, tv: np.ndarray, xy: np.ndarray, closed: bool) -> tuple[np.ndarray, np.ndarray]:
+        """(mean |t·v| over ±2 w of road at every sample, arc length s) for :meth:`_aligned`;
+        a closed road is unrolled over three periods."""
+        tv = tv / np.maximum(np.linalg.norm(tv, axis=1, keepdims=True), 1e-12)
+        a = np.abs(np.sum(tv * self.field.direction(xy), axis=1))
+        w = self.opts.w
+        if closed:  # unroll one period on each side
+            xy3 = np.vstack([xy, xy, xy])
+            a3 = np.r_[a, a, a]
+        else:
+            xy3, a3 = xy, a
+        step = np.linalg.norm(np.diff(xy3, axis=0), axis=1)
+        s = np.r_[0.0, np.cumsum(step)]
+        ds = np.gradient(s) if len(s) > 1 else np.ones(1)
+        c = np.r_[0.0, np.cumsum(a3 * ds)]
+        cw = np.r_[0.0, np.cumsum(ds)]
+        lo = np.searchsorted(s, s - 2 * w, side="left")
+        hi = np.searchsorted(s, s + 2 * w, side="right")
+        mean = (c[hi] - c[lo]) / np.maximum(cw[hi] - cw[lo], 1e-12)
+        return mean, s
+
     def _free(self, xy: np.ndarray, thr: float, skip: str | None = None) -> np.ndarray:
         """Samples at least ``thr`` mm from every committed road sample, ignoring those of offset
         ``skip`` ("<family id> k=<k>"): a road sampled h = w/3 apart has a few own samples within
@@ -1019,16 +1060,27 @@ class _Packer:
         if skip is None:
             d, _ = self.tree.query(xy, distance_upper_bound=thr)
             return d >= thr
-        d, i = self.tree.query(xy, k=16, distance_upper_bound=thr)
-        near = np.isfinite(d)
-        owner = np.where(near, self.owner[np.minimum(i, len(self.owner) - 1)], skip)
-        return ~np.any(near & (owner != skip), axis=1)
+        # Points with no sample within thr are free whatever the owners; only the others need
+        # their 16 nearest (each point's neighbours do not depend on the other query points).
+        d1, _ = self.tree.query(xy, distance_upper_bound=thr)
+        out = d1 >= thr
+        busy = np.flatnonzero(~out)
+        if len(busy):
+            d, i = self.tree.query(xy[busy], k=16, distance_upper_bound=thr)
+            near = np.isfinite(d)
+            own = self._owner_ids.get(skip, -1)
+            other = self.owner_id[np.minimum(i, len(self.owner_id) - 1)] != own
+            out[busy] = ~np.any(near & other, axis=1)
+        return out
 
     def commit(self, pts: "_Samples") -> None:
         """Add kept road samples (from :meth:`place`) to the obstacles of later placements."""
         if len(pts.xy):
             self.pts = np.vstack([self.pts, pts.xy])
             self.owner = np.r_[self.owner, pts.owner]
+            keys, inv = np.unique(pts.owner, return_inverse=True)
+            ids = np.array([self._owner_ids.setdefault(o, len(self._owner_ids)) for o in keys], dtype=np.int64)
+            self.owner_id = np.r_[self.owner_id, ids[inv.ravel()]]
             self.tree = cKDTree(self.pts)
 
 
