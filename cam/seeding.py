@@ -758,7 +758,10 @@ def _refine_root(root: Spline, distances, tol: float, max_rounds: int = 4,
                      if k != 0]
     where = np.arange(root.n_knots)
     frozen_knots = set() if not frozen else {int(k) for k in frozen}  # knot index of frozen seg start
-    check = None  # segments to (re)check: all, then only the halves of those just split
+    # Segments to (re)check: all but the frozen ones (never split, so their errors do not
+    # matter), then only the halves of those just split.
+    check = None if not frozen_knots else np.array(
+        [i for i in range(root.n_segments) if i not in frozen_knots], dtype=int)
     for _ in range(max_rounds):
         err = _segment_offset_errors(root, distances, r_min=r_min, segments=check)
         bad = [int(s) for s in np.flatnonzero(err > tol) if int(s) not in frozen_knots]
@@ -1060,15 +1063,18 @@ class _Packer:
         if skip is None:
             d, _ = self.tree.query(xy, distance_upper_bound=thr)
             return d >= thr
-        # Points with no sample within thr are free whatever the owners; only the others need
-        # their 16 nearest (each point's neighbours do not depend on the other query points).
-        d1, _ = self.tree.query(xy, distance_upper_bound=thr)
+        # Points with no sample within thr are free whatever the owners, and points whose
+        # nearest sample is another road's are not (the nearest is among the 16 nearest); only
+        # the others need their 16 nearest (a point's neighbours do not depend on the other
+        # query points).
+        d1, i1 = self.tree.query(xy, distance_upper_bound=thr)
         out = d1 >= thr
+        own = self._owner_ids.get(skip, -1)
         busy = np.flatnonzero(~out)
+        busy = busy[self.owner_id[i1[busy]] == own]
         if len(busy):
             d, i = self.tree.query(xy[busy], k=16, distance_upper_bound=thr)
             near = np.isfinite(d)
-            own = self._owner_ids.get(skip, -1)
             other = self.owner_id[np.minimum(i, len(self.owner_id) - 1)] != own
             out[busy] = ~np.any(near & other, axis=1)
         return out
@@ -1886,7 +1892,9 @@ def family_strands(fs: FamilySet, spacing: float | None = None, use_spans: bool 
                 a, b = math.floor(u0), math.ceil(u1)
                 segs = np.arange(a, b) % S
                 n = np.maximum(2, np.ceil(seg_len[segs] / h).astype(int))
-                u = np.concatenate([s + np.arange(c) / c for s, c in zip(range(a, b), n)])
+                # s + j / c for j < c on every segment s, in one go (the same operations)
+                first = np.repeat(np.cumsum(n) - n, n)
+                u = np.repeat(np.arange(a, b), n) + (np.arange(int(n.sum())) - first) / np.repeat(n, n)
                 u = u[(u >= u0 - 1e-12) & (u <= u1 + 1e-12)]
                 if full:
                     pts = off.evaluate(np.mod(u, S) if f.closed else u)
