@@ -7,9 +7,13 @@ quality before fitting: covered / overlap / outside fractions, families, knots, 
 (eq. 5, :func:`cam.fitting.alignment_eq5`, inside the kept spans) of the seed. Targets (issue 4):
 covered >= 90 %, overlap <= 5 %, outside <= 3 % on the MBB TOO outline, the plate with a hole
 and the L bracket; < 1 s per layer. ``--pictures DIR`` writes one preview per fixture and
-configuration.
+configuration. ``--families DIR`` writes every configuration's family file
+(:func:`geometry.family_file.write_families`) as ``DIR/<fixture>_<configuration>.json``: speed
+work must leave them byte-identical (``cmp`` them against files written before the change).
+``--only NAME`` (repeatable) runs only the fixtures whose name starts with NAME.
 
-Run from the repository root: ``python tools/bench_seeding.py [--repeat 3] [--pictures /tmp]``.
+Run from the repository root:
+``python tools/bench_seeding.py [--repeat 3] [--pictures /tmp] [--families DIR] [--only mbb]``.
 """
 
 from __future__ import annotations
@@ -25,6 +29,7 @@ sys.path.insert(0, str(REPO))
 
 from cam.fitting import alignment_eq5  # noqa: E402
 from cam.seeding import CONFIGURATIONS, plot_seed, seed_layer  # noqa: E402
+from geometry.family_file import write_families  # noqa: E402
 from geometry.field import OrientationField, load_field  # noqa: E402
 from geometry.parts import load_part  # noqa: E402
 from geometry.slicing import slice_part  # noqa: E402
@@ -34,26 +39,35 @@ TARGETS = {"mbb", "plate_hole", "l_bracket"}
 PIECES_MAX = {("mbb", "branches"): 85, ("mbb", "loops"): 115}
 
 
-def fixtures():
+def fixtures(only=None):
     """(name, slice polygon, field or None): MBB layer 0 as the pipeline slices it (its TOO
     outline), the plate with a hole (STEP + Kirsch field) at mid height, then the middle slice of
-    each other fixture."""
+    each other fixture. ``only``: name prefixes to load (default all)."""
     from cam.pipeline import SliceOptions, load_inputs, run_slicing
 
+    def wanted(name):
+        return not only or any(name.startswith(o) for o in only)
+
     out = []
-    inp = load_inputs(str(REPO / "fixtures" / "mbb" / "too.npz"))
-    layer = run_slicing(inp, SliceOptions()).layers[0].layer
-    out.append(("mbb", layer.polygon, inp.field.for_z(layer.z)))
-    inp = load_inputs(str(REPO / "fixtures" / "parts" / "plate_hole.step"),
-                      str(REPO / "fixtures" / "plate_hole" / "kirsch.csv"))
-    layers = run_slicing(inp, SliceOptions()).layers
-    layer = layers[len(layers) // 2].layer
-    out.append(("plate_hole kirsch", layer.polygon, inp.field.for_z(layer.z)))
+    if wanted("mbb"):
+        inp = load_inputs(str(REPO / "fixtures" / "mbb" / "too.npz"))
+        layer = run_slicing(inp, SliceOptions()).layers[0].layer
+        out.append(("mbb", layer.polygon, inp.field.for_z(layer.z)))
+    if wanted("plate_hole kirsch"):
+        inp = load_inputs(str(REPO / "fixtures" / "parts" / "plate_hole.step"),
+                          str(REPO / "fixtures" / "plate_hole" / "kirsch.csv"))
+        layers = run_slicing(inp, SliceOptions()).layers
+        layer = layers[len(layers) // 2].layer
+        out.append(("plate_hole kirsch", layer.polygon, inp.field.for_z(layer.z)))
     for name in ("cantilever",):
+        if not wanted(name):
+            continue
         part = load_part(REPO / "fixtures" / name / "too.npz")
         t = part.too
         out.append((name, part.outline, OrientationField.from_grid(t.x, t.y, t.theta, density=t.density)))
     for name in ("plate_hole", "l_bracket", "mbb_beam"):
+        if not wanted(name):
+            continue
         layers = slice_part(load_part(REPO / "fixtures" / "parts" / f"{name}.stl"))
         fld = load_field(REPO / "fixtures" / "plate_hole" / "field.npz") if name == "plate_hole" else None
         out.append((name, layers[len(layers) // 2].polygon, fld))
@@ -64,11 +78,15 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeat", type=int, default=3)
     ap.add_argument("--pictures", type=Path, default=None)
+    ap.add_argument("--families", type=Path, default=None, help="write family files here")
+    ap.add_argument("--only", action="append", default=None, help="fixture name prefix (repeatable)")
     args = ap.parse_args(argv)
     print("| fixture | configuration | seed s | with quality s | covered | overlap | outside | families | knots | pieces | f |")
     print("|---|---|---|---|---|---|---|---|---|---|---|")
     ok = True
-    for name, poly, fld in fixtures():
+    for name, poly, fld in fixtures(args.only):
+        if args.only and not any(name.startswith(o) for o in args.only):
+            continue
         fast, slow = [], []
         for _ in range(args.repeat):
             t0 = time.process_time()
@@ -86,6 +104,10 @@ def main(argv=None) -> int:
             if name in TARGETS:
                 ok &= q["covered"] >= 0.90 and q["overlap"] <= 0.05 and q["outside"] <= 0.03
             ok &= q["pieces"] <= PIECES_MAX.get((name, config), q["pieces"])
+            if args.families is not None:
+                args.families.mkdir(parents=True, exist_ok=True)
+                write_families(args.families / f"{name.replace(' ', '_')}_{config}.json",
+                               res.configurations[config])
             if args.pictures is not None:
                 args.pictures.mkdir(parents=True, exist_ok=True)
                 tag = name.replace(" ", "_")
