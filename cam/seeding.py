@@ -808,7 +808,7 @@ class _TreeStack:
     def add(self, pts: np.ndarray) -> None:
         while self.trees and self.trees[-1].n <= len(pts):
             pts = np.vstack([self.trees.pop().data, pts])
-        self.trees.append(cKDTree(pts))
+        self.trees.append(cKDTree(pts, balanced_tree=False))
 
     def free(self, xy: np.ndarray, thr: float) -> np.ndarray:
         """(M,) True where a point has no set point closer than ``thr`` mm."""
@@ -834,9 +834,8 @@ class _Packer:
         shapely.prepare(self.inner)
         self.h = opts.w / 3
         self.pts = np.zeros((0, 2))
-        self.owner = np.zeros(0, dtype=object)  # offset ("<family id> k=<k>") of every sample
-        self._owner_ids: dict[str, int] = {}  # offset -> small int, so that owners compare fast
-        self.owner_id = np.zeros(0, dtype=np.int64)  # self.owner as those ints
+        self._owner_ids: dict[str, int] = {}  # offset ("<family id> k=<k>") -> small int
+        self.owner_id = np.zeros(0, dtype=np.int64)  # offset of every sample, as those ints
         self.tree: cKDTree | None = None
         self.cos_mis = math.cos(opts.max_misalignment)
         self._grids: dict[str, tuple] = {}
@@ -1083,11 +1082,12 @@ class _Packer:
         """Add kept road samples (from :meth:`place`) to the obstacles of later placements."""
         if len(pts.xy):
             self.pts = np.vstack([self.pts, pts.xy])
-            self.owner = np.r_[self.owner, pts.owner]
             keys, inv = np.unique(pts.owner, return_inverse=True)
             ids = np.array([self._owner_ids.setdefault(o, len(self._owner_ids)) for o in keys], dtype=np.int64)
             self.owner_id = np.r_[self.owner_id, ids[inv.ravel()]]
-            self.tree = cKDTree(self.pts)
+            # Sliding-midpoint splits build in about 2/3 of the time of median splits and
+            # answer the same nearest-neighbour distances.
+            self.tree = cKDTree(self.pts, balanced_tree=False)
 
 
 def _span_mask(u: np.ndarray, spans, S: int, closed: bool) -> np.ndarray | None:
