@@ -868,16 +868,16 @@ class _Packer:
             dt = np.r_[dt, 0.0]
         return seg + t, seg, t, dt
 
-    def _wide_enough(self, ocp: np.ndarray, o1: np.ndarray, o2: np.ndarray, t: np.ndarray,
-                     dt: np.ndarray, closed: bool) -> np.ndarray:
+    def _wide_enough(self, ocp: np.ndarray, o1: np.ndarray, o2: np.ndarray, Bm: tuple,
+                     closed: bool) -> np.ndarray:
         """Samples where the offset's radius of curvature is at least ``opts.span_radius`` at
         the sample and half way to both neighbours (so the whole stretch between two kept
-        samples is checked, not only its ends)."""
+        samples is checked, not only its ends); ``Bm``: the first and second derivative
+        Bernstein bases at the half-way parameters (the family's, see :meth:`_family_grid`)."""
         r_req = self.opts.span_radius
         k_at = np.abs(curvature_from_derivatives(o1, o2))
-        tm = t + 0.5 * dt
-        k_mid = np.abs(curvature_from_derivatives(np.einsum("mj,mjd->md", bernstein(tm, 1), ocp),
-                                                  np.einsum("mj,mjd->md", bernstein(tm, 2), ocp)))
+        k_mid = np.abs(curvature_from_derivatives(np.einsum("mj,mjd->md", Bm[0], ocp),
+                                                  np.einsum("mj,mjd->md", Bm[1], ocp)))
         with np.errstate(invalid="ignore"):
             ok_at = np.isfinite(k_at) & (k_at * r_req <= 1.0)
             ok_mid = np.isfinite(k_mid) & (k_mid * r_req <= 1.0)
@@ -896,7 +896,8 @@ class _Packer:
             rcp = fam.root.control_points()[seg]
             r1 = np.einsum("mj,mjd->md", B[1], rcp)
             kappa = curvature_from_derivatives(r1, np.einsum("mj,mjd->md", B[2], rcp))
-            hit = (kmax, u, seg, t, dt, B, r1, kappa)
+            tm = t + 0.5 * dt
+            hit = (kmax, u, seg, t, dt, B, r1, kappa, (bernstein(tm, 1), bernstein(tm, 2)))
             self._grids[fam.id] = hit
             self._samples = {key: v for key, v in self._samples.items() if key[0] != fam.id}
             self._means = {key: v for key, v in self._means.items() if key[0] != fam.id}
@@ -909,7 +910,7 @@ class _Packer:
         hit = self._samples.get((fam.id, k))
         if hit is not None:
             return hit
-        _kmax, _u, seg, t, dt, (B0, B1, B2), r1, kappa = self._grids[fam.id]
+        _kmax, _u, seg, _t, _dt, (B0, B1, B2), r1, kappa, Bm = self._grids[fam.id]
         off = fam.offset(k)
         d = fam.distance(k)
         ocp = off.control_points()[seg]
@@ -919,7 +920,7 @@ class _Packer:
         if d != 0:
             keep &= ~(d * kappa >= 0.95) & (np.sum(r1 * o1, axis=1) > 0)
         if self.opts.span_radius > 0 and keep.any():
-            keep &= self._wide_enough(ocp, o1, np.einsum("mj,mjd->md", B2, ocp), t, dt, off.closed)
+            keep &= self._wide_enough(ocp, o1, np.einsum("mj,mjd->md", B2, ocp), Bm, off.closed)
         self._samples[(fam.id, k)] = (xy, o1, keep)
         return xy, o1, keep
 
