@@ -414,3 +414,33 @@ def test_plot_seed(tmp_path):
     res = seed_layer(_truss_junction(), None)
     out = plot_seed(tmp_path / "p.png", res.polygon, res, "branches")
     assert out.stat().st_size > 10_000
+
+
+def test_speed_helpers_match_their_reference_computations_bit_for_bit():
+    """The packer's merged obstacle trees answer exactly like one tree of all points, and the
+    refinement's offset points are exactly offset_spline(...).evaluate(u) (speed work must not
+    change the seed by even float noise)."""
+    from scipy.spatial import cKDTree
+
+    from cam.seeding import _offset_points, _TreeStack
+    from geometry.families import offset_spline
+
+    rng = np.random.default_rng(7)
+    stack, parts = _TreeStack(), []
+    for size in (40, 7, 90, 3, 3, 200, 15):
+        pts = rng.uniform(0.0, 20.0, (size, 2))
+        stack.add(pts)
+        parts.append(pts)
+    assert sum(t.n for t in stack.trees) == sum(len(p) for p in parts)
+    assert len(stack.trees) < len(parts)  # merged, not one per addition
+    q = rng.uniform(-1.0, 21.0, (500, 2))
+    d, _ = cKDTree(np.vstack(parts)).query(q, distance_upper_bound=0.8)
+    free = stack.free(q, 0.8)
+    assert np.array_equal(free, d >= 0.8) and 0 < free.sum() < len(q)
+
+    theta = np.linspace(0.0, 1.5 * math.pi, 40)
+    root, _ = fit_root(np.column_stack([10 * np.cos(theta), 10 * np.sin(theta)]), min_radius=3.0)
+    u = np.linspace(0.0, root.n_segments, 97)
+    ds = [-2.7, -0.9, 0.9, 1.8, 4.5]
+    for d, got in zip(ds, _offset_points(root, ds, u)):
+        assert np.array_equal(got, offset_spline(root, d).evaluate(u))
