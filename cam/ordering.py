@@ -221,7 +221,7 @@ class OrderingReport:
     how many the graph offered (``candidates``), why the audit dropped the others (``dropped``:
     ``radius``, ``unreachable``, ``budget`` — priced out of the layer's damage budget —, and
     ``overlap``/``outside`` under the optional per-connection caps) and how many strands use
-    (``used``: each one is a cut saved); ``guarded`` whether the budget was spent. ``budget`` (guarded
+    (``used``: each saves at most one cut); ``guarded`` whether the budget was spent. ``budget`` (guarded
     only) gives per budget (``overlap`` and ``outside`` mm², ``alignment`` mm of misalignment, see
     :class:`OrderingOptions`) the ``limit`` and what the used connections ``spent``, and the roads' own
     ``reference_f``, ``road_length`` mm, ``slice_area`` and ``deposited_area`` mm², and which ``field``.

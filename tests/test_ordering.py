@@ -496,9 +496,11 @@ def test_mbb_pruned_graph_gives_fewer_strands_than_unpruned(mbb_layer):
     rep = mbb_layer["report"]
     assert rep.guarded and rep.strands == len(mbb_layer["strands"])
     assert rep.strands < rep.unpruned_strands
-    # every used connection is a cut saved against printing each kept piece on its own
+    # A used connection saves at most one cut against printing each kept piece on its own (a bridge into
+    # the middle of another family's piece splits that piece between two walks, saving none).
     pieces = len(family_strands(mbb_layer["fitted"]))
-    assert rep.strands == pieces - sum(row["used"] for row in rep.connections.values()) < pieces
+    used = sum(row["used"] for row in rep.connections.values())
+    assert pieces - used <= rep.strands < pieces and rep.strands <= pieces - used + 2
 
 
 def test_mbb_strands_keep_r_min_including_turns(mbb_layer):
