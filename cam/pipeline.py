@@ -336,14 +336,24 @@ def _unshift_infeasible(plan: Plan, keys: list, fits: list, seeds: dict, layers:
     return {keys[j] for j in bad}
 
 
+def _shifted(family_set, phase: int, road_width: float, seed_opts):
+    """The seeded set moved by the half-spacing phase (odd phase), its spans re-cut to r_min: the shift
+    tightens the inner offsets of every bend beyond what the seeder checked."""
+    from cam.alternation import phase_shift_families
+    from cam.seeding import trim_spans_to_radius
+
+    if not phase:
+        return family_set
+    return trim_spans_to_radius(phase_shift_families(family_set, phase, road_width), seed_opts)
+
+
 def run_splines(plan: Plan, process, options: PlanOptions, progress=None) -> None:
     """Seed, fit and order every layer in place (the spline planner), then link layers.
 
     Distinct slices are seeded once; each (slice, configuration, phase) triple is
     fitted and ordered once and reused by every layer that has it.
     """
-    from cam.alternation import (GOLDEN_FRACTION, PHASE_FRACTION, layer_configurations, layer_phase,
-                                 phase_shift_families)
+    from cam.alternation import GOLDEN_FRACTION, PHASE_FRACTION, layer_configurations, layer_phase
     from cam.fitting import FitOptions, fit_layers
     from cam.ordering import link_layers, rotate_starts
     from cam.seeding import CONFIGURATIONS, SeedOptions
@@ -388,7 +398,7 @@ def run_splines(plan: Plan, process, options: PlanOptions, progress=None) -> Non
         if not idx:
             continue
         opts = dataclasses.replace(fit_opts, reachable_radius=False) if shifted else fit_opts
-        got = fit_layers([(phase_shift_families(seeds[keys[j][0]][0][keys[j][1]], keys[j][2], w),
+        got = fit_layers([(_shifted(seeds[keys[j][0]][0][keys[j][1]], keys[j][2], w, seed_opts),
                            layers[keys[j][0]].polygon) for j in idx],
                          [field.for_z(layers[keys[j][0]].z) for j in idx], opts, jobs=options.jobs)
         for j, res in zip(idx, got):

@@ -2022,6 +2022,18 @@ def _span_runs(off: Spline, closed: bool, S: int, u0: float, u1: float, r_min: f
     return out
 
 
+def trim_spans_to_radius(fs: FamilySet, options: SeedOptions | None = None) -> FamilySet:
+    """``fs`` with every kept span of every offset cut to where its radius of curvature is at least
+    ``options.min_radius`` (mm; pieces shorter than ``options.piece_min`` dropped, offsets and families
+    left without road removed). For sets whose geometry changed after seeding, e.g. phase-shifted ones
+    (:func:`cam.alternation.phase_shift_families`), whose inner offsets can turn tighter than the seeder
+    checked. A set without a radius rule (``min_radius`` 0) is returned as a copy."""
+    options = options or SeedOptions()
+    if options.min_radius <= 0:
+        return fs.copy()
+    return _enforce_span_radius(fs, options)
+
+
 def _enforce_span_radius(fs: FamilySet, opts: SeedOptions) -> FamilySet:
     """Cut every kept span of every offset to where its radius of curvature is ≥ r_min (dense
     check on the final, synchronised roots: the packer checked a coarser grid); offsets left

@@ -444,3 +444,21 @@ def test_speed_helpers_match_their_reference_computations_bit_for_bit():
     ds = [-2.7, -0.9, 0.9, 1.8, 4.5]
     for d, got in zip(ds, _offset_points(root, ds, u)):
         assert np.array_equal(got, offset_spline(root, d).evaluate(u))
+
+
+def test_trim_spans_to_radius_restores_r_min_after_a_phase_shift(fixture_seeds):
+    """Shifting the MBB loops by w/2 tightens inner offsets below r_min; re-cutting the spans keeps every
+    printed piece at r_min again, dropping only a little road."""
+    from cam.alternation import phase_shift_families
+    from cam.seeding import trim_spans_to_radius
+
+    _poly, res = fixture_seeds["mbb"]
+    opts = SeedOptions()
+    shifted = phase_shift_families(res.configurations["loops"], 1, opts.w)
+    before = [r for f in shifted.families for r in _span_radii(f)]
+    assert min(before) < 0.99 * opts.min_radius
+    trimmed = trim_spans_to_radius(shifted, opts)
+    after = [r for f in trimmed.families for r in _span_radii(f)]
+    assert after and min(after) >= 0.99 * opts.min_radius
+    kept = sum(len(p.points) for p in family_strands(trimmed)) / sum(len(p.points) for p in family_strands(shifted))
+    assert 0.8 < kept < 1.0
