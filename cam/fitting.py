@@ -87,6 +87,9 @@ __all__ = [
 #: against r_min = 2 mm), so the loop is ours: it raises the penalty until the constraints hold.
 ALGORITHMS = ("AUGLAG_LBFGS", "LD_MMA", "LD_CCSAQ", "LD_SLSQP", "LN_COBYLA")
 
+#: What a failed NLopt run raises: nlopt >= 2.8 has its own exception classes (not RuntimeError).
+_NLOPT_FAILURES = (RuntimeError, ValueError) + ((nlopt.exception,) if hasattr(nlopt, "exception") else ())
+
 _NLOPT_RESULTS = {
     1: "SUCCESS", 2: "STOPVAL_REACHED", 3: "FTOL_REACHED", 4: "XTOL_REACHED", 5: "MAXEVAL_REACHED",
     6: "MAXTIME_REACHED", -1: "FAILURE", -2: "INVALID_ARGS", -3: "OUT_OF_MEMORY", -4: "ROUNDOFF_LIMITED",
@@ -948,7 +951,7 @@ def _run_auglag(prob: _Problem, options: FitOptions, x0: np.ndarray, max_eval: i
         opt.set_maxeval(int(max(1, min(AUGLAG_INNER_EVALS, max_eval - prob.n_eval))))
         try:
             x = np.asarray(opt.optimize(x), dtype=float)
-        except (RuntimeError, ValueError) + ((nlopt.exception,) if hasattr(nlopt, "exception") else ()):
+        except _NLOPT_FAILURES:
             # A failed line search (e.g. on a noisy field) still leaves the best point in `best`.
             x = best[0].copy() if best[0] is not None else x
         f = prob.objective(x, np.zeros(0))
@@ -991,14 +994,12 @@ def _run_nlopt(prob: _Problem, options: FitOptions, x0: np.ndarray, max_eval: in
     if options.algorithm == "LN_COBYLA":
         # COBYLA's initial trust region: a tenth of each variable's box.
         opt.set_initial_step(np.maximum(0.1 * (prob.ub - prob.lb), 1e-6))
-    # nlopt >= 2.8 raises its own exception classes (not RuntimeError) on failure.
-    failures = (RuntimeError, ValueError) + ((nlopt.exception,) if hasattr(nlopt, "exception") else ())
     try:
         x = opt.optimize(x0)
         code = opt.last_optimize_result()
     except nlopt.RoundoffLimited:
         x, code = _fallback(prob, x0), -4
-    except failures:
+    except _NLOPT_FAILURES:
         # e.g. L-BFGS's line search failing on a noisy field: keep the last point only if it is no worse.
         x, code = _fallback(prob, x0), -1
     return np.asarray(x, dtype=float), _NLOPT_RESULTS.get(int(code), str(code))
@@ -1179,10 +1180,9 @@ def _reachable_radius(fs: FamilySet, field, options: FitOptions, boundary, fi: i
     opt.set_maxeval(int(min(options.max_eval, REACHABLE_EVALS)))
     opt.set_xtol_rel(1e-6)
     opt.set_ftol_rel(1e-9)
-    failures = (RuntimeError, ValueError) + ((nlopt.exception,) if hasattr(nlopt, "exception") else ())
     try:
         z = opt.optimize(np.r_[x0, t0])
-    except failures:
+    except _NLOPT_FAILURES:
         z = np.r_[x0, t0]
     x = z[:V]
     if prob.knot_vars.size and prob.max_violation(x) > 1e-6 and (

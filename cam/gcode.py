@@ -474,7 +474,7 @@ def build_gcode(layers: Sequence[LayerToolpath], process: Process, summary: dict
     pp, mach, fib = process.process, process.machine, process.fiber
     stats = GcodeStats(layers=len(layers))
     off = placement(layers, process)
-    _check_layers(layers, process)
+    _check_layers(layers, process, off)
     plan = _plan(layers, process, stats)
     w = _Writer(process)
     fil_area = process.filament_area()
@@ -659,9 +659,9 @@ def placement(layers: Sequence[LayerToolpath], process: Process) -> np.ndarray:
     return off
 
 
-def _check_layers(layers: Sequence[LayerToolpath], process: Process) -> None:
+def _check_layers(layers: Sequence[LayerToolpath], process: Process, off: np.ndarray) -> None:
+    """Raise InputError for bad layer heights/tops or any point off the bed after ``off`` (x, y, z mm)."""
     mach = process.machine
-    off = placement(layers, process)
     bx, by = mach.bed_size
     prev = -math.inf
     for layer in layers:

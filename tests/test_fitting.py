@@ -105,21 +105,13 @@ def gradient_cases():
     return fs, field, poly
 
 
-@pytest.mark.parametrize("opts", [FitOptions(min_radius=4), FitOptions(min_radius=4, constraint="sample"),
-                                  FitOptions(min_radius=4, constraint="family"),
-                                  FitOptions(min_radius=4, paper_exact=True)],
-                         ids=["segment", "sample", "family", "paper_exact"])
-def test_analytic_gradients_match_finite_differences(opts):
-    """Objective (alignment + outside penalty) and all constraints, through shared reversed knots."""
-    fs, field, poly = gradient_cases()
-    prob = _Problem(fs, field, opts, poly)
-    x = prob.x0 + np.random.default_rng(0).normal(0.0, 0.01, prob.V)
+def assert_gradients_match_central_differences(prob: _Problem, x: np.ndarray, h: float = 1e-6) -> None:
+    """The analytic objective gradient and constraint Jacobian at x equal central differences (rel. 1e-6)."""
     g = np.zeros(prob.V)
     prob.objective(x, g)
     m = prob.n_constraints()
     c, J = np.zeros(m), np.zeros((m, prob.V))
     prob.constraints(c, x, J)
-    h = 1e-6
     gf, Jf = np.zeros(prob.V), np.zeros((m, prob.V))
     for i in range(prob.V):
         xp, xm = x.copy(), x.copy()
@@ -133,6 +125,18 @@ def test_analytic_gradients_match_finite_differences(opts):
     assert np.abs(g).max() > 0 and np.abs(J).max() > 0
     assert np.abs(g - gf).max() <= 1e-6 * np.abs(gf).max()
     assert np.abs(J - Jf).max() <= 1e-6 * np.abs(Jf).max()
+
+
+@pytest.mark.parametrize("opts", [FitOptions(min_radius=4), FitOptions(min_radius=4, constraint="sample"),
+                                  FitOptions(min_radius=4, constraint="family"),
+                                  FitOptions(min_radius=4, paper_exact=True)],
+                         ids=["segment", "sample", "family", "paper_exact"])
+def test_analytic_gradients_match_finite_differences(opts):
+    """Objective (alignment + outside penalty) and all constraints, through shared reversed knots."""
+    fs, field, poly = gradient_cases()
+    prob = _Problem(fs, field, opts, poly)
+    x = prob.x0 + np.random.default_rng(0).normal(0.0, 0.01, prob.V)
+    assert_gradients_match_central_differences(prob, x)
 
 
 SPANS_A = {"-2": [[0.3, 2.6]], "-1": [[0.0, 1.4], [1.8, 3.0]], "0": [[0.0, 3.0]], "1": [[0.5, 2.2]],
@@ -164,25 +168,7 @@ def test_analytic_gradients_with_spans_and_length_term(opts):
     x = prob.x0 + np.random.default_rng(1).normal(0.0, 0.05, prob.V)
     if prob.length_term:  # some offsets shorter than at the start: the length term is active
         assert np.any(prob.evaluate(x)["L"] < prob.L0)
-    g = np.zeros(prob.V)
-    prob.objective(x, g)
-    m = prob.n_constraints()
-    c, J = np.zeros(m), np.zeros((m, prob.V))
-    prob.constraints(c, x, J)
-    h = 1e-6
-    gf, Jf = np.zeros(prob.V), np.zeros((m, prob.V))
-    for i in range(prob.V):
-        xp, xm = x.copy(), x.copy()
-        xp[i] += h
-        xm[i] -= h
-        gf[i] = (prob.objective(xp, np.zeros(0)) - prob.objective(xm, np.zeros(0))) / (2 * h)
-        cp, cm = np.zeros(m), np.zeros(m)
-        prob.constraints(cp, xp, np.zeros(0))
-        prob.constraints(cm, xm, np.zeros(0))
-        Jf[:, i] = (cp - cm) / (2 * h)
-    assert np.abs(g).max() > 0 and np.abs(J).max() > 0
-    assert np.abs(g - gf).max() <= 1e-6 * np.abs(gf).max()
-    assert np.abs(J - Jf).max() <= 1e-6 * np.abs(Jf).max()
+    assert_gradients_match_central_differences(prob, x)
 
 
 def test_eq5_with_spans_counts_only_samples_inside_them():
