@@ -105,6 +105,12 @@ def gradient_cases():
     return fs, field, poly
 
 
+#: Every constraint aggregation, and the paper's exact problem, for the gradient checks.
+GRADIENT_OPTIONS = [FitOptions(min_radius=4), FitOptions(min_radius=4, constraint="sample"),
+                    FitOptions(min_radius=4, constraint="family"), FitOptions(min_radius=4, paper_exact=True)]
+GRADIENT_IDS = ["segment", "sample", "family", "paper_exact"]
+
+
 def assert_gradients_match_central_differences(prob: _Problem, x: np.ndarray, h: float = 1e-6) -> None:
     """The analytic objective gradient and constraint Jacobian at x equal central differences (rel. 1e-6)."""
     g = np.zeros(prob.V)
@@ -127,10 +133,7 @@ def assert_gradients_match_central_differences(prob: _Problem, x: np.ndarray, h:
     assert np.abs(J - Jf).max() <= 1e-6 * np.abs(Jf).max()
 
 
-@pytest.mark.parametrize("opts", [FitOptions(min_radius=4), FitOptions(min_radius=4, constraint="sample"),
-                                  FitOptions(min_radius=4, constraint="family"),
-                                  FitOptions(min_radius=4, paper_exact=True)],
-                         ids=["segment", "sample", "family", "paper_exact"])
+@pytest.mark.parametrize("opts", GRADIENT_OPTIONS, ids=GRADIENT_IDS)
 def test_analytic_gradients_match_finite_differences(opts):
     """Objective (alignment + outside penalty) and all constraints, through shared reversed knots."""
     fs, field, poly = gradient_cases()
@@ -152,10 +155,7 @@ def with_spans(fs: FamilySet, spans: dict) -> FamilySet:
     return out
 
 
-@pytest.mark.parametrize("opts", [FitOptions(min_radius=4), FitOptions(min_radius=4, constraint="sample"),
-                                  FitOptions(min_radius=4, constraint="family"),
-                                  FitOptions(min_radius=4, paper_exact=True)],
-                         ids=["segment", "sample", "family", "paper_exact"])
+@pytest.mark.parametrize("opts", GRADIENT_OPTIONS, ids=GRADIENT_IDS)
 def test_analytic_gradients_with_spans_and_length_term(opts):
     """Span-masked objective, length term and constraints, through shared reversed knots."""
     fs, field, poly = gradient_cases()
