@@ -128,6 +128,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--ordering", choices=("improved", "greedy"), default="improved", help="road ordering")
     p.add_argument("--turn-policy", choices=TURN_POLICIES, default="auto",
                    help="joining neighbouring roads closer than 2 r_min: auto (default), loop, skip, cut")
+    p.add_argument("--alignment-budget", type=_budget, default=0.01, metavar="F",
+                   help="alignment f the ordering may give up per layer for fewer fiber cuts (default 0.01; "
+                        "none = unlimited)")
     p.add_argument("--out-dir", default="out", metavar="DIR",
                    help="where DIR/<part>.study.csv, .json and .png go (default out/)")
     p.set_defaults(func=cmd_study)
@@ -392,7 +395,8 @@ def cmd_study(args) -> int:
     progress = _progress(args)
     process = _load_process(args)
     base = PlanOptions(planner=args.planner, jobs=1, rotate_seams=not args.no_rotate_seams,
-                       phase_shift=args.phase_shift, ordering=args.ordering, turn_policy=args.turn_policy)
+                       phase_shift=args.phase_shift, ordering=args.ordering, turn_policy=args.turn_policy,
+                       alignment_budget=args.alignment_budget)
     variants = build_variants(args.alternate, args.vary, process, base, _slice_options(args, process))
     if args.jobs < 1:
         from geometry.errors import InputError

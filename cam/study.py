@@ -33,7 +33,11 @@ VARY_ALIASES = {
     "r_min": "fiber.min_turning_radius",
 }
 #: Plan options that can be varied besides the process parameters: name -> type.
-PLAN_KEYS = {"planner": str, "ordering": str, "rotate_seams": bool, "phase_shift": bool, "turn_policy": str}
+PLAN_KEYS = {"planner": str, "ordering": str, "rotate_seams": bool, "phase_shift": bool, "turn_policy": str,
+             "alignment_budget": float}
+#: Plan keys whose value may also be ``none`` (no limit).
+_OPTIONAL = {"alignment_budget"}
+_NONE = {"none", "inf", "unlimited"}
 _TRUE = {"1", "true", "yes", "on"}
 _FALSE = {"0", "false", "no", "off"}
 
@@ -79,7 +83,8 @@ def resolve_key(key: str) -> str:
     """The canonical name of a ``--vary`` key: ``section.key`` for process parameters, ``plan.key`` else.
 
     Accepts ``road-width``, ``road_width``, ``process.road_width``, aliases (``min-radius``) and the
-    plan options ``planner``, ``ordering``, ``rotate-seams``, ``phase-shift``, ``turn-policy``.
+    plan options ``planner``, ``ordering``, ``rotate-seams``, ``phase-shift``, ``turn-policy``,
+    ``alignment-budget`` (a fraction of f, or ``none``).
 
     Raises:
         InputError: an unknown or ambiguous key.
@@ -111,6 +116,8 @@ def _parse_value(canonical: str, text: str, process):
     text = text.strip()
     if canonical.startswith("plan."):
         kind = PLAN_KEYS[canonical[5:]]
+        if canonical[5:] in _OPTIONAL and text.lower() in _NONE:
+            return None
         current = kind()
     else:
         sec, _, k = canonical.partition(".")
@@ -174,6 +181,8 @@ def _short(canonical: str) -> str:
 
 
 def _fmt_value(v) -> str:
+    if v is None:
+        return "none"
     if isinstance(v, bool):
         return "on" if v else "off"
     if isinstance(v, float):

@@ -73,6 +73,14 @@ def test_variants_are_the_cross_product_in_a_fixed_order():
     assert names[0].options.alternate == "branches,loops" and names[0].options.phase_shift is True
 
 
+def test_alignment_budget_varies_as_a_fraction_or_none():
+    variants = build_variants("AB", ["alignment-budget=0,none"], load_process(None))
+    assert [v.name for v in variants] == ["AB alignment_budget=0", "AB alignment_budget=none"]
+    assert [v.options.alignment_budget for v in variants] == [0.0, None]
+    with pytest.raises(InputError, match="must be in"):
+        build_variants("AB", ["alignment-budget=2"], load_process(None))
+
+
 @pytest.mark.parametrize("alternate,vary,message", [
     ("A", ["nozzle-size=1"], "unknown key"),
     ("A", ["road-width=wide"], "not a number"),
@@ -80,6 +88,7 @@ def test_variants_are_the_cross_product_in_a_fixed_order():
     ("A", ["road-width"], "expected KEY=V1,V2"),
     ("A", ["road-width=0.8,"], "empty value"),
     ("A", ["phase-shift=maybe"], "not true or false"),
+    ("A", ["alignment-budget=lots"], "not a number"),
     ("ABC", [], "letters A–B"),
     ("A,,AB", [], "expected patterns separated by commas"),
     ("A,A", [], "repeated variant"),
