@@ -192,7 +192,8 @@ class TurnInfo:
     Attributes:
         kind: ``"semicircle"``, ``"omega"`` (loop) or ``"lane"`` (lane change, same direction).
         family: family id; offsets: (from k, to k).
-        radius: smallest turning radius of the turn, mm (analytic for arcs, discrete for lanes).
+        radius: smallest turning radius of the turn, mm (analytic for arcs; for lanes and sampled
+            connections the metrics' windowed estimate, :func:`cam.metrics.turning_radii`).
         reach: how far the turn extends beyond the offsets' end along the road direction, mm
             (0 for lane changes).
         outside: largest distance of the turn's samples outside ``OrderingOptions.boundary``, mm
@@ -1264,6 +1265,8 @@ class _Realiser:
         blend = None
         fams = self.ctx.fs.families
         used: list = []
+        # (turn, first, last raw point index) of sampled connections, measured once the strand is whole
+        sampled: list[tuple[TurnInfo, int, int]] = []
         for si, st in enumerate(steps):
             if st[0] == "road":
                 _, e, frm, to = st
@@ -1275,10 +1278,10 @@ class _Realiser:
                 if b is not None:
                     b["points"].append(pts)
                     if b["done"] >= b["length"] - 1e-9:
-                        self._finish_lane(b, turns)
+                        self._finish_lane(b, turns, sampled)
                         blend = None
                 elif blend is not None:
-                    self._finish_lane(blend, turns)
+                    self._finish_lane(blend, turns, sampled)
                     blend = None
                 chunks.append(pts[1:])
                 n_pts += len(pts) - 1
@@ -1304,9 +1307,9 @@ class _Realiser:
                     pts, _ = sample_adaptive(f, ua, ub, self.opts.chord_tol)
                     pts = pts[1:]
                 pts[-1] = ctx.pos[to]
-                r = discrete_turning_radii(np.vstack([chunks[-1][-1:], pts]))
-                turns.append(TurnInfo(d["turn"], fams[fi].id, (k_from, k_to), float(r.min()) if r.size else math.inf,
+                turns.append(TurnInfo(d["turn"], fams[fi].id, (k_from, k_to), math.inf,
                                       0.0, _outside(pts, self.opts.boundary), index, n_pts - 1))
+                sampled.append((turns[-1], n_pts - 1, n_pts - 1 + len(pts)))
                 chunks.append(pts)
                 n_pts += len(pts)
             elif d["turn"] == "uturn":
@@ -1328,7 +1331,7 @@ class _Realiser:
                 blend = {"family": fi, "from": k_from, "to": k_to, "length": max(L, 1e-6), "done": 0.0,
                          "points": [], "start": n_pts - 1, "strand": index, "fid": fams[fi].id}
         if blend is not None:
-            self._finish_lane(blend, turns)
+            self._finish_lane(blend, turns, sampled)
         pts = np.vstack(chunks)
         keep = np.r_[True, np.hypot(*np.diff(pts, axis=0).T) > 1e-9]
         # connection indices refer to kept points
@@ -1337,6 +1340,9 @@ class _Realiser:
         conns = [int(remap[c]) for c in conns]
         for t in turns:
             t.point = int(remap[min(t.point, len(remap) - 1)])
+        if sampled:
+            _measure_sampled_turns(pts, [(t, int(remap[min(a, len(remap) - 1)]), int(remap[min(b, len(remap) - 1)]))
+                                         for t, a, b in sampled])
         closed = (not conns and len(used) == 1 and len(pts) > 2 and steps[-1][3] == start
                   and ctx.offsets[used[0]].closed
                   and len(steps) == ctx.offsets[used[0]].n_segments)
@@ -1364,11 +1370,11 @@ class _Realiser:
             total += float(self.ctx.road[st[1]][7])
         return total
 
-    def _finish_lane(self, b, turns):
+    def _finish_lane(self, b, turns, sampled):
         pts = np.vstack(b["points"]) if b["points"] else np.zeros((0, 2))
-        r = discrete_turning_radii(pts)
-        turns.append(TurnInfo("lane", b["fid"], (b["from"], b["to"]), float(r.min()) if r.size else math.inf,
+        turns.append(TurnInfo("lane", b["fid"], (b["from"], b["to"]), math.inf,
                               0.0, _outside(pts, self.opts.boundary), b["strand"], b["start"]))
+        sampled.append((turns[-1], b["start"], b["start"] + sum(max(len(p) - 1, 0) for p in b["points"])))
 
     def run(self, walk: _Walk):
         strands, turns = [], []
@@ -1774,10 +1780,35 @@ def _spent(walk: "_Walk", ctx: _Ctx, audit: _Audit) -> np.ndarray:
 # strategies
 
 
+def _windowed_min_radius(points, closed: bool = False) -> float:
+    """Smallest turning radius of a polyline (mm) by :func:`cam.metrics.turning_radii` with the
+    metrics' window: the estimate the audit drops connections by and the report's metrics print, so
+    the ordering report agrees with both (vertex-to-vertex radii read sampling noise as kinks:
+    2.67 mm on the MBB where the windowed radius is 2.98 mm)."""
+    from cam.metrics import RADIUS_WINDOW, turning_radii
+
+    r = turning_radii(points, closed, RADIUS_WINDOW) if len(points) > 2 else np.zeros(0)
+    return float(r.min()) if r.size else math.inf
+
+
+def _measure_sampled_turns(points: np.ndarray, turns) -> None:
+    """Set each sampled connection's radius (``turns``: (TurnInfo, first, last point index) into the
+    assembled strand ``points``) to the audit's measure: the windowed radius of the whole strand over
+    the connection and half a window either side."""
+    from cam.metrics import RADIUS_WINDOW, turning_radii
+
+    rad = turning_radii(points, window=RADIUS_WINDOW)
+    if len(rad) != len(points):
+        return
+    s = np.r_[0.0, np.cumsum(np.hypot(*np.diff(points, axis=0).T))]
+    for t, a, b in turns:
+        near = (s >= s[a] - RADIUS_WINDOW / 2) & (s <= s[max(a, b)] + RADIUS_WINDOW / 2)
+        t.radius = float(rad[near].min()) if near.any() else math.inf
+
+
 def _min_radius(strands) -> float:
-    rs = [discrete_turning_radii(s.points, s.closed) for s in strands]
-    rs = [r for r in rs if r.size]
-    return float(np.min(np.concatenate(rs))) if rs else math.inf
+    rs = [_windowed_min_radius(s.points, s.closed) for s in strands]
+    return min(rs, default=math.inf)
 
 
 def _tight_anywhere(fs: FamilySet, r_min: float | None, use_spans: bool = True) -> bool:

@@ -509,6 +509,11 @@ def test_mbb_strands_keep_r_min_including_turns(mbb_layer):
     # the metrics' windowed radius over whole strands, so every turn, join, link and bridge is included
     assert min_turning_radius(mbb_layer["strands"]) >= 3.0 * 0.99
     assert sum(len(s.connections) for s in mbb_layer["strands"]) == len(mbb_layer["report"].turns) > 0
+    # the report measures radius as the metrics do, so it says so too (it read 2.67 mm from vertex noise)
+    rep = mbb_layer["report"]
+    assert rep.min_radius == pytest.approx(min_turning_radius(mbb_layer["strands"]))
+    assert min(t.radius for t in rep.turns) >= 3.0 * 0.99
+    assert all(row["radius_ok"] for row in rep.policies_tried.values())
 
 
 def test_mbb_ordering_keeps_overlap_outside_and_alignment(mbb_layer):
