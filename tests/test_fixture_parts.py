@@ -160,13 +160,15 @@ def test_kirsch_stress_is_in_equilibrium():
 
 
 def test_field_npz_is_the_major_principal_direction():
+    """Major = largest magnitude: near the hole's poles the hoop compression (-S) beats the radial stress."""
     field = np.load(PLATE / "field.npz")
     x, y, theta, density = field["x"], field["y"], field["theta"], field["density"]
     assert theta.shape == density.shape == (len(y), len(x))
     assert np.all(np.isfinite(theta)) and np.all((theta >= -np.pi / 2) & (theta < np.pi / 2))
     gx, gy = np.meshgrid(x, y)
     np.testing.assert_array_equal(density, np.where(np.hypot(gx - 50, gy - 20) < 8, 0.0, 1.0))
-    # Against the CSV stresses: theta must be the eigenvector of the largest eigenvalue.
+    # Against the CSV stresses: theta must be the eigenvector of the eigenvalue of largest magnitude,
+    # the rule the CSV loader applies (geometry.field.principal_direction), so both files agree.
     data = _kirsch_csv()
     ix = np.searchsorted(x, data[:, 0])
     iy = np.searchsorted(y, data[:, 1])
@@ -175,8 +177,10 @@ def test_field_npz_is_the_major_principal_direction():
     sxx, syy, sxy = data[:, 2], data[:, 3], data[:, 4]
     tensors = np.stack([np.stack([sxx, sxy], -1), np.stack([sxy, syy], -1)], -2)
     vals, vecs = np.linalg.eigh(tensors)
-    major = vecs[:, :, 1]
-    distinct = vals[:, 1] - vals[:, 0] > 1e-6  # direction undefined where the stress is isotropic
+    pick = np.where(np.abs(vals[:, 0]) > np.abs(vals[:, 1]), 0, 1)
+    major = vecs[np.arange(len(vecs)), :, pick]
+    # direction undefined where both eigenvalues have (nearly) the same magnitude
+    distinct = np.abs(np.abs(vals[:, 1]) - np.abs(vals[:, 0])) > 1e-6
     cos = np.abs(major[:, 0] * np.cos(t) + major[:, 1] * np.sin(t))
     np.testing.assert_allclose(cos[distinct], 1.0, atol=1e-9)
     # Far from the hole the major stress is the applied tension along X.

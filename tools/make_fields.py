@@ -10,8 +10,9 @@ Writes ``fixtures/plate_hole/``:
   grid over the plate [0, 100] x [0, 40] mm, points with r >= a only (points on
   the rim, such as the stress-concentration point (50, 28), are kept).
 - ``field.npz``: ``x`` (nx,), ``y`` (ny,) mm on a 1 mm grid, ``theta`` (ny, nx)
-  radians in [-pi/2, pi/2) = direction of the major (algebraically largest)
-  principal stress, ``density`` (ny, nx) = 0 inside the hole, 1 in material.
+  radians in [-pi/2, pi/2) = direction of the major principal stress, the one of
+  largest magnitude (``geometry.field.principal_direction``, the rule the CSV
+  loader applies to ``kirsch.csv``, so both files give the same field), ``density`` (ny, nx) = 0 inside the hole, 1 in material.
   Inside the hole theta holds the rim's value along the same polar angle, so
   bilinear interpolation near the rim sees a continuous field and no NaN.
 
@@ -28,6 +29,8 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+
+from geometry.field import principal_direction
 
 REPO = Path(__file__).resolve().parents[1]
 DEFAULT_OUT = REPO / "fixtures" / "plate_hole"
@@ -75,13 +78,6 @@ def kirsch_stress(x: np.ndarray, y: np.ndarray, plate: KirschPlate = KirschPlate
     return sxx, syy, sxy
 
 
-def principal_angle(sxx: np.ndarray, syy: np.ndarray, sxy: np.ndarray) -> np.ndarray:
-    """Direction (radians, in [-pi/2, pi/2)) of the algebraically largest principal stress."""
-    theta = 0.5 * np.arctan2(2 * sxy, sxx - syy)
-    # arctan2 may return +pi, giving +pi/2; roads are modulo pi so fold it to -pi/2.
-    return np.where(theta >= np.pi / 2, theta - np.pi, theta)
-
-
 def kirsch_samples(plate: KirschPlate = KirschPlate(), spacing: float = 2.0) -> np.ndarray:
     """(N, 5) rows x, y, sxx, syy, sxy on a grid of ``spacing`` mm, r >= radius only."""
     xs = np.linspace(0.0, plate.length, int(round(plate.length / spacing)) + 1)
@@ -109,7 +105,7 @@ def kirsch_grid(plate: KirschPlate = KirschPlate(), spacing: float = 1.0) -> dic
     scale = np.where(inside, plate.radius / np.where(r > 0, r, 1.0), 1.0)
     px = plate.centre[0] + np.where(r > 0, dx * scale, plate.radius)
     py = plate.centre[1] + dy * scale
-    theta = principal_angle(*kirsch_stress(px, py, plate))
+    theta = principal_direction(*kirsch_stress(px, py, plate))
     density = np.where(inside, 0.0, 1.0)
     return {"x": x, "y": y, "theta": theta, "density": density}
 
