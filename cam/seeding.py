@@ -68,6 +68,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass, field as dc_field
 from pathlib import Path
 
@@ -79,7 +80,7 @@ from shapely.geometry import MultiPolygon, Polygon
 from cam.strands import Strand
 from geometry.bezier import Spline, bernstein, curvature_from_derivatives
 from geometry.errors import InputError
-from geometry.families import Family, FamilySet, KnotLink, _polygon_turns, split_segments
+from geometry.families import Family, FamilySet, KnotLink, _polygon_turns
 from geometry.medial_axis import END, MedialAxis, medial_axis
 
 __all__ = [
@@ -276,16 +277,22 @@ class SeedResult:
 # root fitting
 
 
+def _rownorm(v: np.ndarray) -> np.ndarray:
+    """``np.linalg.norm(v, axis=1)`` of (M, 2) vectors, bit for bit (that is sqrt(x·x + y·y)),
+    without its generic overhead."""
+    return np.sqrt(v[:, 0] * v[:, 0] + v[:, 1] * v[:, 1])
+
+
 def _resample(points: np.ndarray, spacing: float, closed: bool) -> tuple[np.ndarray, np.ndarray]:
     """Even arc-length resampling of a polyline (closed: without repeating the start).
     Returns points (M, 2) and their arc length s (M,), mm."""
     p = np.asarray(points, dtype=float)
     if closed:
         p = np.vstack([p, p[:1]])
-    seg = np.linalg.norm(np.diff(p, axis=0), axis=1)
-    keep = np.r_[True, seg > 1e-9]
+    seg = _rownorm(np.diff(p, axis=0))
+    keep = np.concatenate(([True], seg > 1e-9))
     p = p[keep]
-    s = np.r_[0.0, np.cumsum(np.linalg.norm(np.diff(p, axis=0), axis=1))]
+    s = _cum(p)
     total = s[-1]
     n = max(int(math.ceil(total / spacing)), 2)
     t = np.linspace(0.0, total, n + 1)
@@ -305,7 +312,7 @@ def _tangents(q: np.ndarray, s: np.ndarray, window: float, closed: bool, total: 
         d = q[(idx + k) % n] - q[(idx - k) % n]
     else:
         d = q[np.minimum(idx + k, n - 1)] - q[np.maximum(idx - k, 0)]
-    nrm = np.linalg.norm(d, axis=1, keepdims=True)
+    nrm = _rownorm(d)[:, None]
     return d / np.maximum(nrm, 1e-12)
 
 
@@ -322,7 +329,7 @@ def _menger_curvature(q: np.ndarray, stride: int, closed: bool) -> np.ndarray:
     lo, hi = _window_index(len(q), stride, closed)
     ab, bc, ac = q - q[lo], q[hi] - q, q[hi] - q[lo]
     cross = np.abs(ab[:, 0] * bc[:, 1] - ab[:, 1] * bc[:, 0])
-    den = np.linalg.norm(ab, axis=1) * np.linalg.norm(bc, axis=1) * np.linalg.norm(ac, axis=1)
+    den = _rownorm(ab) * _rownorm(bc) * _rownorm(ac)
     return np.where(den > 1e-18, 2.0 * cross / np.maximum(den, 1e-18), 0.0)
 
 
@@ -346,10 +353,10 @@ def _dilate(mask: np.ndarray, half: int, closed: bool) -> np.ndarray:
         return mask.copy()
     m = mask.astype(np.int64)
     if closed:
-        m = np.r_[m[n - half:], m, m[:half]] if half < n else np.ones(n + 2 * half, dtype=np.int64)
-        c = np.r_[0, np.cumsum(m)]
+        m = np.concatenate((m[n - half:], m, m[:half])) if half < n else np.ones(n + 2 * half, dtype=np.int64)
+        c = np.concatenate(([0], np.cumsum(m)))
         return (c[2 * half + 1:] - c[:-2 * half - 1]) > 0
-    c = np.r_[0, np.cumsum(m)]
+    c = np.concatenate(([0], np.cumsum(m)))
     idx = np.arange(n)
     return (c[np.minimum(idx + half + 1, n)] - c[np.maximum(idx - half, 0)]) > 0
 
@@ -369,7 +376,7 @@ def _limit_curvature(q: np.ndarray, closed: bool, radius: float, max_iter: int =
     n = len(q)
     if n < 3 or radius <= 0:
         return q
-    step = np.linalg.norm(np.diff(q, axis=0), axis=1)
+    step = _rownorm(np.diff(q, axis=0))
     h = float(np.median(step)) if len(step) else 1.0
     kmax = 1.0 / radius
     coarse = max(1, int(round(0.5 * radius / max(h, 1e-9))))
@@ -395,6 +402,39 @@ def _segment_min_radius(spline: Spline, n: int = 24) -> np.ndarray:
     k = np.where(np.isfinite(k), k, np.inf)
     with np.errstate(divide="ignore"):
         return 1.0 / k.max(axis=1)
+
+
+def _bases(t: np.ndarray, derivs: int = 3) -> tuple[np.ndarray, ...]:
+    """``(bernstein(t, 0), bernstein(t, 1), bernstein(t, 2))[:derivs]`` for 1-D ``t``, bit for
+    bit (the same expressions, written into columns), without stacking each one: the seeder
+    evaluates these bases thousands of times per layer."""
+    t = np.asarray(t, dtype=float)
+    s = 1.0 - t
+    s3 = 3.0 * s
+    s3s = s3 * s
+    out = []
+    b = np.empty(t.shape + (4,))
+    b[..., 0] = s * s * s
+    b[..., 1] = s3s * t
+    b[..., 2] = s3 * t * t
+    b[..., 3] = t * t * t
+    out.append(b)
+    if derivs > 1:
+        t3 = 3.0 * t
+        b = np.empty(t.shape + (4,))
+        b[..., 0] = -s3s  # -3.0 * s * s: negation is exact
+        b[..., 1] = s3 * (1.0 - t3)
+        b[..., 2] = t3 * (2.0 - t3)
+        b[..., 3] = t3 * t
+        out.append(b)
+    if derivs > 2:
+        b = np.empty(t.shape + (4,))
+        b[..., 0] = 6.0 * s
+        b[..., 1] = 18.0 * t - 12.0
+        b[..., 2] = 6.0 - 18.0 * t
+        b[..., 3] = 6.0 * t
+        out.append(b)
+    return tuple(out)
 
 
 _HANDLE_GRID = np.geomspace(0.12, 1.2, 14)
@@ -442,8 +482,8 @@ def _fit_segments(q, s, knot_idx, tang, closed):
         b = (a + 1) % n_k
         ia, ib = knot_idx[a], knot_idx[b]
         if closed and ib <= ia:
-            ids = np.r_[np.arange(ia, m), np.arange(0, ib + 1)]
-            ss = np.r_[s[ia:], s[:ib + 1] + total]
+            ids = np.concatenate((np.arange(ia, m), np.arange(0, ib + 1)))
+            ss = np.concatenate((s[ia:], s[:ib + 1] + total))
         else:
             ids = np.arange(ia, ib + 1)
             ss = s[ia:ib + 1]
@@ -460,18 +500,18 @@ def _fit_segments(q, s, knot_idx, tang, closed):
             rhs = pts - (b0 + b1)[:, None] * p0 - (b2 + b3)[:, None] * p1
             A = np.stack([(b1[:, None] * t0).ravel(), (-b2[:, None] * t1).ravel()], axis=1)
             sol, *_ = np.linalg.lstsq(A, rhs.ravel(), rcond=None)
-            alpha, beta = (float(np.clip(v, lo, hi)) for v in sol)
+            alpha, beta = (min(max(float(v), lo), hi) for v in sol)  # np.clip, on two floats
             cp = np.array([p0, p0 + alpha * t0, p1 - beta * t1, p1])
             # One Newton step of parameter correction (closest point) per pass.
-            B0, B1, B2 = bernstein(u, 0), bernstein(u, 1), bernstein(u, 2)
+            B0, B1, B2 = _bases(u)
             c, c1, c2 = B0 @ cp, B1 @ cp, B2 @ cp
             diff = c - pts
             f = np.sum(diff * c1, axis=1)
             fp = np.sum(c1 * c1, axis=1) + np.sum(diff * c2, axis=1)
             u = np.clip(u - f / np.where(fp > 1e-12, fp, 1e-12), 0.0, 1.0)
             u[0], u[-1] = 0.0, 1.0
-        c = bernstein(u, 0) @ cp
-        err[a] = float(np.max(np.linalg.norm(c - pts, axis=1))) if len(pts) else 0.0
+        c = _bases(u, 1)[0] @ cp
+        err[a] = float(np.max(_rownorm(c - pts))) if len(pts) else 0.0
         d_plus[a] = alpha
         d_minus[b] = beta
     if not closed:
@@ -510,7 +550,7 @@ def fit_root(points, closed: bool = False, tolerance: float = 0.15, max_knots: i
     if len(pts) < 2:
         raise ValueError("fit_root needs at least two points")
     raw = np.vstack([pts, pts[:1]]) if closed else pts
-    length = float(np.linalg.norm(np.diff(raw, axis=0), axis=1).sum())
+    length = float(_rownorm(np.diff(raw, axis=0)).sum())
     if length <= 1e-9:
         raise ValueError("fit_root needs a polyline of positive length")
     h = spacing or max(min(0.25, length / 16), 1e-3)
@@ -518,7 +558,7 @@ def fit_root(points, closed: bool = False, tolerance: float = 0.15, max_knots: i
     if min_radius > 0:
         # Sample i keeps its index, so the required arc lengths still find their knots.
         q = _limit_curvature(q, closed, min_radius * (1.0 + SMOOTH_RADIUS_MARGIN))
-        s = np.r_[0.0, np.cumsum(np.linalg.norm(np.diff(q, axis=0), axis=1))]
+        s = _cum(q)
         length = float(s[-1] + (np.linalg.norm(q[0] - q[-1]) if closed else 0.0))
     total = length
     tang = _tangents(q, s, window=max(1.0, 4 * h), closed=closed, total=total)
@@ -530,7 +570,7 @@ def fit_root(points, closed: bool = False, tolerance: float = 0.15, max_knots: i
             # Start the loop at a required knot so that it is knot 0.
             q = np.roll(q, -shift, axis=0)
             tang = np.roll(tang, -shift, axis=0)
-            s = np.r_[0.0, np.cumsum(np.linalg.norm(np.diff(q, axis=0), axis=1))]
+            s = _cum(q)
         req_map = [(r - shift) % len(q) for r in req_in]
         base = np.r_[np.round(np.linspace(0, len(q), n0, endpoint=False)).astype(int),
                      np.asarray(req_map, dtype=int)]
@@ -665,11 +705,12 @@ def _local_foot(root: Spline, q: np.ndarray, u0: np.ndarray, iters: int = 5) -> 
         seg = np.minimum(np.floor(u).astype(int), S - 1)
         t = u - seg
         c = cp[seg]
-        r = np.einsum("mj,mjd->md", bernstein(t, 0), c)
         if _ == iters:
-            return r
-        d1 = np.einsum("mj,mjd->md", bernstein(t, 1), c)
-        d2 = np.einsum("mj,mjd->md", bernstein(t, 2), c)
+            return np.einsum("mj,mjd->md", _bases(t, 1)[0], c)
+        B0, B1, B2 = _bases(t)
+        r = np.einsum("mj,mjd->md", B0, c)
+        d1 = np.einsum("mj,mjd->md", B1, c)
+        d2 = np.einsum("mj,mjd->md", B2, c)
         diff = r - q
         f = np.sum(diff * d1, axis=1)
         sp2 = np.sum(d1 * d1, axis=1)
@@ -680,35 +721,107 @@ def _local_foot(root: Spline, q: np.ndarray, u0: np.ndarray, iters: int = 5) -> 
     return r
 
 
-def _offset_points(root: Spline, distances: list[float], u: np.ndarray) -> list[np.ndarray]:
-    """``[offset_spline(root, d).evaluate(u) for d in distances]`` (mm) without building the
-    offset splines: the turns, tangents, normals, segment split and Bernstein basis do not
-    depend on d and are computed once; the per-d arithmetic is the same, operation for
-    operation, so the points are bit-identical."""
-    a, b, alpha, beta, _, _ = _polygon_turns(root)
-    tan_a, tan_b = np.tan(0.5 * alpha), np.tan(0.5 * beta)
-    nrm = root.normals()
-    tng = root.tangents()  # offsets keep the root's angles, so its tangents
-    seg, t = root._split_param(np.asarray(u, dtype=float).ravel())
-    B = bernstein(t, 0)
-    out = []
-    for d in distances:
+class _Offsets:
+    """Control points of a root's Tiller–Hansen offsets (:func:`geometry.families.offset_spline`)
+    without building each offset spline: the turns, tangents and normals do not depend on the
+    distance and are computed once; the per-distance arithmetic is the same, operation for
+    operation, so the control points are bit-identical to ``offset_spline(root, d).control_points()``."""
+
+    def __init__(self, root: Spline) -> None:
+        self.root = root
+        self.a, self.b, alpha, beta, _, _ = _polygon_turns(root)
+        self.tan_a, self.tan_b = np.tan(0.5 * alpha), np.tan(0.5 * beta)
+        self.nrm = root.normals()
+        self.tng = root.tangents()  # offsets keep the root's angles, so its tangents
+
+    def control_points(self, d: float) -> np.ndarray:
+        """(S, 4, 2) control points (mm) of the offset at signed distance ``d`` mm."""
+        root, a, b, tng = self.root, self.a, self.b, self.tng
         d = float(d)
         if d == 0.0:
             knots, d_plus, d_minus = root.knots, root.d_plus, root.d_minus
         else:
             d_plus = root.d_plus.copy()
             d_minus = root.d_minus.copy()
-            d_plus[a] = root.d_plus[a] - d * tan_a
-            d_minus[b] = root.d_minus[b] - d * tan_b
-            knots = root.knots + d * nrm
+            d_plus[a] = root.d_plus[a] - d * self.tan_a
+            d_minus[b] = root.d_minus[b] - d * self.tan_b
+            knots = root.knots + d * self.nrm
         cp = np.empty((len(a), 4, 2))
         cp[:, 0] = knots[a]
         cp[:, 1] = knots[a] + d_plus[a, None] * tng[a]
         cp[:, 2] = knots[b] - d_minus[b, None] * tng[b]
         cp[:, 3] = knots[b]
-        out.append(np.einsum("kj,kjd->kd", B, cp[seg]))
-    return out
+        return cp
+
+
+    def spline(self, d: float) -> Spline:
+        """``offset_spline(root, d)``, bit for bit (mm)."""
+        root = self.root
+        d = float(d)
+        if d == 0.0:
+            return root.copy()
+        d_plus = root.d_plus.copy()
+        d_minus = root.d_minus.copy()
+        d_plus[self.a] = root.d_plus[self.a] - d * self.tan_a
+        d_minus[self.b] = root.d_minus[self.b] - d * self.tan_b
+        return Spline(root.knots + d * self.nrm, root.angles.copy(), d_plus, d_minus, root.closed,
+                      root.fixed_tangent.copy(), root.fixed_knot.copy())
+
+
+def _split_param(u: np.ndarray, S: int, closed: bool) -> tuple[np.ndarray, np.ndarray]:
+    """Segment and local parameter of global parameters ``u`` (``Spline._split_param``)."""
+    u = np.mod(u, S) if closed else np.clip(u, 0.0, S)
+    seg = np.minimum(np.floor(u).astype(int), S - 1)
+    return seg, u - seg
+
+
+def _evaluate_cp(cp: np.ndarray, closed: bool, u: np.ndarray) -> np.ndarray:
+    """``Spline.evaluate(u)`` (mm) of the spline with control points ``cp`` (S, 4, 2), bit for
+    bit, for 1-D ``u``: callers keep the control points of splines they evaluate often."""
+    seg, t = _split_param(np.asarray(u, dtype=float), len(cp), closed)
+    return np.einsum("kj,kjd->kd", _bases(t, 1)[0], cp[seg])
+
+
+def _curvature_cp(cp: np.ndarray, closed: bool, u: np.ndarray) -> np.ndarray:
+    """``Spline.curvature(u)`` (1/mm) of the spline with control points ``cp``, bit for bit, for
+    1-D ``u``."""
+    seg, t = _split_param(np.asarray(u, dtype=float), len(cp), closed)
+    _, B1, B2 = _bases(t)
+    c = cp[seg]
+    return curvature_from_derivatives(np.einsum("kj,kjd->kd", B1, c), np.einsum("kj,kjd->kd", B2, c))
+
+
+class _OffsetCache:
+    """Offset splines and control points of a family set's offsets, built once for the passes
+    that read them all (span radius check, strands); keyed by root object and offset."""
+
+    def __init__(self) -> None:
+        self._roots: dict[int, tuple[Spline, _Offsets]] = {}
+        self._offsets: dict[tuple[int, int], tuple[Spline, np.ndarray]] = {}
+
+    def get(self, fam: Family, k: int) -> tuple[Spline, np.ndarray]:
+        """(offset spline, its control points (S, 4, 2) mm) of offset ``k`` of ``fam``."""
+        key = (id(fam.root), int(k))
+        hit = self._offsets.get(key)
+        if hit is None:
+            got = self._roots.get(id(fam.root))
+            if got is None or got[0] is not fam.root:
+                got = (fam.root, _Offsets(fam.root))
+                self._roots[id(fam.root)] = got
+            d = fam.distance(k)
+            hit = (got[1].spline(d), got[1].control_points(d))
+            self._offsets[key] = hit
+        return hit
+
+
+def _offset_points(root: Spline, distances: list[float], u: np.ndarray) -> list[np.ndarray]:
+    """``[offset_spline(root, d).evaluate(u) for d in distances]`` (mm) without building the
+    offset splines (:class:`_Offsets`), with the segment split and Bernstein basis computed
+    once; bit-identical."""
+    offs = _Offsets(root)
+    seg, t = root._split_param(np.asarray(u, dtype=float).ravel())
+    B = _bases(t, 1)[0]
+    return [np.einsum("kj,kjd->kd", B, offs.control_points(d)[seg]) for d in distances]
 
 
 def _segment_offset_errors(root: Spline, distances, n: int = 9, r_min: float = 0.0,
@@ -734,7 +847,7 @@ def _segment_offset_errors(root: Spline, distances, n: int = 9, r_min: float = 0
     if not ds or m == 0:
         return err
     q = np.vstack(_offset_points(root, ds, u))
-    dist = np.linalg.norm(q - _local_foot(root, q, np.tile(u, len(ds))), axis=1).reshape(len(ds), m, n)
+    dist = _rownorm(q - _local_foot(root, q, np.tile(u, len(ds)))).reshape(len(ds), m, n)
     sub = np.zeros(m)
     for i, d in enumerate(ds):
         e = np.abs(dist[i] - abs(d)).max(axis=1)
@@ -742,6 +855,41 @@ def _segment_offset_errors(root: Spline, distances, n: int = 9, r_min: float = 0
         sub = np.maximum(sub, np.where(folded, 0.0, e))
     err[segs] = sub
     return err
+
+
+_HALF_B0 = bernstein(np.array([0.5]), 0)[0]
+_HALF_B1 = bernstein(np.array([0.5]), 1)[0]
+
+
+def _split_halves(root: Spline, segments) -> tuple[Spline, np.ndarray]:
+    """``geometry.families.split_segments(root, segments)`` (every listed segment split at
+    t = 1/2), bit for bit, in one pass: splitting one segment changes only its own handles, so
+    all splits read the original control points, and ``(4,) @ (S, 4, 2)`` gives the same dot
+    products as one ``Spline.split`` per segment. Returns the spline and the new index of
+    every original knot."""
+    segs = np.array(sorted({int(x) for x in segments}), dtype=int)
+    n = root.n_knots
+    if segs.size == 0:
+        return root, np.arange(n)
+    cp = root.control_points()[segs]
+    x = np.matmul(_HALF_B0, cp)
+    d1 = np.matmul(_HALF_B1, cp)
+    speed = np.hypot(d1[:, 0], d1[:, 1])
+    if np.any(speed == 0.0):
+        raise ValueError("cannot split at a zero-speed point")
+    d_plus = root.d_plus.copy()
+    d_minus = root.d_minus.copy()
+    d_plus[segs] *= 0.5
+    d_minus[(segs + 1) % n] *= 1.0 - 0.5
+    at = segs + 1  # np.insert places every new knot before the old knot segs + 1
+    knots = np.insert(root.knots, at, x, axis=0)
+    angles = np.insert(root.angles, at, np.arctan2(d1[:, 1], d1[:, 0]))
+    new_plus = np.insert(d_plus, at, speed * (1.0 - 0.5) / 3.0)
+    new_minus = np.insert(d_minus, at, speed * 0.5 / 3.0)
+    out = Spline(knots, angles, new_plus, new_minus, root.closed,
+                 np.insert(root.fixed_tangent, at, False), np.insert(root.fixed_knot, at, False))
+    mapping = np.arange(n) + np.searchsorted(segs, np.arange(n), side="left")
+    return out, mapping
 
 
 def _refine_root(root: Spline, distances, tol: float, max_rounds: int = 4,
@@ -767,7 +915,7 @@ def _refine_root(root: Spline, distances, tol: float, max_rounds: int = 4,
         bad = [int(s) for s in np.flatnonzero(err > tol) if int(s) not in frozen_knots]
         if not bad:
             break
-        root, mapping = split_segments(root, bad)
+        root, mapping = _split_halves(root, bad)
         where = mapping[where]
         frozen_knots = {int(mapping[k]) for k in frozen_knots}
         check = np.array(sorted({int(mapping[b]) + i for b in bad for i in (0, 1)}), dtype=int)
@@ -863,9 +1011,9 @@ class _Packer:
         t = (np.arange(counts.sum()) - first) / np.repeat(counts, counts)
         dt = 1.0 / np.repeat(counts, counts)
         if not root.closed:
-            seg = np.r_[seg, root.n_segments - 1]
-            t = np.r_[t, 1.0]
-            dt = np.r_[dt, 0.0]
+            seg = np.append(seg, root.n_segments - 1)
+            t = np.append(t, 1.0)
+            dt = np.append(dt, 0.0)
         return seg + t, seg, t, dt
 
     def _wide_enough(self, ocp: np.ndarray, o1: np.ndarray, o2: np.ndarray, Bm: tuple,
@@ -892,12 +1040,12 @@ class _Packer:
         hit = self._grids.get(fam.id)
         if hit is None or hit[0] < kmax:
             u, seg, t, dt = self._grid(fam.root, kmax * self.opts.w)
-            B = (bernstein(t, 0), bernstein(t, 1), bernstein(t, 2))
+            B = _bases(t)
             rcp = fam.root.control_points()[seg]
             r1 = np.einsum("mj,mjd->md", B[1], rcp)
             kappa = curvature_from_derivatives(r1, np.einsum("mj,mjd->md", B[2], rcp))
             tm = t + 0.5 * dt
-            hit = (kmax, u, seg, t, dt, B, r1, kappa, (bernstein(tm, 1), bernstein(tm, 2)))
+            hit = (kmax, u, seg, t, dt, B, r1, kappa, _bases(tm)[1:], _Offsets(fam.root))
             self._grids[fam.id] = hit
             self._samples = {key: v for key, v in self._samples.items() if key[0] != fam.id}
             self._means = {key: v for key, v in self._means.items() if key[0] != fam.id}
@@ -910,17 +1058,16 @@ class _Packer:
         hit = self._samples.get((fam.id, k))
         if hit is not None:
             return hit
-        _kmax, _u, seg, _t, _dt, (B0, B1, B2), r1, kappa, Bm = self._grids[fam.id]
-        off = fam.offset(k)
+        _kmax, _u, seg, _t, _dt, (B0, B1, B2), r1, kappa, Bm, offs = self._grids[fam.id]
         d = fam.distance(k)
-        ocp = off.control_points()[seg]
+        ocp = offs.control_points(d)[seg]
         xy = np.einsum("mj,mjd->md", B0, ocp)
         o1 = np.einsum("mj,mjd->md", B1, ocp)
         keep = shapely.contains_xy(self.inner, xy[:, 0], xy[:, 1])
         if d != 0:
             keep &= ~(d * kappa >= 0.95) & (np.sum(r1 * o1, axis=1) > 0)
         if self.opts.span_radius > 0 and keep.any():
-            keep &= self._wide_enough(ocp, o1, np.einsum("mj,mjd->md", B2, ocp), Bm, off.closed)
+            keep &= self._wide_enough(ocp, o1, np.einsum("mj,mjd->md", B2, ocp), Bm, fam.closed)
         self._samples[(fam.id, k)] = (xy, o1, keep)
         return xy, o1, keep
 
@@ -967,7 +1114,7 @@ class _Packer:
             if old is not None:
                 keep |= old
             pieces = _runs(keep, fam.closed)
-            step = np.linalg.norm(np.diff(np.vstack([xy, xy[:1]]) if fam.closed else xy, axis=0), axis=1)
+            step = _rownorm(np.diff(np.vstack([xy, xy[:1]]) if fam.closed else xy, axis=0))
             good = []
             for a, b, full in pieces:
                 idx = np.arange(a, b + 1 + (len(u) if b < a else 0)) % len(u)
@@ -1038,19 +1185,19 @@ class _Packer:
     def _alignment_means(self, tv: np.ndarray, xy: np.ndarray, closed: bool) -> tuple[np.ndarray, np.ndarray]:
         """(mean |t·v| over ±2 w of road at every sample, arc length s) for :meth:`_aligned`;
         a closed road is unrolled over three periods."""
-        tv = tv / np.maximum(np.linalg.norm(tv, axis=1, keepdims=True), 1e-12)
+        tv = tv / np.maximum(_rownorm(tv)[:, None], 1e-12)
         a = np.abs(np.sum(tv * self.field.direction(xy), axis=1))
         w = self.opts.w
         if closed:  # unroll one period on each side
             xy3 = np.vstack([xy, xy, xy])
-            a3 = np.r_[a, a, a]
+            a3 = np.concatenate((a, a, a))
         else:
             xy3, a3 = xy, a
-        step = np.linalg.norm(np.diff(xy3, axis=0), axis=1)
-        s = np.r_[0.0, np.cumsum(step)]
+        step = _rownorm(np.diff(xy3, axis=0))
+        s = np.concatenate(([0.0], np.cumsum(step)))
         ds = np.gradient(s) if len(s) > 1 else np.ones(1)
-        c = np.r_[0.0, np.cumsum(a3 * ds)]
-        cw = np.r_[0.0, np.cumsum(ds)]
+        c = np.concatenate(([0.0], np.cumsum(a3 * ds)))
+        cw = np.concatenate(([0.0], np.cumsum(ds)))
         lo = np.searchsorted(s, s - 2 * w, side="left")
         hi = np.searchsorted(s, s + 2 * w, side="right")
         mean = (c[hi] - c[lo]) / np.maximum(cw[hi] - cw[lo], 1e-12)
@@ -1085,7 +1232,7 @@ class _Packer:
             self.pts = np.vstack([self.pts, pts.xy])
             keys, inv = np.unique(pts.owner, return_inverse=True)
             ids = np.array([self._owner_ids.setdefault(o, len(self._owner_ids)) for o in keys], dtype=np.int64)
-            self.owner_id = np.r_[self.owner_id, ids[inv.ravel()]]
+            self.owner_id = np.concatenate((self.owner_id, ids[inv.ravel()]))
             # Sliding-midpoint splits build in about 2/3 of the time of median splits and
             # answer the same nearest-neighbour distances.
             self.tree = cKDTree(self.pts, balanced_tree=False)
@@ -1115,8 +1262,9 @@ def _runs(keep: np.ndarray, closed: bool) -> list[tuple[int, int, bool]]:
         return []
     if keep.all():
         return [(0, n - 1, closed)]
-    k = keep.astype(np.int8)
-    edges = np.diff(np.r_[0, k, 0])
+    k = np.zeros(n + 2, dtype=np.int8)
+    k[1:-1] = keep
+    edges = np.diff(k)
     starts = np.flatnonzero(edges == 1)
     ends = np.flatnonzero(edges == -1) - 1
     runs = [(int(a), int(b), False) for a, b in zip(starts, ends)]
@@ -1132,11 +1280,11 @@ def _runs(keep: np.ndarray, closed: bool) -> list[tuple[int, int, bool]]:
 
 
 def _polyline_length(p: np.ndarray) -> float:
-    return float(np.linalg.norm(np.diff(p, axis=0), axis=1).sum()) if len(p) > 1 else 0.0
+    return float(_rownorm(np.diff(p, axis=0)).sum()) if len(p) > 1 else 0.0
 
 
 def _cum(p: np.ndarray) -> np.ndarray:
-    return np.r_[0.0, np.cumsum(np.linalg.norm(np.diff(p, axis=0), axis=1))]
+    return np.concatenate(([0.0], np.cumsum(_rownorm(np.diff(p, axis=0)))))
 
 
 def _unit(v: np.ndarray) -> np.ndarray:
@@ -1343,7 +1491,7 @@ def _stroke_candidates(ma: MedialAxis, grp: _Groups, field, opts: SeedOptions, a
         s = _cum(pts)
         req, req_groups = [], []
         for g, _pos in body["passes"]:
-            i = int(np.argmin(np.linalg.norm(pts - grp.centre[g], axis=1)))
+            i = int(np.argmin(_rownorm(pts - grp.centre[g])))
             req.append(float(s[i]))
             req_groups.append((g, 0))
             if reach > 0 and g in ends_groups:
@@ -1766,35 +1914,38 @@ def _outer_walks(ma: MedialAxis, use_count: dict[int, int]) -> list[list[tuple[i
 
 def _streamlines(seeds: np.ndarray, field, packer: _Packer, step: float, max_steps: int):
     """Integrate field streamlines both ways from each seed (midpoint rule), stopping outside
-    the slice or near kept roads. Returns a list of (M, 2) polylines."""
+    the slice or near kept roads. Returns a list of (M, 2) polylines.
+
+    Both directions are traced together (seeds stacked twice, the second copy reversed): every
+    step is elementwise, so each point follows the path it would alone, in half the calls."""
     thr = (1.0 - packer.opts.overlap_tolerance) * packer.opts.w
-    halves = []
-    for sign in (1.0, -1.0):
-        x = seeds.copy()
-        v_prev = field.direction(x) * sign
-        alive = np.ones(len(x), dtype=bool)
-        path = [x.copy()]
-        for _ in range(max_steps):
-            if not alive.any():
-                break
-            v = field.direction(x)
-            v *= np.where(np.sum(v * v_prev, axis=1) < 0, -1.0, 1.0)[:, None]
-            xm = x + 0.5 * step * v
-            v2 = field.direction(xm)
-            v2 *= np.where(np.sum(v2 * v, axis=1) < 0, -1.0, 1.0)[:, None]
-            xn = x + step * v2
-            ok = shapely.contains_xy(packer.inner, xn[:, 0], xn[:, 1])
-            ok &= packer.clearance(xn) >= thr
-            ok &= np.sum(v2 * v_prev, axis=1) > 0.5  # no sudden reversal (a field singularity)
-            alive &= ok
-            x = np.where(alive[:, None], xn, x)
-            v_prev = np.where(alive[:, None], v2, v_prev)
-            path.append(np.where(alive[:, None], xn, np.nan))
-        halves.append(np.stack(path, axis=1))  # (K, steps, 2)
+    n = len(seeds)
+    x = np.concatenate([seeds, seeds])
+    sign = np.concatenate([np.full(n, 1.0), np.full(n, -1.0)])[:, None]
+    v_prev = field.direction(x) * sign
+    alive = np.ones(len(x), dtype=bool)
+    path = [x.copy()]
+    for _ in range(max_steps):
+        if not alive.any():
+            break
+        v = field.direction(x)
+        v *= np.where(np.sum(v * v_prev, axis=1) < 0, -1.0, 1.0)[:, None]
+        xm = x + 0.5 * step * v
+        v2 = field.direction(xm)
+        v2 *= np.where(np.sum(v2 * v, axis=1) < 0, -1.0, 1.0)[:, None]
+        xn = x + step * v2
+        ok = shapely.contains_xy(packer.inner, xn[:, 0], xn[:, 1])
+        ok &= packer.clearance(xn) >= thr
+        ok &= np.sum(v2 * v_prev, axis=1) > 0.5  # no sudden reversal (a field singularity)
+        alive &= ok
+        x = np.where(alive[:, None], xn, x)
+        v_prev = np.where(alive[:, None], v2, v_prev)
+        path.append(np.where(alive[:, None], xn, np.nan))
+    paths = np.stack(path, axis=1)  # (2n, steps, 2)
     out = []
-    for i in range(len(seeds)):
-        fwd = halves[0][i]
-        bwd = halves[1][i]
+    for i in range(n):
+        fwd = paths[i]
+        bwd = paths[n + i]
         fwd = fwd[~np.isnan(fwd[:, 0])]
         bwd = bwd[~np.isnan(bwd[:, 0])]
         out.append(np.vstack([bwd[::-1], fwd[1:]]))
@@ -1837,7 +1988,7 @@ def _field_fill(packer: _Packer, polygon, field, opts: SeedOptions, prefix: str,
         seed_i = top[best]
         line = lines[best]
         if lengths[best] < max(opts.min_family_length, 2 * w):
-            blocked[np.linalg.norm(grid - grid[seed_i], axis=1) < max(free[seed_i], 2 * w)] = True
+            blocked[_rownorm(grid - grid[seed_i]) < max(free[seed_i], 2 * w)] = True
             continue
         try:
             root, _ = fit_root(line, False, opts.fit_tolerance, opts.max_knots,
@@ -1853,7 +2004,7 @@ def _field_fill(packer: _Packer, polygon, field, opts: SeedOptions, prefix: str,
         cand = _Candidate(fam, order, "field", True, [])
         spans, length, pts = packer.place(cand)
         if length < opts.min_family_length:
-            blocked[np.linalg.norm(grid - grid[seed_i], axis=1) < max(0.5 * free[seed_i], 2 * w)] = True
+            blocked[_rownorm(grid - grid[seed_i]) < max(0.5 * free[seed_i], 2 * w)] = True
             continue
         packer.commit(pts)
         accept(cand, spans, length, pts)
@@ -1879,15 +2030,22 @@ def family_strands(fs: FamilySet, spacing: float | None = None, use_spans: bool 
     covering a whole closed offset gives a closed strand. Families without spans give whole
     offsets. Strands carry ``source = "<family id> k=<offset>"``.
     """
+    return _family_strands(fs, spacing, use_spans, _OffsetCache())
+
+
+def _family_strands(fs: FamilySet, spacing: float | None, use_spans: bool, cache: _OffsetCache) -> list[Strand]:
+    """:func:`family_strands` with the offsets from ``cache``; all ranges of one offset are
+    evaluated in one call (the evaluation is per point)."""
     out: list[Strand] = []
     for f in fs.families:
         spans = f.tags.get("spans") if use_spans else None
         S = f.root.n_segments
         h = spacing or f.spacing / 4
         for k in f.offsets:
-            off = f.offset(k)
+            off, cp = cache.get(f, k)
             seg_len = np.maximum(off.segment_lengths(), 1e-9)
             ranges = spans.get(str(k), []) if spans is not None else [[0.0, float(S)]]
+            params, closed = [], []
             for u0, u1 in ranges:
                 full = f.closed and abs((u1 - u0) - S) < 1e-9
                 a, b = math.floor(u0), math.ceil(u1)
@@ -1898,17 +2056,22 @@ def family_strands(fs: FamilySet, spacing: float | None = None, use_spans: bool 
                 u = np.repeat(np.arange(a, b), n) + (np.arange(int(n.sum())) - first) / np.repeat(n, n)
                 u = u[(u >= u0 - 1e-12) & (u <= u1 + 1e-12)]
                 if full:
-                    pts = off.evaluate(np.mod(u, S) if f.closed else u)
-                    out.append(Strand(pts, closed=True, source=f"{f.id} k={k}"))
+                    params.append(np.mod(u, S) if f.closed else u)
+                    closed.append(True)
                     continue
-                u = np.unique(np.r_[u0, u, u1])
-                uu = np.mod(u, S) if f.closed else np.clip(u, 0, S)
-                if f.closed:
-                    # keep the end exactly at u1 (wrapping maps S -> 0, which evaluates the same)
-                    pass
-                pts = off.evaluate(uu)
-                if len(pts) >= 2:
-                    out.append(Strand(pts, closed=False, source=f"{f.id} k={k}"))
+                # A closed family's range ending at u1 = S maps to 0, which evaluates the same.
+                u = np.unique(np.concatenate(([u0], u, [u1])))
+                params.append(np.mod(u, S) if f.closed else np.clip(u, 0, S))
+                closed.append(False)
+            if not params:
+                continue
+            pts = _evaluate_cp(cp, f.closed, np.concatenate(params))
+            start = 0
+            for uu, is_closed in zip(params, closed):
+                piece = pts[start:start + len(uu)]
+                start += len(uu)
+                if is_closed or len(piece) >= 2:
+                    out.append(Strand(piece, closed=is_closed, source=f"{f.id} k={k}"))
     return out
 
 
@@ -1975,7 +2138,8 @@ def _prepare_polygon(polygon, opts: SeedOptions, warnings: list[str]):
     return polygon, parts
 
 
-def _finish(cands_placed, links_all, tags, opts: SeedOptions | None = None) -> FamilySet:
+def _finish(cands_placed, links_all, tags, opts: SeedOptions | None = None,
+            cache: _OffsetCache | None = None) -> FamilySet:
     fams = []
     placed_ids = set()
     for cand, spans, _length in cands_placed:
@@ -1996,7 +2160,7 @@ def _finish(cands_placed, links_all, tags, opts: SeedOptions | None = None) -> F
             links.append(KnotLink((fid, int(knot)), (oid, int(oknot)), bool(rev)))
     fs = FamilySet(fams, links, dict(tags)).synchronize()
     if opts is not None and opts.min_radius > 0:
-        fs = _enforce_span_radius(fs, opts)
+        fs = _enforce_span_radius(fs, opts, cache)
     return fs
 
 
@@ -2014,7 +2178,7 @@ def _span_runs(off: Spline, closed: bool, S: int, u0: float, u1: float, r_min: f
     if ok.all():
         return [[float(u0), float(u1)]]
     xy = off.evaluate(uu)
-    step = np.r_[0.0, np.cumsum(np.linalg.norm(np.diff(xy, axis=0), axis=1))]
+    step = _cum(xy)
     out = []
     for a, b, _full in _runs(ok, False):
         if step[b] - step[a] >= piece_min:
@@ -2034,20 +2198,22 @@ def trim_spans_to_radius(fs: FamilySet, options: SeedOptions | None = None) -> F
     return _enforce_span_radius(fs, options)
 
 
-def _enforce_span_radius(fs: FamilySet, opts: SeedOptions) -> FamilySet:
+def _enforce_span_radius(fs: FamilySet, opts: SeedOptions, cache: _OffsetCache | None = None) -> FamilySet:
     """Cut every kept span of every offset to where its radius of curvature is ≥ r_min (dense
     check on the final, synchronised roots: the packer checked a coarser grid); offsets left
-    without a span are unlisted and families left without any are dropped."""
+    without a span are unlisted and families left without any are dropped. ``cache``: the
+    offsets, kept for the strands of the result (same roots)."""
+    cache = _OffsetCache() if cache is None else cache
     fams = []
     for f in fs.families:
         spans = f.tags.get("spans", {})
         S = f.root.n_segments
         new_spans = {}
         for k in f.offsets:
-            off = f.offset(k)
-            kept = []
-            for u0, u1 in spans.get(str(k), []):
-                kept += _span_runs(off, f.closed, S, u0, u1, opts.min_radius, opts.piece_min)
+            ranges = spans.get(str(k), [])
+            if not ranges:
+                continue
+            kept = _span_runs(cache.get(f, k)[1], f.closed, S, ranges, opts.min_radius, opts.piece_min)
             if kept:
                 new_spans[str(k)] = kept
         if not new_spans:
@@ -2058,6 +2224,35 @@ def _enforce_span_radius(fs: FamilySet, opts: SeedOptions) -> FamilySet:
     ids = {f.id for f in fams}
     links = [lk for lk in fs.links if lk.a[0] in ids and lk.b[0] in ids]
     return FamilySet(fams, links, dict(fs.tags))
+
+
+def _span_runs(cp: np.ndarray, closed: bool, S: int, ranges, r_min: float,
+               piece_min: float, n: int = 64) -> list[list[float]]:
+    """Sub-ranges of the parameter ranges ``ranges`` ([u0, u1], global root parameter, may wrap
+    on a closed family) where the offset with control points ``cp`` keeps a radius of
+    curvature ≥ ``r_min`` mm at ``n`` samples per segment, each at least ``piece_min`` mm long.
+    The curvature of all ranges is evaluated in one call (it is per point)."""
+    params = []
+    for u0, u1 in ranges:
+        m = max(int(math.ceil((u1 - u0) * n)), 2)
+        u = np.linspace(u0, u1, m + 1)
+        params.append((u0, u1, u, np.mod(u, S) if closed else np.clip(u, 0.0, S)))
+    k_all = np.abs(_curvature_cp(cp, closed, np.concatenate([p[3] for p in params])))
+    with np.errstate(invalid="ignore"):
+        ok_all = np.isfinite(k_all) & (k_all * r_min <= 1.0)
+    out = []
+    start = 0
+    for u0, u1, u, uu in params:
+        ok = ok_all[start:start + len(u)]
+        start += len(u)
+        if ok.all():
+            out.append([float(u0), float(u1)])
+            continue
+        step = _cum(_evaluate_cp(cp, closed, uu))
+        for a, b, _full in _runs(ok, False):
+            if step[b] - step[a] >= piece_min:
+                out.append([float(u[a]), float(u[b])])
+    return out
 
 
 def _run_configuration(name: str, parts_info, polygon, field, opts: SeedOptions) -> tuple[FamilySet, list[Strand]]:
@@ -2111,10 +2306,11 @@ def _run_configuration(name: str, parts_info, polygon, field, opts: SeedOptions)
             plug = (dataclasses.replace(cand, cos_limit=math.cos(opts.plug_misalignment))
                     if opts.plug_misalignment < math.pi / 2 else dataclasses.replace(cand, filter_field=False))
             _place_more(packer, cand, placed, opts, plug, give_up=len(plug.order))
-    fs = _finish(list(placed.values()), links_all, {"configuration": name}, opts)
+    cache = _OffsetCache()  # the span check and the strands read the same offsets
+    fs = _finish(list(placed.values()), links_all, {"configuration": name}, opts, cache)
     for f in fs.families:
         f.tags["configuration"] = name
-    return fs, family_strands(fs)
+    return fs, _family_strands(fs, None, True, cache)
 
 
 def _place_more(packer: _Packer, cand: _Candidate, placed: dict, opts: SeedOptions,
@@ -2130,8 +2326,22 @@ def _place_more(packer: _Packer, cand: _Candidate, placed: dict, opts: SeedOptio
     packer.commit(pts)
 
 
+def _configuration_names(configurations) -> tuple[str, ...]:
+    """The configurations to seed, in :data:`CONFIGURATIONS` order; a bare string names one."""
+    if configurations is None:
+        return CONFIGURATIONS
+    asked = [configurations] if isinstance(configurations, str) else list(configurations)
+    for name in asked:
+        if name not in CONFIGURATIONS:
+            raise InputError(None, f"seeding: unknown configuration {name!r}; choose from "
+                                   f"{', '.join(CONFIGURATIONS)}")
+    if not asked:
+        raise InputError(None, f"seeding: no configuration named; choose from {', '.join(CONFIGURATIONS)}")
+    return tuple(c for c in CONFIGURATIONS if c in asked)
+
+
 def seed_layer(polygon, field=None, options: SeedOptions | None = None, quality: bool = True,
-               **overrides) -> SeedResult:
+               configurations: Sequence[str] | None = None, **overrides) -> SeedResult:
     """Seed spline families for one slice; see the module docstring for the method.
 
     Args:
@@ -2141,11 +2351,20 @@ def seed_layer(polygon, field=None, options: SeedOptions | None = None, quality:
         options: :class:`SeedOptions`; keyword ``overrides`` replace single fields.
         quality: compute :attr:`SeedResult.quality` (coverage costs about as much as seeding;
             the pipeline can skip it). Without it, quality holds only the counts.
+        configurations: names (from :data:`CONFIGURATIONS`) of the configurations to seed; None
+            seeds all. Each configuration is seeded on its own (the medial axis and junction
+            groups are shared), so one seeded alone is exactly the family set it is among the
+            others; seeding one costs about half of seeding both.
 
     Returns:
-        :class:`SeedResult` with the configurations in :data:`CONFIGURATIONS` order. A part
-        narrower than one road gets a warning and no family; an empty slice gives empty sets.
+        :class:`SeedResult` with the requested configurations in :data:`CONFIGURATIONS` order. A
+        part narrower than one road gets a warning and no family; an empty slice gives empty sets.
+
+    Raises:
+        InputError: bad polygon or option, or a configuration name not in :data:`CONFIGURATIONS`
+            (or none named).
     """
+    names = _configuration_names(configurations)
     opts = options or SeedOptions()
     if overrides:
         try:
@@ -2176,7 +2395,7 @@ def seed_layer(polygon, field=None, options: SeedOptions | None = None, quality:
         kept_parts.append(part)
     seeded = polygon
     configs, strands, report = {}, {}, {}
-    for name in CONFIGURATIONS:
+    for name in names:
         fs, st = _run_configuration(name, parts_info, polygon, field, opts)
         configs[name] = fs
         strands[name] = st

@@ -446,6 +446,71 @@ def test_speed_helpers_match_their_reference_computations_bit_for_bit():
         assert np.array_equal(got, offset_spline(root, d).evaluate(u))
 
 
+def test_more_speed_helpers_match_the_library_bit_for_bit():
+    """The seeder's batched splits, fused Bernstein bases, row norms, cached offsets and their
+    evaluation reproduce geometry.bezier / geometry.families exactly (family files must stay
+    byte-identical)."""
+    from cam.seeding import (_bases, _curvature_cp, _evaluate_cp, _Offsets, _rownorm,
+                             _split_halves)
+    from geometry.bezier import bernstein
+    from geometry.families import offset_spline, split_segments
+
+    rng = np.random.default_rng(11)
+    t = np.r_[0.0, 1.0, 0.5, rng.uniform(0.0, 1.0, 500)]
+    for d, got in enumerate(_bases(t)):
+        assert np.array_equal(got, bernstein(t, d))
+    v = rng.normal(size=(300, 2)) * np.logspace(-6, 6, 300)[:, None]
+    assert np.array_equal(_rownorm(v), np.linalg.norm(v, axis=1))
+    theta = np.linspace(0.0, 1.7 * math.pi, 60)
+    pts = np.column_stack([10 * np.cos(theta), 7 * np.sin(theta)])
+    for closed in (False, True):
+        root, _ = fit_root(pts[:-1] if closed else pts, closed, tolerance=0.05)
+        assert root.n_segments >= 6
+        for trial in range(10):
+            segs = rng.choice(root.n_segments, size=rng.integers(1, root.n_segments + 1), replace=False)
+            (ref, ref_map), (got, got_map) = split_segments(root, segs), _split_halves(root, segs)
+            assert np.array_equal(ref_map, got_map)
+            for name in ("knots", "angles", "d_plus", "d_minus", "fixed_tangent", "fixed_knot"):
+                assert np.array_equal(getattr(ref, name), getattr(got, name)), name
+        offs = _Offsets(root)
+        u = rng.uniform(0.0, root.n_segments, 400)
+        for d in (-2.7, 0.0, 0.9, 4.5):
+            ref = offset_spline(root, d)
+            got = offs.spline(d)
+            assert np.array_equal(ref.params(), got.params())
+            cp = offs.control_points(d)
+            assert np.array_equal(cp, ref.control_points())
+            assert np.array_equal(_evaluate_cp(cp, closed, u), ref.evaluate(u))
+            assert np.array_equal(_curvature_cp(cp, closed, u), ref.curvature(u))
+
+
+def test_configurations_seeded_alone_match_seeded_together(fixture_seeds):
+    """``configurations`` seeds only the named ones, and each is exactly (family file and strand
+    points) what it is when seeded with the others; unknown names are input errors."""
+    from geometry.family_file import familyset_to_dict
+
+    poly, fld = _field_for("mbb")
+    _p, both = fixture_seeds["mbb"]
+    cheap = _truss_junction()
+    cheap_both = seed_layer(cheap, None, quality=False)
+    for config in CONFIGURATIONS:
+        for alone, together in ((seed_layer(poly, fld, configurations=[config]), both),
+                                (seed_layer(cheap, None, quality=False, configurations=config), cheap_both)):
+            assert list(alone.configurations) == [config] == list(alone.strands)
+            assert json.dumps(familyset_to_dict(alone.configurations[config])) == \
+                json.dumps(familyset_to_dict(together.configurations[config]))
+            a, b = alone.strands[config], together.strands[config]
+            assert len(a) == len(b) > 0
+            assert all(np.array_equal(x.points, y.points) and x.source == y.source for x, y in zip(a, b))
+        assert alone.quality[config]["pieces"] == together.quality[config]["pieces"]
+    assert list(seed_layer(cheap, None, configurations=("loops", "branches")).configurations) == list(CONFIGURATIONS)
+    for bad in (["branches", "spirals"], [], "nope"):
+        with pytest.raises(InputError) as err:
+            seed_layer(cheap, None, configurations=bad)
+        if bad:
+            assert repr(bad[-1] if isinstance(bad, list) else bad) in str(err.value)
+
+
 def test_trim_spans_to_radius_restores_r_min_after_a_phase_shift(fixture_seeds):
     """Shifting the MBB loops by w/2 tightens inner offsets below r_min; re-cutting the spans keeps every
     printed piece at r_min again, dropping only a little road."""
