@@ -10,7 +10,8 @@ Definitions (the README's metrics section repeats them for users):
   v the unit field direction at the sample. Samples are taken every ``spacing`` mm of arc length
   (segment midpoints of a uniform subdivision) rather than uniformly in each Bézier segment's parameter,
   so that every millimetre of road weighs the same whatever planner made it.
-- **roads** — each strand buffered by ``w/2`` with round joins and flat caps (``cap="flat"``, default:
+- **roads** — each strand buffered by half its width (``Strand.width`` when set, as on variable-width
+  plastic gap fill, else the process road width w) with round joins and flat caps (``cap="flat"``, default:
   a strand ending on the slice edge deposits up to the edge, as the fiber is cut there) or round caps.
 - **covered** — area(slice ∩ union of roads) / area(slice); **void** = 1 − covered.
 - **overlap** — area inside the slice covered by two or more roads / area(slice). A strand's own
@@ -29,6 +30,13 @@ Definitions (the README's metrics section repeats them for users):
   on densely sampled strands and moves areas by far less than the reported rounding.
 - **outside** — area(union of roads − slice) / area(union of roads): the share of the deposited
   footprint that lies outside the slice.
+- **kinds** — coverage, overlap and outside count every strand, fiber and plastic: all deposit
+  material. Alignment f and the minimum turning radius of :func:`layer_metrics` are properties of the
+  fiber roads (eq. 5 and the r_min constraint are about fiber): they are taken over the layer's fiber
+  strands, so plastic gap fill (matrix only, turning as tight as its void) does not enter them; a layer
+  with no fiber strand at all (fiber disabled, every planned road printed as plastic) is measured
+  over all its strands. The functions themselves take an optional ``kind``. In :func:`strand_stats`
+  ``strands`` counts every strand, ``fiber_strands`` and ``cuts`` fiber only.
 """
 
 from __future__ import annotations
@@ -137,17 +145,22 @@ def _alignment_samples(strands, field, spacing):
     return np.abs(np.einsum("ij,ij->i", t, v)), owner
 
 
-def alignment(strands: Sequence[Strand], field, spacing: float = ALIGNMENT_SPACING) -> float:
+def alignment(
+    strands: Sequence[Strand], field, spacing: float = ALIGNMENT_SPACING, kind: str | None = None
+) -> float:
     """The paper's alignment f (eq. 5): mean of |t̂ · v| over samples every ``spacing`` mm of road.
 
     Args:
-        strands: the roads of a layer (all kinds).
+        strands: the roads of a layer.
         field: has ``direction(xy (N, 2)) -> (N, 2)`` unit vectors.
         spacing: sample spacing along each strand, mm.
+        kind: only strands of this kind (``"fiber"`` or ``"plastic"``); None: all kinds.
 
     Returns:
         f in [0, 1] (1 = every road along the field), or NaN when there is no road.
     """
+    if kind is not None:
+        strands = [s for s in strands if s.kind == kind]
     dots, _ = _alignment_samples(strands, field, spacing)
     return float(dots.mean()) if len(dots) else math.nan
 
@@ -229,42 +242,19 @@ def _coverage_path(strand: Strand, road_width: float) -> np.ndarray:
     return path
 
 
-def coverage(
-    strands: Sequence[Strand],
-    polygon,
-    road_width: float,
-    cap: str = "flat",
-    min_void_area: float | None = None,
-) -> dict:
-    """How the roads of a layer fill its slice (definitions in the module docstring).
+def _road_parts(strands: Sequence[Strand], road_width: float, cap: str) -> tuple[list, list]:
+    """The pieces (flat-capped buffers) and join discs whose union is the road footprint.
 
-    Args:
-        strands: the roads of the layer.
-        polygon: the slice, shapely Polygon/MultiPolygon, mm.
-        road_width: w, mm; each road is its strand buffered by w/2.
-        cap: ``"flat"`` (default) or ``"round"`` road ends.
-        min_void_area: void components smaller than this (mm²) are left out of ``void_geometry``
-            (numerical slivers between abutting roads); default (w/20)².
-
-    Returns:
-        dict with ``covered``, ``void``, ``overlap``, ``outside`` (fractions, see module doc),
-        ``slice_area`` and ``deposited_area`` (mm², footprint of the union of roads) and
-        ``void_geometry`` (shapely, slice minus roads, slivers dropped). Fractions are NaN when the
-        denominator is zero (empty slice or no road).
+    Each strand is buffered by half of its own width (:attr:`Strand.width`, default ``road_width``).
+    Roads are assembled from pieces (flat-capped) plus discs where pieces meet, which are the round
+    joins there; round caps add discs at the strand's ends. One construction serves both the
+    footprint and the overlap count.
     """
-    if road_width <= 0:
-        raise ValueError(f"road width must be > 0 mm, not {road_width}")
-    if cap not in ("flat", "round"):
-        raise ValueError(f"cap must be 'flat' or 'round', not {cap!r}")
-    half = road_width / 2
-    if min_void_area is None:
-        min_void_area = (road_width / 20) ** 2
-    # Roads are assembled from pieces (flat-capped) plus discs where pieces meet, which are the
-    # round joins there; round caps add discs at the strand's ends. One construction serves both
-    # the footprint and the overlap count.
     pieces, joins = [], []
     for s in strands:
-        path = _coverage_path(s, road_width)
+        width = s.road_width(road_width)
+        half = width / 2
+        path = _coverage_path(s, width)
         if len(path) == 1 and cap == "round":
             joins.append(shapely.Point(path[0]).buffer(half))
         if len(path) < 2:
@@ -277,6 +267,63 @@ def coverage(
         elif cap == "round":
             ends += [path[0], path[-1]]
         joins += list(shapely.buffer(shapely.points(np.array(ends).reshape(-1, 2)), half))
+    return pieces, joins
+
+
+def _check_road_args(road_width: float, cap: str) -> None:
+    if road_width <= 0:
+        raise ValueError(f"road width must be > 0 mm, not {road_width}")
+    if cap not in ("flat", "round"):
+        raise ValueError(f"cap must be 'flat' or 'round', not {cap!r}")
+
+
+def road_footprint(strands: Sequence[Strand], road_width: float, cap: str = "flat"):
+    """The area the roads deposit: union of every strand buffered by half its width, mm².
+
+    The same construction as :func:`coverage` (pieces with flat caps, round joins, see the module
+    docstring), so a void computed from it is the void :func:`coverage` reports.
+
+    Args:
+        strands: the roads; a strand's :attr:`~cam.strands.Strand.width` (mm) is used when set.
+        road_width: w, mm, for strands without a width.
+        cap: ``"flat"`` (default) or ``"round"`` road ends.
+
+    Returns:
+        shapely (Multi)Polygon, mm (empty Polygon when there is no road).
+    """
+    _check_road_args(road_width, cap)
+    pieces, joins = _road_parts(strands, road_width, cap)
+    return shapely.union_all(pieces + joins) if pieces or joins else shapely.Polygon()
+
+
+def coverage(
+    strands: Sequence[Strand],
+    polygon,
+    road_width: float,
+    cap: str = "flat",
+    min_void_area: float | None = None,
+) -> dict:
+    """How the roads of a layer fill its slice (definitions in the module docstring).
+
+    Args:
+        strands: the roads of the layer (all kinds).
+        polygon: the slice, shapely Polygon/MultiPolygon, mm.
+        road_width: w, mm; each road is its strand buffered by half its width: the strand's
+            :attr:`~cam.strands.Strand.width` when set (variable-width gap fill), else w/2.
+        cap: ``"flat"`` (default) or ``"round"`` road ends.
+        min_void_area: void components smaller than this (mm²) are left out of ``void_geometry``
+            (numerical slivers between abutting roads); default (w/20)².
+
+    Returns:
+        dict with ``covered``, ``void``, ``overlap``, ``outside`` (fractions, see module doc),
+        ``slice_area`` and ``deposited_area`` (mm², footprint of the union of roads) and
+        ``void_geometry`` (shapely, slice minus roads, slivers dropped). Fractions are NaN when the
+        denominator is zero (empty slice or no road).
+    """
+    _check_road_args(road_width, cap)
+    if min_void_area is None:
+        min_void_area = (road_width / 20) ** 2
+    pieces, joins = _road_parts(strands, road_width, cap)
     deposit = shapely.union_all(pieces + joins) if pieces or joins else shapely.Polygon()
     slice_area = float(polygon.area)
     deposited_area = float(deposit.area)
@@ -490,6 +537,13 @@ def stacked_gaps(void_below, void_above) -> float:
 # report
 
 
+def fiber_roads(strands: Sequence[Strand]) -> list[Strand]:
+    """The strands alignment and turning radius are reported over: the fiber strands, or every strand
+    when the layer has no fiber strand (a plastic-only print of the planned roads); see the module doc."""
+    fiber = [s for s in strands if s.kind == FIBER]
+    return fiber if fiber else list(strands)
+
+
 def _json_number(x: float, digits: int):
     """Round for report.json; NaN and inf (no road, no curve) become None."""
     x = float(x)
@@ -518,6 +572,9 @@ def layer_metrics(
             the next layer without computing it twice).
         spacing, window, cap: see :func:`alignment`, :func:`turning_radii`, :func:`coverage`.
 
+    Alignment and the turning radius are over :func:`fiber_roads` (plastic gap fill left out, see the
+    module docstring); coverage and counts over every strand.
+
     Returns:
         dict: ``alignment``, ``alignment_samples``, ``covered``, ``void``, ``overlap``, ``outside``
         (fractions, 5 decimals), ``slice_area_mm2``, ``min_turning_radius_mm``, ``strands``,
@@ -527,7 +584,8 @@ def layer_metrics(
     """
     if cov is None:
         cov = coverage(strands, polygon, road_width, cap=cap)
-    dots, _ = _alignment_samples(strands, field, spacing)
+    roads = fiber_roads(strands)
+    dots, _ = _alignment_samples(roads, field, spacing)
     stats = strand_stats(strands)
     out = {
         "alignment": _json_number(dots.mean() if len(dots) else math.nan, 5),
@@ -537,7 +595,7 @@ def layer_metrics(
         "overlap": _json_number(cov["overlap"], 5),
         "outside": _json_number(cov["outside"], 5),
         "slice_area_mm2": _json_number(cov["slice_area"], 3),
-        "min_turning_radius_mm": _json_number(min_turning_radius(strands, window), 3),
+        "min_turning_radius_mm": _json_number(min_turning_radius(roads, window), 3),
         "strands": stats["strands"],
         "fiber_strands": stats["fiber_strands"],
         "cuts": stats["cuts"],

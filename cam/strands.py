@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -26,6 +27,9 @@ class Strand:
             planner name; never parsed.
         continues_to_next_layer: the strand carries on into the next layer
             without a cut (a Z step while extruding).
+        width: road width of this strand, mm (> 0); None means the process road
+            width. Gap fill (:mod:`cam.gapfill`) sets it on its variable-width
+            plastic roads; metrics and G-code honour it.
     """
 
     points: np.ndarray
@@ -34,11 +38,21 @@ class Strand:
     connections: list[int] = field(default_factory=list)
     source: str = ""
     continues_to_next_layer: bool = False
+    width: float | None = None
 
     def __post_init__(self) -> None:
         self.points = np.asarray(self.points, dtype=float).reshape(-1, 2)
         if self.kind not in (FIBER, PLASTIC):
             raise ValueError(f"strand kind must be {FIBER!r} or {PLASTIC!r}, not {self.kind!r}")
+        if self.width is not None:
+            width = float(self.width)
+            if not (width > 0 and math.isfinite(width)):
+                raise ValueError(f"strand width must be > 0 mm, not {self.width!r}")
+            self.width = width
+
+    def road_width(self, default: float) -> float:
+        """This strand's road width in mm: :attr:`width`, or ``default`` (the process road width, mm)."""
+        return default if self.width is None else self.width
 
     def path(self) -> np.ndarray:
         """The polyline as printed, (M or M+1, 2) mm: closed strands repeat their start."""

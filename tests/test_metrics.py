@@ -15,6 +15,7 @@ from cam.metrics import (
     coverage,
     layer_metrics,
     min_turning_radius,
+    road_footprint,
     sample_polyline,
     stacked_gaps,
     stacked_seams,
@@ -361,3 +362,56 @@ def test_total_metrics_pool_samples_and_areas():
     assert tot["alignment"] == pytest.approx(alignment(a + b, field), abs=1e-5)
     assert tot["covered"] == pytest.approx((la["covered"] + lb["covered"]) / 2, abs=1e-5)
     assert tot["extruded_mm"] == pytest.approx(la["extruded_mm"] + lb["extruded_mm"])
+
+
+# --- strand widths and kinds -------------------------------------------------------------------------
+
+
+def test_coverage_uses_each_strands_width():
+    slab = shapely.box(0, 0, 10, 0.45)
+    narrow = Strand([[0.0, 0.225], [10.0, 0.225]], kind=PLASTIC, width=0.45)
+    cov = coverage([narrow], slab, W)
+    assert cov["deposited_area"] == pytest.approx(10 * 0.45)
+    assert cov["covered"] == pytest.approx(1.0) and cov["outside"] == pytest.approx(0.0, abs=1e-12)
+    # the same line at the process width spills half its area out of the slab
+    wide = coverage([Strand(narrow.points)], slab, W)
+    assert wide["deposited_area"] == pytest.approx(10 * W) and wide["outside"] == pytest.approx(0.5)
+    # two half-width roads side by side fill one road's width without overlap
+    pair = [Strand([[0.0, y], [10.0, y]], width=W / 2) for y in (W / 4, 3 * W / 4)]
+    cov = coverage(pair, shapely.box(0, 0, 10, W), W)
+    assert cov["covered"] == pytest.approx(1.0) and cov["overlap"] == pytest.approx(0.0, abs=1e-12)
+    assert road_footprint(pair, W).area == pytest.approx(10 * W)
+
+
+def test_width_equal_to_road_width_changes_nothing():
+    rect = shapely.box(0, 0, 12.0, 4 * W)
+    plain = raster(4, 0.8 * W, 12.0) + [Strand(circle(1.5, 200, (6.0, 2.0)), closed=True)]
+    explicit = [Strand(s.points, closed=s.closed, width=W) for s in plain]
+    a, b = coverage(plain, rect, W), coverage(explicit, rect, W)
+    for key in ("covered", "void", "overlap", "outside", "deposited_area"):
+        assert a[key] == b[key]
+    assert road_footprint(plain, W).equals(road_footprint(explicit, W))
+
+
+def test_alignment_and_radius_are_over_fiber_roads():
+    field = UniformStandIn(0.0)
+    rect = shapely.box(0, -5, 15, 5)
+    fiber = raster(3, W, 15.0)
+    plastic = [Strand([[7.0, -4.0], [7.0, 4.0]], kind=PLASTIC, width=0.5),
+               Strand(circle(0.6, 100, (3.0, -3.0)), kind=PLASTIC, closed=True, width=0.4)]
+    mixed = fiber + plastic
+    d = layer_metrics(mixed, rect, field, W)
+    assert d["alignment"] == pytest.approx(1.0)  # the plastic cross road and ring left out
+    assert d["min_turning_radius_mm"] is None  # straight fiber; the 0.6 mm ring is plastic
+    assert d["strands"] == 5 and d["fiber_strands"] == 3 and d["cuts"] == 3
+    assert d["alignment_samples"] == len(sample_polyline(fiber[0].points, 0.5)[0]) * 3
+    # coverage counts every road
+    assert d["covered"] == pytest.approx(coverage(mixed, rect, W)["covered"], abs=1e-5)
+    assert alignment(mixed, field) < 1.0
+    assert alignment(mixed, field, kind="fiber") == pytest.approx(1.0)
+    assert alignment(mixed, field, kind="plastic") < 0.5
+    # a layer with no fiber (fiber disabled) is measured over all its strands
+    all_plastic = [Strand(s.points, kind=PLASTIC, closed=s.closed) for s in mixed]
+    p = layer_metrics(all_plastic, rect, field, W)
+    assert p["alignment"] == pytest.approx(alignment(all_plastic, field), abs=1e-5)
+    assert p["min_turning_radius_mm"] == pytest.approx(0.6, rel=0.02)
