@@ -6,8 +6,11 @@ Conventions (all lengths mm, speeds mm/s in parameters, F in mm/min in the outpu
   on the bed, or ``machine.placement_offset``) is added here and only here. G-code Z is the *top* of each layer, ``z_top = layer.z + layer.height / 2`` (``layer.z`` is
   mid-layer from the part's lowest point, so for contiguous layers ``z_top`` is the cumulative sum
   of layer heights), plus the offset's Z.
-- E: a road of width ``process.road_width`` and the layer's height has cross-section A
-  (rectangle w·h or stadium (w − h)·h + π h²/4); a move of XY length L extrudes
+- E: a road of width w and the layer's height h has cross-section A (rectangle w·h or stadium
+  (w − h)·h + π h²/4, ``process.cross_section``); w is the strand's own ``width`` when set
+  (variable-width plastic gap fill) and ``process.road_width`` otherwise. A stadium needs w ≥ h: a
+  strand narrower than the layer height is extruded as a rectangle w·h (a road squeezed into a gap
+  narrower than it is tall has flat sides, not round ones). A move of XY length L extrudes
   ``A · L / (π d²/4) · extrusion_multiplier`` mm of filament. Absolute E (M82, ``G92 E0`` at each
   layer) or relative E (M83); the writer emits exactly one of M82/M83 and templates may not.
   Retraction is ``G1 E-r`` / ``G1 E+r`` around travels, so in absolute mode the E register only
@@ -20,8 +23,11 @@ Conventions (all lengths mm, speeds mm/s in parameters, F in mm/min in the outpu
 - Paths: G1 polylines decimated so no dropped point is farther than ``chord_tolerance`` from the
   emitted path, or with ``process.arcs`` circular arcs (G2/G3 with I J) fitted to runs of points
   within the tolerance.
-- Travels: retract, lift, G0 XY, lower, unretract. Comments ``;LAYER_CHANGE``, ``;LAYER:n``,
-  ``;Z:z``, ``;HEIGHT:h``, ``;TYPE:Fiber|Plastic``, ``;WIDTH:w`` for PrusaSlicer/Cura viewers.
+- Travels: retract, lift, G0 XY, lower, unretract. Between consecutive pieces of one variable-width
+  plastic road (the next plastic strand, one of the two with its own ``width``, starts where this
+  one ends) there is no retraction and no travel. Comments ``;LAYER_CHANGE``, ``;LAYER:n``,
+  ``;Z:z``, ``;HEIGHT:h``, ``;TYPE:Fiber|Plastic``, ``;WIDTH:w`` (the strand's road width) for
+  PrusaSlicer/Cura viewers.
 - Formatting is fixed (X Y Z I J 3 decimals, E 5 decimals, F integer), so identical inputs give
   identical bytes.
 """
@@ -38,7 +44,7 @@ from typing import Any
 import numpy as np
 import shapely
 
-from cam.process import Process
+from cam.process import Process, road_area
 from cam.strands import FIBER, PLASTIC, Strand
 from geometry.errors import InputError
 
@@ -339,6 +345,18 @@ def sample_arc(start: np.ndarray, end: np.ndarray, center: np.ndarray, ccw: bool
     return np.c_[center[0] + r * np.cos(ang), center[1] + r * np.sin(ang)]
 
 
+def strand_road_area(width: float, height: float, cross_section: str) -> float:
+    """Cross-section area, mm², of a road ``width`` mm wide and ``height`` mm tall.
+
+    As :func:`cam.process.road_area`, except that a stadium narrower than it is tall (w < h, which
+    only variable-width gap fill produces: ``process.road_width`` is validated ≥ h) falls back to the
+    rectangle w·h: the stadium formula would need semicircular sides wider than the road.
+    """
+    if cross_section == "stadium" and width < height:
+        return road_area(width, height, "rectangle")
+    return road_area(width, height, cross_section)
+
+
 # ---------------------------------------------------------------------------------------------
 # planning what to print
 
@@ -504,7 +522,6 @@ def build_gcode(layers: Sequence[LayerToolpath], process: Process, summary: dict
         h = layer.height
         z_top = layer.z_top + off[2]
         ls = LayerStats(index=layer.index, z_top=float(z_top))
-        w.e_per_mm = process.road_area(h) / fil_area * process.material.extrusion_multiplier
         speed = pp.first_layer_speed if layer.index == 0 else pp.print_speed
         w.emit(";LAYER_CHANGE")
         w.emit(f";LAYER:{layer.index}")
@@ -513,18 +530,21 @@ def build_gcode(layers: Sequence[LayerToolpath], process: Process, summary: dict
         if not pp.relative_e:
             w.emit("G92 E0")
             w.e = 0.0
-        for it in items:
+        for k_item, it in enumerate(items):
             path = it.strand.path() + off[:2]
+            width = it.strand.road_width(pp.road_width)
+            area = strand_road_area(width, h, pp.cross_section)
+            w.e_per_mm = area / fil_area * process.material.extrusion_multiplier
             e_before = w.e
             if it.joins_previous and w.pos is not None:
                 # carry on from the previous layer's end: one extruding move with the Z step
                 w.emit(f";TYPE:{'Fiber' if it.kind == FIBER else 'Plastic'}")
-                w.emit(f";WIDTH:{_f(pp.road_width, 3)}")
+                w.emit(f";WIDTH:{_f(width, 3)}")
                 d = float(np.linalg.norm(path[0] - w.pos))
                 if d > 5e-4:
                     w.emit(f"G1 {_xy(path[0])} Z{_f(z_top, 3)} {w.e_word(d * w.e_per_mm)}{w.f_word(speed)}")
                     ls.extruded_length += d
-                    stats.road_volume += d * process.road_area(h)
+                    stats.road_volume += d * area
                 else:
                     w.emit(f"G1 Z{_f(z_top, 3)}{w.f_word(speed)}")
                 w.pos, w.z = path[0], z_top
@@ -533,7 +553,7 @@ def build_gcode(layers: Sequence[LayerToolpath], process: Process, summary: dict
                 retracted = False
                 e_before = w.e  # after the unretract: only the road's own E counts
                 w.emit(f";TYPE:{'Fiber' if it.kind == FIBER else 'Plastic'}")
-                w.emit(f";WIDTH:{_f(pp.road_width, 3)}")
+                w.emit(f";WIDTH:{_f(width, 3)}")
             pieces = [path]
             if it.kind == FIBER and it.cut_at is not None:
                 pieces = list(split_polyline(path, it.cut_at))
@@ -545,16 +565,18 @@ def build_gcode(layers: Sequence[LayerToolpath], process: Process, summary: dict
                     ls.cuts += 1
                 length = _emit_path(w, piece, pp.arcs, pp.chord_tolerance, speed)
                 ls.extruded_length += length
-                stats.road_volume += length * process.road_area(h)
+                stats.road_volume += length * area
             ls.strands += 1
             if it.kind == FIBER:
                 stats.fiber_strands += 1
             else:
                 stats.plastic_strands += 1
             ls.e += w.e - e_before
-            # retract at the end unless the next layer carries this strand on
+            # retract at the end unless the next layer carries this strand on, or the next strand
+            # continues this variable-width road
             nxt = plan[li + 1][0] if li + 1 < len(plan) and plan[li + 1] else None
-            if not (it is items[-1] and nxt is not None and nxt.joins_previous):
+            carried = it is items[-1] and nxt is not None and nxt.joins_previous
+            if not carried and not _continues_road(it, items[k_item + 1] if k_item + 1 < len(items) else None):
                 if pp.retraction_length > 0:
                     w.emit(f"G1 {w.e_word(-pp.retraction_length)}{w.f_word(pp.retraction_speed)}")
                     retracted = True
@@ -590,6 +612,17 @@ def write_gcode_file(path: str | os.PathLike, text: str) -> None:
 
 
 # ---------------------------------------------------------------------------------------------
+
+
+def _continues_road(it: _Item, nxt: _Item | None) -> bool:
+    """The next strand carries on this variable-width plastic road: both print as plastic, at least
+    one has its own ``width`` (gap fill cuts a road into pieces of constant width) and the next
+    starts where this one ends, so no retraction or travel goes between them."""
+    if nxt is None or it.kind != PLASTIC or nxt.kind != PLASTIC:
+        return False
+    if it.strand.width is None and nxt.strand.width is None:
+        return False
+    return float(np.linalg.norm(nxt.strand.path()[0] - it.strand.path()[-1])) <= 5e-4
 
 
 def _travel(w: _Writer, target: np.ndarray, z_top: float, retracted: bool) -> float:

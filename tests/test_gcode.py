@@ -440,3 +440,52 @@ def test_chain_cut_lands_in_the_earlier_layer_when_the_last_strand_is_short():
     expect = np.array([np.interp(t, cum, path[:, 0]), np.interp(t, cum, path[:, 1])]) + OFFSET[:2]
     assert np.linalg.norm(r["cuts"][0] - expect) < 2e-3
     assert r["extruded"] - r["cut_extruded"][0] == pytest.approx(10.0, abs=0.01)
+
+
+# --- per-strand widths ------------------------------------------------------------------------------
+
+
+def _one_layer(strands, height=0.3):
+    return [LayerToolpath(0, height / 2, height, strands)]
+
+
+def test_strand_width_sets_e_and_the_width_comment():
+    proc = make_process(process={"cross_section": "rectangle"})
+    line = np.array([[-10.0, 0.0], [10.0, 0.0]])
+    half = build_gcode(_one_layer([Strand(line, kind="plastic", width=0.45)]), proc)
+    full = build_gcode(_one_layer([Strand(line, kind="plastic")]), proc)
+    e_half, e_full = replay(half.text)["e_extruded"], replay(full.text)["e_extruded"]
+    assert e_half == pytest.approx(0.5 * e_full, rel=1e-4)
+    fil = math.pi * proc.material.filament_diameter ** 2 / 4.0
+    assert e_half == pytest.approx(20.0 * 0.45 * 0.3 / fil * proc.material.extrusion_multiplier, rel=1e-4)
+    assert half.stats.road_volume == pytest.approx(20.0 * 0.45 * 0.3)
+    assert ";WIDTH:0.450" in half.text and ";WIDTH:0.900" not in half.text
+    assert ";WIDTH:0.900" in full.text
+
+
+@pytest.mark.parametrize("width", [0.2, 0.6])
+def test_stadium_narrower_than_the_layer_falls_back_to_a_rectangle(width):
+    proc = make_process(process={"cross_section": "stadium"}, material={"extrusion_multiplier": 1.0})
+    h = 0.3
+    prog = build_gcode(_one_layer([Strand([[0.0, 0.0], [15.0, 0.0]], kind="plastic", width=width)], h), proc)
+    fil = math.pi * proc.material.filament_diameter ** 2 / 4.0
+    expect = area(width, h, "rectangle" if width < h else "stadium")
+    assert replay(prog.text)["e_extruded"] == pytest.approx(15.0 * expect / fil, rel=1e-4)
+
+
+@pytest.mark.parametrize("widths", [(0.5, 0.55, 0.6), (None, None, None)])
+def test_pieces_of_one_variable_width_road_print_without_retraction(widths):
+    proc = make_process()
+    r = proc.process.retraction_length
+    pts = np.c_[np.linspace(0.0, 12.0, 13), np.zeros(13)]
+    pieces = [Strand(pts[4 * k: 4 * k + 5], kind="plastic", width=wd) for k, wd in enumerate(widths)]
+    far = Strand([[0.0, 20.0], [10.0, 20.0]], kind="plastic", width=widths[0])
+    prog = build_gcode(_one_layer(pieces + [far]), proc)
+    out = replay(prog.text)
+    assert out["extruded"] == pytest.approx(22.0, rel=1e-6)
+    if widths[0] is not None:
+        # one road: no retraction inside it; the travel to the far strand retracts once
+        assert out["e_only"] == pytest.approx([-r, r, -r])
+    else:
+        assert out["e_only"] == pytest.approx([-r, r] * 3 + [-r])
+    assert out["e_violations"] == 0
