@@ -468,9 +468,13 @@ def _arc_handles(p0, t0, p1, t1, n: int = 24) -> tuple[float, float, float]:
     return float(a[i]), float(b[i]), float(r[i])
 
 
-def _fit_segments(q, s, knot_idx, tang, closed):
+def _fit_segments(q, s, knot_idx, tang, closed, memo: dict | None = None):
     """Least-squares handle lengths for each segment between consecutive knot indices, with
-    knot positions and tangents given. Returns d_plus, d_minus per knot and max error per segment."""
+    knot positions and tangents given. Returns d_plus, d_minus per knot and max error per segment.
+
+    memo: {(first, last sample index): (alpha, beta, error)} of segments fitted before on the
+    same ``q``, ``s`` and tangents (a segment's fit depends on its two knots only), so a caller
+    adding knots refits only the new segments."""
     n_k = len(knot_idx)
     n_seg = n_k if closed else n_k - 1
     total = s[-1] + (np.linalg.norm(q[0] - q[-1]) if closed else 0.0)
@@ -480,44 +484,55 @@ def _fit_segments(q, s, knot_idx, tang, closed):
     m = len(q)
     for a in range(n_seg):
         b = (a + 1) % n_k
-        ia, ib = knot_idx[a], knot_idx[b]
-        if closed and ib <= ia:
-            ids = np.concatenate((np.arange(ia, m), np.arange(0, ib + 1)))
-            ss = np.concatenate((s[ia:], s[:ib + 1] + total))
-        else:
-            ids = np.arange(ia, ib + 1)
-            ss = s[ia:ib + 1]
-        pts = q[ids]
-        p0, p1 = q[ia], q[ib]
-        t0, t1 = tang[a], tang[b]
-        chord = float(np.linalg.norm(p1 - p0))
-        span = max(ss[-1] - ss[0], 1e-12)
-        u = (ss - ss[0]) / span
-        lo, hi = 0.05 * chord, 0.6 * max(chord, span / 1.5)
-        alpha = beta = chord / 3
-        for _ in range(3):
-            b0, b1, b2, b3 = (1 - u) ** 3, 3 * u * (1 - u) ** 2, 3 * u ** 2 * (1 - u), u ** 3
-            rhs = pts - (b0 + b1)[:, None] * p0 - (b2 + b3)[:, None] * p1
-            A = np.stack([(b1[:, None] * t0).ravel(), (-b2[:, None] * t1).ravel()], axis=1)
-            sol, *_ = np.linalg.lstsq(A, rhs.ravel(), rcond=None)
-            alpha, beta = (min(max(float(v), lo), hi) for v in sol)  # np.clip, on two floats
-            cp = np.array([p0, p0 + alpha * t0, p1 - beta * t1, p1])
-            # One Newton step of parameter correction (closest point) per pass.
-            B0, B1, B2 = _bases(u)
-            c, c1, c2 = B0 @ cp, B1 @ cp, B2 @ cp
-            diff = c - pts
-            f = np.sum(diff * c1, axis=1)
-            fp = np.sum(c1 * c1, axis=1) + np.sum(diff * c2, axis=1)
-            u = np.clip(u - f / np.where(fp > 1e-12, fp, 1e-12), 0.0, 1.0)
-            u[0], u[-1] = 0.0, 1.0
-        c = _bases(u, 1)[0] @ cp
-        err[a] = float(np.max(_rownorm(c - pts))) if len(pts) else 0.0
-        d_plus[a] = alpha
-        d_minus[b] = beta
+        ia, ib = int(knot_idx[a]), int(knot_idx[b])
+        hit = memo.get((ia, ib)) if memo is not None else None
+        if hit is None:
+            hit = _fit_segment(q, s, ia, ib, tang[a], tang[b], closed, total, m)
+            if memo is not None:
+                memo[(ia, ib)] = hit
+        d_plus[a], d_minus[b], err[a] = hit
     if not closed:
         d_minus[0] = d_plus[0]
         d_plus[-1] = d_minus[-1]
     return d_plus, d_minus, err
+
+
+def _fit_segment(q, s, ia: int, ib: int, t0, t1, closed: bool, total: float, m: int):
+    """(alpha, beta, largest error) of the segment from sample ``ia`` to ``ib`` (see
+    :func:`_fit_segments`), mm."""
+    if closed and ib <= ia:
+        ids = np.concatenate((np.arange(ia, m), np.arange(0, ib + 1)))
+        ss = np.concatenate((s[ia:], s[:ib + 1] + total))
+    else:
+        ids = np.arange(ia, ib + 1)
+        ss = s[ia:ib + 1]
+    pts = q[ids]
+    p0, p1 = q[ia], q[ib]
+    chord = float(np.linalg.norm(p1 - p0))
+    span = max(ss[-1] - ss[0], 1e-12)
+    u = (ss - ss[0]) / span
+    lo, hi = 0.05 * chord, 0.6 * max(chord, span / 1.5)
+    alpha = beta = chord / 3
+    A = np.empty((2 * len(u), 2))
+    for _ in range(3):
+        om = 1 - u
+        b0, b1, b2, b3 = om ** 3, 3 * u * om ** 2, 3 * u ** 2 * om, u ** 3
+        rhs = pts - (b0 + b1)[:, None] * p0 - (b2 + b3)[:, None] * p1
+        A[:, 0] = (b1[:, None] * t0).ravel()
+        A[:, 1] = (-b2[:, None] * t1).ravel()
+        sol, *_ = np.linalg.lstsq(A, rhs.ravel(), rcond=None)
+        alpha, beta = (min(max(float(v), lo), hi) for v in sol)  # np.clip, on two floats
+        cp = np.array([p0, p0 + alpha * t0, p1 - beta * t1, p1])
+        # One Newton step of parameter correction (closest point) per pass.
+        B0, B1, B2 = _bases(u)
+        c, c1, c2 = B0 @ cp, B1 @ cp, B2 @ cp
+        diff = c - pts
+        f = diff[:, 0] * c1[:, 0] + diff[:, 1] * c1[:, 1]
+        fp = (c1[:, 0] * c1[:, 0] + c1[:, 1] * c1[:, 1]) + (diff[:, 0] * c2[:, 0] + diff[:, 1] * c2[:, 1])
+        u = np.clip(u - f / np.where(fp > 1e-12, fp, 1e-12), 0.0, 1.0)
+        u[0], u[-1] = 0.0, 1.0
+    c = _bases(u, 1)[0] @ cp
+    return alpha, beta, (float(np.max(_rownorm(c - pts))) if len(pts) else 0.0)
 
 
 def fit_root(points, closed: bool = False, tolerance: float = 0.15, max_knots: int = 40,
@@ -589,8 +604,9 @@ def fit_root(points, closed: bool = False, tolerance: float = 0.15, max_knots: i
         knots = _spaced_knots(np.round(np.linspace(0, len(q) - (0 if closed else 1), n0,
                                                    endpoint=not closed)).astype(int) % len(q),
                               fixed, gap, len(q), closed)
+    memo: dict = {}  # segment fits by their sample range: a split refits only its halves
     while True:
-        d_plus, d_minus, err = _fit_segments(q, s, knots, tang[knots], closed)
+        d_plus, d_minus, err = _fit_segments(q, s, knots, tang[knots], closed, memo)
         bad = np.flatnonzero(err > tolerance)
         if bad.size == 0 or len(knots) >= max_knots:
             break
@@ -609,7 +625,7 @@ def fit_root(points, closed: bool = False, tolerance: float = 0.15, max_knots: i
     if min_radius > 0:
         knots, d_plus, d_minus = _repair_radius(q, s, knots, tang, d_plus, d_minus, closed, min_radius,
                                                 max_knots=max(2 * max_knots, len(knots) + 8),
-                                                fixed=fixed, gap=gap)
+                                                fixed=fixed, gap=gap, memo=memo)
     ang = np.arctan2(tang[knots, 1], tang[knots, 0])
     spline = Spline(q[knots], ang, d_plus, d_minus, closed=closed)
     where = np.array([int(np.searchsorted(knots, r)) for r in req_map], dtype=int)
@@ -650,7 +666,7 @@ def _spaced_knots(base: np.ndarray, fixed: set[int], gap: int, n: int, closed: b
 
 
 def _repair_radius(q, s, knots, tang, d_plus, d_minus, closed: bool, radius: float, max_knots: int,
-                   fixed: set[int] = frozenset(), gap: int = 1, rounds: int = 8):
+                   fixed: set[int] = frozenset(), gap: int = 1, rounds: int = 8, memo: dict | None = None):
     """Give every segment tighter than ``radius`` (mm) arc-like handles, and split (at the middle
     sample) those where no handle lengths suffice; a segment too short to split loses one of its
     end knots (not a ``fixed`` one) instead. Returns knots, d_plus, d_minus."""
@@ -683,7 +699,7 @@ def _repair_radius(q, s, knots, tang, d_plus, d_minus, closed: bool, radius: flo
             break
         knots = np.array([k for k in knots if int(k) not in drop], dtype=int)
         knots = np.unique(np.r_[knots, split[: max(0, max_knots - len(knots))]]).astype(int)
-        d_plus, d_minus, _ = _fit_segments(q, s, knots, tang[knots], closed)
+        d_plus, d_minus, _ = _fit_segments(q, s, knots, tang[knots], closed, memo)
     if not closed:
         d_minus[0] = d_plus[0]
         d_plus[-1] = d_minus[-1]
@@ -694,11 +710,14 @@ def _repair_radius(q, s, knots, tang, d_plus, d_minus, closed: bool, radius: flo
 # offset refinement (cheap: distances to the dense root polyline)
 
 
-def _local_foot(root: Spline, q: np.ndarray, u0: np.ndarray, iters: int = 5) -> np.ndarray:
+def _local_foot(root: Spline, q: np.ndarray, u0: np.ndarray, iters: int = 5, copies: int = 1,
+                cp: np.ndarray | None = None) -> np.ndarray:
     """(M, 2) root points nearest to ``q`` locally: Newton on (r(u) − q)·r'(u) = 0 from ``u0``,
     steps capped at 1/4 segment (as :func:`geometry.families._foot_parameters`, with the
-    control points evaluated once)."""
-    cp = root.control_points()
+    control points evaluated once). ``q`` may be ``copies`` blocks that all start from the
+    same ``u0`` (one per offset distance): the first step's root points and derivatives are
+    then evaluated once (the evaluation is per point). ``cp``: the root's control points."""
+    cp = root.control_points() if cp is None else cp
     S = root.n_segments
     u = np.asarray(u0, dtype=float).copy()
     for _ in range(iters + 1):
@@ -711,6 +730,8 @@ def _local_foot(root: Spline, q: np.ndarray, u0: np.ndarray, iters: int = 5) -> 
         r = np.einsum("mj,mjd->md", B0, c)
         d1 = np.einsum("mj,mjd->md", B1, c)
         d2 = np.einsum("mj,mjd->md", B2, c)
+        if _ == 0 and copies > 1:
+            r, d1, d2, u = np.tile(r, (copies, 1)), np.tile(d1, (copies, 1)), np.tile(d2, (copies, 1)), np.tile(u, copies)
         diff = r - q
         f = np.sum(diff * d1, axis=1)
         sp2 = np.sum(d1 * d1, axis=1)
@@ -753,6 +774,24 @@ class _Offsets:
         cp[:, 3] = knots[b]
         return cp
 
+
+    def control_points_at(self, ds: np.ndarray, segs: np.ndarray) -> np.ndarray:
+        """(D, len(segs), 4, 2) control points (mm) of segments ``segs`` of the offsets at signed
+        distances ``ds`` (mm, none 0): :meth:`control_points` for all of them at once (the
+        same operations, broadcast)."""
+        root, tng = self.root, self.tng
+        a, b = self.a[segs], self.b[segs]
+        dd = ds[:, None]
+        ka = root.knots[a] + dd[:, :, None] * self.nrm[a]
+        kb = root.knots[b] + dd[:, :, None] * self.nrm[b]
+        d_plus = root.d_plus[a] - dd * self.tan_a[segs]
+        d_minus = root.d_minus[b] - dd * self.tan_b[segs]
+        cp = np.empty((len(ds), len(segs), 4, 2))
+        cp[:, :, 0] = ka
+        cp[:, :, 1] = ka + d_plus[:, :, None] * tng[a]
+        cp[:, :, 2] = kb - d_minus[:, :, None] * tng[b]
+        cp[:, :, 3] = kb
+        return cp
 
     def spline(self, d: float) -> Spline:
         """``offset_spline(root, d)``, bit for bit (mm)."""
@@ -814,14 +853,22 @@ class _OffsetCache:
         return hit
 
 
-def _offset_points(root: Spline, distances: list[float], u: np.ndarray) -> list[np.ndarray]:
+def _offset_points(root: Spline, distances: list[float], u: np.ndarray, offsets: "_Offsets | None" = None
+                   ) -> list[np.ndarray]:
     """``[offset_spline(root, d).evaluate(u) for d in distances]`` (mm) without building the
-    offset splines (:class:`_Offsets`), with the segment split and Bernstein basis computed
-    once; bit-identical."""
-    offs = _Offsets(root)
+    offset splines (:class:`_Offsets`): all distances at once, each point from the control points
+    of its own segment only, with the segment split and Bernstein basis computed once; the
+    arithmetic per point is the same, so the points are bit-identical."""
+    offs = _Offsets(root) if offsets is None else offsets
     seg, t = root._split_param(np.asarray(u, dtype=float).ravel())
-    B = _bases(t, 1)[0]
-    return [np.einsum("kj,kjd->kd", B, offs.control_points(d)[seg]) for d in distances]
+    if len(distances) == 0:
+        return []
+    used, local = np.unique(seg, return_inverse=True)
+    cp = offs.control_points_at(np.asarray(distances, dtype=float), used)  # (D, U, 4, 2)
+    D, M = len(distances), len(seg)
+    B = np.tile(_bases(t, 1)[0], (D, 1))
+    c = cp[:, local.ravel()].reshape(D * M, 4, 2)
+    return list(np.einsum("kj,kjd->kd", B, c).reshape(D, M, 2))
 
 
 def _segment_offset_errors(root: Spline, distances, n: int = 9, r_min: float = 0.0,
@@ -841,19 +888,18 @@ def _segment_offset_errors(root: Spline, distances, n: int = 9, r_min: float = 0
     u = (segs[:, None] + t[None, :]).ravel()
     u = np.minimum(u, np.repeat(segs + 1.0 - 1e-9, n))
     m = len(segs)
-    kappa = root.curvature(u).reshape(m, n)
-    ds = [float(d) for d in distances if d != 0]
+    cp = root.control_points()
+    kappa = _curvature_cp(cp, root.closed, u).reshape(m, n)
+    ds = np.array([float(d) for d in distances if d != 0])
     err = np.zeros(S)
-    if not ds or m == 0:
+    if not ds.size or m == 0:
         return err
-    q = np.vstack(_offset_points(root, ds, u))
-    dist = _rownorm(q - _local_foot(root, q, np.tile(u, len(ds)))).reshape(len(ds), m, n)
-    sub = np.zeros(m)
-    for i, d in enumerate(ds):
-        e = np.abs(dist[i] - abs(d)).max(axis=1)
-        folded = np.any(d * kappa >= np.minimum(0.9, 1.0 - r_min * np.abs(kappa)), axis=1)
-        sub = np.maximum(sub, np.where(folded, 0.0, e))
-    err[segs] = sub
+    D = len(ds)
+    q = np.concatenate(_offset_points(root, ds, u))
+    dist = _rownorm(q - _local_foot(root, q, u, copies=D, cp=cp)).reshape(D, m, n)
+    e = np.abs(dist - np.abs(ds)[:, None, None]).max(axis=2)
+    folded = np.any(ds[:, None, None] * kappa >= np.minimum(0.9, 1.0 - r_min * np.abs(kappa)), axis=2)
+    err[segs] = np.maximum(0.0, np.where(folded, 0.0, e)).max(axis=0)
     return err
 
 
@@ -892,6 +938,27 @@ def _split_halves(root: Spline, segments) -> tuple[Spline, np.ndarray]:
     return out, mapping
 
 
+def _segments_beyond(root: Spline, distances, tol: float, r_min: float = 0.0,
+                     segments: np.ndarray | None = None) -> np.ndarray:
+    """(S,) ``_segment_offset_errors(root, distances, ...) > tol`` (only the listed ``segments``
+    checked), in two passes: the outermost offsets (which err most) on every segment first,
+    then the other offsets only on the segments still within tolerance. A segment's errors
+    are per point and its verdict is a maximum over offsets, so the verdicts are the same
+    (a root with non-finite parameters, whose NaN errors would decide otherwise, is checked
+    in one pass)."""
+    ds = [float(d) for d in distances if d != 0]
+    outer = sorted({min(ds), max(ds)}) if ds else []
+    inner = [d for d in ds if d not in outer]
+    if not inner or not np.all(np.isfinite(root.params())):
+        return _segment_offset_errors(root, distances, r_min=r_min, segments=segments) > tol
+    segs = np.arange(root.n_segments) if segments is None else np.asarray(segments, dtype=int)
+    bad = _segment_offset_errors(root, outer, r_min=r_min, segments=segs) > tol
+    rest = segs[~bad[segs]]
+    if rest.size:
+        bad |= _segment_offset_errors(root, inner, r_min=r_min, segments=rest) > tol
+    return bad
+
+
 def _refine_root(root: Spline, distances, tol: float, max_rounds: int = 4,
                  frozen: set[int] | None = None, r_min: float = 0.0,
                  step: float | None = None) -> tuple[Spline, np.ndarray]:
@@ -911,8 +978,8 @@ def _refine_root(root: Spline, distances, tol: float, max_rounds: int = 4,
     check = None if not frozen_knots else np.array(
         [i for i in range(root.n_segments) if i not in frozen_knots], dtype=int)
     for _ in range(max_rounds):
-        err = _segment_offset_errors(root, distances, r_min=r_min, segments=check)
-        bad = [int(s) for s in np.flatnonzero(err > tol) if int(s) not in frozen_knots]
+        beyond = _segments_beyond(root, distances, tol, r_min=r_min, segments=check)
+        bad = [int(s) for s in np.flatnonzero(beyond) if int(s) not in frozen_knots]
         if not bad:
             break
         root, mapping = _split_halves(root, bad)
@@ -944,6 +1011,13 @@ class _Samples:
     owner: np.ndarray
 
 
+def _tree(pts: np.ndarray) -> cKDTree:
+    """KD-tree for the packer's free-room queries: sliding-midpoint splits and uncompacted
+    nodes build in about 2/5 of the time of the default (median splits, compact nodes) and
+    query a little faster; nearest-neighbour distances do not depend on the tree's shape."""
+    return cKDTree(pts, balanced_tree=False, compact_nodes=False)
+
+
 class _TreeStack:
     """KD-trees over a growing point set (mm), merged like a binary counter (a new tree
     absorbs every tree not larger than it), so adding points costs O(log n) rebuilds of their
@@ -956,7 +1030,7 @@ class _TreeStack:
     def add(self, pts: np.ndarray) -> None:
         while self.trees and self.trees[-1].n <= len(pts):
             pts = np.vstack([self.trees.pop().data, pts])
-        self.trees.append(cKDTree(pts, balanced_tree=False))
+        self.trees.append(_tree(pts))
 
     def free(self, xy: np.ndarray, thr: float) -> np.ndarray:
         """(M,) True where a point has no set point closer than ``thr`` mm."""
@@ -1100,6 +1174,10 @@ class _Packer:
             grow = bool(prior and prior.get(k))  # own committed pieces are no obstacle to their growing
             xy, o1, keep = self._offset_samples(fam, k)
             keep = keep.copy()
+            # Every test is per sample, so the cheap alignment one goes first and the KD-tree
+            # queries see only the samples still in.
+            if self.field is not None and cand.filter_field and keep.any():
+                keep &= self._aligned(o1, xy, fam.closed, cand.cos_limit, cache=(fam.id, k))
             if self.tree is not None and keep.any():
                 sub = keep.copy()
                 sub[keep] = self._free(xy[keep], thr, key if grow else None)
@@ -1108,8 +1186,6 @@ class _Packer:
                 sub = keep.copy()
                 sub[keep] = fam_trees.free(xy[keep], thr)
                 keep = sub
-            if self.field is not None and cand.filter_field and keep.any():
-                keep &= self._aligned(o1, xy, fam.closed, cand.cos_limit, cache=(fam.id, k))
             old = _span_mask(u, prior.get(k, []), root.n_segments, fam.closed) if prior else None
             if old is not None:
                 keep |= old
@@ -1166,6 +1242,9 @@ class _Packer:
         n = len(xy)
         w = self.opts.w
         ok3 = mean >= (self.cos_mis if cos_limit is None else cos_limit)
+        if self.opts.misaligned_keep <= 0:
+            # No stretch is shorter than 0 w (arc lengths never decrease): nothing to keep.
+            return ok3[n:2 * n].copy() if closed else ok3
         if closed:
             ok = ok3[n:2 * n].copy()
             s_loc = s[n:2 * n + 1] - s[n]
@@ -1233,9 +1312,7 @@ class _Packer:
             keys, inv = np.unique(pts.owner, return_inverse=True)
             ids = np.array([self._owner_ids.setdefault(o, len(self._owner_ids)) for o in keys], dtype=np.int64)
             self.owner_id = np.concatenate((self.owner_id, ids[inv.ravel()]))
-            # Sliding-midpoint splits build in about 2/3 of the time of median splits and
-            # answer the same nearest-neighbour distances.
-            self.tree = cKDTree(self.pts, balanced_tree=False)
+            self.tree = _tree(self.pts)
 
 
 def _span_mask(u: np.ndarray, spans, S: int, closed: bool) -> np.ndarray | None:
