@@ -633,15 +633,14 @@ def fill_gaps(polygon, strands: Sequence[Strand], options: GapFillOptions | None
     void = void_parts(polygon, strands, opts.road_width, opts.min_area, footprint)
     roads: list[Strand] = []
     if opts.loops and void:
-        rings = _loops(void, opts)
-        roads += [Strand(r, kind=PLASTIC, closed=True, source="gap fill loop", width=opts.road_width) for r in rings]
-        if rings:
-            laid = shapely.union_all(shapely.buffer(shapely.linearrings(rings) if len(rings) == 1 else
-                                                    np.array([shapely.LinearRing(r) for r in rings]), 0.5 * opts.road_width))
+        roads = [Strand(r, kind=PLASTIC, closed=True, source="gap fill loop", width=opts.road_width)
+                 for r in _loops(void, opts)]
+        if roads:
+            laid = road_footprint(roads, opts.road_width)
             void = [p for p in _polygons(shapely.difference(_union(void), laid)) if p.area >= opts.min_area]
     if void:
-        axis = _skeleton(void, opts)
-        roads += [Strand(pts, kind=PLASTIC, source="gap fill", width=wd) for pts, wd in _axis_pieces(axis, void, opts)]
+        pieces = _axis_pieces(_skeleton(void, opts), void, opts)
+        roads += [Strand(pts, kind=PLASTIC, source="gap fill", width=wd) for pts, wd in pieces]
     if start is None:
         if strands:
             start = strands[-1].end

@@ -123,11 +123,18 @@ def test_thick_void_gets_nested_loops_that_do_not_overlap():
     loops = [s for s in fill if s.closed]
     assert len(loops) == 3  # insets w/2, 3w/2, 5w/2 of a 6 mm wide void
     assert all(s.width == W for s in loops)
-    assert sorted(s.length for s in loops) == pytest.approx(sorted(2 * (10 + 6) - 8 * W * (k + 0.5)
-                                                                   - (8 - 2 * math.pi) * W / 2 for k in range(3)), abs=0.05)
+    # a (10 - 2d) x (6 - 2d) rectangle at inset d = (k + 1/2) w with corners rounded to radius w/2
+    expect = [2 * (10 + 6) - 8 * W * (k + 0.5) - (8 - 2 * math.pi) * W / 2 for k in range(3)]
+    assert sorted(s.length for s in loops) == pytest.approx(sorted(expect), abs=0.05)
     cov = coverage(fill, rect, W)
     assert cov["void"] < 0.05 and cov["overlap"] < 0.005
     assert _outside(fill, rect) < 1e-6
+
+
+def test_nothing_to_fill():
+    assert fill_gaps(shapely.Polygon(), []) == []
+    strands, rect, _ = _lanes([(4, 0.0)])
+    assert fill_gaps(rect, strands, GapFillOptions(road_width=W)) == []  # the roads fill it exactly
 
 
 def test_void_parts_match_the_coverage_void():
