@@ -472,9 +472,10 @@ def _segment_ids(starts: np.ndarray) -> np.ndarray:
     return np.cumsum(f) - 1
 
 
-def _axis_pieces(axis: _Axis, void: list[Polygon], opts: GapFillOptions) -> list[tuple[np.ndarray, float]]:
-    """Near-constant-width pieces along the skeleton (module docstring, steps 3 and 4): a list of
-    ``(points (K, 2) mm, width mm)``; consecutive pieces of one branch share their end point."""
+def _axis_pieces(axis: _Axis, void: list[Polygon], opts: GapFillOptions) -> list[list[tuple[np.ndarray, float]]]:
+    """Near-constant-width pieces along the skeleton (module docstring, steps 3 and 4), as runs:
+    lists of consecutive ``(points (K, 2) mm, width mm)`` pieces, each starting where the one
+    before it ends."""
     if not axis.paths:
         return []
     xy, width, branch = _axis_arrays(axis, void, opts)
@@ -563,48 +564,51 @@ def _axis_pieces(axis: _Axis, void: list[Polygon], opts: GapFillOptions) -> list
             pts.append(0.5 * (xy[b - 1] + xy[b])[None])
         pts = np.concatenate(pts)
         if len(pts) >= 2:
-            out.append((pts, float(round(wd, 6))))
-    return out
+            if not out or out[-1][0] != ri:
+                out.append((ri, []))
+            out[-1][1].append((pts, float(round(wd, 6))))
+    return [pieces for _, pieces in out]
 
 
 # ---------------------------------------------------------------------------------------------
 # order
 
 
-def _order(roads: list[Strand], start: np.ndarray) -> list[Strand]:
-    """Nearest-neighbour chain from ``start`` (mm): an open road is entered at its nearer end
-    (reversed if need be), a loop at its nearest vertex (rotated). Ties go to the lower index."""
-    if not roads:
+def _order(units: list[list[Strand]], start: np.ndarray) -> list[Strand]:
+    """Nearest-neighbour chain from ``start`` (mm) over units: a closed loop (one strand), entered
+    at its nearest vertex (rotated), or a run of open pieces each starting where the one before
+    ends, entered at its nearer end (reversed, pieces and points, if need be). Ties go to the lower
+    index."""
+    if not units:
         return []
-    heads = np.array([r.points[0] for r in roads])
-    tails = np.array([r.points[-1] for r in roads])
-    closed = np.array([r.closed for r in roads])
-    loop_ids = np.flatnonzero(closed)
-    loop_pts = np.concatenate([roads[i].points for i in loop_ids]) if len(loop_ids) else np.zeros((0, 2))
-    loop_start = np.r_[0, np.cumsum([len(roads[i].points) for i in loop_ids])[:-1]].astype(int)
-    left = np.ones(len(roads), dtype=bool)
+    heads = np.array([u[0].points[0] for u in units])
+    tails = np.array([u[-1].points[-1] for u in units])
+    loop_ids = np.flatnonzero([u[0].closed for u in units])
+    loop_pts = np.concatenate([units[i][0].points for i in loop_ids]) if len(loop_ids) else np.zeros((0, 2))
+    loop_start = np.r_[0, np.cumsum([len(units[i][0].points) for i in loop_ids])[:-1]].astype(int)
+    left = np.ones(len(units), dtype=bool)
     pos = np.asarray(start, dtype=float)
     out: list[Strand] = []
-    for _ in range(len(roads)):
+    for _ in range(len(units)):
         d_head = np.linalg.norm(heads - pos, axis=1)
         d_tail = np.linalg.norm(tails - pos, axis=1)
         d = np.minimum(d_head, d_tail)
         if len(loop_ids):
-            d_loop = np.linalg.norm(loop_pts - pos, axis=1)
-            d[loop_ids] = np.minimum.reduceat(d_loop, loop_start)
+            d[loop_ids] = np.minimum.reduceat(np.linalg.norm(loop_pts - pos, axis=1), loop_start)
         d[~left] = np.inf
         i = int(np.argmin(d))
         left[i] = False
-        r = roads[i]
-        if r.closed:
+        unit = units[i]
+        if unit[0].closed:
+            r = unit[0]
             j = int(np.argmin(np.linalg.norm(r.points - pos, axis=1)))
-            r = dataclasses.replace(r, points=np.roll(r.points, -j, axis=0))
-            pos = r.points[0]
+            unit = [dataclasses.replace(r, points=np.roll(r.points, -j, axis=0))]
+            pos = unit[0].points[0]
         else:
             if d_tail[i] < d_head[i]:
-                r = dataclasses.replace(r, points=r.points[::-1].copy())
-            pos = r.points[-1]
-        out.append(r)
+                unit = [dataclasses.replace(r, points=r.points[::-1].copy()) for r in unit[::-1]]
+            pos = unit[-1].points[-1]
+        out += unit
     return out
 
 
@@ -631,20 +635,21 @@ def fill_gaps(polygon, strands: Sequence[Strand], options: GapFillOptions | None
     """
     opts = (options or GapFillOptions()).resolved()
     void = void_parts(polygon, strands, opts.road_width, opts.min_area, footprint)
-    roads: list[Strand] = []
+    units: list[list[Strand]] = []
     if opts.loops and void:
-        roads = [Strand(r, kind=PLASTIC, closed=True, source="gap fill loop", width=opts.road_width)
+        loops = [Strand(r, kind=PLASTIC, closed=True, source="gap fill loop", width=opts.road_width)
                  for r in _loops(void, opts)]
-        if roads:
-            laid = road_footprint(roads, opts.road_width)
+        units += [[s] for s in loops]
+        if loops:
+            laid = road_footprint(loops, opts.road_width)
             void = [p for p in _polygons(shapely.difference(_union(void), laid)) if p.area >= opts.min_area]
     if void:
-        pieces = _axis_pieces(_skeleton(void, opts), void, opts)
-        roads += [Strand(pts, kind=PLASTIC, source="gap fill", width=wd) for pts, wd in pieces]
+        for run in _axis_pieces(_skeleton(void, opts), void, opts):
+            units.append([Strand(pts, kind=PLASTIC, source="gap fill", width=wd) for pts, wd in run])
     if start is None:
         if strands:
             start = strands[-1].end
         else:
             b = polygon.bounds if not polygon.is_empty else (0.0, 0.0, 0.0, 0.0)
             start = (b[0], b[1])
-    return _order(roads, np.asarray(start, dtype=float))
+    return _order(units, np.asarray(start, dtype=float))
