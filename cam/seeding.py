@@ -1063,6 +1063,7 @@ class _Packer:
         self._grids: dict[str, tuple] = {}
         self._samples: dict[tuple[str, int], tuple] = {}
         self._means: dict[tuple[str, int], tuple] = {}  # (family id, k) -> _alignment_means
+        self._blocked: dict[tuple[str, int], np.ndarray] = {}  # (family id, k) -> samples found blocked
 
     def clearance(self, xy: np.ndarray) -> np.ndarray:
         """Distance (mm) from points to the nearest kept road centre line sample."""
@@ -1123,6 +1124,7 @@ class _Packer:
             self._grids[fam.id] = hit
             self._samples = {key: v for key, v in self._samples.items() if key[0] != fam.id}
             self._means = {key: v for key, v in self._means.items() if key[0] != fam.id}
+            self._blocked = {key: v for key, v in self._blocked.items() if key[0] != fam.id}
         return hit[1]
 
     def _offset_samples(self, fam: Family, k: int):
@@ -1179,9 +1181,12 @@ class _Packer:
             if self.field is not None and cand.filter_field and keep.any():
                 keep &= self._aligned(o1, xy, fam.closed, cand.cos_limit, cache=(fam.id, k))
             if self.tree is not None and keep.any():
-                sub = keep.copy()
-                sub[keep] = self._free(xy[keep], thr, key if grow else None)
-                keep = sub
+                if grow:
+                    sub = keep.copy()
+                    sub[keep] = self._free(xy[keep], thr, key)
+                    keep = sub
+                else:
+                    keep = self._free_cached(fam.id, k, xy, keep, thr)
             if fam_trees.trees and keep.any():
                 sub = keep.copy()
                 sub[keep] = fam_trees.free(xy[keep], thr)
@@ -1222,6 +1227,22 @@ class _Packer:
         if not kept_pts:
             return spans, total, _Samples(np.zeros((0, 2)), np.zeros(0, dtype=object))
         return spans, total, _Samples(np.vstack(kept_pts), np.concatenate(kept_own))
+
+    def _free_cached(self, fid: str, k: int, xy: np.ndarray, keep: np.ndarray, thr: float) -> np.ndarray:
+        """``keep`` less the samples of offset k of family ``fid`` within ``thr`` mm of a committed
+        sample. Committed samples are never removed, so a sample found blocked stays blocked:
+        those are remembered per offset and not queried again (plain distance queries only; a
+        growing offset's own samples are skipped by :meth:`_free`, which is not monotone)."""
+        blocked = self._blocked.get((fid, k))
+        if blocked is not None:
+            keep = keep & ~blocked
+            if not keep.any():
+                return keep
+        sub = keep.copy()
+        sub[keep] = self._free(xy[keep], thr)
+        now = keep & ~sub
+        self._blocked[(fid, k)] = now if blocked is None else (now | blocked)
+        return sub
 
     def _aligned(self, tv: np.ndarray, xy: np.ndarray, closed: bool, cos_limit: float | None = None,
                  cache: tuple[str, int] | None = None) -> np.ndarray:
@@ -1274,7 +1295,7 @@ class _Packer:
             xy3, a3 = xy, a
         step = _rownorm(np.diff(xy3, axis=0))
         s = np.concatenate(([0.0], np.cumsum(step)))
-        ds = np.gradient(s) if len(s) > 1 else np.ones(1)
+        ds = _gradient(s)
         c = np.concatenate(([0.0], np.cumsum(a3 * ds)))
         cw = np.concatenate(([0.0], np.cumsum(ds)))
         lo = np.searchsorted(s, s - 2 * w, side="left")
@@ -1313,6 +1334,18 @@ class _Packer:
             ids = np.array([self._owner_ids.setdefault(o, len(self._owner_ids)) for o in keys], dtype=np.int64)
             self.owner_id = np.concatenate((self.owner_id, ids[inv.ravel()]))
             self.tree = _tree(self.pts)
+
+
+def _gradient(s: np.ndarray) -> np.ndarray:
+    """``np.gradient(s)`` of a 1-D array (unit spacing, first-order ends), bit for bit; ones(1)
+    for a single sample."""
+    if len(s) < 2:
+        return np.ones(1)
+    out = np.empty(len(s))
+    out[1:-1] = (s[2:] - s[:-2]) / 2.0
+    out[0] = s[1] - s[0]
+    out[-1] = s[-1] - s[-2]
+    return out
 
 
 def _span_mask(u: np.ndarray, spans, S: int, closed: bool) -> np.ndarray | None:
@@ -1826,6 +1859,7 @@ def _trim_for_corners(loops, pieces: dict, radius: float, step: float, rounds: i
     trim: dict[tuple[int, bool], float] = {}
     cur = dict(pieces)
     memo: dict[tuple, float] = {}  # corners whose two piece ends did not change keep their radius
+    cut_at: dict[int, tuple[float, float]] = {}  # trims (start, end) each piece in ``cur`` was cut at
     for _ in range(rounds):
         bad = set()
         for branches, dirs, _kind, _cyc in loops:
@@ -1848,9 +1882,10 @@ def _trim_for_corners(loops, pieces: dict, radius: float, step: float, rounds: i
             trim[key] = trim.get(key, 0.0) + step
         for b, (spline, r) in base.items():
             t0, t1 = trim.get((b, False), 0.0), trim.get((b, True), 0.0)
-            if t0 or t1:
+            if (t0 or t1) and cut_at.get(b) != (t0, t1):  # pieces whose trims did not grow stay
                 cut = _trim_piece(spline, t0, t1)
                 cur[b] = None if cut is None else (cut, r)
+                cut_at[b] = (t0, t1)
     return cur
 
 
@@ -2048,10 +2083,17 @@ def _field_fill(packer: _Packer, polygon, field, opts: SeedOptions, prefix: str,
     diag = math.hypot(maxx - minx, maxy - miny)
     max_steps = int(2 * diag / step) + 2
     added = 0
+    # The grid's clearance is kept up to date from the newly committed samples only: the
+    # nearest distance to all samples is the smaller of those to the old and to the new ones.
+    clear = packer.clearance(grid)
+    seen = len(packer.pts)
     for _ in range(opts.max_field_families * 3):
         if added >= opts.max_field_families:
             break
-        free = np.minimum(packer.clearance(grid), d_edge + w / 2)
+        if len(packer.pts) > seen:
+            clear = np.minimum(clear, _tree(packer.pts[seen:]).query(grid)[0])
+            seen = len(packer.pts)
+        free = np.minimum(clear, d_edge + w / 2)
         free[blocked] = 0.0
         ok = free >= 1.5 * w
         if not ok.any():
