@@ -338,9 +338,11 @@ def cmd_plan(args) -> int:
     lp = result.layers[args.preview_layer]
     fld = None if inputs.field is None else inputs.field.for_z(lp.layer.z)
     if lp.strands:
+        extra = f", {len(lp.gap_fill)} gap-fill road(s)" if lp.gap_fill else ""
         plot_toolpath(preview_path, lp.layer, lp.strands, fld, process.process.road_width,
                       title=f"{Path(args.part).name}: {args.planner}, layer {lp.layer.index}, "
-                            f"f = {lp.metrics.get('alignment')}, {lp.metrics.get('strands')} strand(s)")
+                            f"f = {lp.metrics.get('alignment')}, {lp.metrics.get('strands')} strand(s){extra}",
+                      gap_fill=lp.gap_fill)
     else:
         plot_layers([lp.layer], preview_path, field=inputs.field, title=f"{Path(args.part).name}: preview")
     write_gcode_file(gcode_path, program.text)
@@ -348,8 +350,9 @@ def cmd_plan(args) -> int:
     progress(f"wrote {gcode_path}, {report_path}, {preview_path}")
     t = result.totals
     print(f"{Path(args.part).name}: {len(result.layers)} layers, f = {t.get('alignment')}, "
-          f"{t.get('strands')} strands ({t.get('cuts')} cuts), void {t.get('void')}, "
-          f"overlap {t.get('overlap')}, outside {t.get('outside')}, min radius {t.get('min_turning_radius_mm')} mm")
+          f"{t.get('strands')} strands ({t.get('cuts')} cuts), void {t.get('void')}"
+          + (f" ({t.get('void_planned')} before {t.get('gap_fill_roads')} gap-fill roads)" if t.get("gap_fill_roads") else "")
+          + f", overlap {t.get('overlap')}, outside {t.get('outside')}, min radius {t.get('min_turning_radius_mm')} mm")
     return 0
 
 

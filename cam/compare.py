@@ -18,7 +18,8 @@ COLUMNS = (
     ("planner", "planner", "{}"),
     ("alignment", "alignment f", "{:.4f}"),
     ("strands_per_layer", "strands / layer", "{:.1f}"),
-    ("void", "void", "{:.3f}"),
+    ("void_planned", "void of the roads", "{:.3f}"),
+    ("void", "void after gap fill", "{:.3f}"),
     ("overlap", "overlap", "{:.3f}"),
     ("outside", "outside", "{:.3f}"),
     ("min_turning_radius_mm", "min radius (mm)", "{:.2f}"),
@@ -50,6 +51,7 @@ def run_compare(inputs, slice_options, process, planners=PLANNERS, jobs: int = 1
             "planner": name,
             "alignment": t.get("alignment"),
             "strands_per_layer": t["strands"] / max(1, len(result.layers)),
+            "void_planned": t.get("void_planned", t.get("void")),
             "void": t.get("void"),
             "overlap": t.get("overlap"),
             "outside": t.get("outside"),
@@ -99,7 +101,8 @@ def plot_compare(path, rows: list[CompareRow], layer_index: int, field, road_wid
     for ax, row in zip(axes[:, 0], done):
         lp = row.plan.layers[layer_index]
         draw_polygon(ax, lp.layer.polygon, facecolor="#eeeeee")
-        draw_toolpath(ax, lp.strands, None if field is None else field.for_z(lp.layer.z), road_width)
+        draw_toolpath(ax, lp.strands, None if field is None else field.for_z(lp.layer.z), road_width,
+                      gap_fill=lp.gap_fill)
         v = row.values
         ax.set_title(f"{row.planner}: f = {_cell('{:.4f}', v['alignment'])}, {len(lp.strands)} strands, "
                      f"void {_cell('{:.3f}', v['void'])}", fontsize=9)

@@ -78,14 +78,25 @@ class PlanOptions:
 
 @dataclass
 class LayerPlan:
-    """One layer's result: ordered strands (empty until a planner ran), metrics, timings (s)."""
+    """One layer's result: ordered strands (empty until a planner ran), metrics, timings (s).
+
+    ``strands`` is everything the layer prints, in order; ``gap_fill`` the plastic gap-fill roads
+    among them (:func:`run_gap_fill`), the rest being the planner's roads.
+    """
 
     layer: Layer
     strands: list[Strand] = field(default_factory=list)
+    gap_fill: list[Strand] = field(default_factory=list)
     metrics: dict = field(default_factory=dict)
     info: dict = field(default_factory=dict)
     timings: dict = field(default_factory=dict)
     reused_from: int | None = None
+
+    @property
+    def planned(self) -> list[Strand]:
+        """The planner's roads, in printing order: :attr:`strands` without the gap fill."""
+        fill = {id(s) for s in self.gap_fill}
+        return [s for s in self.strands if id(s) not in fill] if fill else list(self.strands)
 
 
 @dataclass
@@ -259,28 +270,51 @@ def run_baseline(plan: Plan, process, options: PlanOptions, progress=None) -> No
 
 
 def measure(plan: Plan, process, progress=None) -> None:
-    """Per-layer and whole-part metrics of the planned strands (alignment, coverage, radii, stacking)."""
-    from cam.metrics import coverage, layer_metrics, total_metrics
+    """Per-layer and whole-part metrics of the planned strands (alignment, coverage, radii, stacking).
+
+    Alignment, turning radius, strand counts, stacked seams and stacked gaps are those of the
+    planner's roads: gap fill is plastic, and a gap it fills is still a gap in the reinforcement.
+    ``covered``, ``void``, ``overlap``, ``outside``, ``extruded_mm`` and ``travel_mm`` count every
+    road the layer prints; ``void_planned`` is the void of the planner's roads alone and
+    ``gap_fill_roads`` / ``gap_fill_mm`` what gap fill added.
+    """
+    from cam.metrics import _json_number, coverage, layer_metrics, strand_stats, total_metrics
 
     road_width = process.process.road_width
     field = plan.inputs.field
     t0 = time.perf_counter()
     below = None
-    covs: dict[tuple, dict] = {}  # identical slice and strands: identical coverage
+    covs: dict[tuple, tuple] = {}  # identical slice and strands: identical coverage
     for lp, first in zip(plan.layers, plan.same_as):
         key = (first, lp.reused_from if lp.reused_from is not None else lp.layer.index)
+        planned = lp.planned
         if key not in covs:
-            covs[key] = coverage(lp.strands, lp.layer.polygon, road_width)
-        cov = covs[key]
-        lp.metrics = layer_metrics(lp.strands, lp.layer.polygon, field.for_z(lp.layer.z), road_width,
-                                   below=below, cov=cov)
-        below = (lp.strands, cov["void_geometry"])
+            cov_planned = coverage(planned, lp.layer.polygon, road_width)
+            covs[key] = (cov_planned, coverage(lp.strands, lp.layer.polygon, road_width) if lp.gap_fill
+                         else cov_planned)
+        cov_planned, cov = covs[key]
+        m = layer_metrics(planned, lp.layer.polygon, field.for_z(lp.layer.z), road_width, below=below,
+                          cov=cov_planned)
+        stats = strand_stats(lp.strands)
+        m |= {k: _json_number(cov[k], 5) for k in ("covered", "void", "overlap", "outside")}
+        m |= {"void_planned": _json_number(cov_planned["void"], 5), "gap_fill_roads": len(lp.gap_fill),
+              "gap_fill_mm": _json_number(sum(s.length for s in lp.gap_fill), 3),
+              "extruded_mm": _json_number(stats["extruded_length"], 3),
+              "travel_mm": _json_number(stats["travel_length"], 3)}
+        lp.metrics = m
+        below = (planned, cov_planned["void_geometry"])
         if progress is not None:
-            m = lp.metrics
             progress(f"metrics layer {lp.layer.index + 1}/{len(plan.layers)}: f={m['alignment']} "
-                     f"strands={m['strands']} void={m['void']} overlap={m['overlap']}")
+                     f"strands={m['strands']} void={m['void']} (planned {m['void_planned']}) overlap={m['overlap']}")
     plan.timings["metrics"] = time.perf_counter() - t0
     plan.totals = total_metrics([lp.metrics for lp in plan.layers])
+    area = sum(lp.metrics.get("slice_area_mm2") or 0.0 for lp in plan.layers)
+    if area:
+        plan.totals["void_planned"] = _json_number(
+            sum((lp.metrics["void_planned"] or 0.0) * (lp.metrics.get("slice_area_mm2") or 0.0) for lp in plan.layers)
+            / area, 5)
+    plan.totals["gap_fill_roads"] = sum(lp.metrics["gap_fill_roads"] for lp in plan.layers)
+    plan.totals["gap_fill_mm"] = _json_number(sum(lp.metrics["gap_fill_mm"] or 0.0 for lp in plan.layers), 3)
     if plan.continuation:
         plan.totals["continuations"] = plan.continuation["continuations"]
         plan.totals["cuts"] = plan.continuation["cuts"]
@@ -449,6 +483,55 @@ def run_splines(plan: Plan, process, options: PlanOptions, progress=None) -> Non
                          "cuts": cont.cuts_total}
 
 
+def _gap_fill_job(args):
+    from cam.gapfill import fill_gaps
+
+    polygon, strands, opts = args
+    t0 = time.perf_counter()
+    return fill_gaps(polygon, strands, opts), time.perf_counter() - t0
+
+
+def run_gap_fill(plan: Plan, process, jobs: int = 1, progress=None) -> None:
+    """Add plastic roads in the voids the planned roads leave (:func:`cam.gapfill.fill_gaps`), in place.
+
+    Runs when ``process.gap_fill`` is on, for every planner, so the planners are compared on the
+    same terms. Widths are ``process.gap_fill_min_width`` / ``_max_width`` times the road width (mm).
+    The plastic roads go after the layer's planned roads, or just before the last one when that
+    strand carries on into the next layer (it must stay last). Layers with the same slice and roads
+    are filled once.
+    """
+    from cam.gapfill import GapFillOptions
+
+    pp = process.process
+    if not pp.gap_fill or not plan.has_toolpath:
+        return
+    w = pp.road_width
+    opts = GapFillOptions(road_width=w, min_width=pp.gap_fill_min_width * w, max_width=pp.gap_fill_max_width * w)
+    t0 = time.perf_counter()
+    keys = [(first, lp.reused_from if lp.reused_from is not None else lp.layer.index)
+            for lp, first in zip(plan.layers, plan.same_as)]
+    distinct = sorted(set(keys))
+    where = {k: keys.index(k) for k in distinct}
+    results = dict(zip(distinct, _map(_gap_fill_job, [(plan.layers[where[k]].layer.polygon, plan.layers[where[k]].strands,
+                                                       opts) for k in distinct], jobs)))
+    plan.timings["gap_fill"] = time.perf_counter() - t0
+    for i, (lp, key) in enumerate(zip(plan.layers, keys)):
+        fill, seconds = results[key]
+        planned = lp.strands
+        if planned and planned[-1].continues_to_next_layer:
+            lp.strands = planned[:-1] + fill + planned[-1:]
+        else:
+            lp.strands = planned + fill
+        lp.gap_fill = list(fill)
+        lp.info["gap_fill"] = {"roads": len(fill), "length_mm": round(sum(s.length for s in fill), 3)}
+        if where[key] == i:
+            lp.timings["gap_fill"] = seconds
+            if progress is not None:
+                progress(f"gap fill layer {i + 1}/{len(plan.layers)}: {len(fill)} plastic road(s), "
+                         f"{sum(s.length for s in fill):.0f} mm")
+    plan.stages_run.append("gap_fill")
+
+
 def plan(inputs: Inputs, slice_options: SliceOptions, process, options: PlanOptions | None = None,
          progress=None) -> Plan:
     """Slice, plan every layer with ``options.planner``, and measure the result."""
@@ -459,6 +542,7 @@ def plan(inputs: Inputs, slice_options: SliceOptions, process, options: PlanOpti
         run_splines(result, process, options, progress)
     else:
         run_baseline(result, process, options, progress)
+    run_gap_fill(result, process, options.jobs, progress)
     measure(result, process, progress)
     return result
 

@@ -100,12 +100,23 @@ def plot_layers(layers, path: str | os.PathLike, field=None, title: str = "", ma
     return save_figure(fig, path)
 
 
-def draw_toolpath(ax, strands, field=None, road_width: float | None = None, travels: bool = True) -> None:
+def draw_toolpath(ax, strands, field=None, road_width: float | None = None, travels: bool = True,
+                  gap_fill=()) -> None:
     """Roads coloured by alignment |t̂·v| (eq. 5's summand) and travels dashed, mm.
 
-    Without a field the roads are drawn in one colour.
+    Without a field the roads are drawn in one colour. Strands in ``gap_fill`` (plastic gap-fill roads,
+    see :func:`cam.pipeline.run_gap_fill`) are drawn as light blue bands of their true width, without
+    their travels and starts, which would hide the planned roads.
     """
     from matplotlib.collections import LineCollection
+
+    if gap_fill:
+        from cam.metrics import road_footprint
+
+        fill_ids = {id(s) for s in gap_fill}
+        draw_polygon(ax, road_footprint(list(gap_fill), road_width or 0.9), facecolor="#8fb3e0", edgecolor="none",
+                     linewidth=0.0, alpha=0.8)
+        strands = [s for s in strands if id(s) not in fill_ids]
 
     segs, colours = [], []
     for s in strands:
@@ -139,8 +150,10 @@ def draw_toolpath(ax, strands, field=None, road_width: float | None = None, trav
         ax.plot(starts[:, 0], starts[:, 1], "o", ms=2.5, color="#d04040", zorder=6)
 
 
-def plot_toolpath(path, layer, strands, field=None, road_width: float | None = None, title: str = "") -> Path:
-    """One layer's toolpath over its slice and field, to ``path`` (.png/.svg/.pdf)."""
+def plot_toolpath(path, layer, strands, field=None, road_width: float | None = None, title: str = "",
+                  gap_fill=()) -> Path:
+    """One layer's toolpath over its slice and field, to ``path`` (.png/.svg/.pdf); ``gap_fill`` as in
+    :func:`draw_toolpath`."""
     plt = _pyplot()
     b = layer.polygon.bounds if not layer.polygon.is_empty else (0.0, 0.0, 1.0, 1.0)
     w, h = b[2] - b[0], b[3] - b[1]
@@ -148,7 +161,7 @@ def plot_toolpath(path, layer, strands, field=None, road_width: float | None = N
     draw_polygon(ax, layer.polygon, facecolor="#eeeeee")
     if field is not None:
         plot_field(ax, field, b, within=layer.polygon, colors="#3060c0", alpha=0.35, zorder=3)
-    draw_toolpath(ax, strands, field, road_width)
+    draw_toolpath(ax, strands, field, road_width, gap_fill=gap_fill)
     ax.set_xlim(b[0] - 0.03 * w, b[2] + 0.03 * w)
     ax.set_ylim(b[1] - 0.03 * max(h, 1e-9), b[3] + 0.03 * max(h, 1e-9))
     ax.set_aspect("equal")

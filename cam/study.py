@@ -275,7 +275,9 @@ def _run_variant(args):
         "layers": len(result.layers),
         "alignment": t.get("alignment"),
         "strands_per_layer": t.get("strands", 0) / n,
-        "void": t.get("void"),
+        # the alternation concerns the planner's roads: their void, before any plastic gap fill
+        "void": t.get("void_planned", t.get("void")),
+        "void_after_gap_fill": t.get("void"),
         "overlap": t.get("overlap"),
         "stacked_seams": t.get("stacked_seams"),
         "stacked_gaps": t.get("stacked_gaps"),
@@ -283,8 +285,8 @@ def _run_variant(args):
         "seconds": round(seconds, 3),
         "per_layer": [{"layer": lp.layer.index, "configuration": lp.info.get("configuration"),
                        "phase_shift": lp.info.get("phase_shift")}
-                      | {k: lp.metrics.get(k) for k in ("alignment", "strands", "void", "stacked_seams",
-                                                         "stacked_gaps")}
+                      | {k: lp.metrics.get(k) for k in ("alignment", "strands", "void_planned", "void",
+                                                         "stacked_seams", "stacked_gaps")}
                       for lp in result.layers],
         "warnings": list(result.warnings),
         "note": "",
@@ -415,7 +417,8 @@ def table_markdown(rows: list[dict]) -> str:
 def table_csv(rows: list[dict]) -> str:
     """The study as CSV with machine-readable keys as the header (empty cells: undefined)."""
     varied = _varied(rows)
-    keys = ["variant", "alternate"] + varied + ["layers"] + [k for k, _, _ in COLUMNS] + ["overlap", "cuts", "note"]
+    keys = (["variant", "alternate"] + varied + ["layers"] + [k for k, _, _ in COLUMNS]
+            + ["overlap", "void_after_gap_fill", "cuts", "note"])
     buf = io.StringIO()
     writer = csv.writer(buf, lineterminator="\n")
     writer.writerow(keys)

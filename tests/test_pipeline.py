@@ -37,6 +37,32 @@ def test_baseline_plan_reuses_identical_slices_and_reports_metrics(poisson_plan)
     assert report["totals"]["strands"] == sum(lp.metrics["strands"] for lp in result.layers)
 
 
+def test_gap_fill_adds_plastic_roads_after_the_planned_ones_and_fills_the_voids(poisson_plan):
+    """Gap fill (on by default) only adds plastic roads: the planned roads, their alignment and counts
+    are those of a plan without it, and the void shrinks."""
+    import dataclasses
+
+    from cam.strands import PLASTIC
+
+    result, process = poisson_plan
+    off_process = dataclasses.replace(process, process=dataclasses.replace(process.process, gap_fill=False))
+    off = plan(load_inputs(str(MBB)), SliceOptions(layer_height=1.0, first_layer_height=1.0), off_process,
+               PlanOptions(planner="poisson"))
+    assert "gap_fill" in result.stages_run and "gap_fill" not in off.stages_run
+    w = process.process.road_width
+    for lp, lo in zip(result.layers, off.layers):
+        fill = lp.gap_fill
+        assert fill and all(s.kind == PLASTIC for s in fill)
+        assert all(0.4 * w - 1e-9 <= s.width <= 1.5 * w + 1e-9 for s in fill)
+        assert lp.strands[len(lp.planned):] == fill  # printed after the planner's roads
+        assert [s.points.tolist() for s in lp.planned] == [s.points.tolist() for s in lo.strands]
+        m, mo = lp.metrics, lo.metrics
+        assert m["alignment"] == mo["alignment"] and m["strands"] == mo["strands"] and m["cuts"] == mo["cuts"]
+        assert m["void_planned"] == mo["void"] and m["void"] < 0.6 * mo["void"]  # Poisson: 6.5 % -> 3.3 %
+        assert m["gap_fill_roads"] == len(fill) and mo["gap_fill_roads"] == 0
+        assert m["overlap"] <= mo["overlap"] + 0.02 and m["outside"] <= mo["outside"] + 0.01
+
+
 def test_gcode_of_a_plan_agrees_with_the_report(poisson_plan):
     result, process = poisson_plan
     program = build_gcode(toolpath_layers(result), process, summary=result.totals)
@@ -103,7 +129,9 @@ def test_spline_plan_of_the_mbb_keeps_r_min_and_its_gcode_agrees_with_the_report
     assert [lp.info["configuration"] for lp in result.layers] == ["branches", "loops"]
     for lp in result.layers:
         assert lp.info["fit"]["constraint_satisfied"]
-        assert min_turning_radius(lp.strands) >= 0.99 * r_min
+        assert min_turning_radius(lp.planned) >= 0.99 * r_min
+        # a strand carried into the next layer stays the layer's last, gap fill goes before it
+        assert not any(s.continues_to_next_layer for s in lp.strands[:-1])
         m = lp.metrics
         assert m["alignment"] >= 0.96 and m["outside"] <= 0.03 and m["overlap"] <= 0.05, m
     program = build_gcode(toolpath_layers(result), process, summary=result.totals)
@@ -127,6 +155,6 @@ def test_phase_shift_moves_the_odd_layers_roads_by_half_a_spacing():
                   PlanOptions(planner="splines", alternate="A", phase_shift=True, rotate_seams=False))
     w = process.process.road_width
     assert result.layers[1].info["phase_shift"] == pytest.approx(0.5)
-    pts = [np.vstack([sample_polyline(s.points, 0.3, s.closed)[0] for s in lp.strands]) for lp in result.layers]
+    pts = [np.vstack([sample_polyline(s.points, 0.3, s.closed)[0] for s in lp.planned]) for lp in result.layers]
     d, _ = cKDTree(pts[0]).query(pts[1])
     assert np.median(d) == pytest.approx(w / 2, abs=0.15 * w)
