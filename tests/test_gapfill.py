@@ -190,7 +190,7 @@ def mbb_seeds():
 
 
 # Measured on MBB layer 0 (w = 0.9 mm, defaults): branches void 11.2 % -> 2.0 %, loops 15.2 % -> 3.1 %;
-# overlap added 0.6 % / 0.6 % of the slice; plastic footprint outside the slice 0.18 % of the slice.
+# overlap added 0.54 % / 0.62 % of the slice; plastic footprint outside the slice 0.18 % / 0.19 % of the slice.
 @pytest.mark.parametrize("config", ["branches", "loops"])
 def test_mbb_layer_void_after_gap_fill(mbb_seeds, config):
     poly, seeds = mbb_seeds
