@@ -938,27 +938,6 @@ def _split_halves(root: Spline, segments) -> tuple[Spline, np.ndarray]:
     return out, mapping
 
 
-def _segments_beyond(root: Spline, distances, tol: float, r_min: float = 0.0,
-                     segments: np.ndarray | None = None) -> np.ndarray:
-    """(S,) ``_segment_offset_errors(root, distances, ...) > tol`` (only the listed ``segments``
-    checked), in two passes: the outermost offsets (which err most) on every segment first,
-    then the other offsets only on the segments still within tolerance. A segment's errors
-    are per point and its verdict is a maximum over offsets, so the verdicts are the same
-    (a root with non-finite parameters, whose NaN errors would decide otherwise, is checked
-    in one pass)."""
-    ds = [float(d) for d in distances if d != 0]
-    outer = sorted({min(ds), max(ds)}) if ds else []
-    inner = [d for d in ds if d not in outer]
-    if not inner or not np.all(np.isfinite(root.params())):
-        return _segment_offset_errors(root, distances, r_min=r_min, segments=segments) > tol
-    segs = np.arange(root.n_segments) if segments is None else np.asarray(segments, dtype=int)
-    bad = _segment_offset_errors(root, outer, r_min=r_min, segments=segs) > tol
-    rest = segs[~bad[segs]]
-    if rest.size:
-        bad |= _segment_offset_errors(root, inner, r_min=r_min, segments=rest) > tol
-    return bad
-
-
 def _refine_root(root: Spline, distances, tol: float, max_rounds: int = 4,
                  frozen: set[int] | None = None, r_min: float = 0.0,
                  step: float | None = None) -> tuple[Spline, np.ndarray]:
@@ -978,8 +957,8 @@ def _refine_root(root: Spline, distances, tol: float, max_rounds: int = 4,
     check = None if not frozen_knots else np.array(
         [i for i in range(root.n_segments) if i not in frozen_knots], dtype=int)
     for _ in range(max_rounds):
-        beyond = _segments_beyond(root, distances, tol, r_min=r_min, segments=check)
-        bad = [int(s) for s in np.flatnonzero(beyond) if int(s) not in frozen_knots]
+        err = _segment_offset_errors(root, distances, r_min=r_min, segments=check)
+        bad = [int(s) for s in np.flatnonzero(err > tol) if int(s) not in frozen_knots]
         if not bad:
             break
         root, mapping = _split_halves(root, bad)
@@ -1164,7 +1143,13 @@ class _Packer:
         spans: dict[int, list[tuple[float, float, bool]]] = {}
         kept_pts: list[np.ndarray] = []
         kept_own: list[np.ndarray] = []
-        fam_trees = _TreeStack()  # samples of the offsets kept so far in this call
+        # Samples of the offsets kept so far in this call are obstacles too. Those committed
+        # before (prior pieces) are in the packer's tree already and block there, so only the
+        # fresh ones go into fam_trees; the committed ones are checked again only where the
+        # packer's verdict came from 16 nearest samples all of the growing offset's own.
+        fam_trees = _TreeStack()
+        fam_old: list[np.ndarray] = []
+        old_tree: cKDTree | None = None
         total = 0.0
         misses = {1: 0, -1: 0}
         u = self._family_grid(fam, max(abs(k) for k in cand.order))
@@ -1175,15 +1160,23 @@ class _Packer:
             key = f"{fam.id} k={k}"
             grow = bool(prior and prior.get(k))  # own committed pieces are no obstacle to their growing
             xy, o1, keep = self._offset_samples(fam, k)
-            keep = keep.copy()
+            old = _span_mask(u, prior.get(k, []), root.n_segments, fam.closed) if prior else None
             # Every test is per sample, so the cheap alignment one goes first and the KD-tree
-            # queries see only the samples still in.
+            # queries see only the samples still in; samples of the pieces committed before
+            # are kept whatever the tests say, so they are not tested.
+            keep = keep.copy() if old is None else keep & ~old
             if self.field is not None and cand.filter_field and keep.any():
                 keep &= self._aligned(o1, xy, fam.closed, cand.cos_limit, cache=(fam.id, k))
             if self.tree is not None and keep.any():
                 if grow:
                     sub = keep.copy()
-                    sub[keep] = self._free(xy[keep], thr, key)
+                    free, unsure = self._free_growing(xy[keep], thr, key)
+                    if unsure.any() and fam_old:
+                        if old_tree is None or old_tree.n != sum(len(p) for p in fam_old):
+                            old_tree = _tree(np.vstack(fam_old))
+                        rows = np.flatnonzero(unsure)
+                        free[rows] = old_tree.query(xy[keep][rows], distance_upper_bound=thr)[0] >= thr
+                    sub[keep] = free
                     keep = sub
                 else:
                     keep = self._free_cached(fam.id, k, xy, keep, thr)
@@ -1191,7 +1184,6 @@ class _Packer:
                 sub = keep.copy()
                 sub[keep] = fam_trees.free(xy[keep], thr)
                 keep = sub
-            old = _span_mask(u, prior.get(k, []), root.n_segments, fam.closed) if prior else None
             if old is not None:
                 keep |= old
             pieces = _runs(keep, fam.closed)
@@ -1209,7 +1201,7 @@ class _Packer:
             misses[side] = 0
             S = root.n_segments
             spans[k] = []
-            new_pts = []
+            new_pts, old_pts = [], []
             for a, b, full, length, idx in good:
                 if full:
                     spans[k].append((0.0, float(S), True))
@@ -1220,10 +1212,15 @@ class _Packer:
                     spans[k].append((u0, u1, False))
                 fresh = idx if old is None else idx[~old[idx]]
                 total += length if old is None else length * len(fresh) / max(len(idx), 1)
-                new_pts.append(xy[idx])
+                if len(fresh):
+                    new_pts.append(xy[fresh])
+                if old is not None and len(fresh) < len(idx):
+                    old_pts.append(xy[idx[old[idx]]])
                 kept_pts.append(xy[fresh])
                 kept_own.append(np.full(len(fresh), key, dtype=object))
-            fam_trees.add(np.vstack(new_pts))
+            if new_pts:
+                fam_trees.add(np.vstack(new_pts))
+            fam_old += old_pts
         if not kept_pts:
             return spans, total, _Samples(np.zeros((0, 2)), np.zeros(0, dtype=object))
         return spans, total, _Samples(np.vstack(kept_pts), np.concatenate(kept_own))
@@ -1314,8 +1311,19 @@ class _Packer:
         # nearest sample is another road's are not (the nearest is among the 16 nearest); only
         # the others need their 16 nearest (a point's neighbours do not depend on the other
         # query points).
+        return self._free_growing(xy, thr, skip)[0]
+
+    def _free_growing(self, xy: np.ndarray, thr: float, skip: str) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`_free` ignoring offset ``skip``'s own samples, and where that verdict is free
+        only because the 16 nearest samples were all within thr and all ``skip``'s own (a
+        sample farther in may be another road's): (free, such rows)."""
+        # Points with no sample within thr are free whatever the owners, and points whose
+        # nearest sample is another road's are not (the nearest is among the 16 nearest); only
+        # the others need their 16 nearest (a point's neighbours do not depend on the other
+        # query points).
         d1, i1 = self.tree.query(xy, distance_upper_bound=thr)
         out = d1 >= thr
+        unsure = np.zeros(len(xy), dtype=bool)
         own = self._owner_ids.get(skip, -1)
         busy = np.flatnonzero(~out)
         busy = busy[self.owner_id[i1[busy]] == own]
@@ -1324,7 +1332,8 @@ class _Packer:
             near = np.isfinite(d)
             other = self.owner_id[np.minimum(i, len(self.owner_id) - 1)] != own
             out[busy] = ~np.any(near & other, axis=1)
-        return out
+            unsure[busy] = out[busy] & near[:, -1]
+        return out, unsure
 
     def commit(self, pts: "_Samples") -> None:
         """Add kept road samples (from :meth:`place`) to the obstacles of later placements."""

@@ -451,7 +451,7 @@ def test_more_speed_helpers_match_the_library_bit_for_bit():
     evaluation reproduce geometry.bezier / geometry.families exactly (family files must stay
     byte-identical)."""
     from cam.seeding import (_bases, _curvature_cp, _evaluate_cp, _gradient, _Offsets, _rownorm,
-                             _segment_offset_errors, _segments_beyond, _split_halves)
+                             _split_halves)
     from geometry.bezier import bernstein
     from geometry.families import offset_spline, split_segments
 
@@ -485,14 +485,6 @@ def test_more_speed_helpers_match_the_library_bit_for_bit():
             assert np.array_equal(cp, ref.control_points())
             assert np.array_equal(_evaluate_cp(cp, closed, u), ref.evaluate(u))
             assert np.array_equal(_curvature_cp(cp, closed, u), ref.curvature(u))
-        # The two-pass tolerance check flags exactly the segments the one-pass errors exceed.
-        ds = [k * 0.9 for k in range(-8, 9) if k]
-        counts = set()
-        for tol in (0.005, 0.018, 0.05, 0.1, 0.2, 0.5):
-            flagged = _segments_beyond(root, ds, tol, r_min=3.0)
-            assert np.array_equal(flagged, _segment_offset_errors(root, ds, r_min=3.0) > tol)
-            counts.add(int(flagged.sum()))
-        assert len(counts) >= 3  # the tolerances do split the segments differently
 
 
 def test_configurations_seeded_alone_match_seeded_together(fixture_seeds):

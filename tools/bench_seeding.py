@@ -1,16 +1,19 @@
 """Benchmark and quality table for automatic seeding (cam/seeding.py).
 
-For the middle slice of each fixture, seeds every configuration and prints the CPU time of
-``seed_layer`` without and with the quality report (median of ``--repeat`` runs) and the
-quality before fitting: covered / overlap / outside fractions, families, knots, strands
-(kept road pieces: each is a printed strand, i.e. a fiber cut) and, with a field, the alignment f
-(eq. 5, :func:`cam.fitting.alignment_eq5`, inside the kept spans) of the seed. Targets (issue 4):
+For the middle slice of each fixture, seeds every configuration and prints, per configuration,
+the CPU time (one core, median of ``--repeat`` runs, no quality report) of ``seed_layer`` seeding
+that configuration alone (``configurations=[name]``, as the pipeline's alternation does) and
+seeding both together, then of both with the quality report, and the quality before fitting:
+covered / overlap / outside fractions, families, knots, strands (kept road pieces: each is a
+printed strand, i.e. a fiber cut) and, with a field, the alignment f (eq. 5,
+:func:`cam.fitting.alignment_eq5`, inside the kept spans) of the seed. Targets (issue 4):
 covered >= 90 %, overlap <= 5 %, outside <= 3 % on the MBB TOO outline, the plate with a hole
-and the L bracket; < 1 s per layer. ``--pictures DIR`` writes one preview per fixture and
-configuration. ``--families DIR`` writes every configuration's family file
-(:func:`geometry.family_file.write_families`) as ``DIR/<fixture>_<configuration>.json``: speed
-work must leave them byte-identical (``cmp`` them against files written before the change).
-``--only NAME`` (repeatable) runs only the fixtures whose name starts with NAME.
+and the L bracket; < 1 s per layer for each configuration alone (checked on every fixture).
+``--pictures DIR`` writes one preview per fixture and configuration. ``--families DIR`` writes
+every configuration's family file (:func:`geometry.family_file.write_families`) as
+``DIR/<fixture>_<configuration>.json``: speed work must leave them byte-identical (``cmp`` them
+against files written before the change). ``--only NAME`` (repeatable) runs only the fixtures
+whose name starts with NAME.
 
 Run from the repository root:
 ``python tools/bench_seeding.py [--repeat 3] [--pictures /tmp] [--families DIR] [--only mbb]``.
@@ -35,6 +38,8 @@ from geometry.parts import load_part  # noqa: E402
 from geometry.slicing import slice_part  # noqa: E402
 
 TARGETS = {"mbb", "plate_hole", "l_bracket"}
+#: Most CPU seconds for seeding one configuration of one layer (issue 4).
+SECONDS_MAX = 1.0
 #: Most pieces per configuration on MBB layer 0 (117 / 122 before two-round packing).
 PIECES_MAX = {("mbb", "branches"): 85, ("mbb", "loops"): 115}
 
@@ -81,29 +86,36 @@ def main(argv=None) -> int:
     ap.add_argument("--families", type=Path, default=None, help="write family files here")
     ap.add_argument("--only", action="append", default=None, help="fixture name prefix (repeatable)")
     args = ap.parse_args(argv)
-    print("| fixture | configuration | seed s | with quality s | covered | overlap | outside | families | knots | pieces | f |")
-    print("|---|---|---|---|---|---|---|---|---|---|---|")
-    ok = True
+    print("| fixture | configuration | alone s | both s | both with quality s | covered | overlap | outside "
+          "| families | knots | pieces | f |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|")
+    ok = fast_enough = True
+    slowest = 0.0
     for name, poly, fld in fixtures(args.only):
         if args.only and not any(name.startswith(o) for o in args.only):
             continue
-        fast, slow = [], []
+        alone = {config: [] for config in CONFIGURATIONS}
+        both, slow = [], []
         for _ in range(args.repeat):
-            t0 = time.process_time()
-            seed_layer(poly, fld, quality=False)
-            fast.append(time.process_time() - t0)
+            for config in CONFIGURATIONS:
+                alone[config].append(_cpu(lambda: seed_layer(poly, fld, quality=False, configurations=[config])))
+            both.append(_cpu(lambda: seed_layer(poly, fld, quality=False)))
             t0 = time.process_time()
             res = seed_layer(poly, fld)
             slow.append(time.process_time() - t0)
         for config in CONFIGURATIONS:
             q = res.quality[config]
             f = f"{alignment_eq5(res.configurations[config], fld):.4f}" if fld is not None else "-"
-            print(f"| {name} | {config} | {statistics.median(fast):.2f} | {statistics.median(slow):.2f} | "
+            t_alone = statistics.median(alone[config])
+            slowest = max(slowest, t_alone)
+            print(f"| {name} | {config} | {t_alone:.2f} | {statistics.median(both):.2f} | "
+                  f"{statistics.median(slow):.2f} | "
                   f"{100 * q['covered']:.1f} % | {100 * q['overlap']:.2f} % | {100 * q['outside']:.2f} % | "
                   f"{q['families']} | {q['knots']} | {q['pieces']} | {f} |")
             if name in TARGETS:
                 ok &= q["covered"] >= 0.90 and q["overlap"] <= 0.05 and q["outside"] <= 0.03
             ok &= q["pieces"] <= PIECES_MAX.get((name, config), q["pieces"])
+            fast_enough &= t_alone < SECONDS_MAX
             if args.families is not None:
                 args.families.mkdir(parents=True, exist_ok=True)
                 write_families(args.families / f"{name.replace(' ', '_')}_{config}.json",
@@ -114,7 +126,16 @@ def main(argv=None) -> int:
                 plot_seed(args.pictures / f"seed_{tag}_{config}.png", res.polygon, res, config, field=fld)
     print("targets met" if ok else "TARGETS MISSED (coverage 90 % / overlap 5 % / outside 3 % on the fixtures, "
           "pieces on MBB layer 0)")
-    return 0 if ok else 1
+    print(f"speed target met: slowest configuration alone {slowest:.2f} s < {SECONDS_MAX:g} s" if fast_enough else
+          f"SPEED TARGET MISSED: slowest configuration alone {slowest:.2f} s >= {SECONDS_MAX:g} s")
+    return 0 if ok and fast_enough else 1
+
+
+def _cpu(run) -> float:
+    """CPU seconds (this process) of ``run()``."""
+    t0 = time.process_time()
+    run()
+    return time.process_time() - t0
 
 
 if __name__ == "__main__":
