@@ -350,7 +350,7 @@ def cmd_plan(args) -> int:
     progress(f"wrote {gcode_path}, {report_path}, {preview_path}")
     t = result.totals
     print(f"{Path(args.part).name}: {len(result.layers)} layers, f = {t.get('alignment')}, "
-          f"{t.get('strands')} strands ({t.get('cuts')} cuts), void {t.get('void')}"
+          f"{t.get('strands')} strands ({t.get('fiber_strands')} fiber, {t.get('cuts')} cuts), void {t.get('void')}"
           + (f" ({t.get('void_planned')} before {t.get('gap_fill_roads')} gap-fill roads)" if t.get("gap_fill_roads") else "")
           + f", overlap {t.get('overlap')}, outside {t.get('outside')}, min radius {t.get('min_turning_radius_mm')} mm")
     return 0

@@ -18,6 +18,7 @@ COLUMNS = (
     ("planner", "planner", "{}"),
     ("alignment", "alignment f", "{:.4f}"),
     ("strands_per_layer", "strands / layer", "{:.1f}"),
+    ("fiber_strands_per_layer", "fiber strands / layer", "{:.1f}"),
     ("void_planned", "void of the roads", "{:.3f}"),
     ("void", "void after gap fill", "{:.3f}"),
     ("overlap", "overlap", "{:.3f}"),
@@ -51,6 +52,8 @@ def run_compare(inputs, slice_options, process, planners=PLANNERS, jobs: int = 1
             "planner": name,
             "alignment": t.get("alignment"),
             "strands_per_layer": t["strands"] / max(1, len(result.layers)),
+            # strands long enough to carry fiber (the others print plastic): the cuts per layer
+            "fiber_strands_per_layer": t.get("fiber_strands", 0) / max(1, len(result.layers)),
             "void_planned": t.get("void_planned", t.get("void")),
             "void": t.get("void"),
             "overlap": t.get("overlap"),

@@ -437,6 +437,15 @@ def _plan(layers: Sequence[LayerToolpath], process: Process, stats: GcodeStats) 
     return per_layer
 
 
+def printed_kinds(layers: Sequence[LayerToolpath], process: Process) -> list[list[tuple[Strand, str]]]:
+    """Per layer, each strand that will be printed with the kind it is printed as (``"fiber"`` or
+    ``"plastic"``), by the writer's own rules: fiber runs (strands chained across layers included)
+    shorter than max(``fiber.dead_length``, ``fiber.min_strand_length``) mm follow
+    ``fiber.short_strand_policy`` (printed plastic, or left out), fiber disabled prints everything as
+    plastic. The planner applies it before measuring, so the report counts what the printer lays."""
+    return [[(it.strand, it.kind) for it in items] for items in _plan(layers, process, GcodeStats())]
+
+
 # ---------------------------------------------------------------------------------------------
 # formatting
 

@@ -8,6 +8,7 @@ local processes, and builds the report.
 from __future__ import annotations
 
 import dataclasses
+import math
 import time
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field
@@ -278,7 +279,8 @@ def measure(plan: Plan, process, progress=None) -> None:
     road the layer prints; ``void_planned`` is the void of the planner's roads alone and
     ``gap_fill_roads`` / ``gap_fill_mm`` what gap fill added.
     """
-    from cam.metrics import _json_number, coverage, layer_metrics, strand_stats, total_metrics
+    from cam.metrics import (ALIGNMENT_SPACING, _alignment_samples, _json_number, coverage, layer_metrics,
+                             strand_stats, total_metrics)
 
     road_width = process.process.road_width
     field = plan.inputs.field
@@ -293,8 +295,14 @@ def measure(plan: Plan, process, progress=None) -> None:
             covs[key] = (cov_planned, coverage(lp.strands, lp.layer.polygon, road_width) if lp.gap_fill
                          else cov_planned)
         cov_planned, cov = covs[key]
-        m = layer_metrics(planned, lp.layer.polygon, field.for_z(lp.layer.z), road_width, below=below,
-                          cov=cov_planned)
+        fz = field.for_z(lp.layer.z)
+        m = layer_metrics(planned, lp.layer.polygon, fz, road_width, below=below, cov=cov_planned)
+        # layer_metrics takes alignment over the fiber strands; the paper's f is over every road the
+        # planner laid, short ones printed plastic included, so planners compare on the same roads
+        fiber_f, fiber_n = m["alignment"], m["alignment_samples"]
+        dots, _ = _alignment_samples(planned, fz, ALIGNMENT_SPACING)
+        m |= {"alignment": _json_number(dots.mean() if len(dots) else math.nan, 5), "alignment_samples": int(len(dots)),
+              "alignment_fiber": fiber_f, "alignment_fiber_samples": fiber_n}
         stats = strand_stats(lp.strands)
         m |= {k: _json_number(cov[k], 5) for k in ("covered", "void", "overlap", "outside")}
         m |= {"void_planned": _json_number(cov_planned["void"], 5), "gap_fill_roads": len(lp.gap_fill),
@@ -313,9 +321,16 @@ def measure(plan: Plan, process, progress=None) -> None:
         plan.totals["void_planned"] = _json_number(
             sum((lp.metrics["void_planned"] or 0.0) * (lp.metrics.get("slice_area_mm2") or 0.0) for lp in plan.layers)
             / area, 5)
+    n_fiber = sum(lp.metrics["alignment_fiber_samples"] for lp in plan.layers if lp.metrics["alignment_fiber"] is not None)
+    plan.totals["alignment_fiber"] = _json_number(
+        sum(lp.metrics["alignment_fiber"] * lp.metrics["alignment_fiber_samples"] for lp in plan.layers
+            if lp.metrics["alignment_fiber"] is not None) / n_fiber if n_fiber else math.nan, 5)
     plan.totals["gap_fill_roads"] = sum(lp.metrics["gap_fill_roads"] for lp in plan.layers)
     plan.totals["gap_fill_mm"] = _json_number(sum(lp.metrics["gap_fill_mm"] or 0.0 for lp in plan.layers), 3)
     if plan.continuation:
+        # link_layers counted cuts before short fiber strands went plastic: count what is printed
+        plan.continuation["cuts_per_layer"] = [lp.metrics["cuts"] for lp in plan.layers]
+        plan.continuation["cuts"] = sum(plan.continuation["cuts_per_layer"])
         plan.totals["continuations"] = plan.continuation["continuations"]
         plan.totals["cuts"] = plan.continuation["cuts"]
 
@@ -483,6 +498,33 @@ def run_splines(plan: Plan, process, options: PlanOptions, progress=None) -> Non
                          "cuts": cont.cuts_total}
 
 
+def apply_short_strand_policy(plan: Plan, process) -> None:
+    """Give short fiber strands the kind they will be printed as, in place, before measuring.
+
+    A fiber run shorter than max(``fiber.dead_length``, ``fiber.min_strand_length``) cannot carry fiber
+    (the cut would fall before its start): the G-code writer prints it plastic or leaves it out
+    (``fiber.short_strand_policy``). Applying the writer's rule (:func:`cam.gcode.printed_kinds`) here
+    makes the report count the fiber strands and cuts the printer makes; a dropped strand's place is
+    then open to the gap fill. No-op when fiber is off (every road is plastic already).
+    """
+    from cam.gcode import printed_kinds
+    from cam.strands import FIBER, PLASTIC
+
+    if not process.fiber.enabled or not plan.has_toolpath:
+        return
+    kinds = printed_kinds(toolpath_layers(plan), process)
+    for lp, printed in zip(plan.layers, kinds):
+        out, plastic, dropped = [], 0, len(lp.strands) - len(printed)
+        for s, kind in printed:
+            if s.kind == FIBER and kind == PLASTIC:
+                s = dataclasses.replace(s, kind=PLASTIC, continues_to_next_layer=False)
+                plastic += 1
+            out.append(s)
+        lp.strands = out
+        lp.info["short_fiber"] = {"printed_plastic": plastic, "dropped": dropped}
+    plan.stages_run.append("short_strands")
+
+
 def _gap_fill_job(args):
     from cam.gapfill import fill_gaps
 
@@ -542,6 +584,7 @@ def plan(inputs: Inputs, slice_options: SliceOptions, process, options: PlanOpti
         run_splines(result, process, options, progress)
     else:
         run_baseline(result, process, options, progress)
+    apply_short_strand_policy(result, process)
     run_gap_fill(result, process, options.jobs, progress)
     measure(result, process, progress)
     return result

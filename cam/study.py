@@ -275,6 +275,7 @@ def _run_variant(args):
         "layers": len(result.layers),
         "alignment": t.get("alignment"),
         "strands_per_layer": t.get("strands", 0) / n,
+        "fiber_strands_per_layer": t.get("fiber_strands", 0) / n,
         # the alternation concerns the planner's roads: their void, before any plastic gap fill
         "void": t.get("void_planned", t.get("void")),
         "void_after_gap_fill": t.get("void"),
@@ -418,7 +419,7 @@ def table_csv(rows: list[dict]) -> str:
     """The study as CSV with machine-readable keys as the header (empty cells: undefined)."""
     varied = _varied(rows)
     keys = (["variant", "alternate"] + varied + ["layers"] + [k for k, _, _ in COLUMNS]
-            + ["overlap", "void_after_gap_fill", "cuts", "note"])
+            + ["fiber_strands_per_layer", "overlap", "void_after_gap_fill", "cuts", "note"])
     buf = io.StringIO()
     writer = csv.writer(buf, lineterminator="\n")
     writer.writerow(keys)

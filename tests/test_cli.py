@@ -63,7 +63,7 @@ def test_plan_writes_gcode_report_and_preview(tmp_path):
                   "--planner", "poisson")
     assert res.returncode == 0, res.stderr
     report = json.loads((tmp_path / "out" / "plate_hole.report.json").read_text())
-    assert report["stages_run"] == ["load", "slice", "poisson", "gap_fill", "gcode"]
+    assert report["stages_run"] == ["load", "slice", "poisson", "short_strands", "gap_fill", "gcode"]
     # the plastic gap fill is measured apart from the planner's roads
     layer = report["layers"][0]
     assert layer["gap_fill_roads"] > 0 and layer["void"] < layer["void_planned"]

@@ -137,6 +137,12 @@ def test_spline_plan_of_the_mbb_keeps_r_min_and_its_gcode_agrees_with_the_report
     program = build_gcode(toolpath_layers(result), process, summary=result.totals)
     assert program.stats.layers == 2 and program.text.count(";LAYER:") == 2
     assert program.stats.extruded_length == pytest.approx(result.totals["extruded_mm"], rel=1e-3)
+    # short fiber strands are plastic in the plan already, so the report counts the cuts the printer makes
+    threshold = max(process.fiber.dead_length, process.fiber.min_strand_length)
+    assert all(s.length >= threshold or s.continues_to_next_layer for lp in result.layers for s in lp.strands
+               if s.kind == "fiber")
+    assert program.stats.plastic_fallback == 0 and program.stats.cuts == result.totals["cuts"] > 0
+    assert result.totals["fiber_strands"] < result.totals["strands"]
     again = build_gcode(toolpath_layers(result), process, summary=result.totals)
     assert again.text == program.text
 
