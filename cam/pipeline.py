@@ -279,8 +279,8 @@ def measure(plan: Plan, process, progress=None) -> None:
     road the layer prints; ``void_planned`` is the void of the planner's roads alone and
     ``gap_fill_roads`` / ``gap_fill_mm`` what gap fill added.
     """
-    from cam.metrics import (ALIGNMENT_SPACING, _alignment_samples, _json_number, coverage, layer_metrics,
-                             strand_stats, total_metrics)
+    from cam.metrics import (ALIGNMENT_SPACING, _alignment_samples, _json_number, coverage, fiber_roads,
+                             layer_metrics, stacked_seams, strand_stats, total_metrics)
 
     road_width = process.process.road_width
     field = plan.inputs.field
@@ -297,6 +297,11 @@ def measure(plan: Plan, process, progress=None) -> None:
         cov_planned, cov = covs[key]
         fz = field.for_z(lp.layer.z)
         m = layer_metrics(planned, lp.layer.polygon, fz, road_width, below=below, cov=cov_planned)
+        if below is not None:
+            # A seam is where a fiber starts or ends (the paper's delayed starts); a road too short for
+            # fiber prints plastic and leaves none. Over every road, as the issue first counted it:
+            m["stacked_seams_roads"] = m["stacked_seams"]
+            m["stacked_seams"] = _json_number(stacked_seams(fiber_roads(below[0]), fiber_roads(planned), road_width), 5)
         # layer_metrics takes alignment over the fiber strands; the paper's f is over every road the
         # planner laid, short ones printed plastic included, so planners compare on the same roads
         fiber_f, fiber_n = m["alignment"], m["alignment_samples"]
@@ -325,6 +330,9 @@ def measure(plan: Plan, process, progress=None) -> None:
     plan.totals["alignment_fiber"] = _json_number(
         sum(lp.metrics["alignment_fiber"] * lp.metrics["alignment_fiber_samples"] for lp in plan.layers
             if lp.metrics["alignment_fiber"] is not None) / n_fiber if n_fiber else math.nan, 5)
+    roads = [lp.metrics["stacked_seams_roads"] for lp in plan.layers if lp.metrics.get("stacked_seams_roads") is not None]
+    if roads:
+        plan.totals["stacked_seams_roads"] = _json_number(sum(roads) / len(roads), 5)
     plan.totals["gap_fill_roads"] = sum(lp.metrics["gap_fill_roads"] for lp in plan.layers)
     plan.totals["gap_fill_mm"] = _json_number(sum(lp.metrics["gap_fill_mm"] or 0.0 for lp in plan.layers), 3)
     if plan.continuation:

@@ -282,6 +282,7 @@ def _run_variant(args):
         "overlap": t.get("overlap"),
         "stacked_seams": t.get("stacked_seams"),
         "stacked_gaps": t.get("stacked_gaps"),
+        "stacked_seams_roads": t.get("stacked_seams_roads"),
         "cuts": t.get("cuts"),
         "seconds": round(seconds, 3),
         "per_layer": [{"layer": lp.layer.index, "configuration": lp.info.get("configuration"),
@@ -419,7 +420,7 @@ def table_csv(rows: list[dict]) -> str:
     """The study as CSV with machine-readable keys as the header (empty cells: undefined)."""
     varied = _varied(rows)
     keys = (["variant", "alternate"] + varied + ["layers"] + [k for k, _, _ in COLUMNS]
-            + ["fiber_strands_per_layer", "overlap", "void_after_gap_fill", "cuts", "note"])
+            + ["fiber_strands_per_layer", "stacked_seams_roads", "overlap", "void_after_gap_fill", "cuts", "note"])
     buf = io.StringIO()
     writer = csv.writer(buf, lineterminator="\n")
     writer.writerow(keys)

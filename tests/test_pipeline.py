@@ -32,7 +32,9 @@ def test_baseline_plan_reuses_identical_slices_and_reports_metrics(poisson_plan)
     m = result.layers[0].metrics
     assert m["alignment"] > 0.95 and m["covered"] > 0.85 and m["strands"] > 10
     # Identical layers stack their seams and gaps completely.
-    assert result.layers[1].metrics["stacked_seams"] == pytest.approx(1.0)
+    assert result.layers[1].metrics["stacked_seams"] == pytest.approx(1.0)  # fiber strands' seams
+    assert result.layers[1].metrics["stacked_seams_roads"] == pytest.approx(1.0)  # every road's
+    assert result.layers[0].metrics["fiber_strands"] < result.layers[0].metrics["strands"]  # short ones print plastic
     report = json.loads(json.dumps(result.report()))
     assert report["totals"]["strands"] == sum(lp.metrics["strands"] for lp in result.layers)
 
