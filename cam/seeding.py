@@ -283,6 +283,12 @@ def _rownorm(v: np.ndarray) -> np.ndarray:
     return np.sqrt(v[:, 0] * v[:, 0] + v[:, 1] * v[:, 1])
 
 
+def _rowdot(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """``np.sum(a * b, axis=-1)`` of (..., 2) vectors, bit for bit: the sum starts from 0.0, so
+    two products of -0.0 add up to +0.0 as there."""
+    return (0.0 + a[..., 0] * b[..., 0]) + a[..., 1] * b[..., 1]
+
+
 def _resample(points: np.ndarray, spacing: float, closed: bool) -> tuple[np.ndarray, np.ndarray]:
     """Even arc-length resampling of a polyline (closed: without repeating the start).
     Returns points (M, 2) and their arc length s (M,), mm."""
@@ -527,8 +533,8 @@ def _fit_segment(q, s, ia: int, ib: int, t0, t1, closed: bool, total: float, m: 
         B0, B1, B2 = _bases(u)
         c, c1, c2 = B0 @ cp, B1 @ cp, B2 @ cp
         diff = c - pts
-        f = diff[:, 0] * c1[:, 0] + diff[:, 1] * c1[:, 1]
-        fp = (c1[:, 0] * c1[:, 0] + c1[:, 1] * c1[:, 1]) + (diff[:, 0] * c2[:, 0] + diff[:, 1] * c2[:, 1])
+        f = _rowdot(diff, c1)
+        fp = _rowdot(c1, c1) + _rowdot(diff, c2)
         u = np.clip(u - f / np.where(fp > 1e-12, fp, 1e-12), 0.0, 1.0)
         u[0], u[-1] = 0.0, 1.0
     c = _bases(u, 1)[0] @ cp
@@ -710,36 +716,72 @@ def _repair_radius(q, s, knots, tang, d_plus, d_minus, closed: bool, radius: flo
 # offset refinement (cheap: distances to the dense root polyline)
 
 
+def _basis_columns(t: np.ndarray, derivs: int = 3) -> list[tuple[np.ndarray, ...]]:
+    """The columns of :func:`_bases` (``bernstein(t, d)[:, j]``) as separate 1-D arrays, bit
+    for bit: the same expressions, without writing an (M, 4) array."""
+    s = 1.0 - t
+    s3 = 3.0 * s
+    s3s = s3 * s
+    out = [(s * s * s, s3s * t, s3 * t * t, t * t * t)]
+    if derivs > 1:
+        t3 = 3.0 * t
+        out.append((-s3s, s3 * (1.0 - t3), t3 * (2.0 - t3), t3 * t))
+    if derivs > 2:
+        out.append((6.0 * s, 18.0 * t - 12.0, 6.0 - 18.0 * t, 6.0 * t))
+    return out
+
+
+def _combine(b: tuple, c: tuple) -> np.ndarray:
+    """``np.einsum("mj,mj->m", B, C)`` for columns ``b`` and ``c`` (4 arrays each), bit for
+    bit: einsum adds the four products in order onto 0.0."""
+    return (((0.0 + b[0] * c[0]) + b[1] * c[1]) + b[2] * c[2]) + b[3] * c[3]
+
+
 def _local_foot(root: Spline, q: np.ndarray, u0: np.ndarray, iters: int = 5, copies: int = 1,
-                cp: np.ndarray | None = None) -> np.ndarray:
+                cp: np.ndarray | None = None, first: tuple | None = None) -> np.ndarray:
     """(M, 2) root points nearest to ``q`` locally: Newton on (r(u) − q)·r'(u) = 0 from ``u0``,
     steps capped at 1/4 segment (as :func:`geometry.families._foot_parameters`, with the
     control points evaluated once). ``q`` may be ``copies`` blocks that all start from the
     same ``u0`` (one per offset distance): the first step's root points and derivatives are
-    then evaluated once (the evaluation is per point). ``cp``: the root's control points."""
+    then evaluated once (the evaluation is per point). ``cp``: the root's control points;
+    ``first``: (r, r', r'') at ``u0`` when the caller has them.
+
+    The iteration runs on x and y columns (einsum's arithmetic, written out per coordinate),
+    which is the same per point and about twice as fast on these short arrays."""
     cp = root.control_points() if cp is None else cp
     S = root.n_segments
+    cx = [np.ascontiguousarray(cp[:, j, 0]) for j in range(4)]
+    cy = [np.ascontiguousarray(cp[:, j, 1]) for j in range(4)]
+    qx, qy = q[:, 0], q[:, 1]
     u = np.asarray(u0, dtype=float).copy()
     for _ in range(iters + 1):
-        seg = np.minimum(np.floor(u).astype(int), S - 1)
-        t = u - seg
-        c = cp[seg]
-        if _ == iters:
-            return np.einsum("mj,mjd->md", _bases(t, 1)[0], c)
-        B0, B1, B2 = _bases(t)
-        r = np.einsum("mj,mjd->md", B0, c)
-        d1 = np.einsum("mj,mjd->md", B1, c)
-        d2 = np.einsum("mj,mjd->md", B2, c)
+        if _ == 0 and first is not None:
+            rx, ry = first[0][:, 0], first[0][:, 1]
+            d1x, d1y = first[1][:, 0], first[1][:, 1]
+            d2x, d2y = first[2][:, 0], first[2][:, 1]
+        else:
+            seg = np.minimum(np.floor(u).astype(int), S - 1)
+            t = u - seg
+            gx = tuple(c[seg] for c in cx)
+            gy = tuple(c[seg] for c in cy)
+            if _ == iters:
+                b0 = _basis_columns(t, 1)[0]
+                return np.column_stack([_combine(b0, gx), _combine(b0, gy)])
+            b0, b1, b2 = _basis_columns(t)
+            rx, ry = _combine(b0, gx), _combine(b0, gy)
+            d1x, d1y = _combine(b1, gx), _combine(b1, gy)
+            d2x, d2y = _combine(b2, gx), _combine(b2, gy)
         if _ == 0 and copies > 1:
-            r, d1, d2, u = np.tile(r, (copies, 1)), np.tile(d1, (copies, 1)), np.tile(d2, (copies, 1)), np.tile(u, copies)
-        diff = r - q
-        f = np.sum(diff * d1, axis=1)
-        sp2 = np.sum(d1 * d1, axis=1)
-        fp = sp2 + np.sum(diff * d2, axis=1)
+            rx, ry, d1x, d1y, d2x, d2y = (np.tile(a, copies) for a in (rx, ry, d1x, d1y, d2x, d2y))
+            u = np.tile(u, copies)
+        dx, dy = rx - qx, ry - qy
+        f = (0.0 + dx * d1x) + dy * d1y  # np.sum(diff * d1, axis=1)
+        sp2 = (0.0 + d1x * d1x) + d1y * d1y
+        fp = sp2 + ((0.0 + dx * d2x) + dy * d2y)
         fp = np.where(fp > 0.1 * sp2, fp, sp2 + 1e-300)
         u = u - np.clip(f / fp, -0.25, 0.25)
         u = np.mod(u, S) if root.closed else np.clip(u, 0.0, S)
-    return r
+    return np.column_stack([rx, ry])
 
 
 class _Offsets:
@@ -853,22 +895,29 @@ class _OffsetCache:
         return hit
 
 
-def _offset_points(root: Spline, distances: list[float], u: np.ndarray, offsets: "_Offsets | None" = None
-                   ) -> list[np.ndarray]:
+def _offset_points(root: Spline, distances: list[float], u: np.ndarray, offsets: "_Offsets | None" = None,
+                   basis: tuple | None = None) -> list[np.ndarray]:
     """``[offset_spline(root, d).evaluate(u) for d in distances]`` (mm) without building the
     offset splines (:class:`_Offsets`): all distances at once, each point from the control points
     of its own segment only, with the segment split and Bernstein basis computed once; the
-    arithmetic per point is the same, so the points are bit-identical."""
+    arithmetic per point is the same, so the points are bit-identical. ``basis``: (segments,
+    position basis) of ``u`` when the caller has them."""
     offs = _Offsets(root) if offsets is None else offsets
-    seg, t = root._split_param(np.asarray(u, dtype=float).ravel())
     if len(distances) == 0:
         return []
+    if basis is None:
+        seg, t = root._split_param(np.asarray(u, dtype=float).ravel())
+        B0 = _bases(t, 1)[0]
+    else:
+        seg, B0 = basis
     used, local = np.unique(seg, return_inverse=True)
+    local = local.ravel()
     cp = offs.control_points_at(np.asarray(distances, dtype=float), used)  # (D, U, 4, 2)
-    D, M = len(distances), len(seg)
-    B = np.tile(_bases(t, 1)[0], (D, 1))
-    c = cp[:, local.ravel()].reshape(D * M, 4, 2)
-    return list(np.einsum("kj,kjd->kd", B, c).reshape(D, M, 2))
+    b = tuple(B0[:, j] for j in range(4))
+    # einsum's arithmetic per point, on (D, M) columns
+    x = _combine(b, [np.ascontiguousarray(cp[:, :, j, 0])[:, local] for j in range(4)])
+    y = _combine(b, [np.ascontiguousarray(cp[:, :, j, 1])[:, local] for j in range(4)])
+    return list(np.stack([x, y], axis=-1))
 
 
 def _segment_offset_errors(root: Spline, distances, n: int = 9, r_min: float = 0.0,
@@ -889,14 +938,20 @@ def _segment_offset_errors(root: Spline, distances, n: int = 9, r_min: float = 0
     u = np.minimum(u, np.repeat(segs + 1.0 - 1e-9, n))
     m = len(segs)
     cp = root.control_points()
-    kappa = _curvature_cp(cp, root.closed, u).reshape(m, n)
+    # The root's points and derivatives at u serve its curvature, the offsets' points (same
+    # basis) and the foot points' first Newton step.
+    seg, tt = _split_param(u, S, root.closed)
+    B0, B1, B2 = _bases(tt)
+    c = cp[seg]
+    first = tuple(np.einsum("mj,mjd->md", B, c) for B in (B0, B1, B2))
+    kappa = curvature_from_derivatives(first[1], first[2]).reshape(m, n)
     ds = np.array([float(d) for d in distances if d != 0])
     err = np.zeros(S)
     if not ds.size or m == 0:
         return err
     D = len(ds)
-    q = np.concatenate(_offset_points(root, ds, u))
-    dist = _rownorm(q - _local_foot(root, q, u, copies=D, cp=cp)).reshape(D, m, n)
+    q = np.concatenate(_offset_points(root, ds, u, basis=(seg, B0)))
+    dist = _rownorm(q - _local_foot(root, q, u, copies=D, cp=cp, first=first)).reshape(D, m, n)
     e = np.abs(dist - np.abs(ds)[:, None, None]).max(axis=2)
     folded = np.any(ds[:, None, None] * kappa >= np.minimum(0.9, 1.0 - r_min * np.abs(kappa)), axis=2)
     err[segs] = np.maximum(0.0, np.where(folded, 0.0, e)).max(axis=0)
@@ -1106,6 +1161,63 @@ class _Packer:
             self._blocked = {key: v for key, v in self._blocked.items() if key[0] != fam.id}
         return hit[1]
 
+    def _prepare(self, fam: Family, ks, means: bool) -> None:
+        """Compute :meth:`_offset_samples` (and, with ``means``, the alignment means of
+        :meth:`_aligned`) of every offset in ``ks`` not cached yet, all in one go: skeleton
+        families are placed up to three times and the last pass tries every offset, so none is
+        wasted. Every value is per sample, so each offset's arrays are what one call gives."""
+        _kmax, _u, seg, _t, _dt, (B0, B1, B2), r1, kappa, Bm, offs = self._grids[fam.id]
+        todo = [int(k) for k in ks if (fam.id, int(k)) not in self._samples]
+        if len(todo) > 1:
+            ds = np.array([fam.distance(k) for k in todo])
+            S = fam.root.n_segments
+            # The offset at 0 is the root itself (control_points(0.0) adds no -0.0 to a knot).
+            cps = offs.control_points_at(np.where(ds == 0, 1.0, ds), np.arange(S))
+            for i in np.flatnonzero(ds == 0):
+                cps[i] = offs.control_points(0.0)
+            K, M = len(todo), len(seg)
+            # Control point columns (K, M) per sample; the bases' columns broadcast over the
+            # offsets: einsum's arithmetic per point, on contiguous arrays.
+            gx = [np.ascontiguousarray(cps[:, :, j, 0])[:, seg] for j in range(4)]
+            gy = [np.ascontiguousarray(cps[:, :, j, 1])[:, seg] for j in range(4)]
+
+            def evaluate(B):
+                b = tuple(B[:, j] for j in range(4))
+                return np.stack([_combine(b, gx), _combine(b, gy)], axis=-1)
+
+            xy, o1 = evaluate(B0), evaluate(B1)
+            keep = shapely.contains_xy(self.inner, xy[..., 0], xy[..., 1])
+            dk = ds[:, None]
+            unfolded = ~(dk * kappa >= 0.95) & (_rowdot(r1, o1) > 0)
+            keep = np.where(dk != 0, keep & unfolded, keep)
+            if self.opts.span_radius > 0:
+                o2 = evaluate(B2).reshape(K * M, 2)
+                mids = (evaluate(Bm[0]).reshape(K * M, 2), evaluate(Bm[1]).reshape(K * M, 2))
+                keep &= self._wide_enough_rows(o1.reshape(K * M, 2), o2, mids, K, fam.closed)
+            for i, k in enumerate(todo):
+                self._samples[(fam.id, k)] = (xy[i], o1[i], keep[i])
+        if means and self.field is not None:
+            todo = [int(k) for k in ks if (fam.id, int(k)) not in self._means and (fam.id, int(k)) in self._samples]
+            if len(todo) > 1:
+                got = self._alignment_means_rows([self._samples[(fam.id, k)][1] for k in todo],
+                                                 [self._samples[(fam.id, k)][0] for k in todo], fam.closed)
+                for k, hit in zip(todo, got):
+                    self._means[(fam.id, k)] = hit
+
+    def _wide_enough_rows(self, o1: np.ndarray, o2: np.ndarray, mids: tuple, K: int, closed: bool) -> np.ndarray:
+        """:meth:`_wide_enough` of K offsets at once: derivatives (K·M, 2) at the samples and
+        half way (``mids``); returns (K, M)."""
+        r_req = self.opts.span_radius
+        k_at = np.abs(curvature_from_derivatives(o1, o2)).reshape(K, -1)
+        k_mid = np.abs(curvature_from_derivatives(*mids)).reshape(K, -1)
+        with np.errstate(invalid="ignore"):
+            ok_at = np.isfinite(k_at) & (k_at * r_req <= 1.0)
+            ok_mid = np.isfinite(k_mid) & (k_mid * r_req <= 1.0)
+        prev = np.roll(ok_mid, 1, axis=1)
+        if not closed:
+            prev[:, 0] = True
+        return ok_at & ok_mid & prev
+
     def _offset_samples(self, fam: Family, k: int):
         """(xy, tangent, ok) of offset k on the family's grid: positions and derivatives (mm)
         and where the road may go whatever else is kept (inside the slice, not folded, radius
@@ -1120,7 +1232,7 @@ class _Packer:
         o1 = np.einsum("mj,mjd->md", B1, ocp)
         keep = shapely.contains_xy(self.inner, xy[:, 0], xy[:, 1])
         if d != 0:
-            keep &= ~(d * kappa >= 0.95) & (np.sum(r1 * o1, axis=1) > 0)
+            keep &= ~(d * kappa >= 0.95) & (_rowdot(r1, o1) > 0)
         if self.opts.span_radius > 0 and keep.any():
             keep &= self._wide_enough(ocp, o1, np.einsum("mj,mjd->md", B2, ocp), Bm, fam.closed)
         self._samples[(fam.id, k)] = (xy, o1, keep)
@@ -1153,6 +1265,8 @@ class _Packer:
         total = 0.0
         misses = {1: 0, -1: 0}
         u = self._family_grid(fam, max(abs(k) for k in cand.order))
+        if cand.source != "field":  # a field family is placed once and may give up early
+            self._prepare(fam, cand.order, means=cand.filter_field)
         for k in cand.order:
             side = 1 if k >= 0 else -1
             if k != 0 and misses[side] >= give_up:
@@ -1279,11 +1393,19 @@ class _Packer:
                 ok[idx % n] = True
         return ok
 
-    def _alignment_means(self, tv: np.ndarray, xy: np.ndarray, closed: bool) -> tuple[np.ndarray, np.ndarray]:
-        """(mean |t·v| over ±2 w of road at every sample, arc length s) for :meth:`_aligned`;
-        a closed road is unrolled over three periods."""
+    def _alignment_means_rows(self, tvs: list, xys: list, closed: bool) -> list:
+        """:meth:`_alignment_means` of several offsets of one family (same sample count): the
+        field is looked up once for all of them."""
+        K, M = len(xys), len(xys[0])
+        tv = np.concatenate(tvs)
+        xy = np.concatenate(xys)
         tv = tv / np.maximum(_rownorm(tv)[:, None], 1e-12)
-        a = np.abs(np.sum(tv * self.field.direction(xy), axis=1))
+        a_all = np.abs(_rowdot(tv, self.field.direction(xy))).reshape(K, M)
+        return [self._windowed_means(a_all[i], xys[i], closed) for i in range(K)]
+
+    def _windowed_means(self, a: np.ndarray, xy: np.ndarray, closed: bool) -> tuple[np.ndarray, np.ndarray]:
+        """The ±2 w windowed means of the alignments ``a`` (|t·v| per sample) along the road
+        ``xy`` (mm), and its arc length; see :meth:`_alignment_means`."""
         w = self.opts.w
         if closed:  # unroll one period on each side
             xy3 = np.vstack([xy, xy, xy])
@@ -1299,6 +1421,13 @@ class _Packer:
         hi = np.searchsorted(s, s + 2 * w, side="right")
         mean = (c[hi] - c[lo]) / np.maximum(cw[hi] - cw[lo], 1e-12)
         return mean, s
+
+    def _alignment_means(self, tv: np.ndarray, xy: np.ndarray, closed: bool) -> tuple[np.ndarray, np.ndarray]:
+        """(mean |t·v| over ±2 w of road at every sample, arc length s) for :meth:`_aligned`;
+        a closed road is unrolled over three periods."""
+        tv = tv / np.maximum(_rownorm(tv)[:, None], 1e-12)
+        a = np.abs(_rowdot(tv, self.field.direction(xy)))
+        return self._windowed_means(a, xy, closed)
 
     def _free(self, xy: np.ndarray, thr: float, skip: str | None = None) -> np.ndarray:
         """Samples at least ``thr`` mm from every committed road sample, ignoring those of offset
@@ -2050,14 +2179,14 @@ def _streamlines(seeds: np.ndarray, field, packer: _Packer, step: float, max_ste
         if not alive.any():
             break
         v = field.direction(x)
-        v *= np.where(np.sum(v * v_prev, axis=1) < 0, -1.0, 1.0)[:, None]
+        v *= np.where(_rowdot(v, v_prev) < 0, -1.0, 1.0)[:, None]
         xm = x + 0.5 * step * v
         v2 = field.direction(xm)
-        v2 *= np.where(np.sum(v2 * v, axis=1) < 0, -1.0, 1.0)[:, None]
+        v2 *= np.where(_rowdot(v2, v) < 0, -1.0, 1.0)[:, None]
         xn = x + step * v2
         ok = shapely.contains_xy(packer.inner, xn[:, 0], xn[:, 1])
         ok &= packer.clearance(xn) >= thr
-        ok &= np.sum(v2 * v_prev, axis=1) > 0.5  # no sudden reversal (a field singularity)
+        ok &= _rowdot(v2, v_prev) > 0.5  # no sudden reversal (a field singularity)
         alive &= ok
         x = np.where(alive[:, None], xn, x)
         v_prev = np.where(alive[:, None], v2, v_prev)

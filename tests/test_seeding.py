@@ -450,8 +450,8 @@ def test_more_speed_helpers_match_the_library_bit_for_bit():
     """The seeder's batched splits, fused Bernstein bases, row norms, cached offsets and their
     evaluation reproduce geometry.bezier / geometry.families exactly (family files must stay
     byte-identical)."""
-    from cam.seeding import (_bases, _curvature_cp, _evaluate_cp, _gradient, _Offsets, _rownorm,
-                             _split_halves)
+    from cam.seeding import (_bases, _curvature_cp, _evaluate_cp, _gradient, _Offsets, _rowdot,
+                             _rownorm, _split_halves)
     from geometry.bezier import bernstein
     from geometry.families import offset_spline, split_segments
 
@@ -461,6 +461,9 @@ def test_more_speed_helpers_match_the_library_bit_for_bit():
         assert np.array_equal(got, bernstein(t, d))
     v = rng.normal(size=(300, 2)) * np.logspace(-6, 6, 300)[:, None]
     assert np.array_equal(_rownorm(v), np.linalg.norm(v, axis=1))
+    a, b = rng.normal(size=(400, 2)), rng.normal(size=(3, 400, 2))
+    a[::3], b[:, ::4] = -0.0, 0.0  # signed zeros: np.sum starts from +0.0
+    assert _rowdot(a, b).tobytes() == np.sum(a * b, axis=-1).tobytes()
     for n in (2, 3, 50):
         arc = np.cumsum(rng.uniform(0.1, 1.0, n))
         assert np.array_equal(_gradient(arc), np.gradient(arc))
