@@ -488,19 +488,88 @@ def _fit_segments(q, s, knot_idx, tang, closed, memo: dict | None = None):
     d_minus = np.zeros(n_k)
     err = np.zeros(n_seg)
     m = len(q)
+    memo = {} if memo is None else memo
+    ends = [(int(knot_idx[a]), int(knot_idx[(a + 1) % n_k])) for a in range(n_seg)]
+    todo = [a for a in range(n_seg) if ends[a] not in memo]
+    if todo:
+        fits = _fit_segment_batch(q, s, [ends[a] for a in todo], tang[todo], tang[[(a + 1) % n_k for a in todo]],
+                                  closed, total, m)
+        for a, hit in zip(todo, fits):
+            memo[ends[a]] = hit
     for a in range(n_seg):
-        b = (a + 1) % n_k
-        ia, ib = int(knot_idx[a]), int(knot_idx[b])
-        hit = memo.get((ia, ib)) if memo is not None else None
-        if hit is None:
-            hit = _fit_segment(q, s, ia, ib, tang[a], tang[b], closed, total, m)
-            if memo is not None:
-                memo[(ia, ib)] = hit
-        d_plus[a], d_minus[b], err[a] = hit
+        d_plus[a], d_minus[(a + 1) % n_k], err[a] = memo[ends[a]]
     if not closed:
         d_minus[0] = d_plus[0]
         d_plus[-1] = d_minus[-1]
     return d_plus, d_minus, err
+
+
+def _fit_segment_batch(q, s, ends, t0s, t1s, closed: bool, total: float, m: int) -> list[tuple]:
+    """:func:`_fit_segment` of several segments (``ends``: (first, last) sample indices, tangents
+    ``t0s``/``t1s`` (K, 2)) at once, bit for bit: the elementwise work runs on all their samples
+    together; the least-squares solves and the (BLAS) products with each segment's control
+    points stay per segment, on the same arrays as one at a time."""
+    ids, ss, starts = [], [], []
+    n = 0
+    for ia, ib in ends:
+        if closed and ib <= ia:
+            ids.append(np.concatenate((np.arange(ia, m), np.arange(0, ib + 1))))
+            ss.append(np.concatenate((s[ia:], s[:ib + 1] + total)))
+        else:
+            ids.append(np.arange(ia, ib + 1))
+            ss.append(s[ia:ib + 1])
+        starts.append(n)
+        n += len(ids[-1])
+    K = len(ends)
+    counts = np.array([len(i) for i in ids])
+    starts = np.array(starts)
+    stops = starts + counts
+    pts = q[np.concatenate(ids)]
+    ia_all = np.array([e[0] for e in ends])
+    ib_all = np.array([e[1] for e in ends])
+    p0, p1 = q[ia_all], q[ib_all]
+    chord = np.array([float(np.linalg.norm(q[ib] - q[ia])) for ia, ib in ends])
+    first = np.array([x[0] for x in ss])
+    span = np.maximum(np.array([x[-1] for x in ss]) - first, 1e-12)
+    u = (np.concatenate(ss) - np.repeat(first, counts)) / np.repeat(span, counts)
+    lo, hi = 0.05 * chord, 0.6 * np.maximum(chord, span / 1.5)
+    alpha, beta = chord / 3, chord / 3
+    P0, P1 = np.repeat(p0, counts, axis=0), np.repeat(p1, counts, axis=0)
+    T0, T1 = np.repeat(t0s, counts, axis=0), np.repeat(t1s, counts, axis=0)
+    A = np.empty((2 * n, 2))
+    c = np.empty((n, 2))
+    c1 = np.empty((n, 2))
+    c2 = np.empty((n, 2))
+    cp = np.empty((K, 4, 2))
+    for _ in range(3):
+        om = 1 - u
+        b0, b1, b2, b3 = om ** 3, 3 * u * om ** 2, 3 * u ** 2 * om, u ** 3
+        rhs = (pts - (b0 + b1)[:, None] * P0 - (b2 + b3)[:, None] * P1).ravel()
+        A[:, 0] = (b1[:, None] * T0).ravel()
+        A[:, 1] = (-b2[:, None] * T1).ravel()
+        for k in range(K):
+            sol, *_ = np.linalg.lstsq(A[2 * starts[k]:2 * stops[k]], rhs[2 * starts[k]:2 * stops[k]], rcond=None)
+            alpha[k], beta[k] = (min(max(float(v), lo[k]), hi[k]) for v in sol)  # np.clip, on two floats
+        cp[:, 0] = p0
+        cp[:, 1] = p0 + alpha[:, None] * t0s
+        cp[:, 2] = p1 - beta[:, None] * t1s
+        cp[:, 3] = p1
+        # One Newton step of parameter correction (closest point) per pass.
+        B0, B1, B2 = _bases(u)
+        for k in range(K):
+            sl = slice(starts[k], stops[k])
+            c[sl], c1[sl], c2[sl] = B0[sl] @ cp[k], B1[sl] @ cp[k], B2[sl] @ cp[k]
+        diff = c - pts
+        f = _rowdot(diff, c1)
+        fp = _rowdot(c1, c1) + _rowdot(diff, c2)
+        u = np.clip(u - f / np.where(fp > 1e-12, fp, 1e-12), 0.0, 1.0)
+        u[starts], u[stops - 1] = 0.0, 1.0
+    B0 = _bases(u, 1)[0]
+    for k in range(K):
+        sl = slice(starts[k], stops[k])
+        c[sl] = B0[sl] @ cp[k]
+    err = np.maximum.reduceat(_rownorm(c - pts), starts)
+    return [(float(alpha[k]), float(beta[k]), float(err[k])) for k in range(K)]
 
 
 def _fit_segment(q, s, ia: int, ib: int, t0, t1, closed: bool, total: float, m: int):
@@ -856,20 +925,31 @@ def _split_param(u: np.ndarray, S: int, closed: bool) -> tuple[np.ndarray, np.nd
     return seg, u - seg
 
 
+def _columns(cp: np.ndarray, seg: np.ndarray) -> tuple[list, list]:
+    """The x and y control point columns (4 arrays each, mm) of segments ``seg`` of ``cp``."""
+    return ([np.ascontiguousarray(cp[:, j, 0])[seg] for j in range(4)],
+            [np.ascontiguousarray(cp[:, j, 1])[seg] for j in range(4)])
+
+
 def _evaluate_cp(cp: np.ndarray, closed: bool, u: np.ndarray) -> np.ndarray:
     """``Spline.evaluate(u)`` (mm) of the spline with control points ``cp`` (S, 4, 2), bit for
-    bit, for 1-D ``u``: callers keep the control points of splines they evaluate often."""
+    bit, for 1-D ``u`` (einsum's arithmetic on x/y columns): callers keep the control points of
+    splines they evaluate often."""
     seg, t = _split_param(np.asarray(u, dtype=float), len(cp), closed)
-    return np.einsum("kj,kjd->kd", _bases(t, 1)[0], cp[seg])
+    gx, gy = _columns(cp, seg)
+    b0 = _basis_columns(t, 1)[0]
+    return np.column_stack([_combine(b0, gx), _combine(b0, gy)])
 
 
 def _curvature_cp(cp: np.ndarray, closed: bool, u: np.ndarray) -> np.ndarray:
     """``Spline.curvature(u)`` (1/mm) of the spline with control points ``cp``, bit for bit, for
     1-D ``u``."""
     seg, t = _split_param(np.asarray(u, dtype=float), len(cp), closed)
-    _, B1, B2 = _bases(t)
-    c = cp[seg]
-    return curvature_from_derivatives(np.einsum("kj,kjd->kd", B1, c), np.einsum("kj,kjd->kd", B2, c))
+    gx, gy = _columns(cp, seg)
+    _, b1, b2 = _basis_columns(t)
+    d1 = np.column_stack([_combine(b1, gx), _combine(b1, gy)])
+    d2 = np.column_stack([_combine(b2, gx), _combine(b2, gy)])
+    return curvature_from_derivatives(d1, d2)
 
 
 class _OffsetCache:

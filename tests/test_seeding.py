@@ -450,8 +450,9 @@ def test_more_speed_helpers_match_the_library_bit_for_bit():
     """The seeder's batched splits, fused Bernstein bases, row norms, cached offsets and their
     evaluation reproduce geometry.bezier / geometry.families exactly (family files must stay
     byte-identical)."""
-    from cam.seeding import (_bases, _curvature_cp, _evaluate_cp, _gradient, _Offsets, _rowdot,
-                             _rownorm, _split_halves)
+    from cam.seeding import (_bases, _curvature_cp, _evaluate_cp, _fit_segment, _fit_segment_batch,
+                             _gradient, _Offsets, _resample, _rowdot, _rownorm, _split_halves,
+                             _tangents)
     from geometry.bezier import bernstein
     from geometry.families import offset_spline, split_segments
 
@@ -478,6 +479,15 @@ def test_more_speed_helpers_match_the_library_bit_for_bit():
             assert np.array_equal(ref_map, got_map)
             for name in ("knots", "angles", "d_plus", "d_minus", "fixed_tangent", "fixed_knot"):
                 assert np.array_equal(getattr(ref, name), getattr(got, name)), name
+        # Segment fits in one batch are the fits one at a time (wrapping segments included).
+        q, arc = _resample(pts[:-1] if closed else pts, 0.25, closed)
+        total = arc[-1] + (np.linalg.norm(q[0] - q[-1]) if closed else 0.0)
+        tang = _tangents(q, arc, 1.0, closed, total)
+        ends = [(0, 9), (9, 40), (40, 41), (41, len(q) - 1)] + ([(len(q) - 5, 7)] if closed else [])
+        batch = _fit_segment_batch(q, arc, ends, tang[[a for a, _ in ends]], tang[[b for _, b in ends]],
+                                   closed, total, len(q))
+        for (ia, ib), got in zip(ends, batch):
+            assert got == _fit_segment(q, arc, ia, ib, tang[ia], tang[ib], closed, total, len(q))
         offs = _Offsets(root)
         u = rng.uniform(0.0, root.n_segments, 400)
         for d in (-2.7, 0.0, 0.9, 4.5):
