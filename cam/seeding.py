@@ -330,29 +330,6 @@ def _window_index(n: int, half: int, closed: bool) -> tuple[np.ndarray, np.ndarr
     return np.maximum(idx - half, 0), np.minimum(idx + half, n - 1)
 
 
-def _menger_curvature(q: np.ndarray, stride: int, closed: bool) -> np.ndarray:
-    """(M,) curvature (1/mm) of the circle through samples i - stride, i, i + stride."""
-    lo, hi = _window_index(len(q), stride, closed)
-    ab, bc, ac = q - q[lo], q[hi] - q, q[hi] - q[lo]
-    cross = np.abs(ab[:, 0] * bc[:, 1] - ab[:, 1] * bc[:, 0])
-    den = _rownorm(ab) * _rownorm(bc) * _rownorm(ac)
-    return np.where(den > 1e-18, 2.0 * cross / np.maximum(den, 1e-18), 0.0)
-
-
-def _moving_average(q: np.ndarray, half: int, closed: bool) -> np.ndarray:
-    """Centred moving average over 2·half + 1 samples; an open line's windows shrink
-    symmetrically towards its ends, so the end points stay where they are."""
-    n = len(q)
-    if closed:
-        pad = np.vstack([q[n - half:], q, q[:half]]) if half < n else np.vstack([q] * 3)[n - half:2 * n + half]
-        c = np.vstack([np.zeros((1, 2)), np.cumsum(pad, axis=0)])
-        return (c[2 * half + 1:] - c[:-2 * half - 1]) / (2 * half + 1)
-    idx = np.arange(n)
-    hw = np.minimum(half, np.minimum(idx, n - 1 - idx))
-    c = np.vstack([np.zeros((1, 2)), np.cumsum(q, axis=0)])
-    return (c[idx + hw + 1] - c[idx - hw]) / (2 * hw + 1)[:, None]
-
-
 def _dilate(mask: np.ndarray, half: int, closed: bool) -> np.ndarray:
     n = len(mask)
     if half <= 0 or not mask.any():
@@ -377,6 +354,9 @@ def _limit_curvature(q: np.ndarray, closed: bool, radius: float, max_iter: int =
     This is discrete curve-shortening: corners between diverging legs round off to at least
     ``radius``; a hairpin narrower than 2·radius cannot, and is left as tight as it stays after
     ``max_iter`` passes (callers check the fitted spline). An open line keeps its end points.
+    (The circle's curvature is 2 |ab × bc| / (|ab| |bc| |ac|); the moving average is centred over
+    2·stride + 1 samples, an open line's windows shrinking symmetrically towards its ends. Both
+    run on x/y columns, the average only where it is applied: the same arithmetic per sample.)
     """
     q = np.array(q, dtype=float)
     n = len(q)
@@ -387,10 +367,27 @@ def _limit_curvature(q: np.ndarray, closed: bool, radius: float, max_iter: int =
     kmax = 1.0 / radius
     coarse = max(1, int(round(0.5 * radius / max(h, 1e-9))))
     strides = sorted({coarse, max(1, coarse // 2), max(1, coarse // 4), 1}, reverse=True)
+    x, y = q[:, 0].copy(), q[:, 1].copy()
+    idx = np.arange(n)
     for stride in strides:
         stride = min(stride, max(1, (n - 1) // 2))
+        lo, hi = _window_index(n, stride, closed)
+        if closed:
+            # prefix sums over the line padded by stride samples each side
+            pad = (np.r_[np.arange(n - stride, n), idx, np.arange(stride)] if stride < n
+                   else np.tile(idx, 3)[n - stride:2 * n + stride])
+            top, bottom, div = idx + 2 * stride + 1, idx, 2 * stride + 1
+        else:
+            hw = np.minimum(stride, np.minimum(idx, n - 1 - idx))
+            top, bottom, div = idx + hw + 1, idx - hw, 2 * hw + 1
         for _ in range(max_iter):
-            bad = _menger_curvature(q, stride, closed) > kmax
+            abx, aby = x - x[lo], y - y[lo]
+            bcx, bcy = x[hi] - x, y[hi] - y
+            acx, acy = x[hi] - x[lo], y[hi] - y[lo]
+            cross = np.abs(abx * bcy - aby * bcx)
+            den = (np.sqrt(abx * abx + aby * aby) * np.sqrt(bcx * bcx + bcy * bcy)
+                   * np.sqrt(acx * acx + acy * acy))
+            bad = np.where(den > 1e-18, 2.0 * cross / np.maximum(den, 1e-18), 0.0) > kmax
             if not closed:
                 bad[0] = bad[-1] = False
             if not bad.any():
@@ -398,8 +395,12 @@ def _limit_curvature(q: np.ndarray, closed: bool, radius: float, max_iter: int =
             mask = _dilate(bad, stride, closed)
             if not closed:
                 mask[0] = mask[-1] = False
-            q[mask] = _moving_average(q, stride, closed)[mask]
-    return q
+            at = np.flatnonzero(mask)
+            d = div if closed else div[at]
+            for col in (x, y):
+                c = np.concatenate(([0.0], np.cumsum(col[pad] if closed else col)))
+                col[at] = (c[top[at]] - c[bottom[at]]) / d
+    return np.column_stack([x, y])
 
 
 def _segment_min_radius(spline: Spline, n: int = 24) -> np.ndarray:

@@ -500,6 +500,55 @@ def test_more_speed_helpers_match_the_library_bit_for_bit():
             assert np.array_equal(_curvature_cp(cp, closed, u), ref.curvature(u))
 
 
+def _limit_curvature_reference(q, closed, radius, max_iter=300):
+    """The curvature limiter as first written (whole (M, 2) arrays each pass): the seeder's
+    column form must give the same samples bit for bit."""
+    from cam.seeding import _dilate, _window_index
+
+    q = np.array(q, dtype=float)
+    n = len(q)
+    h = float(np.median(np.linalg.norm(np.diff(q, axis=0), axis=1)))
+    coarse = max(1, int(round(0.5 * radius / max(h, 1e-9))))
+    for stride in sorted({coarse, max(1, coarse // 2), max(1, coarse // 4), 1}, reverse=True):
+        stride = min(stride, max(1, (n - 1) // 2))
+        for _ in range(max_iter):
+            lo, hi = _window_index(n, stride, closed)
+            ab, bc, ac = q - q[lo], q[hi] - q, q[hi] - q[lo]
+            cross = np.abs(ab[:, 0] * bc[:, 1] - ab[:, 1] * bc[:, 0])
+            den = np.linalg.norm(ab, axis=1) * np.linalg.norm(bc, axis=1) * np.linalg.norm(ac, axis=1)
+            bad = np.where(den > 1e-18, 2.0 * cross / np.maximum(den, 1e-18), 0.0) > 1.0 / radius
+            if not closed:
+                bad[0] = bad[-1] = False
+            if not bad.any():
+                break
+            mask = _dilate(bad, stride, closed)
+            if not closed:
+                mask[0] = mask[-1] = False
+            if closed:
+                pad = np.vstack([q[n - stride:], q, q[:stride]])
+                c = np.vstack([np.zeros((1, 2)), np.cumsum(pad, axis=0)])
+                avg = (c[2 * stride + 1:] - c[:-2 * stride - 1]) / (2 * stride + 1)
+            else:
+                idx = np.arange(n)
+                hw = np.minimum(stride, np.minimum(idx, n - 1 - idx))
+                c = np.vstack([np.zeros((1, 2)), np.cumsum(q, axis=0)])
+                avg = (c[idx + hw + 1] - c[idx - hw]) / (2 * hw + 1)[:, None]
+            q[mask] = avg[mask]
+    return q
+
+
+def test_curvature_limiter_matches_its_reference_bit_for_bit():
+    from cam.seeding import _limit_curvature, _resample
+
+    square = np.array([[0.0, 0.0], [20.0, 0.0], [20.0, 12.0], [0.0, 12.0]])
+    zigzag = np.column_stack([np.linspace(0.0, 40.0, 9), [0.0, 4.0] * 4 + [0.0]])
+    for line, closed in ((square, True), (square, False), (zigzag, False)):
+        q, _ = _resample(line, 0.25, closed)
+        got = _limit_curvature(q, closed, 3.36)
+        assert not np.array_equal(got, q)  # the corners were smoothed
+        assert got.tobytes() == _limit_curvature_reference(q, closed, 3.36).tobytes()
+
+
 def test_configurations_seeded_alone_match_seeded_together(fixture_seeds):
     """``configurations`` seeds only the named ones, and each is exactly (family file and strand
     points) what it is when seeded with the others; unknown names are input errors."""
