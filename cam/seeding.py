@@ -1031,11 +1031,18 @@ def _segment_offset_errors(root: Spline, distances, n: int = 9, r_min: float = 0
     if not ds.size or m == 0:
         return err
     D = len(ds)
-    q = np.concatenate(_offset_points(root, ds, u, basis=(seg, B0)))
-    dist = _rownorm(q - _local_foot(root, q, u, copies=D, cp=cp, first=first)).reshape(D, m, n)
-    e = np.abs(dist - np.abs(ds)[:, None, None]).max(axis=2)
     folded = np.any(ds[:, None, None] * kappa >= np.minimum(0.9, 1.0 - r_min * np.abs(kappa)), axis=2)
-    err[segs] = np.maximum(0.0, np.where(folded, 0.0, e)).max(axis=0)
+    # Only the (offset, segment) pairs that count are measured: each point's foot is its own.
+    pairs = np.flatnonzero(~folded.ravel())
+    e = np.zeros(D * m)
+    if pairs.size:
+        rows = ((pairs % m)[:, None] * n + np.arange(n)).ravel()
+        which = np.repeat(pairs // m, n)
+        q = np.stack(_offset_points(root, ds, u, basis=(seg, B0)))[which, rows]
+        foot = _local_foot(root, q, u[rows], cp=cp, first=tuple(v[rows] for v in first))
+        dist = _rownorm(q - foot).reshape(len(pairs), n)
+        e[pairs] = np.abs(dist - np.abs(ds)[pairs // m, None]).max(axis=1)
+    err[segs] = np.maximum(0.0, e.reshape(D, m)).max(axis=0)
     return err
 
 
@@ -1127,9 +1134,11 @@ class _Samples:
 
 
 def _tree(pts: np.ndarray) -> cKDTree:
-    """KD-tree for the packer's free-room queries: sliding-midpoint splits and uncompacted
+    """KD-tree for nearest-distance queries (k = 1): sliding-midpoint splits and uncompacted
     nodes build in about 2/5 of the time of the default (median splits, compact nodes) and
-    query a little faster; nearest-neighbour distances do not depend on the tree's shape."""
+    query a little faster; nearest distances do not depend on the tree's shape. (The packer's
+    own tree, which also answers 16-nearest queries, keeps the shape it always had: which of
+    two equally distant samples comes 16th depends on it.)"""
     return cKDTree(pts, balanced_tree=False, compact_nodes=False)
 
 
@@ -1552,7 +1561,9 @@ class _Packer:
             keys, inv = np.unique(pts.owner, return_inverse=True)
             ids = np.array([self._owner_ids.setdefault(o, len(self._owner_ids)) for o in keys], dtype=np.int64)
             self.owner_id = np.concatenate((self.owner_id, ids[inv.ravel()]))
-            self.tree = _tree(self.pts)
+            # Sliding-midpoint splits build in about 2/3 of the time of median splits and
+            # answer the same nearest-neighbour distances.
+            self.tree = cKDTree(self.pts, balanced_tree=False)
 
 
 def _gradient(s: np.ndarray) -> np.ndarray:
