@@ -354,9 +354,9 @@ def _map(fn, items: list, jobs: int) -> list:
 def _seed_job(args):
     from cam.seeding import seed_layer
 
-    polygon, field, seed_options = args
+    polygon, field, seed_options, configurations = args
     t0 = time.perf_counter()
-    result = seed_layer(polygon, field, seed_options, quality=False)
+    result = seed_layer(polygon, field, seed_options, quality=False, configurations=configurations)
     return result.configurations, result.warnings, time.perf_counter() - t0
 
 
@@ -431,7 +431,10 @@ def run_splines(plan: Plan, process, options: PlanOptions, progress=None) -> Non
     t0 = time.perf_counter()
     distinct = sorted(set(plan.same_as))
     seed_opts = SeedOptions(road_width=w, min_radius=r_min if process.fiber.enabled else 0.0)
-    seeds = dict(zip(distinct, _map(_seed_job, [(layers[i].polygon, field.for_z(layers[i].z), seed_opts)
+    # each slice only in the configurations its layers print
+    needed = {i: tuple(c for c in CONFIGURATIONS if any(plan.same_as[j] == i and configs[j] == c for j in range(n)))
+              for i in distinct}
+    seeds = dict(zip(distinct, _map(_seed_job, [(layers[i].polygon, field.for_z(layers[i].z), seed_opts, needed[i])
                                                 for i in distinct], options.jobs)))
     plan.timings["seed"] = time.perf_counter() - t0
     for i in distinct:
