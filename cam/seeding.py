@@ -575,7 +575,8 @@ def _fit_segment_batch(q, s, ends, t0s, t1s, closed: bool, total: float, m: int)
 
 def _fit_segment(q, s, ia: int, ib: int, t0, t1, closed: bool, total: float, m: int):
     """(alpha, beta, largest error) of the segment from sample ``ia`` to ``ib`` (see
-    :func:`_fit_segments`), mm."""
+    :func:`_fit_segments`), mm: the one-segment form that :func:`_fit_segment_batch` reproduces
+    (the tests compare them)."""
     if closed and ib <= ia:
         ids = np.concatenate((np.arange(ia, m), np.arange(0, ib + 1)))
         ss = np.concatenate((s[ia:], s[:ib + 1] + total))
@@ -886,7 +887,6 @@ class _Offsets:
         cp[:, 3] = knots[b]
         return cp
 
-
     def control_points_at(self, ds: np.ndarray, segs: np.ndarray) -> np.ndarray:
         """(D, len(segs), 4, 2) control points (mm) of segments ``segs`` of the offsets at signed
         distances ``ds`` (mm, none 0): :meth:`control_points` for all of them at once (the
@@ -976,29 +976,30 @@ class _OffsetCache:
         return hit
 
 
-def _offset_points(root: Spline, distances: list[float], u: np.ndarray, offsets: "_Offsets | None" = None,
-                   basis: tuple | None = None) -> list[np.ndarray]:
-    """``[offset_spline(root, d).evaluate(u) for d in distances]`` (mm) without building the
-    offset splines (:class:`_Offsets`): all distances at once, each point from the control points
-    of its own segment only, with the segment split and Bernstein basis computed once; the
-    arithmetic per point is the same, so the points are bit-identical. ``basis``: (segments,
-    position basis) of ``u`` when the caller has them."""
-    offs = _Offsets(root) if offsets is None else offsets
+def _offset_values(root: Spline, ds: np.ndarray, seg: np.ndarray, B0: np.ndarray, rows: np.ndarray,
+                   which: np.ndarray) -> np.ndarray:
+    """(P, 2) points (mm) of offsets at distances ``ds[which]`` (mm) at the parameters ``rows``
+    (indices into the segments ``seg`` and position basis ``B0`` of some parameters u): what
+    ``offset_spline(root, d).evaluate(u)`` gives there, bit for bit, without building the
+    offset splines (:class:`_Offsets`; einsum's arithmetic per point, on x/y columns)."""
+    used, local = np.unique(seg, return_inverse=True)
+    ocp = _Offsets(root).control_points_at(np.asarray(ds, dtype=float), used)  # (D, U, 4, 2)
+    b = tuple(B0[rows, j] for j in range(4))
+    at = local.ravel()[rows]
+    return np.column_stack([_combine(b, [ocp[:, :, j, 0][which, at] for j in range(4)]),
+                            _combine(b, [ocp[:, :, j, 1][which, at] for j in range(4)])])
+
+
+def _offset_points(root: Spline, distances: list[float], u: np.ndarray) -> list[np.ndarray]:
+    """``[offset_spline(root, d).evaluate(u) for d in distances]`` (mm), bit for bit, with the
+    segment split and Bernstein basis computed once (see :func:`_offset_values`)."""
     if len(distances) == 0:
         return []
-    if basis is None:
-        seg, t = root._split_param(np.asarray(u, dtype=float).ravel())
-        B0 = _bases(t, 1)[0]
-    else:
-        seg, B0 = basis
-    used, local = np.unique(seg, return_inverse=True)
-    local = local.ravel()
-    cp = offs.control_points_at(np.asarray(distances, dtype=float), used)  # (D, U, 4, 2)
-    b = tuple(B0[:, j] for j in range(4))
-    # einsum's arithmetic per point, on (D, M) columns
-    x = _combine(b, [np.ascontiguousarray(cp[:, :, j, 0])[:, local] for j in range(4)])
-    y = _combine(b, [np.ascontiguousarray(cp[:, :, j, 1])[:, local] for j in range(4)])
-    return list(np.stack([x, y], axis=-1))
+    seg, t = root._split_param(np.asarray(u, dtype=float).ravel())
+    D, M = len(distances), len(seg)
+    pts = _offset_values(root, np.asarray(distances, dtype=float), seg, _bases(t, 1)[0],
+                         np.tile(np.arange(M), D), np.repeat(np.arange(D), M))
+    return list(pts.reshape(D, M, 2))
 
 
 def _segment_offset_errors(root: Spline, distances, n: int = 9, r_min: float = 0.0,
@@ -1038,7 +1039,7 @@ def _segment_offset_errors(root: Spline, distances, n: int = 9, r_min: float = 0
     if pairs.size:
         rows = ((pairs % m)[:, None] * n + np.arange(n)).ravel()
         which = np.repeat(pairs // m, n)
-        q = np.stack(_offset_points(root, ds, u, basis=(seg, B0)))[which, rows]
+        q = _offset_values(root, ds, seg, B0, rows, which)
         foot = _local_foot(root, q, u[rows], cp=cp, first=tuple(v[rows] for v in first))
         dist = _rownorm(q - foot).reshape(len(pairs), n)
         e[pairs] = np.abs(dist - np.abs(ds)[pairs // m, None]).max(axis=1)
@@ -2511,28 +2512,6 @@ def _finish(cands_placed, links_all, tags, opts: SeedOptions | None = None,
     if opts is not None and opts.min_radius > 0:
         fs = _enforce_span_radius(fs, opts, cache)
     return fs
-
-
-def _span_runs(off: Spline, closed: bool, S: int, u0: float, u1: float, r_min: float,
-               piece_min: float, n: int = 64) -> list[list[float]]:
-    """Sub-ranges of the parameter range [u0, u1] (global root parameter, may wrap on a closed
-    family) where ``off`` keeps a radius of curvature ≥ ``r_min`` mm at ``n`` samples per
-    segment, each at least ``piece_min`` mm long."""
-    m = max(int(math.ceil((u1 - u0) * n)), 2)
-    u = np.linspace(u0, u1, m + 1)
-    uu = np.mod(u, S) if closed else np.clip(u, 0.0, S)
-    k = np.abs(off.curvature(uu))
-    with np.errstate(invalid="ignore"):
-        ok = np.isfinite(k) & (k * r_min <= 1.0)
-    if ok.all():
-        return [[float(u0), float(u1)]]
-    xy = off.evaluate(uu)
-    step = _cum(xy)
-    out = []
-    for a, b, _full in _runs(ok, False):
-        if step[b] - step[a] >= piece_min:
-            out.append([float(u[a]), float(u[b])])
-    return out
 
 
 def trim_spans_to_radius(fs: FamilySet, options: SeedOptions | None = None) -> FamilySet:
