@@ -2255,9 +2255,10 @@ def _outer_walks(ma: MedialAxis, use_count: dict[int, int]) -> list[list[tuple[i
 # field fill
 
 
-def _streamlines(seeds: np.ndarray, field, packer: _Packer, step: float, max_steps: int):
+def _streamline_halves(seeds: np.ndarray, field, packer: _Packer, step: float, max_steps: int):
     """Integrate field streamlines both ways from each seed (midpoint rule), stopping outside
-    the slice or near kept roads. Returns a list of (M, 2) polylines.
+    the slice or near kept roads. Returns per seed (forward, backward) polylines (mm), each
+    starting at the seed.
 
     Both directions are traced together (seeds stacked twice, the second copy reversed): every
     step is elementwise, so each point follows the path it would alone, in half the calls."""
@@ -2289,10 +2290,43 @@ def _streamlines(seeds: np.ndarray, field, packer: _Packer, step: float, max_ste
     for i in range(n):
         fwd = paths[i]
         bwd = paths[n + i]
-        fwd = fwd[~np.isnan(fwd[:, 0])]
-        bwd = bwd[~np.isnan(bwd[:, 0])]
-        out.append(np.vstack([bwd[::-1], fwd[1:]]))
+        out.append((fwd[~np.isnan(fwd[:, 0])], bwd[~np.isnan(bwd[:, 0])]))
     return out
+
+
+def _streamlines(seeds: np.ndarray, field, packer: _Packer, step: float, max_steps: int):
+    """Integrate field streamlines both ways from each seed (midpoint rule), stopping outside
+    the slice or near kept roads. Returns a list of (M, 2) polylines."""
+    return [np.vstack([bwd[::-1], fwd[1:]]) for fwd, bwd in _streamline_halves(seeds, field, packer, step, max_steps)]
+
+
+def _traced_lines(top: np.ndarray, grid: np.ndarray, traced: dict, field, packer: _Packer, step: float,
+                  max_steps: int) -> list[np.ndarray]:
+    """:func:`_streamlines` of seeds ``grid[top]``, reusing the halves traced for a seed before
+    (``traced``: grid index -> (forward, backward, samples committed then)). Roads committed
+    since can only end a streamline earlier: a traced half is cut before its first point within
+    the clearance of the new samples, which is where tracing it again would stop (every other
+    test of a step depends on the field and the slice only)."""
+    need = [int(g) for g in top if int(g) not in traced]
+    if need:
+        for g, (fwd, bwd) in zip(need, _streamline_halves(grid[need], field, packer, step, max_steps)):
+            traced[g] = (fwd, bwd, len(packer.pts))
+    thr = (1.0 - packer.opts.overlap_tolerance) * packer.opts.w
+    trees: dict[int, cKDTree] = {}
+    lines = []
+    for g in top:
+        fwd, bwd, n0 = traced[int(g)]
+        if len(packer.pts) > n0:
+            if n0 not in trees:
+                trees[n0] = _tree(packer.pts[n0:])
+            halves = []
+            for half in (fwd, bwd):
+                near = np.flatnonzero(trees[n0].query(half[1:], distance_upper_bound=thr)[0] < thr)
+                halves.append(half[:1 + near[0]] if near.size else half)
+            fwd, bwd = halves
+            traced[int(g)] = (fwd, bwd, len(packer.pts))
+        lines.append(np.vstack([bwd[::-1], fwd[1:]]))
+    return lines
 
 
 def _field_fill(packer: _Packer, polygon, field, opts: SeedOptions, prefix: str,
@@ -2318,6 +2352,7 @@ def _field_fill(packer: _Packer, polygon, field, opts: SeedOptions, prefix: str,
     # nearest distance to all samples is the smaller of those to the old and to the new ones.
     clear = packer.clearance(grid)
     seen = len(packer.pts)
+    traced: dict[int, tuple] = {}  # streamline halves per seed, see _traced_lines
     for _ in range(opts.max_field_families * 3):
         if added >= opts.max_field_families:
             break
@@ -2331,7 +2366,7 @@ def _field_fill(packer: _Packer, polygon, field, opts: SeedOptions, prefix: str,
             break
         idx = np.flatnonzero(ok)
         top = idx[np.argsort(-free[idx], kind="stable")[:12]]
-        lines = _streamlines(grid[top], field, packer, step, max_steps)
+        lines = _traced_lines(top, grid, traced, field, packer, step, max_steps)
         lengths = np.array([_polyline_length(p) for p in lines])
         score = lengths * np.minimum(free[top], opts.max_offsets * w)
         best = int(np.argmax(score))
