@@ -549,6 +549,28 @@ def test_curvature_limiter_matches_its_reference_bit_for_bit():
         assert got.tobytes() == _limit_curvature_reference(q, closed, 3.36).tobytes()
 
 
+def test_field_fill_reuses_streamlines_exactly():
+    """A streamline traced before and cut where roads committed since come too close is the
+    streamline traced again from scratch, point for point."""
+    from cam.seeding import _Packer, _Samples, _streamlines, _traced_lines
+    from geometry.field import OrientationField
+
+    plate = box(0, 0, 60, 20)
+    field = OrientationField.uniform(math.radians(10.0))
+    packer = _Packer(plate, SeedOptions(road_width=W), field)
+    grid = np.array([[5.0, 4.0], [5.0, 10.0], [30.0, 16.0], [50.0, 3.0]])
+    top = np.arange(len(grid))
+    traced = {}
+    first = _traced_lines(top, grid, traced, field, packer, W, 200)
+    assert all(np.array_equal(a, b) for a, b in zip(first, _streamlines(grid, field, packer, W, 200)))
+    wall = np.column_stack([np.full(60, 40.0), np.linspace(0.0, 20.0, 60)])  # a road across the lines
+    packer.commit(_Samples(wall, np.full(len(wall), "wall k=0", dtype=object)))
+    again = _traced_lines(top, grid, traced, field, packer, W, 200)
+    fresh = _streamlines(grid, field, packer, W, 200)
+    assert all(a.tobytes() == b.tobytes() for a, b in zip(again, fresh))
+    assert sum(len(a) for a in again) < sum(len(a) for a in first)  # the wall did cut them
+
+
 def test_configurations_seeded_alone_match_seeded_together(fixture_seeds):
     """``configurations`` seeds only the named ones, and each is exactly (family file and strand
     points) what it is when seeded with the others; unknown names are input errors."""
