@@ -98,11 +98,10 @@ def main(argv=None) -> int:
         both, slow = [], []
         for _ in range(args.repeat):
             for config in CONFIGURATIONS:
-                alone[config].append(_cpu(lambda: seed_layer(poly, fld, quality=False, configurations=[config])))
-            both.append(_cpu(lambda: seed_layer(poly, fld, quality=False)))
-            t0 = time.process_time()
-            res = seed_layer(poly, fld)
-            slow.append(time.process_time() - t0)
+                alone[config].append(_cpu(seed_layer, poly, fld, quality=False, configurations=[config])[0])
+            both.append(_cpu(seed_layer, poly, fld, quality=False)[0])
+            seconds, res = _cpu(seed_layer, poly, fld)
+            slow.append(seconds)
         for config in CONFIGURATIONS:
             q = res.quality[config]
             f = f"{alignment_eq5(res.configurations[config], fld):.4f}" if fld is not None else "-"
@@ -131,11 +130,11 @@ def main(argv=None) -> int:
     return 0 if ok and fast_enough else 1
 
 
-def _cpu(run) -> float:
-    """CPU seconds (this process) of ``run()``."""
+def _cpu(fn, *args, **kwargs):
+    """(CPU seconds of this process, result) of ``fn(*args, **kwargs)``."""
     t0 = time.process_time()
-    run()
-    return time.process_time() - t0
+    out = fn(*args, **kwargs)
+    return time.process_time() - t0, out
 
 
 if __name__ == "__main__":
