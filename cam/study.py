@@ -45,6 +45,7 @@ _FALSE = {"0", "false", "no", "off"}
 COLUMNS = (
     ("alignment", "alignment f", "{:.4f}"),
     ("strands_per_layer", "strands / layer", "{:.1f}"),
+    ("fiber_strands_per_layer", "fiber strands / layer", "{:.1f}"),
     ("void", "void", "{:.3f}"),
     ("stacked_seams", "stacked seams", "{:.3f}"),
     ("stacked_gaps", "stacked gaps", "{:.3f}"),
@@ -420,7 +421,7 @@ def table_csv(rows: list[dict]) -> str:
     """The study as CSV with machine-readable keys as the header (empty cells: undefined)."""
     varied = _varied(rows)
     keys = (["variant", "alternate"] + varied + ["layers"] + [k for k, _, _ in COLUMNS]
-            + ["fiber_strands_per_layer", "stacked_seams_roads", "overlap", "void_after_gap_fill", "cuts", "note"])
+            + ["stacked_seams_roads", "overlap", "void_after_gap_fill", "cuts", "note"])
     buf = io.StringIO()
     writer = csv.writer(buf, lineterminator="\n")
     writer.writerow(keys)
