@@ -18,6 +18,11 @@ The paper's user draws the initial families by hand; here they come from the sli
      centre line, so their roots share the branch's knots (reversed links): the member is filled
      from its centre line outwards by both loops with consistent spacing. Branches on no cycle
      (free ends) become open families as in ``"branches"``.
+   - ``"field"``: no skeleton family; every road is seeded along the field (step 4 over the whole
+     slice: roots on field streamlines, offsets as far as they stay aligned and free), so its roads
+     end where the field leaves the slice rather than at the skeleton's junctions. Alternated with
+     ``"loops"`` it staggers seams and gaps best (MBB, see the README's alternation study); without a
+     field it seeds the ``"branches"`` strokes.
    - A part whose skeleton is mostly wider than ``wide_radius`` (a plate, not a truss) is seeded
      along the field instead in ``"branches"`` (roots on field streamlines, see below); in
      ``"loops"`` its loops are kept near the holes but capped at ``max_offsets`` rings.
@@ -96,7 +101,7 @@ __all__ = [
 ]
 
 #: Names of the configurations :func:`seed_layer` produces, in order.
-CONFIGURATIONS = ("branches", "loops")
+CONFIGURATIONS = ("branches", "loops", "field")
 
 #: Roots keep a radius of curvature of at least r_min·(1 + this): the fitter asks for
 #: r_min·(1 + its radius_margin) on every offset and needs some room to move the root.
@@ -252,7 +257,7 @@ class SeedOptions:
 class SeedResult:
     """What :func:`seed_layer` found for one slice.
 
-    configurations: named family sets (``"branches"``, ``"loops"``), each synchronised, with
+    configurations: named family sets (``"branches"``, ``"loops"``, ``"field"``), each synchronised, with
         ``tags["configuration"]`` set and per-family ``tags["spans"]``/``tags["source"]``.
     medial_axis: the skeleton the seeds came from (None for an empty slice).
     warnings: human-readable notes (parts too narrow for a road, simplified boundary, ...).
@@ -2627,7 +2632,9 @@ def _run_configuration(name: str, parts_info, polygon, field, opts: SeedOptions)
         cap = opts.max_offsets if (field is not None or not wide) else 10 ** 6
         cands: list[_Candidate] = []
         all_branches = {b.index for b in ma.branches}
-        if name == "branches":
+        if name == "field" and field is not None:
+            pass  # every road comes from the field fill below
+        elif name in ("branches", "field"):
             if not (wide and field is not None):
                 cands = _stroke_candidates(ma, grp, field, opts, all_branches, f"p{pi}b", cap)
         else:

@@ -37,6 +37,13 @@ def test_bad_patterns_are_one_line_input_errors(pattern, message):
     assert "\n" not in str(err.value)
 
 
+def test_the_seeder_offers_three_configurations():
+    from cam.seeding import CONFIGURATIONS
+
+    assert layer_configurations(4, "ABC", CONFIGURATIONS) == ["branches", "loops", "field", "branches"]
+    assert layer_configurations(2, "loops,field", CONFIGURATIONS) == ["loops", "field"]
+
+
 def test_phase_alternates_only_when_enabled():
     assert [layer_phase(i, True) for i in range(5)] == [0, 1, 0, 1, 0]
     assert [layer_phase(i, False) for i in range(5)] == [0] * 5

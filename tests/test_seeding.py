@@ -339,8 +339,11 @@ def test_fit_root_limits_curvature_at_a_corner():
 
 def test_configurations_differ(fixture_seeds):
     _poly, res = fixture_seeds["mbb"]
-    a, b = (res.configurations[c] for c in CONFIGURATIONS)
-    assert a.tags["configuration"] != b.tags["configuration"]
+    a, b, c = (res.configurations[n] for n in ("branches", "loops", "field"))
+    assert len({x.tags["configuration"] for x in (a, b, c)}) == 3
+    # The field configuration lays every road along the field: no skeleton family at all.
+    assert c.families and all(f.tags["source"] == "field" for f in c.families)
+    assert any(f.tags["source"] != "field" for f in a.families)
     # Qualitatively different: loops around the holes against open branch families.
     n_closed = [sum(f.closed for f in fs.families) for fs in (a, b)]
     assert n_closed[1] > n_closed[0]
@@ -590,7 +593,7 @@ def test_configurations_seeded_alone_match_seeded_together(fixture_seeds):
             assert len(a) == len(b) > 0
             assert all(np.array_equal(x.points, y.points) and x.source == y.source for x, y in zip(a, b))
         assert alone.quality[config]["pieces"] == together.quality[config]["pieces"]
-    assert list(seed_layer(cheap, None, configurations=("loops", "branches")).configurations) == list(CONFIGURATIONS)
+    assert list(seed_layer(cheap, None, configurations=("loops", "branches")).configurations) == ["branches", "loops"]
     for bad in (["branches", "spirals"], [], "nope"):
         with pytest.raises(InputError) as err:
             seed_layer(cheap, None, configurations=bad)
