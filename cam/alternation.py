@@ -18,6 +18,13 @@ from geometry.errors import InputError
 GOLDEN_FRACTION = 0.6180339887498949
 
 
+#: The default pattern: the ``loops`` and ``field`` configurations, whose roads end in different places
+#: (around the holes' junctions, where the field leaves the slice). On the MBB (7 layers) it stacks 0.21
+#: of the fiber seams and 0.35 of the gaps of plain ``A`` (``AB``, branches and loops: 0.38 and 0.53) at
+#: the same alignment f (0.975).
+DEFAULT_PATTERN = "loops,field"
+
+
 @dataclass(frozen=True)
 class AlternationOptions:
     """How layers alternate.
@@ -25,12 +32,13 @@ class AlternationOptions:
     Attributes:
         pattern: ``"A"`` (every layer the first configuration), ``"AB"``,
             ``"ABC"``… (letters index the seeder's configurations in order), or
-            an explicit comma-separated list of configuration names, cycled.
+            an explicit comma-separated list of configuration names, cycled;
+            default :data:`DEFAULT_PATTERN`.
         rotate_seams: rotate closed strands' starts by
             :data:`GOLDEN_FRACTION` of their length per layer.
     """
 
-    pattern: str = "AB"
+    pattern: str = DEFAULT_PATTERN
     rotate_seams: bool = True
 
 

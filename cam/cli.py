@@ -12,6 +12,8 @@ import time
 from pathlib import Path
 
 #: cam.ordering.POLICIES (and cam.pipeline.TURN_POLICIES), here so --help imports neither (tested equal).
+from cam.alternation import DEFAULT_PATTERN  # light: no numpy at import
+
 TURN_POLICIES = ("auto", "loop", "skip", "cut")
 
 EXIT_INPUT = 2
@@ -84,8 +86,9 @@ def build_parser() -> argparse.ArgumentParser:
     _add_process_options(p)
     p.add_argument("--planner", choices=("splines", "streamlines", "poisson"), default="splines",
                    help="toolpath planner: splines (default) or a baseline (streamlines, poisson)")
-    p.add_argument("--alternate", default="AB", metavar="PATTERN",
-                   help="seeding configuration per layer: A, AB (default), ABC… or names, e.g. branches,loops")
+    p.add_argument("--alternate", default=DEFAULT_PATTERN, metavar="PATTERN",
+                   help="seeding configuration per layer: letters A, AB, ABC… (branches, loops, field) or names; "
+                        "default loops,field")
     p.add_argument("--no-rotate-seams", action="store_true", help="keep closed strands' starts in place between layers")
     p.add_argument("--phase-shift", action="store_true", help="shift every family by half a road width on odd layers")
     p.add_argument("--ordering", choices=("improved", "greedy"), default="improved",

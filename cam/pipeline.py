@@ -14,6 +14,7 @@ from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from cam.alternation import DEFAULT_PATTERN
 from cam.strands import Strand
 from geometry.errors import InputError
 from geometry.parts import Part, load_part
@@ -59,7 +60,7 @@ class PlanOptions:
 
     planner: str = "splines"
     jobs: int = 1
-    alternate: str = "AB"
+    alternate: str = DEFAULT_PATTERN
     rotate_seams: bool = True
     ordering: str = "improved"
     phase_shift: bool = False

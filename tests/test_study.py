@@ -89,7 +89,7 @@ def test_alignment_budget_varies_as_a_fraction_or_none():
     ("A", ["road-width=0.8,"], "empty value"),
     ("A", ["phase-shift=maybe"], "not true or false"),
     ("A", ["alignment-budget=lots"], "not a number"),
-    ("ABC", [], "letters A–B"),
+    ("ABCD", [], "letters A–C"),
     ("A,,AB", [], "expected patterns separated by commas"),
     ("A,A", [], "repeated variant"),
 ])
