@@ -61,11 +61,12 @@ from dataclasses import dataclass
 import numpy as np
 import shapely
 from scipy.sparse import coo_matrix
-from scipy.sparse.csgraph import connected_components, depth_first_order
+from scipy.sparse.csgraph import connected_components
 from scipy.spatial import Delaunay, cKDTree
 from shapely.geometry import MultiPolygon, Polygon
 
 from cam.metrics import road_footprint
+from geometry.medial_axis import graph_chains
 from cam.strands import PLASTIC, Strand
 
 __all__ = ["GapFillOptions", "fill_gaps", "void_parts", "AXIS_ARC_RATIO", "LEAF_PRUNE_RATIO"]
@@ -211,57 +212,12 @@ def _loops(parts: list[Polygon], opts: GapFillOptions) -> list[np.ndarray]:
 # skeleton
 
 
-def _chains(n: int, edges: np.ndarray) -> list[tuple[np.ndarray, bool]]:
-    """Vertex paths of a graph (n vertices, unique (E, 2) edges) between vertices of degree ≠ 2,
-    and cycles of degree-2 vertices (flagged True, first vertex repeated at the end)."""
-    if len(edges) == 0:
-        return []
-    deg = np.bincount(edges.ravel(), minlength=n)
-    key = deg != 2
-    e0, e1 = edges[:, 0], edges[:, 1]
-    k0, k1 = key[e0], key[e1]
-    out: list[tuple[np.ndarray, bool]] = [(e.copy(), False) for e in edges[k0 & k1]]
-    inner = ~k0 & ~k1
-    adj = coo_matrix((np.ones(int(inner.sum())), (e0[inner], e1[inner])), shape=(n, n))
-    _, label = connected_components(adj, directed=False)
-    labels = np.unique(label[deg == 2])
-    if len(labels) == 0:
-        return out
-    # Edges from a chain (degree-2) vertex to a key vertex: two per open chain, none on a cycle.
-    att = k0 ^ k1
-    chain_v = np.where(k0[att], e1[att], e0[att])
-    key_v = np.where(k0[att], e0[att], e1[att])
-    order = np.lexsort((key_v, chain_v, label[chain_v]))
-    chain_v, key_v = chain_v[order], key_v[order]
-    lo = np.searchsorted(label[chain_v], labels, side="left")
-    hi = np.searchsorted(label[chain_v], labels, side="right")
-    cyclic = hi == lo
-    deg2 = np.flatnonzero(deg == 2)
-    lowest = np.full(n, n)
-    np.minimum.at(lowest, label[deg2], deg2)
-    first = lowest[labels]
-    first[~cyclic] = chain_v[lo[~cyclic]]
-    # One depth-first walk from a virtual root tied to each chain's first vertex (an end of an open
-    # chain) lists every chain contiguously and in path order.
-    root = n
-    rows = np.r_[e0[inner], np.full(len(first), root)]
-    cols = np.r_[e1[inner], first]
-    g = coo_matrix((np.ones(len(rows)), (rows, cols)), shape=(n + 1, n + 1)).tocsr()
-    walk = depth_first_order(g, root, directed=False, return_predecessors=False)[1:]
-    pieces = np.split(walk, np.flatnonzero(np.diff(label[walk])) + 1)
-    by_label = {int(label[p[0]]): p for p in pieces}
-    for lab, a, cyc, f in zip(labels, lo, cyclic, first):
-        piece = by_label[int(lab)]
-        out.append((np.r_[piece, f], True) if cyc else (np.r_[key_v[a], piece, key_v[a + 1]], False))
-    return out
-
-
 def _prune_leaves(xy, radius, edges, opts: GapFillOptions, rounds: int = 4):
     """Remove leaves (junction J to free end E, length L) whose tip protrudes less than
     max(LEAF_PRUNE_RATIO r_J, resolution) beyond J's inscribed disc: L + r_E − r_J below it.
     Returns the chains and the remaining edges."""
     n = len(xy)
-    chains = _chains(n, edges)
+    chains = graph_chains(n, edges)
     for _ in range(rounds):
         deg = np.bincount(edges.ravel(), minlength=n)
         dead = np.zeros(n, dtype=bool)
@@ -276,7 +232,7 @@ def _prune_leaves(xy, radius, edges, opts: GapFillOptions, rounds: int = 4):
         if not dead.any():
             break
         edges = edges[~(dead[edges[:, 0]] | dead[edges[:, 1]])]
-        chains = _chains(n, edges)
+        chains = graph_chains(n, edges)
     return chains, edges
 
 

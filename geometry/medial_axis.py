@@ -387,7 +387,7 @@ def _part_branches(part: Polygon, part_index: int, cfg: MedialAxisConfig) -> lis
 
     out = []
     deg = np.bincount(edges.ravel(), minlength=len(xy))
-    for path, cyclic in _chains(len(xy), edges):
+    for path, cyclic in graph_chains(len(xy), edges):
         kinds = tuple(ANCHOR if cyclic else (END if deg[v] == 1 else JUNCTION) for v in (path[0], path[-1]))
         path = _trim_tips(path, kinds, radius, 0.5 * cfg.resolution)
         out.append(_RawBranch(xy=xy[path], key=(int(path[0]), int(path[-1])), kinds=kinds,
@@ -438,9 +438,10 @@ def _keep_main_components(xy, radius, edges, resolution) -> np.ndarray:
     return edges[keep[label[edges[:, 0]]]]
 
 
-def _chains(n: int, edges: np.ndarray) -> list[tuple[np.ndarray, bool]]:
-    """Contract degree-2 chains: vertex paths between non-degree-2 vertices, plus
-    junction-free loops (flagged True, closed: first == last)."""
+def graph_chains(n: int, edges: np.ndarray) -> list[tuple[np.ndarray, bool]]:
+    """Contract degree-2 chains of a graph (n vertices, unique (E, 2) edges): vertex paths between
+    non-degree-2 vertices, plus junction-free loops (flagged True, closed: first == last).
+    Vectorised (one depth-first walk for all chains); the gap fill's skeleton uses it too."""
     if len(edges) == 0:
         return []
     deg = np.bincount(edges.ravel(), minlength=n)
@@ -503,7 +504,7 @@ def _prune(xy: np.ndarray, radius: np.ndarray, edges: np.ndarray, cfg: MedialAxi
     while len(edges):
         deg = np.bincount(edges.ravel(), minlength=n)
         leaves = []  # paths oriented junction -> free end
-        for path, cyclic in _chains(n, edges):
+        for path, cyclic in graph_chains(n, edges):
             if cyclic:
                 continue
             d0, d1 = deg[path[0]], deg[path[-1]]
