@@ -11,9 +11,9 @@ import sys
 import time
 from pathlib import Path
 
-#: cam.ordering.POLICIES (and cam.pipeline.TURN_POLICIES), here so --help imports neither (tested equal).
 from cam.alternation import DEFAULT_PATTERN  # light: no numpy at import
 
+#: cam.ordering.POLICIES (and cam.pipeline.TURN_POLICIES), here so --help imports neither (tested equal).
 TURN_POLICIES = ("auto", "loop", "skip", "cut")
 
 EXIT_INPUT = 2

@@ -107,7 +107,7 @@ def plot_compare(path, rows: list[CompareRow], layer_index: int, field, road_wid
         draw_toolpath(ax, lp.strands, None if field is None else field.for_z(lp.layer.z), road_width,
                       gap_fill=lp.gap_fill)
         v = row.values
-        ax.set_title(f"{row.planner}: f = {_cell('{:.4f}', v['alignment'])}, {len(lp.strands)} strands, "
+        ax.set_title(f"{row.planner}: f = {_cell('{:.4f}', v['alignment'])}, {lp.metrics.get('strands')} strands, "
                      f"void {_cell('{:.3f}', v['void'])}", fontsize=9)
         ax.set_aspect("equal")
         ax.set_xlim(b[0] - 1, b[2] + 1)

@@ -349,11 +349,13 @@ def strand_road_area(width: float, height: float, cross_section: str) -> float:
     """Cross-section area, mm², of a road ``width`` mm wide and ``height`` mm tall.
 
     As :func:`cam.process.road_area`, except that a stadium narrower than it is tall (w < h, which
-    only variable-width gap fill produces: ``process.road_width`` is validated ≥ h) falls back to the
-    rectangle w·h: the stadium formula would need semicircular sides wider than the road.
+    only variable-width gap fill produces: ``process.road_width`` is validated ≥ h) is an ellipse,
+    π·w·h/4: the stadium formula would need semicircular sides wider than the road, and the ellipse
+    meets the stadium at w = h (π h²/4), so E never grows as a road narrows (the rectangle w·h did,
+    by 27 % at w = h).
     """
     if cross_section == "stadium" and width < height:
-        return road_area(width, height, "rectangle")
+        return math.pi * width * height / 4.0
     return road_area(width, height, cross_section)
 
 

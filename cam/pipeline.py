@@ -517,12 +517,13 @@ def apply_short_strand_policy(plan: Plan, process) -> None:
     (the cut would fall before its start): the G-code writer prints it plastic or leaves it out
     (``fiber.short_strand_policy``). Applying the writer's rule (:func:`cam.gcode.printed_kinds`) here
     makes the report count the fiber strands and cuts the printer makes; a dropped strand's place is
-    then open to the gap fill. No-op when fiber is off (every road is plastic already).
+    then open to the gap fill. With fiber off every road becomes plastic (the baselines plan fiber
+    strands whatever the process).
     """
     from cam.gcode import printed_kinds
     from cam.strands import FIBER, PLASTIC
 
-    if not process.fiber.enabled or not plan.has_toolpath:
+    if not plan.has_toolpath:
         return
     kinds = printed_kinds(toolpath_layers(plan), process)
     for lp, printed in zip(plan.layers, kinds):
@@ -542,7 +543,10 @@ def _gap_fill_job(args):
 
     polygon, strands, opts = args
     t0 = time.perf_counter()
-    return fill_gaps(polygon, strands, opts), time.perf_counter() - t0
+    # the fill is printed after the layer's roads, or before the last one if that carries on upwards
+    before = strands[:-1] if strands and strands[-1].continues_to_next_layer else strands
+    start = before[-1].end if before else None
+    return fill_gaps(polygon, strands, opts, start=start), time.perf_counter() - t0
 
 
 def run_gap_fill(plan: Plan, process, jobs: int = 1, progress=None) -> None:

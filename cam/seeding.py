@@ -158,7 +158,8 @@ class SeedOptions:
         (pi/2: anywhere, coverage before alignment); the pass grows the pieces already kept at
         their ends (one strand, not a second one beyond a gap), so it is stricter than it was
         when it only added separate pieces (60°): at 60° it cost the MBB loops 0.02 of f.
-    field_fill: seed the region still uncovered along the field (needs a field).
+    field_fill: seed the region still uncovered along the field (needs a field); the "field"
+        configuration always does (it is nothing else).
     max_field_families: cap on field-seeded families per configuration.
     max_boundary_vertices: slices with more boundary vertices are simplified first.
     simplify: boundary simplification tolerance for such slices; default resolution/4.
@@ -2666,7 +2667,7 @@ def _run_configuration(name: str, parts_info, polygon, field, opts: SeedOptions)
             for cand in cands:
                 _place_more(packer, cand, placed, opts, cand)
     if field is not None:
-        if opts.field_fill:
+        if opts.field_fill or name == "field":  # the field configuration is nothing but field fill
             def accept(cand, spans, length, pts):
                 placed[cand.family.id] = (cand, spans, length)
             _field_fill(packer, polygon, field, opts, f"{name[0]}f", accept)

@@ -464,13 +464,23 @@ def test_strand_width_sets_e_and_the_width_comment():
 
 
 @pytest.mark.parametrize("width", [0.2, 0.6])
-def test_stadium_narrower_than_the_layer_falls_back_to_a_rectangle(width):
+def test_stadium_narrower_than_the_layer_is_an_ellipse(width):
     proc = make_process(process={"cross_section": "stadium"}, material={"extrusion_multiplier": 1.0})
     h = 0.3
     prog = build_gcode(_one_layer([Strand([[0.0, 0.0], [15.0, 0.0]], kind="plastic", width=width)], h), proc)
     fil = math.pi * proc.material.filament_diameter ** 2 / 4.0
-    expect = area(width, h, "rectangle" if width < h else "stadium")
+    expect = math.pi * width * h / 4.0 if width < h else area(width, h, "stadium")
     assert replay(prog.text)["e_extruded"] == pytest.approx(15.0 * expect / fil, rel=1e-4)
+
+
+def test_road_area_never_grows_as_a_road_narrows():
+    from cam.gcode import strand_road_area
+
+    h = 0.3
+    widths = np.linspace(0.05, 1.5, 300)
+    a = np.array([strand_road_area(wd, h, "stadium") for wd in widths])
+    assert np.all(np.diff(a) > 0)
+    assert strand_road_area(h - 1e-9, h, "stadium") == pytest.approx(strand_road_area(h, h, "stadium"))
 
 
 @pytest.mark.parametrize("widths", [(0.5, 0.55, 0.6), (None, None, None)])

@@ -166,3 +166,68 @@ def test_phase_shift_moves_the_odd_layers_roads_by_half_a_spacing():
     pts = [np.vstack([sample_polyline(s.points, 0.3, s.closed)[0] for s in lp.planned]) for lp in result.layers]
     d, _ = cKDTree(pts[0]).query(pts[1])
     assert np.median(d) == pytest.approx(w / 2, abs=0.15 * w)
+
+
+def _two_layer_plan(process, short_fiber: bool = True):
+    """A hand-built two-layer plan on a 60 x 12 mm slab: six 58 mm lanes per layer (spaced 1.3 w, so
+    there are gaps to fill), layer 0's last lane carried into layer 1, plus a 10 mm fiber strand."""
+    import dataclasses
+
+    import numpy as np
+    import shapely
+
+    from cam.pipeline import Inputs, LayerPlan, Plan
+    from cam.strands import Strand
+    from geometry.field import OrientationField
+    from geometry.parts import Part
+    from geometry.slicing import Layer
+
+    w, h = process.process.road_width, process.process.layer_height
+    lanes = [Strand(np.array([[1.0, w / 2 + 1.3 * w * k], [59.0, w / 2 + 1.3 * w * k]])[:: -1 if k % 2 else 1])
+             for k in range(6)]
+    lanes[-1] = dataclasses.replace(lanes[-1], continues_to_next_layer=True)
+    below = lanes[:-1] + ([Strand([[5.0, 11.5], [15.0, 11.5]])] if short_fiber else []) + lanes[-1:]
+    above = [Strand(lanes[-1].points[::-1].copy())] + lanes[:-1]
+    slab = shapely.box(0, 0, 60, 12)
+    part = Part(source="slab", kind="mesh", mesh=None, too=None, outline=slab)
+    inputs = Inputs(part=part, field=OrientationField.uniform(0.0), field_source=None)
+    result = Plan(inputs, [LayerPlan(Layer(0, h / 2, h, slab), below), LayerPlan(Layer(1, 1.5 * h, h, slab), above)],
+                  [0, 1])
+    result.continuation = {"enabled": True, "continuations": 1, "cuts_per_layer": [6, 5], "cuts": 11}
+    return result
+
+
+def test_short_fiber_and_gap_fill_around_a_layer_continuation():
+    """The short fiber strand prints plastic in the plan, the gap fill goes before the strand that carries
+    on upwards, the writer accepts the continuation, and the report's cuts are the G-code's."""
+    from cam.pipeline import apply_short_strand_policy, measure, run_gap_fill
+    from cam.strands import FIBER, PLASTIC
+
+    process = load_process("cfc_marlin")
+    result = _two_layer_plan(process)
+    apply_short_strand_policy(result, process)
+    run_gap_fill(result, process)
+    measure(result, process)
+    below = result.layers[0]
+    assert below.info["short_fiber"] == {"printed_plastic": 1, "dropped": 0}
+    assert [s.kind for s in below.planned] == [FIBER] * 5 + [PLASTIC, FIBER]
+    assert below.gap_fill and below.strands[-1].continues_to_next_layer and below.strands[-1].kind == FIBER
+    assert below.strands[-1 - len(below.gap_fill):-1] == below.gap_fill  # fill just before the carried strand
+    program = build_gcode(toolpath_layers(result), process, summary=result.totals)
+    assert program.stats.continuations == 1 and program.stats.continuations_refused == 0
+    assert program.stats.plastic_fallback == 0 and program.stats.cuts == result.totals["cuts"] == 11
+
+
+def test_fiber_off_prints_every_planned_road_plastic():
+    """A baseline plans fiber strands whatever the process; with fiber off they are counted as plastic."""
+    import dataclasses
+
+    from cam.pipeline import apply_short_strand_policy, measure
+
+    neat = load_process("cfc_marlin")
+    neat = dataclasses.replace(neat, fiber=dataclasses.replace(neat.fiber, enabled=False))
+    result = _two_layer_plan(neat)
+    apply_short_strand_policy(result, neat)
+    measure(result, neat)
+    assert all(s.kind == "plastic" and not s.continues_to_next_layer for lp in result.layers for s in lp.strands)
+    assert result.totals["fiber_strands"] == result.totals["cuts"] == 0 and result.totals["strands"] == 13
