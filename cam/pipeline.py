@@ -271,6 +271,14 @@ def run_baseline(plan: Plan, process, options: PlanOptions, progress=None) -> No
     plan.stages_run.append(options.planner)
 
 
+def _share_key(lp: LayerPlan, first: int) -> tuple:
+    """Layers with equal keys print the same roads, so they share gap fill and coverage: the same slice
+    (``first``), the same planned set (``reused_from``) and the same roads kept and kinds given by the
+    short-strand policy (under ``drop`` a continuation chain can make two such layers differ)."""
+    return (first, lp.reused_from if lp.reused_from is not None else lp.layer.index,
+            tuple((s.kind, round(s.length, 6)) for s in lp.planned), len(lp.gap_fill))
+
+
 def measure(plan: Plan, process, progress=None) -> None:
     """Per-layer and whole-part metrics of the planned strands (alignment, coverage, radii, stacking).
 
@@ -289,7 +297,7 @@ def measure(plan: Plan, process, progress=None) -> None:
     below = None
     covs: dict[tuple, tuple] = {}  # identical slice and strands: identical coverage
     for lp, first in zip(plan.layers, plan.same_as):
-        key = (first, lp.reused_from if lp.reused_from is not None else lp.layer.index)
+        key = _share_key(lp, first)
         planned = lp.planned
         if key not in covs:
             cov_planned = coverage(planned, lp.layer.polygon, road_width)
@@ -566,8 +574,7 @@ def run_gap_fill(plan: Plan, process, jobs: int = 1, progress=None) -> None:
     w = pp.road_width
     opts = GapFillOptions(road_width=w, min_width=pp.gap_fill_min_width * w, max_width=pp.gap_fill_max_width * w)
     t0 = time.perf_counter()
-    keys = [(first, lp.reused_from if lp.reused_from is not None else lp.layer.index)
-            for lp, first in zip(plan.layers, plan.same_as)]
+    keys = [_share_key(lp, first) for lp, first in zip(plan.layers, plan.same_as)]
     distinct = sorted(set(keys))
     where = {k: keys.index(k) for k in distinct}
     results = dict(zip(distinct, _map(_gap_fill_job, [(plan.layers[where[k]].layer.polygon, plan.layers[where[k]].strands,
