@@ -612,8 +612,9 @@ def layer_metrics(
 def total_metrics(layers: Sequence[dict]) -> dict:
     """Whole-part totals from :func:`layer_metrics` dicts.
 
-    Counts and lengths are summed; alignment is the mean over all samples of all layers (eq. 5 over
-    the part); covered / void / overlap / outside are weighted by slice area (outside approximately,
+    Counts and lengths are summed; alignment (and ``alignment_fiber``) is the mean over all samples of
+    all layers (eq. 5 over the part); covered / void / overlap / outside (and ``void_planned``) are
+    weighted by slice area (outside approximately,
     by slice area rather than deposited area); the turning radius is the minimum; stacking metrics
     are averaged over the layer pairs that have them.
     """
@@ -625,15 +626,10 @@ def total_metrics(layers: Sequence[dict]) -> dict:
         out[key] = int(sum(d.get(key) or 0 for d in layers))
     for key in ("extruded_mm", "travel_mm"):
         out[key] = _json_number(sum(d.get(key) or 0.0 for d in layers), 3)
-    n = sum(d.get("alignment_samples", 0) for d in layers if d.get("alignment") is not None)
-    out["alignment"] = _json_number(
-        sum(d["alignment"] * d["alignment_samples"] for _, d in vals("alignment")) / n if n else math.nan, 5
-    )
+    out["alignment"] = _pooled(layers, "alignment")
     area = sum(d.get("slice_area_mm2") or 0.0 for d in layers)
     for key in ("covered", "void", "overlap", "outside"):
-        pairs = vals(key)
-        w = sum(d.get("slice_area_mm2") or 0.0 for _, d in pairs)
-        out[key] = _json_number(sum(v * (d.get("slice_area_mm2") or 0.0) for v, d in pairs) / w if w else math.nan, 5)
+        out[key] = _area_weighted(vals(key))
     out["slice_area_mm2"] = _json_number(area, 3)
     radii = [v for v, _ in vals("min_turning_radius_mm")]
     out["min_turning_radius_mm"] = _json_number(min(radii) if radii else math.inf, 3)
@@ -641,4 +637,28 @@ def total_metrics(layers: Sequence[dict]) -> dict:
         pairs = vals(key)
         if pairs:
             out[key] = _json_number(sum(v for v, _ in pairs) / len(pairs), 5)
+    # Keys a plan's report adds (cam.pipeline.measure), pooled by the same rules when present.
+    if vals("void_planned"):
+        out["void_planned"] = _area_weighted(vals("void_planned"))
+    if any("alignment_fiber" in d for d in layers):
+        out["alignment_fiber"] = _pooled(layers, "alignment_fiber")
+    if vals("stacked_seams_roads"):
+        pairs = vals("stacked_seams_roads")
+        out["stacked_seams_roads"] = _json_number(sum(v for v, _ in pairs) / len(pairs), 5)
+    if any("gap_fill_roads" in d for d in layers):
+        out["gap_fill_roads"] = int(sum(d.get("gap_fill_roads") or 0 for d in layers))
+        out["gap_fill_mm"] = _json_number(sum(d.get("gap_fill_mm") or 0.0 for d in layers), 3)
     return out
+
+
+def _pooled(layers: Sequence[dict], key: str):
+    """Mean of ``key`` over all samples of all layers (``<key>_samples`` per layer), 5 decimals."""
+    have = [d for d in layers if d.get(key) is not None]
+    n = sum(d.get(f"{key}_samples", 0) for d in have)
+    return _json_number(sum(d[key] * d[f"{key}_samples"] for d in have) / n if n else math.nan, 5)
+
+
+def _area_weighted(pairs) -> float | None:
+    """Slice-area-weighted mean of (value, layer dict) pairs, 5 decimals."""
+    w = sum(d.get("slice_area_mm2") or 0.0 for _, d in pairs)
+    return _json_number(sum(v * (d.get("slice_area_mm2") or 0.0) for v, d in pairs) / w if w else math.nan, 5)

@@ -330,20 +330,6 @@ def measure(plan: Plan, process, progress=None) -> None:
                      f"strands={m['strands']} void={m['void']} (planned {m['void_planned']}) overlap={m['overlap']}")
     plan.timings["metrics"] = time.perf_counter() - t0
     plan.totals = total_metrics([lp.metrics for lp in plan.layers])
-    area = sum(lp.metrics.get("slice_area_mm2") or 0.0 for lp in plan.layers)
-    if area:
-        plan.totals["void_planned"] = _json_number(
-            sum((lp.metrics["void_planned"] or 0.0) * (lp.metrics.get("slice_area_mm2") or 0.0) for lp in plan.layers)
-            / area, 5)
-    n_fiber = sum(lp.metrics["alignment_fiber_samples"] for lp in plan.layers if lp.metrics["alignment_fiber"] is not None)
-    plan.totals["alignment_fiber"] = _json_number(
-        sum(lp.metrics["alignment_fiber"] * lp.metrics["alignment_fiber_samples"] for lp in plan.layers
-            if lp.metrics["alignment_fiber"] is not None) / n_fiber if n_fiber else math.nan, 5)
-    roads = [lp.metrics["stacked_seams_roads"] for lp in plan.layers if lp.metrics.get("stacked_seams_roads") is not None]
-    if roads:
-        plan.totals["stacked_seams_roads"] = _json_number(sum(roads) / len(roads), 5)
-    plan.totals["gap_fill_roads"] = sum(lp.metrics["gap_fill_roads"] for lp in plan.layers)
-    plan.totals["gap_fill_mm"] = _json_number(sum(lp.metrics["gap_fill_mm"] or 0.0 for lp in plan.layers), 3)
     if plan.continuation:
         # link_layers counted cuts before short fiber strands went plastic: count what is printed
         plan.continuation["cuts_per_layer"] = [lp.metrics["cuts"] for lp in plan.layers]
@@ -546,13 +532,20 @@ def apply_short_strand_policy(plan: Plan, process) -> None:
     plan.stages_run.append("short_strands")
 
 
+def _split_carried(strands: list[Strand]) -> tuple[list[Strand], list[Strand]]:
+    """(the roads printed before the gap fill, the strand carried into the next layer or none): the
+    fill goes after the layer's roads, or before the last one if that carries on upwards."""
+    if strands and strands[-1].continues_to_next_layer:
+        return strands[:-1], strands[-1:]
+    return strands, []
+
+
 def _gap_fill_job(args):
     from cam.gapfill import fill_gaps
 
     polygon, strands, opts = args
     t0 = time.perf_counter()
-    # the fill is printed after the layer's roads, or before the last one if that carries on upwards
-    before = strands[:-1] if strands and strands[-1].continues_to_next_layer else strands
+    before, _ = _split_carried(strands)
     start = before[-1].end if before else None
     return fill_gaps(polygon, strands, opts, start=start), time.perf_counter() - t0
 
@@ -582,11 +575,8 @@ def run_gap_fill(plan: Plan, process, jobs: int = 1, progress=None) -> None:
     plan.timings["gap_fill"] = time.perf_counter() - t0
     for i, (lp, key) in enumerate(zip(plan.layers, keys)):
         fill, seconds = results[key]
-        planned = lp.strands
-        if planned and planned[-1].continues_to_next_layer:
-            lp.strands = planned[:-1] + fill + planned[-1:]
-        else:
-            lp.strands = planned + fill
+        before, carried = _split_carried(lp.strands)
+        lp.strands = before + fill + carried
         lp.gap_fill = list(fill)
         lp.info["gap_fill"] = {"roads": len(fill), "length_mm": round(sum(s.length for s in fill), 3)}
         if where[key] == i:
