@@ -1586,7 +1586,7 @@ def _audit_graph(G: nx.Graph, ctx: _Ctx, real: "_Realiser", opts: OrderingOption
     ``max_connection_overlap`` / ``max_connection_outside`` (when set) drop a connection outright.
     Lanes are judged per direction (a blend laid over the wrong neighbour is direction-dependent).
     """
-    from cam.metrics import ALIGNMENT_SPACING, RADIUS_WINDOW, sample_polyline, turning_radii
+    from cam.metrics import ALIGNMENT_SPACING, sample_polyline
 
     verdict, only_from, footprint, kinds, damage = {}, {}, {}, {}, {}
     r_min = real.r_min
@@ -1634,10 +1634,7 @@ def _audit_graph(G: nx.Graph, ctx: _Ctx, real: "_Realiser", opts: OrderingOption
                 i1 = max(len(P) - n_out, i0 + 1)
             sec = P[i0:i1 + 1]
             if r_min is not None:
-                rad = turning_radii(P, window=RADIUS_WINDOW)
-                s = np.r_[0.0, np.cumsum(np.hypot(*np.diff(P, axis=0).T))]
-                near = (s >= s[i0] - RADIUS_WINDOW / 2) & (s <= s[min(i1, len(s) - 1)] + RADIUS_WINDOW / 2)
-                if len(rad) == len(P) and near.any() and float(rad[near].min()) < r_min * (1.0 - RADIUS_SLACK):
+                if _radius_near(P, [(i0, min(i1, len(P) - 1))])[0] < r_min * (1.0 - RADIUS_SLACK):
                     reasons.append("radius")
                     continue
             if len(sec) < 2:
@@ -1791,19 +1788,29 @@ def _windowed_min_radius(points, closed: bool = False) -> float:
     return float(r.min()) if r.size else math.inf
 
 
-def _measure_sampled_turns(points: np.ndarray, turns) -> None:
-    """Set each sampled connection's radius (``turns``: (TurnInfo, first, last point index) into the
-    assembled strand ``points``) to the audit's measure: the windowed radius of the whole strand over
-    the connection and half a window either side."""
+def _radius_near(points: np.ndarray, ranges) -> list[float]:
+    """For each (first, last) point index range of an open polyline (mm), the smallest windowed
+    turning radius (:func:`cam.metrics.turning_radii`, the metrics' window) over the range and half a
+    window either side, mm; inf where none is measured. The audit drops connections by it and the
+    report gives it for every sampled connection, so both agree with the metrics."""
     from cam.metrics import RADIUS_WINDOW, turning_radii
 
     rad = turning_radii(points, window=RADIUS_WINDOW)
     if len(rad) != len(points):
-        return
+        return [math.inf] * len(ranges)
     s = np.r_[0.0, np.cumsum(np.hypot(*np.diff(points, axis=0).T))]
-    for t, a, b in turns:
+    out = []
+    for a, b in ranges:
         near = (s >= s[a] - RADIUS_WINDOW / 2) & (s <= s[max(a, b)] + RADIUS_WINDOW / 2)
-        t.radius = float(rad[near].min()) if near.any() else math.inf
+        out.append(float(rad[near].min()) if near.any() else math.inf)
+    return out
+
+
+def _measure_sampled_turns(points: np.ndarray, turns) -> None:
+    """Set each sampled connection's radius (``turns``: (TurnInfo, first, last point index) into the
+    assembled strand ``points``) to the audit's measure (:func:`_radius_near`)."""
+    for (t, _, _), r in zip(turns, _radius_near(points, [(a, b) for _, a, b in turns])):
+        t.radius = r
 
 
 def _min_radius(strands) -> float:
