@@ -88,7 +88,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="toolpath planner: splines (default) or a baseline (streamlines, poisson)")
     p.add_argument("--alternate", default=DEFAULT_PATTERN, metavar="PATTERN",
                    help="seeding configuration per layer: letters A, AB, ABC… (branches, loops, field) or names; "
-                        "default loops,field")
+                        f"default {DEFAULT_PATTERN}")
     p.add_argument("--no-rotate-seams", action="store_true", help="keep closed strands' starts in place between layers")
     p.add_argument("--phase-shift", action="store_true", help="shift every family by half a road width on odd layers")
     p.add_argument("--ordering", choices=("improved", "greedy"), default="improved",
@@ -342,7 +342,7 @@ def cmd_plan(args) -> int:
     fld = None if inputs.field is None else inputs.field.for_z(lp.layer.z)
     if lp.strands:
         extra = f", {len(lp.gap_fill)} gap-fill road(s)" if lp.gap_fill else ""
-        plot_toolpath(preview_path, lp.layer, lp.strands, fld, process.process.road_width,
+        plot_toolpath(preview_path, lp.layer, lp.planned, fld, process.process.road_width,
                       title=f"{Path(args.part).name}: {args.planner}, layer {lp.layer.index}, "
                             f"f = {lp.metrics.get('alignment')}, {lp.metrics.get('strands')} strand(s){extra}",
                       gap_fill=lp.gap_fill)

@@ -104,7 +104,7 @@ def plot_compare(path, rows: list[CompareRow], layer_index: int, field, road_wid
     for ax, row in zip(axes[:, 0], done):
         lp = row.plan.layers[layer_index]
         draw_polygon(ax, lp.layer.polygon, facecolor="#eeeeee")
-        draw_toolpath(ax, lp.strands, None if field is None else field.for_z(lp.layer.z), road_width,
+        draw_toolpath(ax, lp.planned, None if field is None else field.for_z(lp.layer.z), road_width,
                       gap_fill=lp.gap_fill)
         v = row.values
         ax.set_title(f"{row.planner}: f = {_cell('{:.4f}', v['alignment'])}, {lp.metrics.get('strands')} strands, "

@@ -9,8 +9,8 @@ Conventions (all lengths mm, speeds mm/s in parameters, F in mm/min in the outpu
 - E: a road of width w and the layer's height h has cross-section A (rectangle w·h or stadium
   (w − h)·h + π h²/4, ``process.cross_section``); w is the strand's own ``width`` when set
   (variable-width plastic gap fill) and ``process.road_width`` otherwise. A stadium needs w ≥ h: a
-  strand narrower than the layer height is extruded as a rectangle w·h (a road squeezed into a gap
-  narrower than it is tall has flat sides, not round ones). A move of XY length L extrudes
+  strand narrower than the layer height is extruded as an ellipse π·w·h/4, which meets the stadium
+  at w = h, so E never grows as a road narrows (:func:`strand_road_area`). A move of XY length L extrudes
   ``A · L / (π d²/4) · extrusion_multiplier`` mm of filament. Absolute E (M82, ``G92 E0`` at each
   layer) or relative E (M83); the writer emits exactly one of M82/M83 and templates may not.
   Retraction is ``G1 E-r`` / ``G1 E+r`` around travels, so in absolute mode the E register only

@@ -104,19 +104,17 @@ def draw_toolpath(ax, strands, field=None, road_width: float | None = None, trav
                   gap_fill=()) -> None:
     """Roads coloured by alignment |t̂·v| (eq. 5's summand) and travels dashed, mm.
 
-    Without a field the roads are drawn in one colour. Strands in ``gap_fill`` (plastic gap-fill roads,
-    see :func:`cam.pipeline.run_gap_fill`) are drawn as light blue bands of their true width, without
-    their travels and starts, which would hide the planned roads.
+    Without a field the roads are drawn in one colour. ``gap_fill`` (plastic gap-fill roads, see
+    :func:`cam.pipeline.run_gap_fill`; not among ``strands``) is drawn under them as light blue bands
+    of its true width, without travels and starts, which would hide the planned roads.
     """
     from matplotlib.collections import LineCollection
 
     if gap_fill:
         from cam.metrics import road_footprint
 
-        fill_ids = {id(s) for s in gap_fill}
         draw_polygon(ax, road_footprint(list(gap_fill), road_width or 0.9), facecolor="#8fb3e0", edgecolor="none",
                      linewidth=0.0, alpha=0.8)
-        strands = [s for s in strands if id(s) not in fill_ids]
 
     segs, colours = [], []
     for s in strands:
