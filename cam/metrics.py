@@ -642,9 +642,10 @@ def total_metrics(layers: Sequence[dict]) -> dict:
         out["void_planned"] = _area_weighted(vals("void_planned"))
     if any("alignment_fiber" in d for d in layers):
         out["alignment_fiber"] = _pooled(layers, "alignment_fiber")
-    if vals("stacked_seams_roads"):
-        pairs = vals("stacked_seams_roads")
-        out["stacked_seams_roads"] = _json_number(sum(v for v, _ in pairs) / len(pairs), 5)
+    for key in ("stacked_seams_roads", "stacked_gaps_printed"):
+        pairs = vals(key)
+        if pairs:
+            out[key] = _json_number(sum(v for v, _ in pairs) / len(pairs), 5)
     if any("gap_fill_roads" in d for d in layers):
         out["gap_fill_roads"] = int(sum(d.get("gap_fill_roads") or 0 for d in layers))
         out["gap_fill_mm"] = _json_number(sum(d.get("gap_fill_mm") or 0.0 for d in layers), 3)

@@ -286,10 +286,11 @@ def measure(plan: Plan, process, progress=None) -> None:
     planner's roads: gap fill is plastic, and a gap it fills is still a gap in the reinforcement.
     ``covered``, ``void``, ``overlap``, ``outside``, ``extruded_mm`` and ``travel_mm`` count every
     road the layer prints; ``void_planned`` is the void of the planner's roads alone and
-    ``gap_fill_roads`` / ``gap_fill_mm`` what gap fill added.
+    ``gap_fill_roads`` / ``gap_fill_mm`` what gap fill added. ``stacked_gaps_printed`` is the
+    stacking of what stays empty once the gap fill is printed (through-thickness porosity).
     """
     from cam.metrics import (ALIGNMENT_SPACING, _alignment_samples, _json_number, coverage, fiber_roads,
-                             layer_metrics, stacked_seams, strand_stats, total_metrics)
+                             layer_metrics, stacked_gaps, stacked_seams, strand_stats, total_metrics)
 
     road_width = process.process.road_width
     field = plan.inputs.field
@@ -305,12 +306,13 @@ def measure(plan: Plan, process, progress=None) -> None:
                          else cov_planned)
         cov_planned, cov = covs[key]
         fz = field.for_z(lp.layer.z)
-        m = layer_metrics(planned, lp.layer.polygon, fz, road_width, below=below, cov=cov_planned)
+        m = layer_metrics(planned, lp.layer.polygon, fz, road_width, below=None if below is None else below[:2], cov=cov_planned)
         if below is not None:
             # A seam is where a fiber starts or ends (the paper's delayed starts); a road too short for
             # fiber prints plastic and leaves none. Over every road, as the issue first counted it:
             m["stacked_seams_roads"] = m["stacked_seams"]
             m["stacked_seams"] = _json_number(stacked_seams(fiber_roads(below[0]), fiber_roads(planned), road_width), 5)
+            m["stacked_gaps_printed"] = _json_number(stacked_gaps(below[2], cov["void_geometry"]), 5)
         # layer_metrics takes alignment over the fiber strands; the paper's f is over every road the
         # planner laid, short ones printed plastic included, so planners compare on the same roads
         fiber_f, fiber_n = m["alignment"], m["alignment_samples"]
@@ -324,7 +326,7 @@ def measure(plan: Plan, process, progress=None) -> None:
               "extruded_mm": _json_number(stats["extruded_length"], 3),
               "travel_mm": _json_number(stats["travel_length"], 3)}
         lp.metrics = m
-        below = (planned, cov_planned["void_geometry"])
+        below = (planned, cov_planned["void_geometry"], cov["void_geometry"])
         if progress is not None:
             progress(f"metrics layer {lp.layer.index + 1}/{len(plan.layers)}: f={m['alignment']} "
                      f"strands={m['strands']} void={m['void']} (planned {m['void_planned']}) overlap={m['overlap']}")

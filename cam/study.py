@@ -284,6 +284,8 @@ def _run_variant(args):
         "stacked_seams": t.get("stacked_seams"),
         "stacked_gaps": t.get("stacked_gaps"),
         "stacked_seams_roads": t.get("stacked_seams_roads"),
+        # what stays empty once the gap fill is printed: porosity that lines up through the part
+        "stacked_gaps_after_gap_fill": t.get("stacked_gaps_printed"),
         "cuts": t.get("cuts"),
         "seconds": round(seconds, 3),
         "per_layer": [{"layer": lp.layer.index, "configuration": lp.info.get("configuration"),
@@ -421,7 +423,7 @@ def table_csv(rows: list[dict]) -> str:
     """The study as CSV with machine-readable keys as the header (empty cells: undefined)."""
     varied = _varied(rows)
     keys = (["variant", "alternate"] + varied + ["layers"] + [k for k, _, _ in COLUMNS]
-            + ["stacked_seams_roads", "overlap", "void_after_gap_fill", "cuts", "note"])
+            + ["stacked_seams_roads", "overlap", "void_after_gap_fill", "stacked_gaps_after_gap_fill", "cuts", "note"])
     buf = io.StringIO()
     writer = csv.writer(buf, lineterminator="\n")
     writer.writerow(keys)

@@ -63,6 +63,12 @@ def test_gap_fill_adds_plastic_roads_after_the_planned_ones_and_fills_the_voids(
         assert m["void_planned"] == mo["void"] and m["void"] < 0.6 * mo["void"]  # Poisson: 6.5 % -> 3.3 %
         assert m["gap_fill_roads"] == len(fill) and mo["gap_fill_roads"] == 0
         assert m["overlap"] <= mo["overlap"] + 0.02 and m["outside"] <= mo["outside"] + 0.01
+    # The stacking of what stays empty: without gap fill it is the planned roads' stacking; identical
+    # layers stack their remaining voids completely either way.
+    up, up_off = result.layers[1].metrics, off.layers[1].metrics
+    assert up_off["stacked_gaps_printed"] == up_off["stacked_gaps"] == pytest.approx(1.0)
+    assert up["stacked_gaps"] == pytest.approx(1.0) and up["stacked_gaps_printed"] == pytest.approx(1.0)
+    assert result.totals["stacked_gaps_printed"] == up["stacked_gaps_printed"]
 
 
 def test_gcode_of_a_plan_agrees_with_the_report(poisson_plan):
@@ -147,6 +153,9 @@ def test_spline_plan_of_the_mbb_keeps_r_min_and_its_gcode_agrees_with_the_report
     assert result.totals["fiber_strands"] < result.totals["strands"]
     again = build_gcode(toolpath_layers(result), process, summary=result.totals)
     assert again.text == program.text
+    # the gap fill fills most of the voids the two configurations share
+    up = result.layers[1].metrics
+    assert up["stacked_gaps_printed"] < 0.6 * up["stacked_gaps"], up
 
 
 def test_phase_shift_moves_the_odd_layers_roads_by_half_a_spacing():
