@@ -172,8 +172,9 @@ def phase_shift_families(family_set, layer_index: int, road_width: float, fracti
 
     The kept spans (``tags["spans"]``, root parameters) are kept as they are: the shifted root has
     the same parameterisation. Roads on one side of each family move ``fraction · w`` nearer to
-    whatever bounds them (the fitter's stay-inside term pushes back), and the other side gains the
-    same gap; this is the price of staggering the gaps between layers, and the study measures it.
+    whatever bounds them, and the other side gains the same gap: :func:`trim_spans_to_slice` cuts
+    the first back inside the slice and can fill the second (MBB: outside 4.0 % of the deposit
+    untrimmed, 2.0 % trimmed and filled, 2.7 % unshifted).
 
     Args:
         family_set: the seeded :class:`~geometry.families.FamilySet` of one slice and configuration.
