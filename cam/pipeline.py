@@ -390,15 +390,20 @@ def _unshift_infeasible(plan: Plan, keys: list, fits: list, seeds: dict, layers:
     return {keys[j] for j in bad}
 
 
-def _shifted(family_set, phase: int, road_width: float, seed_opts):
-    """The seeded set moved by the half-spacing phase (odd phase), its spans re-cut to r_min: the shift
-    tightens the inner offsets of every bend beyond what the seeder checked."""
-    from cam.alternation import phase_shift_families
+def _shifted(family_set, phase: int, road_width: float, seed_opts, polygon):
+    """The seeded set moved by the half-spacing phase (odd phase), its spans re-cut to the slice (the side
+    moving out is cut back ``seed_opts.margin`` inside; the side that gained room gets one more road where
+    it fits) and then to r_min (the shift tightens the inner offsets of every bend; the added roads are
+    checked too)."""
+    from cam.alternation import phase_shift_families, trim_spans_to_slice
     from cam.seeding import trim_spans_to_radius
 
     if not phase:
         return family_set
-    return trim_spans_to_radius(phase_shift_families(family_set, phase, road_width), seed_opts)
+    moved = phase_shift_families(family_set, phase, road_width)
+    moved = trim_spans_to_slice(moved, polygon, road_width, seed_opts.margin, seed_opts.piece_min,
+                                add_offsets=True, clearance=(1.0 - seed_opts.overlap_tolerance) * road_width)
+    return trim_spans_to_radius(moved, seed_opts)
 
 
 def run_splines(plan: Plan, process, options: PlanOptions, progress=None) -> None:
@@ -455,7 +460,8 @@ def run_splines(plan: Plan, process, options: PlanOptions, progress=None) -> Non
         if not idx:
             continue
         opts = dataclasses.replace(fit_opts, reachable_radius=False) if shifted else fit_opts
-        got = fit_layers([(_shifted(seeds[keys[j][0]][0][keys[j][1]], keys[j][2], w, seed_opts),
+        got = fit_layers([(_shifted(seeds[keys[j][0]][0][keys[j][1]], keys[j][2], w, seed_opts,
+                                    layers[keys[j][0]].polygon),
                            layers[keys[j][0]].polygon) for j in idx],
                          [field.for_z(layers[keys[j][0]].z) for j in idx], opts, jobs=options.jobs)
         for j, res in zip(idx, got):
