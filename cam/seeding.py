@@ -43,6 +43,12 @@ The paper's user draws the initial families by hand; here they come from the sli
 4. **Field fill** (with a field): whatever is left uncovered is seeded along field streamlines —
    the seed with the most free room and the longest free streamline first, its root a fit of the
    streamline, offsets on both sides as far as they stay aligned and free.
+5. **Void fill** (every configuration, field or not): what every earlier pass left — hole tips,
+   truss nodes, sharp corners — is seeded like the field fill but along the nearest kept road
+   (:class:`_RoadDirections`, so the new roads run parallel to their neighbours), on a finer grid
+   (:data:`VOID_GRID`), wherever :data:`VOID_MIN_ROOM` w of room is left, with pieces as short as
+   ``min_piece_length``; with a field they keep the plug pass's alignment limit
+   (``plug_misalignment``). Capped at ``void_fill_families`` families.
 
 **Minimum turning radius** (``min_radius`` = r_min, default 3 mm; 0 disables): the fitter
 (:mod:`cam.fitting`) requires r ≥ r_min on every printed offset, and cannot recover from a
@@ -111,6 +117,18 @@ SPAN_RADIUS_MARGIN = 0.01
 #: Centre lines are smoothed to r_min·(1 + this) before the root fit, leaving the cubic fit some
 #: room above the roots' limit.
 SMOOTH_RADIUS_MARGIN = 0.12
+#: Rings an outer walk lays beyond the member half-width (95th percentile of its skeleton radius)
+#: / w + 1: where a hole sits in a block (the L bracket's ends) the boundary is farther than the
+#: half-width and only more rings reach it (L bracket loops: covered 0.842 -> 0.867, 4 pieces).
+OUTER_EXTRA_RINGS = 3
+#: Void fill (the last pass): seeds on a grid this many w apart ...
+VOID_GRID = 0.75
+#: ... need this many w of room (distance to kept roads, or to the boundary plus w/2).
+VOID_MIN_ROOM = 1.0
+#: ... and trace their streamlines in steps of this many w; the pass adds at most this share of
+#: the pieces seeded before it (each piece is a strand).
+VOID_TRACE_STEP = 0.5
+VOID_PIECE_SHARE = 0.12
 
 
 
@@ -161,6 +179,9 @@ class SeedOptions:
     field_fill: seed the region still uncovered along the field (needs a field); the "field"
         configuration always does (it is nothing else).
     max_field_families: cap on field-seeded families per configuration.
+    void_fill_families: cap on the void fill's families per configuration (the last pass: roads
+        parallel to their neighbours in the voids left, pieces down to ``min_piece_length``); 0
+        disables it.
     max_boundary_vertices: slices with more boundary vertices are simplified first.
     simplify: boundary simplification tolerance for such slices; default resolution/4.
     min_radius: r_min, the smallest radius of curvature (mm) the fitter allows (default 3 mm, the
@@ -189,6 +210,7 @@ class SeedOptions:
     long_piece: float = 15.0
     field_fill: bool = True
     max_field_families: int = 40
+    void_fill_families: int = 40
     max_boundary_vertices: int = 5000
     simplify: float | None = None
     min_radius: float = 3.0
@@ -211,6 +233,7 @@ class SeedOptions:
             (0 < self.max_misalignment <= math.pi / 2, "max_misalignment must be in (0, pi/2]"),
             (self.long_piece >= 0, "long_piece must be >= 0 mm"),
             (self.max_field_families >= 0, "max_field_families must be >= 0"),
+            (self.void_fill_families >= 0, "void_fill_families must be >= 0"),
             (self.max_boundary_vertices >= 16, "max_boundary_vertices must be >= 16"),
             (self.simplify is None or self.simplify >= 0, "simplify must be >= 0 mm"),
             (self.min_radius >= 0 and math.isfinite(self.min_radius), "min_radius must be >= 0 mm"),
@@ -2189,7 +2212,7 @@ def _loop_candidates(ma: MedialAxis, grp: _Groups, field, opts: SeedOptions, cap
         if root.n_knots < 3:
             continue
         rad = np.concatenate([r for *_, r in seq])
-        n_side = min(cap, math.ceil(float(np.quantile(rad, 0.95)) / w) + 1)
+        n_side = min(cap, math.ceil(float(np.quantile(rad, 0.95)) / w) + 1 + (OUTER_EXTRA_RINGS if kind == "outer" else 0))
         dmax = (n_side + 1) * w
         # Refine only the corner segments: pieces were refined already and are shared.
         frozen = set()
@@ -2336,12 +2359,24 @@ def _traced_lines(top: np.ndarray, grid: np.ndarray, traced: dict, field, packer
 
 
 def _field_fill(packer: _Packer, polygon, field, opts: SeedOptions, prefix: str,
-                accept) -> int:
+                accept, grid_step: float = 1.5, min_free: float = 1.5, min_length: float | None = None,
+                max_families: int | None = None, trace_step: float = 1.0,
+                cos_limit: float | None = None, tag: str = "field", max_pieces: int | None = None) -> int:
     """Seed the uncovered region along the field; ``accept(candidate, spans, length, pts)``
-    records each family placed. Returns the number of families added."""
+    records each family placed. Returns the number of families added.
+
+    grid_step, min_free: seeds lie on a grid this many w apart and need this many w of free room
+    (distance to kept roads, or to the boundary plus w/2); min_length: shortest streamline and
+    kept road of a family, mm (default ``opts.min_family_length``); max_families: default
+    ``opts.max_field_families``; trace_step: streamline step, w; cos_limit: the alignment filter's
+    threshold (None: ``max_misalignment``); tag: the families' ``tags["source"]``; max_pieces:
+    most kept pieces (spans) of all families added (a family that would pass it is not laid). The void fill (:func:`_void_fill`) uses a finer grid, less
+    room and shorter roads."""
     w = opts.w
     minx, miny, maxx, maxy = polygon.bounds
-    g = 1.5 * w
+    g = grid_step * w
+    min_len = opts.min_family_length if min_length is None else float(min_length)
+    cap = opts.max_field_families if max_families is None else int(max_families)
     gx, gy = np.meshgrid(np.arange(minx + g / 2, maxx, g), np.arange(miny + g / 2, maxy, g))
     grid = np.column_stack([gx.ravel(), gy.ravel()])
     grid = grid[shapely.contains_xy(packer.inner, grid[:, 0], grid[:, 1])]
@@ -2350,24 +2385,24 @@ def _field_fill(packer: _Packer, polygon, field, opts: SeedOptions, prefix: str,
     boundary = shapely.union_all([polygon.boundary])
     d_edge = shapely.distance(shapely.points(grid), boundary)
     blocked = np.zeros(len(grid), dtype=bool)
-    step = w
+    step = trace_step * w
     diag = math.hypot(maxx - minx, maxy - miny)
     max_steps = int(2 * diag / step) + 2
-    added = 0
+    added = pieces = 0
     # The grid's clearance is kept up to date from the newly committed samples only: the
     # nearest distance to all samples is the smaller of those to the old and to the new ones.
     clear = packer.clearance(grid)
     seen = len(packer.pts)
     traced: dict[int, tuple] = {}  # streamline halves per seed, see _traced_lines
-    for _ in range(opts.max_field_families * 3):
-        if added >= opts.max_field_families:
+    for _ in range(cap * 3):
+        if added >= cap:
             break
         if len(packer.pts) > seen:
             clear = np.minimum(clear, _tree(packer.pts[seen:]).query(grid)[0])
             seen = len(packer.pts)
         free = np.minimum(clear, d_edge + w / 2)
         free[blocked] = 0.0
-        ok = free >= 1.5 * w
+        ok = free >= min_free * w
         if not ok.any():
             break
         idx = np.flatnonzero(ok)
@@ -2378,7 +2413,7 @@ def _field_fill(packer: _Packer, polygon, field, opts: SeedOptions, prefix: str,
         best = int(np.argmax(score))
         seed_i = top[best]
         line = lines[best]
-        if lengths[best] < max(opts.min_family_length, 2 * w):
+        if lengths[best] < max(min_len, 2 * w):
             blocked[_rownorm(grid - grid[seed_i]) < max(free[seed_i], 2 * w)] = True
             continue
         try:
@@ -2391,16 +2426,63 @@ def _field_fill(packer: _Packer, polygon, field, opts: SeedOptions, prefix: str,
         dmax = (m + 1) * w
         root, _ = _refine_root(root, [-dmax, dmax], opts.refine_tolerance * w, r_min=opts.min_radius, step=w)
         order = [0] + [k for i in range(1, m + 1) for k in (i, -i)]
-        fam = Family(root, w, tuple(range(-m, m + 1)), id=f"{prefix}{added}", tags={"source": "field"})
-        cand = _Candidate(fam, order, "field", True, [])
+        fam = Family(root, w, tuple(range(-m, m + 1)), id=f"{prefix}{added}", tags={"source": tag})
+        cand = _Candidate(fam, order, "field", True, [], cos_limit)
         spans, length, pts = packer.place(cand)
-        if length < opts.min_family_length:
+        n_pieces = sum(len(v) for v in spans.values())
+        if length < min_len or (max_pieces is not None and pieces + n_pieces > max_pieces):
             blocked[_rownorm(grid - grid[seed_i]) < max(0.5 * free[seed_i], 2 * w)] = True
             continue
         packer.commit(pts)
         accept(cand, spans, length, pts)
         added += 1
+        pieces += n_pieces
     return added
+
+
+class _RoadDirections:
+    """Road directions (unit vectors, sign arbitrary) at any point: the tangent of the nearest
+    committed road sample of a packer (a snapshot). The void fill traces along it where no field
+    is given, so its roads run parallel to their neighbours."""
+
+    def __init__(self, packer: _Packer) -> None:
+        pts, own = packer.pts, packer.owner_id
+        # Samples of one piece were committed in order along it, about h apart: a neighbour
+        # in the array is the next sample of the same road when it has the same owner and is
+        # close; a tangent from both such neighbours (one at a piece's end).
+        d = np.diff(pts, axis=0)
+        ok = (own[1:] == own[:-1]) & (_rownorm(d) < 3.0 * packer.h)
+        t = np.zeros_like(pts)
+        t[:-1] += np.where(ok[:, None], d, 0.0)
+        t[1:] += np.where(ok[:, None], d, 0.0)
+        n = _rownorm(t)
+        good = n > 0
+        self.t = t[good] / n[good, None]
+        self.tree = _tree(pts[good]) if good.any() else None
+
+    def direction(self, xy: np.ndarray) -> np.ndarray:
+        if self.tree is None:
+            return np.tile([1.0, 0.0], (len(xy), 1))
+        _d, i = self.tree.query(xy)
+        return self.t[i]
+
+
+def _void_fill(packer: _Packer, polygon, field, opts: SeedOptions, prefix: str, accept,
+               pieces_before: int) -> int:
+    """Last pass: roads in the voids every earlier pass left (hole tips, sharp corners, truss
+    nodes), traced along the field or, without one, along the nearest kept road
+    (:class:`_RoadDirections`), where at least :data:`VOID_MIN_ROOM` w of room is left; pieces
+    as short as ``opts.piece_min``. Roads keep r_min and (with a field) the alignment filter like
+    every other family; the pass adds at most :data:`VOID_PIECE_SHARE` of the ``pieces_before``
+    (every piece is a strand). Returns the number of families added."""
+    budget = int(VOID_PIECE_SHARE * pieces_before)
+    if opts.void_fill_families <= 0 or packer.tree is None or budget <= 0:
+        return 0
+    direction = _RoadDirections(packer)
+    return _field_fill(packer, polygon, direction, opts, prefix, accept, grid_step=VOID_GRID,
+                       min_free=VOID_MIN_ROOM, min_length=opts.piece_min,
+                       max_families=opts.void_fill_families, trace_step=VOID_TRACE_STEP,
+                       cos_limit=math.cos(opts.plug_misalignment), tag="void", max_pieces=budget)
 
 
 # ==========================================================================================
@@ -2677,6 +2759,11 @@ def _run_configuration(name: str, parts_info, polygon, field, opts: SeedOptions)
             plug = (dataclasses.replace(cand, cos_limit=math.cos(opts.plug_misalignment))
                     if opts.plug_misalignment < math.pi / 2 else dataclasses.replace(cand, filter_field=False))
             _place_more(packer, cand, placed, opts, plug, give_up=len(plug.order))
+
+    def accept_void(cand, spans, length, pts):
+        placed[cand.family.id] = (cand, spans, length)
+    _void_fill(packer, polygon, field, opts, f"{name[0]}v", accept_void,
+               sum(len(v) for _c, spans, _l in placed.values() for v in spans.values()))
     cache = _OffsetCache()  # the span check and the strands read the same offsets
     fs = _finish(list(placed.values()), links_all, {"configuration": name}, opts, cache)
     for f in fs.families:

@@ -174,12 +174,14 @@ def test_huge_boundary_is_simplified():
 
 # Covered fraction the radius rule (r_min = 3 mm) leaves: the MBB holes have corners far
 # tighter than 3 mm and the L bracket's holes a radius of 2.5 mm, and the rings of "loops"
-# stepping towards them are cut there (measured 85.9 % and 85.4 %, 91.0 % and 91.6 % without
-# the rule); everything else keeps the issue's 90 % target.
+# stepping towards them are cut there (0.91 / 0.916 without the rule). The void fill (last pass,
+# roads parallel to their neighbours in what is left) and the outer walks' extra rings lift
+# MBB loops 0.848 -> 0.859 and L bracket loops 0.842 -> 0.885; the MBB hole tips and truss nodes
+# are voids a few mm across in which few pieces >= 4 w that keep r_min and the alignment fit.
 # The MBB branches: alignment first by default (misaligned corner roads are not laid), which leaves
-# the beam's two sharp corners partly void; the coverage-first options reach 90 % (test below).
-# The L bracket's loops lose about 1 % to the 4 w piece minimum (slivers dropped: 51 -> 45 pieces).
-COVERED_MIN = {("mbb", "loops"): 0.84, ("l_bracket", "loops"): 0.84, ("mbb", "branches"): 0.88}
+# the beam's two sharp corners partly void (0.888 -> 0.893 with the void fill); the coverage-first
+# options reach 90 % (test below).
+COVERED_MIN = {("mbb", "loops"): 0.855, ("l_bracket", "loops"): 0.88, ("mbb", "branches"): 0.89}
 
 
 @pytest.mark.parametrize("name", ["mbb", "plate_hole", "l_bracket"])
@@ -252,21 +254,58 @@ def test_alignment_first_defaults_trade_corner_coverage_for_alignment(fixture_se
 
 
 def test_mbb_pieces_are_few_and_long(fixture_seeds):
-    """Every kept piece is a strand (a fiber cut): the MBB seeds at most 85 / 115 pieces (117 /
-    122 before two-round packing and the 4 w piece minimum) while keeping the earlier coverage
-    (0.886 / 0.845) and alignment (f, eq. 5, >= 0.96); no piece is shorter than the minimum."""
+    """Every kept piece is a strand (a fiber cut): the MBB seeds at most 90 / 125 pieces (117 /
+    122 before two-round packing and the 4 w piece minimum; 79 / 111 before the void fill, which
+    may add at most 15 %) while keeping the earlier coverage
+    (0.89 / 0.855) and alignment (f, eq. 5, >= 0.955); no piece is shorter than the minimum."""
     from cam.fitting import alignment_eq5
 
     _poly, fld = _field_for("mbb")
     _p, res = fixture_seeds["mbb"]
-    bound = {"branches": (85, 0.886), "loops": (115, 0.845)}
+    bound = {"branches": (90, 0.89), "loops": (125, 0.855)}
     for config, (most, covered) in bound.items():
         q = res.quality[config]
         assert q["pieces"] <= most, (config, q["pieces"])
         assert q["covered"] >= covered, (config, q["covered"])
-        assert alignment_eq5(res.configurations[config], fld) >= 0.96, config
+        assert alignment_eq5(res.configurations[config], fld) >= 0.955, config  # 0.960 before the void fill
         lengths = [s.length for s in res.strands[config]]
         assert min(lengths) >= 0.99 * res.options.piece_min, (config, min(lengths))
+
+
+def test_void_fill_covers_more_within_the_piece_and_alignment_budget(fixture_seeds):
+    """The last pass lays roads in the voids left (parallel to the nearest kept road): more covered
+    on the MBB and the L bracket, at most 15 % more pieces, alignment (eq. 5) within 0.005, no
+    more overlap than the tolerance allows, r_min and the piece minimum kept (tests above)."""
+    from cam.fitting import alignment_eq5
+
+    for name in ("mbb", "l_bracket"):
+        poly, fld = _field_for(name)
+        _p, with_fill = fixture_seeds[name]
+        without = seed_layer(poly, fld, void_fill_families=0)
+        gained = 0.0
+        for config in CONFIGURATIONS:
+            q0, q1 = without.quality[config], with_fill.quality[config]
+            assert q1["covered"] >= q0["covered"] - 1e-9, (name, config)
+            assert q1["pieces"] <= 1.15 * q0["pieces"], (name, config, q0["pieces"], q1["pieces"])
+            assert q1["overlap"] <= q0["overlap"] + 0.002, (name, config)
+            if fld is not None:
+                f0 = alignment_eq5(without.configurations[config], fld)
+                f1 = alignment_eq5(with_fill.configurations[config], fld)
+                assert f1 >= f0 - 0.005, (name, config, f0, f1)
+            gained = max(gained, q1["covered"] - q0["covered"])
+        assert gained >= 0.005, name
+
+
+def test_road_directions_follow_the_nearest_kept_road():
+    from cam.seeding import _Packer, _RoadDirections, _Samples
+
+    packer = _Packer(box(0, 0, 40, 40), SeedOptions(road_width=W), None)
+    t = np.linspace(0, 1, 120)
+    a = np.column_stack([5 + 30 * t, np.full_like(t, 5.0)])  # along x
+    b = np.column_stack([np.full_like(t, 35.0), 10 + 25 * t])  # along y
+    packer.commit(_Samples(np.vstack([a, b]), np.array(["a k=0"] * 120 + ["b k=0"] * 120, dtype=object)))
+    d = _RoadDirections(packer).direction(np.array([[20.0, 7.0], [33.0, 25.0], [5.0, 5.0]]))
+    assert np.allclose(np.abs(d), [[1, 0], [0, 1], [1, 0]], atol=1e-9)
 
 
 def test_two_round_packing_trades_slivers_for_long_roads(fixture_seeds):
@@ -341,8 +380,9 @@ def test_configurations_differ(fixture_seeds):
     _poly, res = fixture_seeds["mbb"]
     a, b, c = (res.configurations[n] for n in ("branches", "loops", "field"))
     assert len({x.tags["configuration"] for x in (a, b, c)}) == 3
-    # The field configuration lays every road along the field: no skeleton family at all.
-    assert c.families and all(f.tags["source"] == "field" for f in c.families)
+    # The field configuration lays every road along the field (and the void fill along its roads):
+    # no skeleton family at all.
+    assert c.families and all(f.tags["source"] in ("field", "void") for f in c.families)
     assert any(f.tags["source"] != "field" for f in a.families)
     # Qualitatively different: loops around the holes against open branch families.
     n_closed = [sum(f.closed for f in fs.families) for fs in (a, b)]

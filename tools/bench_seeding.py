@@ -40,8 +40,9 @@ from geometry.slicing import slice_part  # noqa: E402
 TARGETS = {"mbb", "plate_hole", "l_bracket"}
 #: Most CPU seconds for seeding one configuration of one layer (issue 4).
 SECONDS_MAX = 1.0
-#: Most pieces per configuration on MBB layer 0 (117 / 122 before two-round packing).
-PIECES_MAX = {("mbb", "branches"): 85, ("mbb", "loops"): 115}
+#: Most pieces per configuration on MBB layer 0 (117 / 122 before two-round packing, 79 / 111 before
+#: the void fill, which may add at most 15 %).
+PIECES_MAX = {("mbb", "branches"): 90, ("mbb", "loops"): 125}
 
 
 def fixtures(only=None):
