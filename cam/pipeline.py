@@ -562,8 +562,7 @@ def run_gap_fill(plan: Plan, process, jobs: int = 1, progress=None) -> None:
     """Add plastic roads in the voids the planned roads leave (:func:`cam.gapfill.fill_gaps`), in place.
 
     Runs when ``process.gap_fill`` is on, for every planner, so the planners are compared on the
-    same terms. Widths are ``process.gap_fill_min_width`` / ``_max_width`` times the road width (mm);
-    the narrowest is at least the tallest layer's height.
+    same terms. Widths are ``process.gap_fill_min_width`` / ``_max_width`` times the road width (mm).
     The plastic roads go after the layer's planned roads, or just before the last one when that
     strand carries on into the next layer (it must stay last). Layers with the same slice and roads
     are filled once.
@@ -574,12 +573,7 @@ def run_gap_fill(plan: Plan, process, jobs: int = 1, progress=None) -> None:
     if not pp.gap_fill or not plan.has_toolpath:
         return
     w = pp.road_width
-    # A bead cannot be squeezed narrower than it is tall (0.4 w of a 0.45 mm road is 0.18 mm, under a
-    # 0.25 mm layer): the narrowest gap-fill road is at least the tallest layer, up to the widest.
-    tallest = max(lp.layer.height for lp in plan.layers)
-    max_width = pp.gap_fill_max_width * w
-    opts = GapFillOptions(road_width=w, min_width=min(max(pp.gap_fill_min_width * w, tallest), max_width),
-                          max_width=max_width)
+    opts = GapFillOptions(road_width=w, min_width=pp.gap_fill_min_width * w, max_width=pp.gap_fill_max_width * w)
     t0 = time.perf_counter()
     keys = [_share_key(lp, first) for lp, first in zip(plan.layers, plan.same_as)]
     distinct = sorted(set(keys))

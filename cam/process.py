@@ -136,7 +136,7 @@ class ProcessSettings:
     relative_e: bool = _p(False, "", "relative E (M83) instead of absolute E (M82 with G92 E0 at each layer)")
     gap_fill: bool = _p(True, "", "fill the voids the planned roads leave with plastic (matrix-only) roads of the "
                         "void's width (cam.gapfill); false = planned roads only")
-    gap_fill_min_width: float = _p(0.4, "× road_width", "narrowest gap-fill road, never narrower than the tallest layer; narrower gaps are printed this wide "
+    gap_fill_min_width: float = _p(0.4, "× road_width", "narrowest gap-fill road; narrower gaps are printed this wide "
                                    "down to half of it, thinner ones are left", gt=0, le=1)
     gap_fill_max_width: float = _p(1.5, "× road_width", "widest gap-fill road; voids twice the road width across get "
                                    "contour loops of road width", ge=1, le=2)

@@ -71,19 +71,6 @@ def test_gap_fill_adds_plastic_roads_after_the_planned_ones_and_fills_the_voids(
     assert result.totals["stacked_gaps_printed"] == up["stacked_gaps_printed"]
 
 
-def test_gap_fill_roads_are_at_least_as_wide_as_the_layer_is_tall():
-    """With the neat profile 0.4 w is 0.18 mm, under the 0.25 mm first layer: no gap-fill road is narrower
-    than its layer is tall, and the fill still closes most of the void."""
-    process = load_process("neat")
-    w = process.process.road_width
-    assert process.process.gap_fill_min_width * w < process.process.first_layer_height
-    result = plan(load_inputs(str(MBB)), SliceOptions(layer_height=0.25, first_layer_height=0.25), process,
-                  PlanOptions(planner="poisson"))
-    fill = [s for lp in result.layers for s in lp.gap_fill]
-    assert fill and min(s.width for s in fill) >= 0.25 - 1e-9
-    assert result.totals["void"] < 0.7 * result.totals["void_planned"]
-
-
 def test_gcode_of_a_plan_agrees_with_the_report(poisson_plan):
     result, process = poisson_plan
     program = build_gcode(toolpath_layers(result), process, summary=result.totals)
