@@ -75,6 +75,14 @@ def test_every_shipped_profile_loads_by_name_and_by_path():
     assert load_process("neat").fiber.enabled is False
 
 
+def test_no_shipped_profile_lays_gap_fill_narrower_than_its_layers_are_tall():
+    """A bead squeezed narrower than its layer is tall does not bond; the default 0.4 w is 0.18 mm on
+    neat's 0.45 mm road, under its 0.25 mm first layer, so that profile raises the minimum."""
+    for name in [None] + profile_names():
+        pp = load_process(name).process
+        assert pp.gap_fill_min_width * pp.road_width >= max(pp.layer_height, pp.first_layer_height), name
+
+
 @pytest.mark.parametrize("text, expected", [
     ("[process]\nfoo = 1\n", "unknown key process.foo"),
     ("[printer]\nx = 1\n", "unknown section [printer]"),
