@@ -449,3 +449,267 @@ def _extra_tree(extra, step: float):
             p = sp.evaluate(uu)
             lines.append(np.stack([p[:-1], p[1:]], axis=1))
     return shapely.STRtree(shapely.linestrings(np.concatenate(lines)))
+
+
+# ------------------------------------------------------------------------- flush alternation
+
+#: Gap (fraction of w) between a flush family's outermost road edge and the slice boundary; negative
+#: lets the road run that far over the boundary. Default 0: the road's edge meets the boundary.
+FLUSH_TOLERANCE = 0.0
+
+#: Only samples of an outermost road within this many road widths of the boundary count as facing it:
+#: farther, the road is bounded by another family, not by the slice.
+FLUSH_NEAR = 1.5
+
+#: Angle (rad) where the half plane of "even" boundary directions starts; away from the axis directions
+#: (0, ±pi/2, pi) that straight-edged parts' boundaries mostly face.
+FLUSH_HALF_PLANE = -np.pi / 2 + 0.3
+
+#: Side rules of :func:`flush_shift_families`.
+FLUSH_RULES = ("halfplane", "parity")
+
+
+def link_groups(family_set) -> list[list[str]]:
+    """Family ids grouped by knot links (connected components), each group and the groups in set order."""
+    ids = [f.id for f in family_set.families]
+    parent = {fid: fid for fid in ids}
+
+    def find(x):
+        while parent[x] != x:
+            parent[x] = parent[parent[x]]
+            x = parent[x]
+        return x
+
+    for lk in family_set.links:
+        a, b = find(lk.a[0]), find(lk.b[0])
+        if a != b:
+            parent[max(a, b, key=ids.index)] = min(a, b, key=ids.index)
+    groups: dict[str, list[str]] = {}
+    for fid in ids:
+        groups.setdefault(find(fid), []).append(fid)
+    return list(groups.values())
+
+
+def _facing_samples(fam, side: int, boundary, road_width: float, near: float, depth: int = 1):
+    """(distance to the boundary mm, direction to it (unit, (M, 2)), root parameter, depth) of the samples of
+    ``fam``'s ``depth`` outermost kept roads on ``side`` (+1 left of the root's travel, -1 right; depth 0 the
+    outermost) whose nearest boundary point lies on that side within ``near`` · w. An inner road counts where
+    the outer ones are cut away (a ring's outer offsets keep only some of their length)."""
+    import shapely
+
+    from cam.ordering import offset_pieces
+
+    pieces = offset_pieces(fam)
+    ks = sorted((k for k, r in pieces.items() if r), key=lambda k: -side * k)[:depth]
+    if not ks:
+        return np.zeros(0), np.zeros((0, 2)), np.zeros(0), np.zeros(0, dtype=int)
+    step = CHECK_STEP * road_width if depth == 1 else 2.5 * CHECK_STEP * road_width
+    P, T, U, D = [], [], [], []
+    for rank, k in enumerate(ks):
+        sp = fam.offset(k)
+        u = np.concatenate(_range_samples(sp, [list(r) for r in pieces[k]], step))
+        S = sp.n_segments
+        u = np.minimum(np.mod(u, S) if fam.closed else u, S - 1e-9)
+        P.append(sp.evaluate(u))
+        T.append(sp.evaluate(u, 1))
+        U.append(u)
+        D.append(np.full(len(u), rank))
+    p, t, u, rank = np.concatenate(P), np.concatenate(T), np.concatenate(U), np.concatenate(D)
+    n = side * np.stack([-t[:, 1], t[:, 0]], axis=1) / np.maximum(np.linalg.norm(t, axis=1), 1e-12)[:, None]
+    q = shapely.get_coordinates(shapely.shortest_line(boundary, shapely.points(p))).reshape(-1, 2, 2)[:, 0]
+    v = q - p
+    dist = np.linalg.norm(v, axis=1)
+    # Facing: the nearest boundary point is ahead on this side, not behind the road or along it.
+    facing = (dist < near * road_width) & (np.einsum("ij,ij->i", v, n) > 0.5 * dist)
+    return dist[facing], v[facing] / np.maximum(dist[facing], 1e-12)[:, None], u[facing], rank[facing]
+
+
+#: Largest change of a per-knot flush move per mm along the root (:func:`_limit_slope`): a change of w/2
+#: then spreads over 9 mm (w = 0.9), a bend of radius ~ 20 mm, so the moved rings still fit r_min.
+FLUSH_SLOPE = 0.05
+
+
+def _limit_slope(root, d: np.ndarray, slope: float) -> np.ndarray:
+    """Per-knot moves ``d`` (mm) with their positive and negative parts each cut to a cone of ``slope`` from
+    every other knot's (min-plus over the knots' distances along the root's chords, cyclic on a closed
+    root): no move jumps between neighbouring knots."""
+    chords = np.linalg.norm(np.diff(root.knots, axis=0), axis=1)
+    s = np.concatenate(([0.0], np.cumsum(chords)))
+    gap = np.abs(s[:, None] - s[None, :])
+    if root.closed and len(s) > 1:
+        perimeter = s[-1] + float(np.linalg.norm(root.knots[0] - root.knots[-1]))
+        gap = np.minimum(gap, perimeter - gap)
+    cone = slope * gap
+    pos = np.min(np.maximum(d, 0.0)[None, :] + cone, axis=1)
+    neg = np.min(np.maximum(-d, 0.0)[None, :] + cone, axis=1)
+    return pos - neg
+
+
+def moved_root(root, distances: np.ndarray):
+    """``root`` with knot i moved ``distances[i]`` mm along its left normal, angles kept and the handles
+    corrected as a Tiller–Hansen offset does (``-d·tan(turn/2)`` with each end's own d); equal distances give
+    :func:`geometry.families.offset_spline` exactly."""
+    from geometry.bezier import Spline
+    from geometry.families import _polygon_turns
+
+    d = np.asarray(distances, dtype=float)
+    a, b, alpha, beta, _, _ = _polygon_turns(root)
+    d_plus, d_minus = root.d_plus.copy(), root.d_minus.copy()
+    d_plus[a] = root.d_plus[a] - d[a] * np.tan(0.5 * alpha)
+    d_minus[b] = root.d_minus[b] - d[b] * np.tan(0.5 * beta)
+    return Spline(root.knots + d[:, None] * root.normals(), root.angles.copy(), d_plus, d_minus, root.closed,
+                  root.fixed_tangent.copy(), root.fixed_knot.copy())
+
+
+#: Fewest facing samples near a knot (within one segment) for it to be moved on its own.
+_KNOT_SAMPLES = 3
+
+
+def _near_knots(fam, u: np.ndarray) -> np.ndarray:
+    """(n_knots, len(u)) mask: sample parameter within one segment of each knot (cyclic on a closed family)."""
+    gap = np.abs(u[None, :] - np.arange(fam.root.n_knots)[:, None])
+    if fam.closed:
+        gap = np.minimum(gap, fam.root.n_segments - gap)
+    return gap < 1.0
+
+
+def _knot_flush(fam, sides: dict, half: np.ndarray, parity: int, target: float, cap: float) -> np.ndarray:
+    """Per-knot signed move (mm, + left) bringing the outermost road flush where the boundary it faces
+    belongs to this layer's parity: near knot i, a side whose facing samples mostly point (road → boundary)
+    into the half plane ``half`` belongs to even layers, else to odd ones; of the sides that belong to this
+    layer the one with more samples runs flush (median distance → ``target``, capped at ``cap``). A knot
+    with no such side is left where it is: there the other parity's layer runs flush instead."""
+    n = fam.root.n_knots
+    best = np.zeros(n)
+    count = np.zeros(n)
+    for s, (dist, v, u, rank) in sides.items():
+        if dist.size == 0:
+            continue
+        near_all = _near_knots(fam, u)
+        # The outermost road with samples near the knot is the one facing the boundary there.
+        level = np.full(n, -1)
+        for r in range(int(rank.max()) + 1):
+            c = (near_all & (rank == r)[None, :]).sum(axis=1)
+            level[(level < 0) & (c >= _KNOT_SAMPLES)] = r
+        near_i = near_all & (rank[None, :] == level[:, None])
+        cnt = near_i.sum(axis=1)
+        in_half = (near_i & (v @ half >= 0)[None, :]).sum(axis=1)
+        mine = (cnt >= _KNOT_SAMPLES) & ((in_half * 2 > cnt) if parity > 0 else (in_half * 2 <= cnt)) & (cnt > count)
+        for j in np.flatnonzero(mine):
+            best[j] = s * np.clip(np.median(dist[near_i[j]]) - target, -cap, cap)
+            count[j] = cnt[j]
+    return best
+
+
+def flush_shift_families(family_set, polygon, layer_index: int, road_width: float, *,
+                         tolerance: float | None = None, side_rule: str = "halfplane",
+                         near: float = FLUSH_NEAR, cap: float = PHASE_FRACTION, local: bool = True,
+                         slope: float = FLUSH_SLOPE):
+    """A layer's seeded families moved so each family's leftover strip falls on the side layer parity picks.
+
+    A member W wide holds n roads at spacing w and leaves L = W − n·w; seeded from the medial axis, the
+    roads split L onto both sides, so consecutive layers' strips nest and stack. Here each linked group
+    (:func:`link_groups`, moved as one so shared knots stay shared, with the relative signs of
+    :func:`shift_signs`) is moved so its outermost road on one side runs flush: the median distance of that
+    road's centre line to the boundary, over its kept spans and where it faces the boundary (within
+    ``near`` · w), becomes w/2 − ``tolerance``. Even layers flush one side, odd layers the other, so the
+    whole leftover lies on alternate sides. The move is capped at ``cap`` · w either way; a group with no
+    road facing the boundary is not moved. Which side is "even":
+
+    * ``"halfplane"``: the side whose facing samples point (road → boundary) more into the half plane of
+      directions at angles [:data:`FLUSH_HALF_PLANE`, + pi) — a geometric rule, the same for every
+      configuration, so two configurations' strips along one boundary edge fall on opposite sides.
+    * ``"parity"``: the + side of :func:`shift_signs`'s colouring (per set; two configurations' sides
+      need not agree).
+
+    Roots are replaced by their Tiller–Hansen offsets (as :func:`phase_shift_families` does) and the set is
+    synchronised; spans are kept, so follow with :func:`trim_spans_to_slice` (``add_offsets=True`` adds the
+    road the far side may now hold).
+
+    Args:
+        family_set: the seeded :class:`~geometry.families.FamilySet` of one slice and configuration.
+        polygon: the slice, shapely Polygon or MultiPolygon, mm.
+        layer_index: the layer's index; its parity picks the side.
+        road_width: w, mm.
+        tolerance: mm; default :data:`FLUSH_TOLERANCE` · w.
+        side_rule: one of :data:`FLUSH_RULES`.
+        near: of w, see above.
+        cap: largest move, of w.
+        local: move each root knot by its own amount (:func:`moved_root`): the median over the samples of
+            the flush road within one segment of that knot (at least 3; else the group's amount), a linked
+            knot as its link's first end. The roads stay w apart (they are offsets of the moved root); a
+            family spanning members of different widths is brought flush along each of them. ``False``:
+            every family of a group moves by the group's one amount (a Tiller–Hansen offset of its root).
+
+    Returns:
+        A new FamilySet (the input is not modified) with ``tags["flush"]`` = +1 (even) or -1 (odd) and per
+        moved family ``tags["phase_shift_mm"]`` (signed mm, + to the left of its root; also what
+        :func:`trim_spans_to_slice` reads to add a road on the far side).
+    """
+    import shapely
+
+    from geometry.families import FamilySet, offset_spline
+
+    if side_rule not in FLUSH_RULES:
+        raise ValueError(f"side_rule {side_rule!r}: one of {', '.join(FLUSH_RULES)}")
+    w = float(road_width)
+    tol = FLUSH_TOLERANCE * w if tolerance is None else float(tolerance)
+    target = 0.5 * w - tol
+    parity = 1 if int(layer_index) % 2 == 0 else -1
+    boundary = shapely.boundary(polygon)
+    signs, conflicts = shift_signs(family_set, w)
+    a0 = FLUSH_HALF_PLANE
+    half = np.array([-np.sin(a0), np.cos(a0)])  # the half plane's inward normal: angles [a0, a0 + pi)
+
+    moves: dict[str, tuple[float, np.ndarray]] = {}
+    for group in link_groups(family_set):
+        fams = [family_set.family(fid) for fid in group]
+        # Facing samples of both sides in the group's frame (+ = the side signs[f] points to).
+        if local and side_rule == "halfplane":
+            sides = {s: [_facing_samples(f, s * signs[f.id], boundary, w, near, depth=len(f.offsets)) for f in fams]
+                     for s in (1, -1)}
+            for j, f in enumerate(fams):
+                per_knot = _limit_slope(f.root, _knot_flush(f, {s * signs[f.id]: sides[s][j] for s in (1, -1)},
+                                                             half, parity, target, cap * w), slope)
+                if per_knot.any():
+                    moves[f.id] = (float(np.median(per_knot[per_knot != 0])), per_knot)
+            continue
+        sides = {s: [_facing_samples(f, s * signs[f.id], boundary, w, near) for f in fams] for s in (1, -1)}
+        g = 1
+        if side_rule == "halfplane":
+            score = {s: sum(float(np.sum(np.where(v @ half >= 0, 1.0, -1.0))) for _, v, _, _ in sides[s]) for s in (1, -1)}
+            g = 1 if score[1] >= score[-1] else -1
+        flush = parity * g  # the group-frame side that runs flush on this layer
+        dist = np.concatenate([d for d, _, _, _ in sides[flush]])
+        if dist.size == 0:
+            continue
+        amount = float(np.clip(np.median(dist) - target, -cap * w, cap * w))
+        for f, (d_f, _, u_f, _) in zip(fams, sides[flush]):
+            sgn = flush * signs[f.id]
+            per_knot = np.full(f.root.n_knots, amount)
+            if local and d_f.size:
+                near_i = _near_knots(f, u_f)
+                for j in np.flatnonzero(near_i.sum(axis=1) >= _KNOT_SAMPLES):
+                    per_knot[j] = np.clip(np.median(d_f[near_i[j]]) - target, -cap * w, cap * w)
+            moves[f.id] = (sgn * amount, sgn * (_limit_slope(f.root, per_knot, slope) if local else per_knot))
+
+    if local:
+        # A linked knot moves as its link's first end does, so the shared point stays one point.
+        for lk in family_set.links:
+            (fa, ka), (fb, kb) = lk.a, lk.b
+            if fa in moves and fb in moves:
+                moves[fb][1][kb] = (-1 if lk.reversed else 1) * moves[fa][1][ka]
+    out = family_set.copy()
+    fams = []
+    for f in out.families:
+        d, per_knot = moves.get(f.id, (0.0, None))
+        if d == 0.0 and (per_knot is None or not per_knot.any()):
+            fams.append(f)
+            continue
+        h = f.with_root(moved_root(f.root, per_knot) if local else offset_spline(f.root, d))
+        h.tags["phase_shift_mm"] = d
+        fams.append(h)
+    moved = FamilySet(fams, list(out.links), dict(out.tags) | {"flush": parity})
+    if conflicts:
+        moved.tags["phase_conflicts"] = conflicts
+    return moved.synchronize()
