@@ -608,35 +608,23 @@ def flush_shift_families(family_set, polygon, layer_index: int, road_width: floa
     """A layer's seeded families moved so each family's leftover strip falls on the side layer parity picks.
 
     A member W wide holds n roads at spacing w and leaves L = W − n·w; seeded from the medial axis, the
-    roads split L onto both sides, so consecutive layers' strips nest and stack. Here roads are moved so
-    the outermost road facing the boundary runs flush on the side this layer's parity owns: the median
-    distance of its centre line to the boundary (samples within ``near`` · w whose nearest boundary point
-    lies on that side) becomes w/2 − ``tolerance``; the other side takes the whole leftover. Moves are
-    capped at ``cap`` · w either way; a family facing no boundary is not moved.
+    roads split L onto both sides, so consecutive layers' strips nest and stack. Here each linked group
+    (:func:`link_groups`, moved as one so shared knots stay shared, with the relative signs of
+    :func:`shift_signs`) is moved so its outermost road on one side runs flush: the median distance of that
+    road's centre line to the boundary, over its kept spans and where it faces the boundary (within
+    ``near`` · w), becomes w/2 − ``tolerance``. Even layers flush one side, odd layers the other, so the
+    whole leftover lies on alternate sides. The move is capped at ``cap`` · w either way; a group with no
+    road facing the boundary is not moved. Which side is "even":
 
-    * ``local=True`` (default, ``side_rule="halfplane"`` only): every root knot moves by its own amount
-      (:func:`moved_root`; the roads stay offsets of the moved root, w apart). Near each knot (samples
-      within one root segment, at least 3) the outermost road with samples there is the facing one, an
-      inner road counting where outer ones are cut away; a side belongs to even layers where most of its
-      samples point (road → boundary) into the half plane of angles [:data:`FLUSH_HALF_PLANE`, + pi), to odd
-      layers otherwise. A knot with no side of this layer's parity stays (the other layer runs flush
-      there). The positive and negative parts of the moves are cut to ``slope`` mm per mm along the root
-      (:func:`_limit_slope`); a linked knot then moves as its link's first end does.
-    * ``local=False``: each linked group (:func:`link_groups`, signs of :func:`shift_signs`) moves by one
-      amount (a Tiller–Hansen offset of each root), from the pooled samples of its flush side; the flush
-      side is the group's half-plane side (``"halfplane"``) or the + side of :func:`shift_signs`'s colouring
-      (``"parity"``; per set, so two configurations' sides need not agree). With ``local=True`` and
-      ``"parity"`` the group's side is used with per-knot amounts.
+    * ``"halfplane"``: the side whose facing samples point (road → boundary) more into the half plane of
+      directions at angles [:data:`FLUSH_HALF_PLANE`, + pi) — a geometric rule, the same for every
+      configuration, so two configurations' strips along one boundary edge fall on opposite sides.
+    * ``"parity"``: the + side of :func:`shift_signs`'s colouring (per set; two configurations' sides
+      need not agree).
 
-    The geometric half-plane rule is the same for every configuration, so two configurations' strips along
-    one boundary edge fall on opposite sides. The set is synchronised; spans are kept, so follow with
-    :func:`trim_spans_to_slice` (``add_offsets=True`` adds the road the far side may now hold) and
-    :func:`cam.seeding.trim_spans_to_radius`.
-
-    A straight member's leftover then lies wholly on alternate edges. On the MBB (``loops,field``, whole
-    plan) stacked gaps only go from 0.375 to 0.330, and stacked seams rise (0.25 to 0.41). Most of the MBB's
-    stacked void is not strips parallel to the boundary: it is wedges at edges crossed at an angle, hole
-    tips and junctions (measured in the README, alternation section).
+    Roots are replaced by their Tiller–Hansen offsets (as :func:`phase_shift_families` does) and the set is
+    synchronised; spans are kept, so follow with :func:`trim_spans_to_slice` (``add_offsets=True`` adds the
+    road the far side may now hold).
 
     Args:
         family_set: the seeded :class:`~geometry.families.FamilySet` of one slice and configuration.
@@ -647,9 +635,11 @@ def flush_shift_families(family_set, polygon, layer_index: int, road_width: floa
         side_rule: one of :data:`FLUSH_RULES`.
         near: of w, see above.
         cap: largest move, of w.
-        local: per-knot moves (see above), so a family spanning members of different widths is brought
-            flush along each of them.
-        slope: of the per-knot moves, mm per mm along the root; default :data:`FLUSH_SLOPE`.
+        local: move each root knot by its own amount (:func:`moved_root`): the median over the samples of
+            the flush road within one segment of that knot (at least 3; else the group's amount), a linked
+            knot as its link's first end. The roads stay w apart (they are offsets of the moved root); a
+            family spanning members of different widths is brought flush along each of them. ``False``:
+            every family of a group moves by the group's one amount (a Tiller–Hansen offset of its root).
 
     Returns:
         A new FamilySet (the input is not modified) with ``tags["flush"]`` = +1 (even) or -1 (odd) and per
