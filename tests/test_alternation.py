@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from cam.alternation import (CHECK_STEP, flush_shift_families, layer_configurations, layer_phase, phase_shift_families,
-                             shift_signs, trim_spans_to_slice)
+from cam.alternation import (CHECK_STEP, layer_configurations, layer_phase, phase_shift_families, shift_signs,
+                             trim_spans_to_slice)
 from geometry.bezier import Spline
 from geometry.errors import InputError
 from geometry.families import Family, FamilySet, KnotLink, offset_spline
@@ -326,93 +326,3 @@ def test_an_added_road_keeps_clear_of_other_families():
     y_blk = out.family("block").offset(0).evaluate(np.array([0.0]))[0, 1]
     reach = np.sqrt(max((0.88 * W) ** 2 - (y_new - y_blk) ** 2, 0.0))
     assert x_end <= 25.0 - reach + 1e-9 and x_end >= 25.0 - reach - 2 * CHECK_STEP * W
-
-
-# --------------------------------------------------------------------------- flush alternation
-def strip_voids(fs, window, layer_index=None, rule="halfplane", local=True):
-    """Void (shapely) left in ``window`` by the family set's kept roads, flushed for ``layer_index`` (None: as is)."""
-    from shapely.geometry import box
-
-    from cam.metrics import coverage
-    from cam.ordering import offset_pieces
-    from cam.strands import Strand
-
-    poly = box(*window)
-    if layer_index is not None:
-        fs = flush_shift_families(fs, poly, layer_index, W, side_rule=rule, local=local)
-        fs = trim_spans_to_slice(fs, poly, W, add_offsets=True)
-    roads = []
-    for f in fs.families:
-        for k, ranges in offset_pieces(f).items():
-            for u0, u1 in ranges:
-                roads.append(Strand(f.offset(k).evaluate(np.linspace(u0, u1, 200))))
-    # Road ends leave void in both layers alike; compare the long edges only.
-    x0, y0, x1, y1 = window
-    return fs, coverage(roads, box(x0 + 5.0, y0, x1 - 5.0, y1), W)["void_geometry"]
-
-
-@pytest.mark.parametrize("rule,local", [("halfplane", True), ("halfplane", False), ("parity", False)])
-def test_flush_puts_a_strip_members_leftover_on_alternate_sides(rule, local):
-    """A strip 5.3 w wide holds 5 roads; seeded off-centre by 0.1 w, both layers leave 0.05 w below and 0.25 w
-    above, which stack wholly. Flushed, one layer's strip is all on one edge and the next layer's on the other."""
-    from cam.metrics import stacked_gaps
-
-    H = 5.3 * W
-    window = (0.0, 0.0, 40.0, H)
-    fam = Family(straight(0.5, 39.5, H / 2 - 0.1 * W, n=4), W, (-2, -1, 0, 1, 2), id="m")
-    fs = FamilySet([fam])
-    _, void_seeded = strip_voids(fs, window)
-    assert stacked_gaps(void_seeded, void_seeded) == pytest.approx(1.0)
-    tops = []
-    voids = []
-    for layer in (0, 1, 2):
-        out, void = strip_voids(fs, window, layer, rule, local)
-        g = out.families[0]
-        ys = sorted(float(g.offset(k).evaluate(np.array([1.5]))[0, 1]) for k in g.offsets)
-        assert len(ys) == 5 and np.allclose(np.diff(ys), W)
-        # One edge is flush: the road's edge meets it (centre w/2 in, the default tolerance 0).
-        assert min(ys[0] - W / 2, H - W / 2 - ys[-1]) == pytest.approx(0.0, abs=1e-9)
-        tops.append(H - W / 2 - ys[-1] < 1e-9)
-        lo, hi = void.bounds[1], void.bounds[3]
-        # The whole strip (0.3 w) lies along the other edge.
-        assert void.area == pytest.approx(0.3 * W * 30.0, rel=0.02)
-        assert (hi <= 0.3 * W + 1e-6) if tops[-1] else (lo >= H - 0.3 * W - 1e-6)
-        voids.append(void)
-    assert tops[0] == tops[2] != tops[1]
-    assert stacked_gaps(voids[0], voids[1]) < 0.01 and stacked_gaps(voids[1], voids[2]) < 0.01
-
-
-def test_flush_amounts_are_capped_and_a_road_facing_no_boundary_stays():
-    """A family 3 w from every boundary faces none of it and is not moved; one with a wide strip moves at most w/2."""
-    from shapely.geometry import box
-
-    poly = box(0.0, 0.0, 40.0, 20.0)
-    inner = Family(straight(1.0, 39.0, 10.0), W, (-1, 0, 1), id="inner")  # roads 10 ± w: 8 mm and more from y = 0, 20
-    wide = Family(straight(1.0, 39.0, 2.2 * W, n=4), W, (-1, 0, 1), id="wide")  # lowest road 1.2 w up: strip of 0.7 w
-    for layer in (0, 1):
-        out = flush_shift_families(FamilySet([inner, wide]), poly, layer, W)
-        assert np.array_equal(out.family("inner").root.knots, inner.root.knots)
-        assert "phase_shift_mm" not in out.family("inner").tags and out.tags["flush"] == (1 if layer == 0 else -1)
-        moved = out.family("wide").root.knots[:, 1] - wide.root.knots[:, 1]
-        assert np.all(np.abs(moved) <= W / 2 + 1e-12)
-    # Even layers flush the edge facing up (in the half plane), so the wide family is left as seeded then;
-    # odd layers bring its lowest road towards y = 0 by the cap, w/2.
-    even = flush_shift_families(FamilySet([wide]), poly, 0, W).family("wide").root.knots
-    odd = flush_shift_families(FamilySet([wide]), poly, 1, W).family("wide").root.knots
-    assert np.array_equal(even, wide.root.knots)
-    assert np.allclose(odd[:, 1] - wide.root.knots[:, 1], -W / 2)
-
-
-def test_moved_root_is_the_tiller_hansen_offset_for_one_distance_and_links_stay_shared():
-    from cam.alternation import moved_root
-
-    root = Spline.circle((0.0, 0.0), 6.0, n_segments=8)
-    assert np.allclose(moved_root(root, np.full(8, 0.3)).params(), offset_spline(root, 0.3).params(), atol=1e-12)
-    from shapely.geometry import box
-
-    fs = linked_set()
-    out = flush_shift_families(fs, box(-1.0, -9.0, 21.0, 2.9 * W), 0, W)
-    roots = {f.id: f.root for f in out.families}
-    assert not np.array_equal(roots["trunk"].knots, fs.family("trunk").root.knots)  # it faces the top edge
-    assert np.array_equal(roots["plain"].knots[1], roots["trunk"].knots[1])
-    assert np.array_equal(roots["rev"].knots[1], roots["trunk"].knots[1])
