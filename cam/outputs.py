@@ -19,6 +19,12 @@ def check_output(path: str | os.PathLike, inputs: list[str | os.PathLike | None]
             raise InputError(out, "refusing to overwrite an input file")
     if out.exists() and out.is_dir():
         raise InputError(out, "output path is a directory")
+    # Checked before any work: the nearest existing ancestor must be a directory, or the write fails late.
+    parent = out.parent
+    while not parent.exists() and parent != parent.parent:
+        parent = parent.parent
+    if parent.exists() and not parent.is_dir():
+        raise InputError(parent, "output directory is a file")
     return out
 
 

@@ -79,7 +79,13 @@ def _bad(tmp_path):
     nan_csv.write_text("x,y,theta\n0,0,nan\n1,0,0\n0,1,0\n")
     far_csv = tmp_path / "far.csv"
     far_csv.write_text("x,y,theta\n1000,1000,0\n1001,1000,0\n1000,1001,0\n")
+    a_file = tmp_path / "a_file"
+    a_file.write_text("not a directory\n")
+    mbb = FIXTURES / "mbb" / "too.npz"
     return [
+        (["plan", mbb, "--out-dir", a_file], "output directory is a file"),
+        (["compare", mbb, "--out-dir", a_file / "deeper"], "output directory is a file"),
+        (["study", mbb, "--out-dir", a_file], "output directory is a file"),
         (["slice", tmp_path / "nope.stl"], "nope.stl: no such file"),
         (["slice", tmp_path], "not a file"),
         (["slice", PARTS / "analytic.json"], "unknown part extension"),
