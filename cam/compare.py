@@ -19,6 +19,7 @@ COLUMNS = (
     ("alignment", "alignment f", "{:.4f}"),
     ("strands_per_layer", "strands / layer", "{:.1f}"),
     ("fiber_strands_per_layer", "fiber strands / layer", "{:.1f}"),
+    ("fiber_mm_per_layer", "fiber mm / layer", "{:.0f}"),
     ("void_planned", "void of the roads", "{:.3f}"),
     ("void", "void after gap fill", "{:.3f}"),
     ("overlap", "overlap", "{:.3f}"),
@@ -54,6 +55,7 @@ def run_compare(inputs, slice_options, process, planners=PLANNERS, jobs: int = 1
             "strands_per_layer": t["strands"] / max(1, len(result.layers)),
             # strands long enough to carry fiber (the others print plastic): the cuts per layer
             "fiber_strands_per_layer": t.get("fiber_strands", 0) / max(1, len(result.layers)),
+            "fiber_mm_per_layer": (t.get("fiber_mm") or 0.0) / max(1, len(result.layers)),
             "void_planned": t.get("void_planned", t.get("void")),
             "void": t.get("void"),
             "overlap": t.get("overlap"),

@@ -453,9 +453,10 @@ def strand_stats(strands: Sequence[Strand]) -> dict:
 
     Returns:
         dict with ``strands`` (count), ``fiber_strands``, ``cuts`` (fiber strands that end with a cut:
-        fiber strands minus those continuing into the next layer), ``extruded_length`` (mm of road)
-        and ``travel_length`` (mm, straight moves from each strand's end to the next one's start;
-        travel before the first and after the last strand of the layer is not included).
+        fiber strands minus those continuing into the next layer), ``extruded_length`` (mm of road),
+        ``fiber_length`` (mm of it laid with fiber) and ``travel_length`` (mm, straight moves from each
+        strand's end to the next one's start; travel before the first and after the last strand of the
+        layer is not included).
     """
     fiber = [s for s in strands if s.kind == FIBER]
     extruded = float(sum(s.length for s in strands))
@@ -470,6 +471,7 @@ def strand_stats(strands: Sequence[Strand]) -> dict:
         "fiber_strands": len(fiber),
         "cuts": len(fiber) - sum(1 for s in fiber if s.continues_to_next_layer),
         "extruded_length": extruded,
+        "fiber_length": float(sum(s.length for s in fiber)),
         "travel_length": travel,
     }
 
@@ -578,7 +580,7 @@ def layer_metrics(
     Returns:
         dict: ``alignment``, ``alignment_samples``, ``covered``, ``void``, ``overlap``, ``outside``
         (fractions, 5 decimals), ``slice_area_mm2``, ``min_turning_radius_mm``, ``strands``,
-        ``fiber_strands``, ``cuts``, ``extruded_mm``, ``travel_mm`` (3 decimals), and with ``below``
+        ``fiber_strands``, ``cuts``, ``extruded_mm``, ``fiber_mm``, ``travel_mm`` (3 decimals), and with ``below``
         also ``stacked_seams`` and ``stacked_gaps``. Undefined values (no road, straight roads'
         radius) are None.
     """
@@ -600,6 +602,7 @@ def layer_metrics(
         "fiber_strands": stats["fiber_strands"],
         "cuts": stats["cuts"],
         "extruded_mm": _json_number(stats["extruded_length"], 3),
+        "fiber_mm": _json_number(stats["fiber_length"], 3),
         "travel_mm": _json_number(stats["travel_length"], 3),
     }
     if below is not None:
@@ -624,7 +627,7 @@ def total_metrics(layers: Sequence[dict]) -> dict:
     out: dict = {"layers": len(layers)}
     for key in ("strands", "fiber_strands", "cuts"):
         out[key] = int(sum(d.get(key) or 0 for d in layers))
-    for key in ("extruded_mm", "travel_mm"):
+    for key in ("extruded_mm", "fiber_mm", "travel_mm"):
         out[key] = _json_number(sum(d.get(key) or 0.0 for d in layers), 3)
     out["alignment"] = _pooled(layers, "alignment")
     area = sum(d.get("slice_area_mm2") or 0.0 for d in layers)

@@ -46,6 +46,7 @@ COLUMNS = (
     ("alignment", "alignment f", "{:.4f}"),
     ("strands_per_layer", "strands / layer", "{:.1f}"),
     ("fiber_strands_per_layer", "fiber strands / layer", "{:.1f}"),
+    ("fiber_mm_per_layer", "fiber mm / layer", "{:.0f}"),
     ("void", "void", "{:.3f}"),
     ("stacked_seams", "stacked seams", "{:.3f}"),
     ("stacked_gaps", "stacked gaps", "{:.3f}"),
@@ -277,6 +278,7 @@ def _run_variant(args):
         "alignment": t.get("alignment"),
         "strands_per_layer": t.get("strands", 0) / n,
         "fiber_strands_per_layer": t.get("fiber_strands", 0) / n,
+        "fiber_mm_per_layer": (t.get("fiber_mm") or 0.0) / n,
         # the alternation concerns the planner's roads: their void, before any plastic gap fill
         "void": t.get("void_planned", t.get("void")),
         "void_after_gap_fill": t.get("void"),

@@ -277,8 +277,10 @@ def test_strand_stats():
     st = strand_stats(strands)
     assert st["strands"] == 3 and st["fiber_strands"] == 2 and st["cuts"] == 1
     assert st["extruded_length"] == pytest.approx(10 + 4 + 14)
+    assert st["fiber_length"] == pytest.approx(10 + 14)  # the plastic road carries no fiber
     assert st["travel_length"] == pytest.approx(3.0 + math.hypot(10, 7))
-    empty = {"strands": 0, "fiber_strands": 0, "cuts": 0, "extruded_length": 0.0, "travel_length": 0.0}
+    empty = {"strands": 0, "fiber_strands": 0, "cuts": 0, "extruded_length": 0.0, "fiber_length": 0.0,
+             "travel_length": 0.0}
     assert strand_stats([]) == empty
 
 

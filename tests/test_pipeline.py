@@ -153,6 +153,8 @@ def test_spline_plan_of_the_mbb_keeps_r_min_and_its_gcode_agrees_with_the_report
     assert result.totals["fiber_strands"] < result.totals["strands"]
     again = build_gcode(toolpath_layers(result), process, summary=result.totals)
     assert again.text == program.text
+    fiber = sum(s.length for lp in result.layers for s in lp.strands if s.kind == "fiber")
+    assert result.totals["fiber_mm"] == pytest.approx(fiber, abs=0.01) and 0 < fiber < result.totals["extruded_mm"]
     # the gap fill fills most of the voids the two configurations share
     up = result.layers[1].metrics
     assert up["stacked_gaps_printed"] < 0.6 * up["stacked_gaps"], up
