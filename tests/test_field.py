@@ -12,6 +12,7 @@ from geometry.errors import InputError
 from geometry.field import (
     OrientationField,
     check_overlap,
+    contour_field,
     load_field,
     plot_field,
     principal_direction,
@@ -407,3 +408,64 @@ def test_directory_is_not_a_field(tmp_path):
     d.mkdir()
     with pytest.raises(InputError, match="not a file"):
         load_field(d)
+
+
+# ------------------------------------------------------------------------ contour field
+def _annulus(r_in=5.0, r_out=15.0):
+    c = shapely.Point(0.0, 0.0)
+    return c.buffer(r_out, quad_segs=64).difference(c.buffer(r_in, quad_segs=64))
+
+
+def test_contour_field_of_a_long_rectangle_runs_along_it():
+    rect = shapely.box(0.0, 0.0, 40.0, 10.0)
+    fld = contour_field(rect)
+    # the middle band, away from the short ends (a short end is nearest within 5 mm of it)
+    xs, ys = np.meshgrid(np.linspace(6.0, 34.0, 57), np.linspace(0.2, 9.8, 25))
+    xy = np.column_stack([xs.ravel(), ys.ravel()])
+    assert np.abs(np.cos(fld.theta(xy))).min() > 0.99
+    # near a short end the nearest wall is that end: across
+    near_end = np.column_stack([np.full(9, 0.5), np.linspace(3.0, 7.0, 9)])
+    assert np.abs(np.sin(fld.theta(near_end))).min() > 0.99
+    th = fld.theta(xy)
+    assert th.min() >= -np.pi / 2 and th.max() < np.pi / 2
+    assert fld.overlaps(rect) and not fld.overlaps(shapely.box(50.0, 0.0, 60.0, 10.0))
+    assert fld.overlap_fraction(rect) == pytest.approx(1.0)
+
+
+def test_contour_field_of_an_annulus_is_tangential():
+    fld = contour_field(_annulus())
+    a = np.linspace(0.0, 2 * np.pi, 97)[:-1]
+    for r in (7.0, 10.0, 13.0):
+        xy = np.column_stack([r * np.cos(a), r * np.sin(a)])
+        radial = xy / r
+        assert np.abs((fld.direction(xy) * radial).sum(axis=1)).max() < 0.05, r
+
+
+def test_contour_field_follows_every_region_and_hole_of_a_multipolygon():
+    # two squares side by side, the right one with a square hole; and an L whose corner bisector divides the field
+    left = shapely.box(0.0, 0.0, 10.0, 10.0)
+    right = shapely.box(20.0, 0.0, 40.0, 20.0).difference(shapely.box(26.0, 6.0, 34.0, 14.0))
+    fld = contour_field(shapely.MultiPolygon([left, right]))
+    # between the hole's top side and the outer top side: along x; beside the hole's left side: along y
+    assert abs(math.cos(fld.theta(np.array([[30.0, 16.0]]))[0])) > 0.99
+    assert abs(math.sin(fld.theta(np.array([[23.0, 10.0]]))[0])) > 0.99
+    assert abs(math.cos(fld.theta(np.array([[5.0, 1.0]]))[0])) > 0.99
+
+
+def test_contour_field_is_deterministic_and_respects_spacing_and_cap():
+    poly = _annulus()
+    f1, f2 = contour_field(poly), contour_field(poly)
+    xy = np.random.default_rng(3).uniform(-16.0, 16.0, size=(500, 2))
+    np.testing.assert_array_equal(f1.theta(xy), f2.theta(xy))
+    np.testing.assert_array_equal(f1._values, f2._values)
+    # default spacing 0.5 mm and a 3-spacing margin: 30 mm + 3 mm over 0.5 mm = 67 nodes per axis
+    assert f1._values.shape[:2] == (67, 67)
+    big = shapely.box(0.0, 0.0, 1000.0, 300.0)
+    nodes = contour_field(big)._values.shape[:2]
+    assert max(nodes) <= 400 and min(nodes) > 100
+    coarse = contour_field(poly, spacing=2.0, margin=0.0)
+    assert coarse.bounds[0] == pytest.approx(-15.0 - 2.0, abs=1e-3)  # region = polygon buffered one spacing
+    with pytest.raises(ValueError):
+        contour_field(shapely.Polygon())
+    with pytest.raises(ValueError):
+        contour_field(poly, spacing=0.0)
