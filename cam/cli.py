@@ -24,7 +24,9 @@ def _add_part_options(p: argparse.ArgumentParser, layers: bool = True) -> None:
     p.add_argument("--too-threshold", type=float, default=0.5, metavar="D",
                    help="density iso-level of a TOO outline, in (0, 1) (default 0.5)")
     if layers:
-        p.add_argument("--field", metavar="F", help="orientation field: .npz grid or .csv points (x,y,theta or x,y,sxx,syy,sxy [,z])")
+        p.add_argument("--field", metavar="F", help="orientation field: .npz grid or .csv points (x,y,theta or x,y,sxx,syy,sxy "
+                       "[,z]), or the word contour: contour-parallel fiber, built from each slice (a file named "
+                       "contour: give ./contour)")
         p.add_argument("--layer-height", type=float, metavar="H", help="layer height, mm (default from the process profile)")
         p.add_argument("--first-layer-height", type=float, metavar="H", help="first layer height, mm (default: the layer height)")
         p.add_argument("--sliver-area", type=float, default=0.05, metavar="A",
@@ -71,7 +73,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("fit", help="fit a family file to the orientation field under a minimum turning radius")
     p.add_argument("families", help="family file (.json) from `fiberslice seed` or edited by hand")
-    p.add_argument("--field", metavar="F", help="orientation field (.npz/.csv); default: the --part's TOO field")
+    p.add_argument("--field", metavar="F", help="orientation field (.npz/.csv), or contour (with --part: contour-parallel "
+                   "to the slice); default: the --part's TOO field")
     p.add_argument("--part", metavar="PART", help="the part, for the slice boundary the roads must stay inside")
     p.add_argument("--too-threshold", type=float, default=0.5, metavar="D", help="density iso-level of a TOO part")
     p.add_argument("--min-radius", type=float, default=3.0, metavar="R", help="minimum turning radius, mm (default 3)")
@@ -180,7 +183,7 @@ def cmd_slice(args) -> int:
     if args.json:
         write_json(check_output(args.json, sources), plan.report())
     if args.output:
-        out = plot_layers(layers, check_output(args.output, sources), field=inputs.field,
+        out = plot_layers(layers, check_output(args.output, sources), field=plan.inputs.field,
                           title=Path(args.part).name)
         progress(f"wrote {out}")
     return 0
@@ -224,12 +227,12 @@ def cmd_seed(args) -> int:
         check_output(args.preview, sources)
     process = _load_process(args)
     inputs = load_inputs(args.part, args.field, args.too_threshold)
-    plan = run_slicing(inputs, _slice_options(args, process), None)
+    plan = run_slicing(inputs, _slice_options(args, process), None, process.fiber.min_turning_radius)
     k = len(plan.layers) // 2 if args.layer is None else args.layer
     if not 0 <= k < len(plan.layers):
         raise InputError(args.part, f"--layer {k} is outside 0..{len(plan.layers) - 1}")
     layer = plan.layers[k].layer
-    field = None if inputs.field is None else inputs.field.for_z(layer.z)
+    field = None if plan.inputs.field is None else plan.inputs.field.for_z(layer.z)
     result = seed_layer(layer.polygon, field, SeedOptions(road_width=process.process.road_width,
                                                           min_radius=process.fiber.min_turning_radius))
     for w in result.warnings:
@@ -264,18 +267,27 @@ def cmd_fit(args) -> int:
     z = fs.tags.get("z") if isinstance(fs.tags.get("z"), (int, float)) else None
     boundary, field = None, None
     if args.part:
-        from cam.pipeline import load_inputs
+        from cam.pipeline import CONTOUR_FIELD, load_inputs
         from geometry.slicing import section_polygon
 
         inputs = load_inputs(args.part, args.field, args.too_threshold)
         field = inputs.field
         boundary = section_polygon(inputs.part, z if z is not None else inputs.part.height / 2)
+        if inputs.field_source == CONTOUR_FIELD:
+            from geometry.field import contour_field
+
+            if boundary.is_empty:
+                raise InputError(args.part, "--field contour: the part has no section at the families' z")
+            field = contour_field(boundary, corner_radius=args.min_radius)
+    elif args.field == "contour":
+        raise InputError(None, "--field contour needs --part (the field is built from the part's slice)")
     elif args.field:
         from geometry.field import load_field
 
         field = load_field(args.field)
     if field is None:
-        raise InputError(args.families, "fitting needs an orientation field: give --field, or --part with a TOO result")
+        raise InputError(args.families, "fitting needs an orientation field: give --field FILE, --field contour with "
+                         "--part, or --part with a TOO result")
     if z is not None:
         field = field.for_z(z)
     options = FitOptions(min_radius=args.min_radius, paper_exact=args.paper_exact)
@@ -339,7 +351,7 @@ def cmd_plan(args) -> int:
     for w in result.warnings:
         progress.warn(w)
     lp = result.layers[args.preview_layer]
-    fld = None if inputs.field is None else inputs.field.for_z(lp.layer.z)
+    fld = None if result.inputs.field is None else result.inputs.field.for_z(lp.layer.z)
     if lp.strands:
         extra = f", {len(lp.gap_fill)} gap-fill road(s)" if lp.gap_fill else ""
         plot_toolpath(preview_path, lp.layer, lp.planned, fld, process.process.road_width,
@@ -347,7 +359,7 @@ def cmd_plan(args) -> int:
                             f"f = {lp.metrics.get('alignment')}, {lp.metrics.get('strands')} strand(s){extra}",
                       gap_fill=lp.gap_fill)
     else:
-        plot_layers([lp.layer], preview_path, field=inputs.field, title=f"{Path(args.part).name}: preview")
+        plot_layers([lp.layer], preview_path, field=result.inputs.field, title=f"{Path(args.part).name}: preview")
     write_gcode_file(gcode_path, program.text)
     write_json(report_path, report)
     progress(f"wrote {gcode_path}, {report_path}, {preview_path}")
@@ -385,7 +397,8 @@ def cmd_compare(args) -> int:
         raise InputError(None, f"--preview-layer {args.preview_layer} is outside 0..{len(done[0].plan.layers) - 1}")
     md = table_markdown(rows)
     if done:
-        plot_compare(fig_path, rows, args.preview_layer, inputs.field, process.process.road_width,
+        # --field contour: the field exists only in the plans, built from their slices
+        plot_compare(fig_path, rows, args.preview_layer, done[0].plan.inputs.field, process.process.road_width,
                      title=f"{Path(args.part).name}, layer {args.preview_layer}")
     write_text(md_path, md)
     write_text(csv_path, table_csv(rows))
@@ -395,7 +408,7 @@ def cmd_compare(args) -> int:
 
 
 def cmd_study(args) -> int:
-    from cam.pipeline import PlanOptions, load_inputs
+    from cam.pipeline import CONTOUR_FIELD, NO_FIELD_MESSAGE, PlanOptions, load_inputs
     from cam.study import build_variants, output_paths, run_study, table_markdown, write_outputs
 
     progress = _progress(args)
@@ -409,6 +422,19 @@ def cmd_study(args) -> int:
 
         raise InputError(None, f"--jobs must be at least 1, got {args.jobs}")
     inputs = load_inputs(args.part, args.field, args.too_threshold)
+    if inputs.field is None and inputs.field_source is None:
+        from geometry.errors import InputError
+
+        raise InputError(args.part, NO_FIELD_MESSAGE)
+    if inputs.field_source == CONTOUR_FIELD:
+        # run_study wants a field before planning; each variant's plan builds its own from its slices
+        # (run_slicing replaces this one), so a mid-height section's field stands in until then.
+        import dataclasses
+
+        from geometry.field import contour_field
+        from geometry.slicing import section_polygon
+
+        inputs = dataclasses.replace(inputs, field=contour_field(section_polygon(inputs.part, inputs.part.height / 2)))
     paths = output_paths(args.out_dir, Path(args.part).stem, [args.part, args.field, args.config])
     rows = run_study(args.part, args.field, variants, args.jobs, progress, inputs=inputs)
     write_outputs(rows, paths, args.part, args.field)

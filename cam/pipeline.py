@@ -24,12 +24,22 @@ from geometry.slicing import Layer, SliceOptions, identical_slices, slice_part
 PLANNERS = ("splines", "streamlines", "poisson")
 #: cam.ordering.POLICIES, repeated here so the CLI need not import the ordering stage (tested equal).
 TURN_POLICIES = ("auto", "loop", "skip", "cut")
-
+#: ``--field contour``: no file; a contour-parallel field is built from each slice (geometry.field.contour_field).
+CONTOUR_FIELD = "contour"
+#: mm: how far a contour field's convex corners are rounded when no fiber r_min is at hand (``slice``).
+CONTOUR_CORNER_RADIUS = 3.0
+#: What planning without a field says (the CLI options that give one).
+NO_FIELD_MESSAGE = ("planning needs an orientation field: give --field FILE, or --field contour for "
+                    "contour-parallel fiber (a TOO .npz part brings its own)")
 
 
 @dataclass
 class Inputs:
-    """A part and its orientation field, loaded and checked."""
+    """A part and its orientation field, loaded and checked.
+
+    With ``field_source == CONTOUR_FIELD`` the field is built after slicing, per slice
+    (:func:`run_slicing`); until then ``field`` is None.
+    """
 
     part: Part
     field: object | None  # geometry.field.OrientationField
@@ -167,13 +177,20 @@ class Plan:
 def load_inputs(part_path: str, field_path: str | None = None, too_threshold: float = 0.5) -> Inputs:
     """Load the part and its field; a TOO part brings its own field unless one is given.
 
+    ``field_path`` is a field file (.npz/.csv), or the keyword ``"contour"`` (:data:`CONTOUR_FIELD`):
+    contour-parallel fiber, the field built from each slice by :func:`run_slicing` (so ``field`` stays
+    None here). The keyword wins over a file of that name in the working directory; give
+    ``./contour`` to read such a file.
+
     Raises:
         InputError: any problem with either file, or a field that does not
             overlap the part.
     """
     part = load_part(part_path, too_threshold=too_threshold)
     fld, source = None, None
-    if field_path is not None:
+    if field_path is not None and str(field_path) == CONTOUR_FIELD:
+        source = CONTOUR_FIELD
+    elif field_path is not None:
         from geometry.field import check_overlap, load_field
 
         fld, source = load_field(field_path), field_path
@@ -188,6 +205,21 @@ def load_inputs(part_path: str, field_path: str | None = None, too_threshold: fl
     return Inputs(part=part, field=fld, field_source=source)
 
 
+def contour_layers_field(layers: list[Layer], same_as: list[int], corner_radius: float = CONTOUR_CORNER_RADIUS):
+    """Per-layer contour-parallel field (:func:`geometry.field.contour_field`, default grid, convex corners
+    rounded over ``corner_radius`` mm) of sliced layers.
+
+    One 2D field per distinct slice (``same_as[i]``: the first layer with layer i's slice), entered at
+    every layer's z (mm) so that ``for_z(layer.z)`` returns the layer's own slice's field; empty layers
+    take the nearest non-empty one's. Returns a geometry.field.OrientationField.
+    """
+    from geometry.field import OrientationField, contour_field
+
+    built = {i: contour_field(layers[i].polygon, corner_radius=corner_radius) for i in sorted(set(same_as)) if not layers[i].polygon.is_empty}
+    return OrientationField.from_layers([(layer.z, built[first]) for layer, first in zip(layers, same_as)
+                                         if first in built])
+
+
 def _footprint(part: Part):
     """The part's XY shadow (a box is enough to test field overlap)."""
     from shapely.geometry import box
@@ -196,8 +228,17 @@ def _footprint(part: Part):
     return box(b[0, 0], b[0, 1], b[1, 0], b[1, 1])
 
 
-def run_slicing(inputs: Inputs, options: SliceOptions, progress=None) -> Plan:
-    """Slice the part: the first stages of every plan."""
+def run_slicing(inputs: Inputs, options: SliceOptions, progress=None,
+                contour_corner_radius: float = CONTOUR_CORNER_RADIUS) -> Plan:
+    """Slice the part: the first stages of every plan.
+
+    For ``--field contour`` (``inputs.field_source == CONTOUR_FIELD``) this also builds the field:
+    ``plan.inputs`` is then a copy of ``inputs`` whose field holds, for every layer z, the
+    contour-parallel field of that layer's slice (built once per distinct slice), so the stages'
+    ``field.for_z(layer.z)`` need no special case; its convex corners are rounded over
+    ``contour_corner_radius`` mm (:func:`plan` passes the fiber's r_min). ``inputs`` itself is not changed (and any field
+    it holds is replaced), so one Inputs can be planned under different slice options.
+    """
     t0 = time.perf_counter()
     layers = slice_part(inputs.part, options)
     same = identical_slices(layers)
@@ -207,6 +248,11 @@ def run_slicing(inputs: Inputs, options: SliceOptions, progress=None) -> Plan:
     empty = [l.index for l in layers if l.polygon.is_empty]
     if len(empty) == len(layers):
         raise InputError(inputs.part.source, "every layer section is empty")
+    if inputs.field_source == CONTOUR_FIELD:
+        t1 = time.perf_counter()
+        plan.inputs = dataclasses.replace(inputs, field=contour_layers_field(layers, same, contour_corner_radius))
+        plan.timings["field"] = time.perf_counter() - t1
+        plan.stages_run.append("field")
     if empty:
         plan.warnings.append(f"{len(empty)} empty layer(s): {empty[:10]}")
     slivers = sum(l.dropped_slivers for l in layers)
@@ -251,8 +297,7 @@ def _layer_job(args):
 def run_baseline(plan: Plan, process, options: PlanOptions, progress=None) -> None:
     """Plan every layer's strands with a baseline planner, in place; identical slices are planned once."""
     if plan.inputs.field is None:
-        raise InputError(plan.inputs.part.source, "planning needs an orientation field: give --field "
-                         "(a TOO .npz part brings its own)")
+        raise InputError(plan.inputs.part.source, NO_FIELD_MESSAGE)
     road_width = process.process.road_width
     field = plan.inputs.field
     distinct = sorted(set(plan.same_as))
@@ -419,8 +464,7 @@ def run_splines(plan: Plan, process, options: PlanOptions, progress=None) -> Non
     from cam.strands import FIBER, PLASTIC
 
     if plan.inputs.field is None:
-        raise InputError(plan.inputs.part.source, "planning needs an orientation field: give --field "
-                         "(a TOO .npz part brings its own)")
+        raise InputError(plan.inputs.part.source, NO_FIELD_MESSAGE)
     field = plan.inputs.field
     w = process.process.road_width
     r_min = process.fiber.min_turning_radius
@@ -599,7 +643,7 @@ def plan(inputs: Inputs, slice_options: SliceOptions, process, options: PlanOpti
          progress=None) -> Plan:
     """Slice, plan every layer with ``options.planner``, and measure the result."""
     options = options or PlanOptions()
-    result = run_slicing(inputs, slice_options, progress)
+    result = run_slicing(inputs, slice_options, progress, process.fiber.min_turning_radius)
     result.options = options
     if options.planner == "splines":
         run_splines(result, process, options, progress)

@@ -494,7 +494,8 @@ def _boundary_segments(geom: shapely.Geometry) -> tuple[np.ndarray, np.ndarray]:
     """Every boundary segment (exterior and hole rings) of a polygon, (K, 2, 2) mm, zero-length ones
     dropped, and the ring each belongs to, (K,) (a ring's segments are consecutive, in ring order)."""
     segs, ring_of = [], []
-    for r, ring in enumerate(shapely.get_rings(shapely.get_parts(geom))):
+    # oriented (exterior counter-clockwise, holes clockwise): the part is on every segment's left
+    for r, ring in enumerate(shapely.get_rings(shapely.get_parts(shapely.orient_polygons(geom)))):
         p = shapely.get_coordinates(ring)
         seg = np.stack([p[:-1], p[1:]], axis=1)
         seg = seg[np.any(seg[:, 0] != seg[:, 1], axis=1)]
@@ -555,8 +556,33 @@ def _nearest_segment_grid(segs: np.ndarray, gx: np.ndarray, gy: np.ndarray, sub:
     return label[iy_near[::sub, ::sub], ix_near[::sub, ::sub]]
 
 
+def _round_corners(theta: np.ndarray, c: np.ndarray, s: np.ndarray, sigma: float):
+    """Blend a corner turn into the doubled components (c, s) of the oriented tangent angles ``theta`` (grid).
+
+    The oriented tangents (the part on their left) of the two sides of a convex corner are perpendicular
+    vectors, which a Gaussian blur of width ``sigma`` (nodes) averages into a turn of about that radius;
+    as axes (doubled angle) they are opposite and would cancel instead. Across a strip the two walls'
+    tangents are antiparallel and cancel in the blur, so the blurred direction is weighted by twice its
+    length, at most 1 (1 along a wall and at a corner, where two perpendicular unit vectors average to
+    length 0.71; 0 on a strip's midline) against the unblurred field, which is right there.
+    """
+    from scipy.ndimage import gaussian_filter
+
+    vx = gaussian_filter(np.cos(theta), sigma, mode="nearest")
+    vy = gaussian_filter(np.sin(theta), sigma, mode="nearest")
+    m = np.hypot(vx, vy)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        bc = np.where(m > 0, (vx * vx - vy * vy) / m**2, 0.0)
+        bs = np.where(m > 0, 2 * vx * vy / m**2, 0.0)
+    w = np.clip(2.0 * m, 0.0, 1.0)
+    c2, s2 = w * bc + (1 - w) * c, w * bs + (1 - w) * s
+    n = np.hypot(c2, s2)
+    ok = n > 1e-12
+    return np.where(ok, c2 / np.where(ok, n, 1.0), c), np.where(ok, s2 / np.where(ok, n, 1.0), s)
+
+
 def contour_field(polygon: shapely.Geometry, spacing: float | None = None,
-                  margin: float | None = None) -> OrientationField:
+                  margin: float | None = None, corner_radius: float = 0.0) -> OrientationField:
     """Contour-parallel field of a slice: at every grid node, the direction of the nearest boundary.
 
     ``polygon`` is a shapely Polygon or MultiPolygon (mm, holes allowed). Each node of a regular
@@ -575,7 +601,14 @@ def contour_field(polygon: shapely.Geometry, spacing: float | None = None,
     grid at most ``CONTOUR_MAX_NODES`` = 400 nodes per axis (a given spacing is used as is).
     The data region (``region``, ``overlaps``) is the polygon buffered by one spacing.
 
+    ``corner_radius`` (mm, default 0 = off) rounds convex corners: the oriented wall tangents are
+    blurred with a Gaussian of that width, so the field turns round a corner over about that
+    radius instead of switching across its bisector; give the fiber's minimum turning radius so
+    streamlines of the field stay printable. It also bends the field near the ends of a strip
+    a little (within about two radii of a short end).
+
     Where two sides are equally near (the medial axis) the nearest-segment direction jumps.
+    Without ``corner_radius``:
     Between parallel sides (a strip, the two sides of a web) that is no jump at all, since θ
     agrees modulo π and the doubled-angle interpolation sees one value. At a corner the
     direction switches from one side's to the other's across the corner's bisector within one
@@ -608,9 +641,12 @@ def contour_field(polygon: shapely.Geometry, spacing: float | None = None,
     nodes = np.column_stack([X.ravel(), Y.ravel()])
     nearest = _refine_along_ring(segs, ring_of, nodes, _nearest_segment_grid(segs, gx, gy).ravel())
     d = segs[nearest, 1] - segs[nearest, 0]
-    theta = wrap_axis_angle(np.arctan2(d[:, 1], d[:, 0])).reshape(X.shape)
+    theta = np.arctan2(d[:, 1], d[:, 0]).reshape(X.shape)
+    c, s = np.cos(2 * theta), np.sin(2 * theta)
+    if corner_radius > 0:
+        c, s = _round_corners(theta, c, s, corner_radius / spacing)
     region = polygon.buffer(spacing)
-    return OrientationField(gx, gy, np.cos(2 * theta), np.sin(2 * theta), region=region)
+    return OrientationField(gx, gy, c, s, region=region)
 
 
 # ------------------------------------------------------------------------ loading

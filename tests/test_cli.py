@@ -154,3 +154,16 @@ def test_fit_infeasible_radius_is_a_one_line_error(tmp_path):
                   "--min-radius", "400", "-o", out)
     assert res.returncode == 2 and "cannot keep a turning radius" in res.stderr and not out.exists()
     assert "Traceback" not in res.stderr
+
+
+def test_contour_field_from_the_command_line(tmp_path):
+    # a part without a field: the error says how to get one
+    res = run_cli("plan", PARTS / "l_bracket.stl", "--out-dir", tmp_path)
+    assert res.returncode == 2 and "--field contour" in res.stderr
+    # slice draws the contour field of each slice
+    out = tmp_path / "layers.png"
+    res = run_cli("-q", "slice", PARTS / "l_bracket.stl", "--field", "contour", "--layer-height", "1", "-o", out,
+                  "--json", tmp_path / "s.json")
+    assert res.returncode == 0, res.stderr
+    assert out.stat().st_size > 0
+    assert json.loads((tmp_path / "s.json").read_text())["field"] == "contour"

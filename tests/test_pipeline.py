@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 
 import pytest
 
@@ -242,3 +243,37 @@ def test_fiber_off_prints_every_planned_road_plastic():
     measure(result, neat)
     assert all(s.kind == "plastic" and not s.continues_to_next_layer for lp in result.layers for s in lp.strands)
     assert result.totals["fiber_strands"] == result.totals["cuts"] == 0 and result.totals["strands"] == 13
+
+
+def test_plan_with_a_contour_field_follows_the_walls_and_keeps_r_min():
+    from cam.pipeline import CONTOUR_FIELD
+    from tests.conftest import PARTS
+
+    inputs = load_inputs(str(PARTS / "l_bracket.stl"), CONTOUR_FIELD)
+    assert inputs.field is None and inputs.field_source == "contour"
+    process = load_process(None)
+    # "field": families seeded along the contour field's streamlines (the default's loops fail on this part
+    # whatever the field: a pre-existing fitting limit)
+    result = plan(inputs, SliceOptions(layer_height=1.0, first_layer_height=1.0), process,
+                  PlanOptions(alternate="field"))
+    assert inputs.field is None  # the caller's inputs are left as they were: the plan holds its own copy
+    fld = result.inputs.field
+    assert fld is not None and len(fld.zs) == len(result.layers)
+    # the field of a slice runs along the wall next to it: the L's bottom edge (y = 0) is along x
+    lp = result.layers[0]
+    assert abs(math.cos(fld.for_z(lp.layer.z).theta([[30.0, 1.0]])[0])) > 0.99
+    r_min = process.fiber.min_turning_radius
+    t = result.totals
+    assert t["min_turning_radius_mm"] >= 0.99 * r_min
+    assert t["alignment"] > 0.9 and t["fiber_strands"] > 0
+    report = result.report()
+    assert report["field"] == "contour"
+    assert "field" in report["stages_run"]
+
+
+def test_planning_without_a_field_names_the_contour_option():
+    from tests.conftest import PARTS
+
+    inputs = load_inputs(str(PARTS / "plate_hole.stl"))
+    with pytest.raises(InputError, match="--field contour"):
+        plan(inputs, SliceOptions(layer_height=1.0), load_process(None), PlanOptions(alternate="field"))
