@@ -451,6 +451,26 @@ def _shifted(family_set, phase: int, road_width: float, seed_opts, polygon):
     return trim_spans_to_radius(moved, seed_opts)
 
 
+def _replace_empty_configurations(plan: Plan, seeds: dict, configs: list[str]) -> list[str]:
+    """Layers whose configuration seeded no family at all print another configuration seeded for their
+    slice instead (with a warning); the fitter needs at least one family. E.g. the ``field`` configuration
+    on a contour field can find no streamline worth a road. Raises InputError if a slice has none."""
+    out = list(configs)
+    for j, (first, name) in enumerate(zip(plan.same_as, configs)):
+        sets = seeds[first][0]
+        if sets[name].families:
+            continue
+        other = next((c for c, fs in sets.items() if fs.families), None)
+        if other is None:
+            raise InputError(plan.inputs.part.source, f"layer {j}: seeding found no family to fit in "
+                             f"configuration {name!r} (is the slice narrower than a road?)")
+        out[j] = other
+        msg = f"layer {first} ({name}): seeding found no family; printed as {other}"
+        if msg not in plan.warnings:
+            plan.warnings.append(msg)
+    return out
+
+
 def run_splines(plan: Plan, process, options: PlanOptions, progress=None) -> None:
     """Seed, fit and order every layer in place (the spline planner), then link layers.
 
@@ -483,6 +503,7 @@ def run_splines(plan: Plan, process, options: PlanOptions, progress=None) -> Non
     seeds = dict(zip(distinct, _map(_seed_job, [(layers[i].polygon, field.for_z(layers[i].z), seed_opts, needed[i])
                                                 for i in distinct], options.jobs)))
     plan.timings["seed"] = time.perf_counter() - t0
+    configs = _replace_empty_configurations(plan, seeds, configs)
     for i in distinct:
         for msg in seeds[i][1]:
             plan.warnings.append(f"layer {i}: {msg}")
