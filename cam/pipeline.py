@@ -471,6 +471,34 @@ def _replace_empty_configurations(plan: Plan, seeds: dict, configs: list[str]) -
     return out
 
 
+def _replace_infeasible_fits(plan: Plan, keys: list, fits: list, configs: list[str], phases: list[int]):
+    """Layers whose fitted configuration cannot keep r_min print a configuration of their slice that does.
+
+    A slice seeded in several configurations (an alternation) may have one whose families the fitter cannot
+    bring within r_min (e.g. ``loops`` rings round the L bracket's small holes); printing another one keeps
+    every road within r_min, with a warning naming the fitter's message. Only when no fitted configuration
+    of the slice keeps r_min does the plan stop with that message (InputError). Returns the keys and fits
+    left, and each layer's configuration and phase.
+    """
+    ok = {k: j for j, (k, (_, rep)) in enumerate(zip(keys, fits)) if rep.constraint_satisfied}
+    configs, phases = list(configs), list(phases)
+    for j, ((s, c, ph), (_, rep)) in enumerate(zip(keys, fits)):
+        if (s, c, ph) in ok:
+            continue
+        # the same phase first (the alternation's stagger), then any, in key order (deterministic)
+        alt = sorted((k for k in ok if k[0] == s), key=lambda k: (k[2] != ph, k))
+        if not alt:
+            raise InputError(plan.inputs.part.source, f"layer {s} ({c}): {rep.message}")
+        s2, c2, ph2 = alt[0]
+        plan.warnings.append(f"layer {s} ({c}{' shifted' if ph else ''}): {rep.message}; printed as {c2}"
+                             f"{' shifted' if ph2 else ''}")
+        for i in range(len(configs)):
+            if (plan.same_as[i], configs[i], phases[i]) == (s, c, ph):
+                configs[i], phases[i] = c2, ph2
+    kept = [j for j, k in enumerate(keys) if k in ok]
+    return [keys[j] for j in kept], [fits[j] for j in kept], configs, phases
+
+
 def run_splines(plan: Plan, process, options: PlanOptions, progress=None) -> None:
     """Seed, fit and order every layer in place (the spline planner), then link layers.
 
@@ -533,10 +561,7 @@ def run_splines(plan: Plan, process, options: PlanOptions, progress=None) -> Non
             fits[j] = res
     unshifted = _unshift_infeasible(plan, keys, fits, seeds, layers, field, fit_opts, options.jobs)
     plan.timings["fit"] = time.perf_counter() - t0
-    infeasible = [(k, rep) for k, (_, rep) in zip(keys, fits) if not rep.constraint_satisfied]
-    if infeasible:
-        (s, c, _), rep = infeasible[0]
-        raise InputError(plan.inputs.part.source, f"layer {s} ({c}): {rep.message}")
+    keys, fits, configs, phases = _replace_infeasible_fits(plan, keys, fits, configs, phases)
     if progress is not None:
         for (s, c, ph), (_, rep) in zip(keys, fits):
             progress(f"fit layer {s + 1}/{n} {c}{' shifted' if ph else ''}: f {rep.f_before:.4f} -> "

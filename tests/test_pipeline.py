@@ -277,3 +277,24 @@ def test_planning_without_a_field_names_the_contour_option():
     inputs = load_inputs(str(PARTS / "plate_hole.stl"))
     with pytest.raises(InputError, match="--field contour"):
         plan(inputs, SliceOptions(layer_height=1.0), load_process(None), PlanOptions(alternate="field"))
+
+
+def test_a_configuration_that_cannot_keep_r_min_is_replaced_by_one_of_its_slice_that_can():
+    """On the L bracket the loops rings cannot keep r_min on any field; with an alternation the layers print
+    the slice's other configuration (warned), and only a slice with no feasible configuration stops the plan."""
+    from types import SimpleNamespace
+
+    from cam.pipeline import _replace_infeasible_fits
+
+    def rep(ok, msg=""):
+        return None, SimpleNamespace(constraint_satisfied=ok, message=msg)
+
+    plan_ = SimpleNamespace(same_as=[0, 0, 0, 0], warnings=[], inputs=SimpleNamespace(part=SimpleNamespace(source="p.stl")))
+    keys = [(0, "field", 1), (0, "loops", 0)]
+    fits = [rep(True), rep(False, "family 'a' cannot keep a turning radius of 3 mm")]
+    k2, f2, configs, phases = _replace_infeasible_fits(plan_, keys, fits, ["loops", "field", "loops", "field"], [0, 1, 0, 1])
+    assert k2 == [(0, "field", 1)] and f2 == [fits[0]]
+    assert configs == ["field"] * 4 and phases == [1, 1, 1, 1]
+    assert len(plan_.warnings) == 1 and "cannot keep" in plan_.warnings[0] and "printed as field shifted" in plan_.warnings[0]
+    with pytest.raises(InputError, match="layer 0 \\(loops\\): family 'a'"):
+        _replace_infeasible_fits(plan_, [(0, "loops", 0)], [fits[1]], ["loops"] * 4, [0] * 4)
