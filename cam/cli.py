@@ -408,7 +408,7 @@ def cmd_compare(args) -> int:
 
 
 def cmd_study(args) -> int:
-    from cam.pipeline import CONTOUR_FIELD, NO_FIELD_MESSAGE, PlanOptions, load_inputs
+    from cam.pipeline import PlanOptions, load_inputs
     from cam.study import build_variants, output_paths, run_study, table_markdown, write_outputs
 
     progress = _progress(args)
@@ -422,19 +422,6 @@ def cmd_study(args) -> int:
 
         raise InputError(None, f"--jobs must be at least 1, got {args.jobs}")
     inputs = load_inputs(args.part, args.field, args.too_threshold)
-    if inputs.field is None and inputs.field_source is None:
-        from geometry.errors import InputError
-
-        raise InputError(args.part, NO_FIELD_MESSAGE)
-    if inputs.field_source == CONTOUR_FIELD:
-        # run_study wants a field before planning; each variant's plan builds its own from its slices
-        # (run_slicing replaces this one), so a mid-height section's field stands in until then.
-        import dataclasses
-
-        from geometry.field import contour_field
-        from geometry.slicing import section_polygon
-
-        inputs = dataclasses.replace(inputs, field=contour_field(section_polygon(inputs.part, inputs.part.height / 2)))
     paths = output_paths(args.out_dir, Path(args.part).stem, [args.part, args.field, args.config])
     rows = run_study(args.part, args.field, variants, args.jobs, progress, inputs=inputs)
     write_outputs(rows, paths, args.part, args.field)

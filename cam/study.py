@@ -338,15 +338,16 @@ def run_study(part_path, field_path, variants: list[Variant], jobs: int = 1, pro
     Raises:
         InputError: bad inputs, bad ``jobs``, or every variant failed.
     """
-    from cam.pipeline import load_inputs
+    from cam.pipeline import CONTOUR_FIELD, NO_FIELD_MESSAGE, load_inputs
 
     if jobs < 1:
         raise InputError(None, f"--jobs must be at least 1, got {jobs}")
     if not variants:
         raise InputError(None, "a study needs at least one variant")
     inputs = inputs if inputs is not None else load_inputs(str(part_path), field_path, too_threshold)
-    if inputs.field is None:
-        raise InputError(part_path, "planning needs an orientation field: give --field (a TOO .npz part brings its own)")
+    # a contour field exists only once a plan has sliced the part: each variant's plan builds its own
+    if inputs.field is None and inputs.field_source != CONTOUR_FIELD:
+        raise InputError(part_path, NO_FIELD_MESSAGE)
     n = len(variants)
     workers = min(jobs, n)
     inner = max(1, jobs // n)

@@ -178,3 +178,17 @@ def test_cli_study_prints_the_table_and_writes_the_files(plate, tmp_path, capsys
     assert code == 0
     assert "| A |" in printed and "| AB |" in printed
     assert sorted(p.name for p in out.iterdir()) == ["plate.study.csv", "plate.study.json", "plate.study.png"]
+
+
+def test_cli_study_with_a_contour_field_plans_every_variant_from_its_own_slices(tmp_path, capsys):
+    """``--field contour`` has no field before slicing: each variant's plan builds it (L bracket, 2 layers)."""
+    from pathlib import Path
+
+    part = Path(__file__).resolve().parents[1] / "fixtures" / "parts" / "l_bracket.stl"
+    out = tmp_path / "out"
+    code = main(["-q", "study", str(part), "--field", "contour", "--layer-height", "0.8", "--first-layer-height", "0.8",
+                 "--alternate", "field", "--out-dir", str(out)])
+    assert code == 0
+    data = json.loads((out / "l_bracket.study.json").read_text())
+    row = data["variants"][0]
+    assert not row["note"] and row["alignment"] > 0.9 and row["fiber_strands_per_layer"] > 0
