@@ -215,14 +215,9 @@ def _boundary_tree(polygon):
     """STRtree of the slice boundary's segments (exact distances to the boundary, indexed)."""
     import shapely
 
-    rings = shapely.get_rings(shapely.get_parts(polygon))
-    segs = []
-    for ring in rings:
-        c = shapely.get_coordinates(ring)
-        if len(c) > 1:
-            segs.append(np.stack([c[:-1], c[1:]], axis=1))
-    segs = np.concatenate(segs) if segs else np.zeros((0, 2, 2))
-    return shapely.STRtree(shapely.linestrings(segs))
+    from geometry.parts import boundary_segments
+
+    return shapely.STRtree(shapely.linestrings(boundary_segments(polygon)[0]))
 
 
 def _chords_clear(tree, pts: np.ndarray, starts: np.ndarray, distance: float) -> np.ndarray:
@@ -391,17 +386,16 @@ def trim_spans_to_slice(family_set, polygon, road_width: float, margin: float | 
     return FamilySet(fams, links, tags)
 
 
-def _road_chords(fams, spans_of, step: float):
-    """STRtree of every kept road's chords (sampled ``step`` mm apart), for clearance checks."""
+def _chord_tree(pieces, step: float):
+    """STRtree of the chords (sampled ``step`` mm apart) of (offset spline, kept ranges) pairs, for
+    clearance checks."""
     import shapely
 
     lines = []
-    for f in fams:
-        for k, ranges in spans_of(f).items():
-            sp = f.offset(k)
-            for uu in _range_samples(sp, ranges, step):
-                p = sp.evaluate(uu)
-                lines.append(np.stack([p[:-1], p[1:]], axis=1))
+    for sp, ranges in pieces:
+        for uu in _range_samples(sp, ranges, step):
+            p = sp.evaluate(uu)
+            lines.append(np.stack([p[:-1], p[1:]], axis=1))
     segs = np.concatenate(lines) if lines else np.zeros((0, 2, 2))
     return shapely.STRtree(shapely.linestrings(segs))
 
@@ -412,7 +406,7 @@ def _add_room_offsets(fams, original, spans_of, cut, step: float, w: float):
     before them, in family order."""
     from geometry.families import Family
 
-    tree = _road_chords(fams, spans_of, step)
+    tree = _chord_tree([(f.offset(k), r) for f in fams for k, r in spans_of(f).items()], step)
     out, added, extra = [], 0, []
     for f in fams:
         d = float(f.tags.get("phase_shift_mm", 0.0))
@@ -426,7 +420,7 @@ def _add_room_offsets(fams, original, spans_of, cut, step: float, w: float):
         if k_new in f.offsets or k_out not in spans_of(src):
             out.append(f)
             continue
-        others = [tree] + ([_extra_tree(extra, step)] if extra else [])
+        others = [tree] + ([_chord_tree(extra, step)] if extra else [])
         kept, _ = cut(f.offset(k_new), spans_of(src)[k_out], f.closed, others)
         if not kept:
             out.append(f)
@@ -437,15 +431,3 @@ def _add_room_offsets(fams, original, spans_of, cut, step: float, w: float):
         out.append(g)
         added += 1
     return out, added
-
-
-def _extra_tree(extra, step: float):
-    """STRtree of the chords of the offsets added so far ((spline, ranges) pairs)."""
-    import shapely
-
-    lines = []
-    for sp, ranges in extra:
-        for uu in _range_samples(sp, ranges, step):
-            p = sp.evaluate(uu)
-            lines.append(np.stack([p[:-1], p[1:]], axis=1))
-    return shapely.STRtree(shapely.linestrings(np.concatenate(lines)))

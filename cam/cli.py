@@ -254,6 +254,7 @@ def cmd_seed(args) -> int:
 def cmd_fit(args) -> int:
     from cam.fitting import FitOptions, fit_families
     from cam.outputs import check_output, write_json
+    from cam.pipeline import CONTOUR_FIELD
     from geometry.errors import InputError
     from geometry.family_file import read_families, write_families
 
@@ -267,7 +268,7 @@ def cmd_fit(args) -> int:
     z = fs.tags.get("z") if isinstance(fs.tags.get("z"), (int, float)) else None
     boundary, field = None, None
     if args.part:
-        from cam.pipeline import CONTOUR_FIELD, load_inputs
+        from cam.pipeline import load_inputs
         from geometry.slicing import section_polygon
 
         inputs = load_inputs(args.part, args.field, args.too_threshold)
@@ -279,7 +280,7 @@ def cmd_fit(args) -> int:
             if boundary.is_empty:
                 raise InputError(args.part, "--field contour: the part has no section at the families' z")
             field = contour_field(boundary, corner_radius=args.min_radius)
-    elif args.field == "contour":
+    elif args.field == CONTOUR_FIELD:
         raise InputError(None, "--field contour needs --part (the field is built from the part's slice)")
     elif args.field:
         from geometry.field import load_field

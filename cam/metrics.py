@@ -636,19 +636,20 @@ def total_metrics(layers: Sequence[dict]) -> dict:
     out["slice_area_mm2"] = _json_number(area, 3)
     radii = [v for v, _ in vals("min_turning_radius_mm")]
     out["min_turning_radius_mm"] = _json_number(min(radii) if radii else math.inf, 3)
-    for key in ("stacked_seams", "stacked_gaps"):
+    def pair_mean(key):  # stacking metrics: the mean over the layer pairs that have them
         pairs = vals(key)
         if pairs:
             out[key] = _json_number(sum(v for v, _ in pairs) / len(pairs), 5)
+
+    for key in ("stacked_seams", "stacked_gaps"):
+        pair_mean(key)
     # Keys a plan's report adds (cam.pipeline.measure), pooled by the same rules when present.
     if vals("void_planned"):
         out["void_planned"] = _area_weighted(vals("void_planned"))
     if any("alignment_fiber" in d for d in layers):
         out["alignment_fiber"] = _pooled(layers, "alignment_fiber")
     for key in ("stacked_seams_roads", "stacked_gaps_printed"):
-        pairs = vals(key)
-        if pairs:
-            out[key] = _json_number(sum(v for v, _ in pairs) / len(pairs), 5)
+        pair_mean(key)
     if any("gap_fill_roads" in d for d in layers):
         out["gap_fill_roads"] = int(sum(d.get("gap_fill_roads") or 0 for d in layers))
         out["gap_fill_mm"] = _json_number(sum(d.get("gap_fill_mm") or 0.0 for d in layers), 3)

@@ -480,9 +480,9 @@ def _replace_infeasible_fits(plan: Plan, keys: list, fits: list, configs: list[s
     of the slice keeps r_min does the plan stop with that message (InputError). Returns the keys and fits
     left, and each layer's configuration and phase.
     """
-    ok = {k: j for j, (k, (_, rep)) in enumerate(zip(keys, fits)) if rep.constraint_satisfied}
+    ok = {k for k, (_, rep) in zip(keys, fits) if rep.constraint_satisfied}
     configs, phases = list(configs), list(phases)
-    for j, ((s, c, ph), (_, rep)) in enumerate(zip(keys, fits)):
+    for (s, c, ph), (_, rep) in zip(keys, fits):
         if (s, c, ph) in ok:
             continue
         # the same phase first (the alternation's stagger), then any, in key order (deterministic)
@@ -495,8 +495,8 @@ def _replace_infeasible_fits(plan: Plan, keys: list, fits: list, configs: list[s
         for i in range(len(configs)):
             if (plan.same_as[i], configs[i], phases[i]) == (s, c, ph):
                 configs[i], phases[i] = c2, ph2
-    kept = [j for j, k in enumerate(keys) if k in ok]
-    return [keys[j] for j in kept], [fits[j] for j in kept], configs, phases
+    kept = [(k, fit) for k, fit in zip(keys, fits) if k in ok]
+    return [k for k, _ in kept], [fit for _, fit in kept], configs, phases
 
 
 def run_splines(plan: Plan, process, options: PlanOptions, progress=None) -> None:

@@ -2467,13 +2467,12 @@ class _RoadDirections:
         return self.t[i]
 
 
-def _void_fill(packer: _Packer, polygon, field, opts: SeedOptions, prefix: str, accept,
-               pieces_before: int) -> int:
+def _void_fill(packer: _Packer, polygon, opts: SeedOptions, prefix: str, accept, pieces_before: int) -> int:
     """Last pass: roads in the voids every earlier pass left (hole tips, sharp corners, truss
-    nodes), traced along the field or, without one, along the nearest kept road
-    (:class:`_RoadDirections`), where at least :data:`VOID_MIN_ROOM` w of room is left; pieces
-    as short as ``opts.piece_min``. Roads keep r_min and (with a field) the alignment filter like
-    every other family; the pass adds at most :data:`VOID_PIECE_SHARE` of the ``pieces_before``
+    nodes), traced along the nearest kept road (:class:`_RoadDirections`, field or not: the voids
+    run across the field, whose streamlines there are too short), where at least
+    :data:`VOID_MIN_ROOM` w of room is left; pieces as short as ``opts.piece_min``. Roads keep r_min
+    and (with a field, which the packer holds) the plug pass's alignment filter like every other family; the pass adds at most :data:`VOID_PIECE_SHARE` of the ``pieces_before``
     (every piece is a strand). Returns the number of families added."""
     budget = int(VOID_PIECE_SHARE * pieces_before)
     if opts.void_fill_families <= 0 or packer.tree is None or budget <= 0:
@@ -2762,7 +2761,7 @@ def _run_configuration(name: str, parts_info, polygon, field, opts: SeedOptions)
 
     def accept_void(cand, spans, length, pts):
         placed[cand.family.id] = (cand, spans, length)
-    _void_fill(packer, polygon, field, opts, f"{name[0]}v", accept_void,
+    _void_fill(packer, polygon, opts, f"{name[0]}v", accept_void,
                sum(len(v) for _c, spans, _l in placed.values() for v in spans.values()))
     cache = _OffsetCache()  # the span check and the strands read the same offsets
     fs = _finish(list(placed.values()), links_all, {"configuration": name}, opts, cache)

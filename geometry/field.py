@@ -39,6 +39,7 @@ from scipy.interpolate import LinearNDInterpolator
 from scipy.spatial import QhullError, cKDTree
 
 from geometry.errors import InputError
+from geometry.parts import boundary_segments
 
 __all__ = [
     "OrientationField",
@@ -490,22 +491,6 @@ class OrientationField:
 
 
 # ------------------------------------------------------------------------ contour
-def _boundary_segments(geom: shapely.Geometry) -> tuple[np.ndarray, np.ndarray]:
-    """Every boundary segment (exterior and hole rings) of a polygon, (K, 2, 2) mm, zero-length ones
-    dropped, and the ring each belongs to, (K,) (a ring's segments are consecutive, in ring order)."""
-    segs, ring_of = [], []
-    # oriented (exterior counter-clockwise, holes clockwise): the part is on every segment's left
-    for r, ring in enumerate(shapely.get_rings(shapely.get_parts(shapely.orient_polygons(geom)))):
-        p = shapely.get_coordinates(ring)
-        seg = np.stack([p[:-1], p[1:]], axis=1)
-        seg = seg[np.any(seg[:, 0] != seg[:, 1], axis=1)]
-        segs.append(seg)
-        ring_of.append(np.full(len(seg), r, dtype=np.intp))
-    if not segs:
-        return np.empty((0, 2, 2)), np.empty(0, dtype=np.intp)
-    return np.concatenate(segs), np.concatenate(ring_of)
-
-
 def _refine_along_ring(segs: np.ndarray, ring_of: np.ndarray, p: np.ndarray, found: np.ndarray,
                        window: int = 8) -> np.ndarray:
     """The segment nearest each point p (N, 2) mm (exact distance) among the ``window`` segments either side of
@@ -622,7 +607,7 @@ def contour_field(polygon: shapely.Geometry, spacing: float | None = None,
     """
     if polygon is None or polygon.is_empty:
         raise ValueError("contour_field needs a non-empty polygon")
-    segs, ring_of = _boundary_segments(polygon)
+    segs, ring_of = boundary_segments(polygon)
     if not len(segs):
         raise ValueError("contour_field: the polygon has no boundary segment")
     xmin, ymin, xmax, ymax = (float(b) for b in polygon.bounds)

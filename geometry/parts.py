@@ -303,6 +303,22 @@ def orient_polygons(geom) -> Polygon | MultiPolygon:
     return polys[0] if len(polys) == 1 else MultiPolygon(polys)
 
 
+def boundary_segments(geom) -> tuple[np.ndarray, np.ndarray]:
+    """Every boundary segment (exterior and hole rings) of a polygon, (K, 2, 2) mm, zero-length ones
+    dropped, and the ring each belongs to, (K,) (a ring's segments are consecutive, in ring order)."""
+    segs, ring_of = [], []
+    # oriented (exterior counter-clockwise, holes clockwise): the part is on every segment's left
+    for r, ring in enumerate(shapely.get_rings(shapely.get_parts(shapely.orient_polygons(geom)))):
+        p = shapely.get_coordinates(ring)
+        seg = np.stack([p[:-1], p[1:]], axis=1)
+        seg = seg[np.any(seg[:, 0] != seg[:, 1], axis=1)]
+        segs.append(seg)
+        ring_of.append(np.full(len(seg), r, dtype=np.intp))
+    if not segs:
+        return np.empty((0, 2, 2)), np.empty(0, dtype=np.intp)
+    return np.concatenate(segs), np.concatenate(ring_of)
+
+
 def load_too_part(path: str | os.PathLike, threshold: float = 0.5) -> Part:
     """A TOO result as a prismatic part: its outline extruded to its thickness.
 
