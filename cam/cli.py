@@ -15,6 +15,8 @@ from cam.alternation import DEFAULT_PATTERN  # light: no numpy at import
 
 #: cam.ordering.POLICIES (and cam.pipeline.TURN_POLICIES), here so --help imports neither (tested equal).
 TURN_POLICIES = ("auto", "loop", "skip", "cut")
+#: cam.ordering.DEFAULT_ALIGNMENT_BUDGET (and cam.pipeline's), repeated for the same reason (tested equal).
+DEFAULT_ALIGNMENT_BUDGET = 0.004
 
 EXIT_INPUT = 2
 
@@ -99,8 +101,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--turn-policy", choices=TURN_POLICIES, default="auto",
                    help="joining neighbouring roads closer than 2 r_min: auto (default: every connection audited "
                         "for radius, overlap and outside area), loop (omega turns), skip (j -> j+k), cut")
-    p.add_argument("--alignment-budget", type=_budget, default=0.01, metavar="F",
-                   help="alignment f the ordering may give up per layer for fewer fiber cuts (default 0.01; "
+    p.add_argument("--alignment-budget", type=_budget, default=DEFAULT_ALIGNMENT_BUDGET, metavar="F",
+                   help="alignment f the ordering may give up per layer for fewer fiber cuts (default "
+                        f"{DEFAULT_ALIGNMENT_BUDGET}; "
                         "none = unlimited)")
     p.add_argument("--out-dir", default="out", metavar="DIR", help="where outputs go by default (default out/)")
     p.add_argument("-o", "--output", metavar="FILE", help="G-code file (default DIR/<part>.gcode)")
@@ -134,8 +137,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--ordering", choices=("improved", "greedy"), default="improved", help="road ordering")
     p.add_argument("--turn-policy", choices=TURN_POLICIES, default="auto",
                    help="joining neighbouring roads closer than 2 r_min: auto (default), loop, skip, cut")
-    p.add_argument("--alignment-budget", type=_budget, default=0.01, metavar="F",
-                   help="alignment f the ordering may give up per layer for fewer fiber cuts (default 0.01; "
+    p.add_argument("--alignment-budget", type=_budget, default=DEFAULT_ALIGNMENT_BUDGET, metavar="F",
+                   help="alignment f the ordering may give up per layer for fewer fiber cuts (default "
+                        f"{DEFAULT_ALIGNMENT_BUDGET}; "
                         "none = unlimited)")
     p.add_argument("--out-dir", default="out", metavar="DIR",
                    help="where DIR/<part>.study.csv, .json and .png go (default out/)")

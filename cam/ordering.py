@@ -85,6 +85,11 @@ __all__ = [
 
 #: Turn policies for neighbouring offsets closer than 2·r_min.
 POLICIES = ("auto", "loop", "skip", "cut")
+#: Alignment f (paper eq. 5) a layer's connections may give up for fewer fiber cuts, by default. Measured on
+#: the MBB half-beam, default ``loops,field`` plan (README, "Alignment budget"): 0.01 gave f 0.9771 and 24.7
+#: fiber strands per layer, 0.004 gives f 0.9806 with 23.6 (turns that cost alignment there bought
+#: short strands of plastic, not fiber) and stacks 0.17 of the seams instead of 0.25.
+DEFAULT_ALIGNMENT_BUDGET = 0.004
 #: Relative slack on r_min when deciding whether a turn is tight (numerical, 1 %).
 RADIUS_SLACK = 0.01
 #: A road may continue another through a node only if their directions differ by less than 60°.
@@ -144,8 +149,9 @@ class OrderingOptions:
         budget_outside: with ``guard``, the share of the deposited area the connections may add
             outside ``boundary`` (:func:`cam.metrics.coverage`'s ``outside``); default 0.02.
         budget_alignment: with ``guard``, how much the connections may lower the alignment f (paper
-            eq. 5, :func:`cam.metrics.alignment`) of the roads; default 0.01. A U-turn is about
-            (1 − 2/π)·π·r ≈ 1.1·r mm of misalignment, so this allows roughly one per 110·r mm of road:
+            eq. 5, :func:`cam.metrics.alignment`) of the roads; default :data:`DEFAULT_ALIGNMENT_BUDGET`
+            (0.004). A U-turn is about (1 − 2/π)·π·r ≈ 1.1·r mm of misalignment, so 0.004 allows roughly
+            one per 275·r mm of road:
             on short serpentines ``None`` (or ``guard=False``) keeps the paper's turns.
         field: orientation field (``direction(xy) -> (N, 2)``) the alignment budget is measured in;
             default ``None``: the direction of the nearest road (the roads follow the field).
@@ -170,7 +176,7 @@ class OrderingOptions:
     max_connection_outside: float | None = None
     budget_overlap: float | None = 0.03
     budget_outside: float | None = 0.02
-    budget_alignment: float | None = 0.01
+    budget_alignment: float | None = DEFAULT_ALIGNMENT_BUDGET
     field: object | None = None
 
     def __post_init__(self) -> None:

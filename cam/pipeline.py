@@ -24,6 +24,8 @@ from geometry.slicing import Layer, SliceOptions, identical_slices, slice_part
 PLANNERS = ("splines", "streamlines", "poisson")
 #: cam.ordering.POLICIES, repeated here so the CLI need not import the ordering stage (tested equal).
 TURN_POLICIES = ("auto", "loop", "skip", "cut")
+#: cam.ordering.DEFAULT_ALIGNMENT_BUDGET, repeated for the same reason (tested equal).
+DEFAULT_ALIGNMENT_BUDGET = 0.004
 #: ``--field contour``: no file; a contour-parallel field is built from each slice (geometry.field.contour_field).
 CONTOUR_FIELD = "contour"
 #: mm: how far a contour field's convex corners are rounded when no fiber r_min is at hand (``slice``).
@@ -75,7 +77,7 @@ class PlanOptions:
     ordering: str = "improved"
     phase_shift: bool = False
     turn_policy: str = "auto"
-    alignment_budget: float | None = 0.01
+    alignment_budget: float | None = DEFAULT_ALIGNMENT_BUDGET
 
     def __post_init__(self) -> None:
         if self.planner not in PLANNERS:

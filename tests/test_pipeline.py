@@ -109,13 +109,15 @@ def test_turn_policies_are_the_ordering_stage_policies():
     an unknown policy is a clear input error."""
     import cam.cli
     import cam.pipeline
-    from cam.ordering import POLICIES
+    from cam.ordering import DEFAULT_ALIGNMENT_BUDGET, POLICIES, OrderingOptions
 
     assert cam.cli.TURN_POLICIES == cam.pipeline.TURN_POLICIES == POLICIES
+    assert (cam.cli.DEFAULT_ALIGNMENT_BUDGET == cam.pipeline.DEFAULT_ALIGNMENT_BUDGET == DEFAULT_ALIGNMENT_BUDGET
+            == OrderingOptions().budget_alignment)
     assert PlanOptions(turn_policy="cut").turn_policy == "cut"
     with pytest.raises(InputError, match="turn policy"):
         PlanOptions(turn_policy="zigzag")
-    assert PlanOptions().alignment_budget == 0.01 and PlanOptions(alignment_budget=None).alignment_budget is None
+    assert PlanOptions().alignment_budget == DEFAULT_ALIGNMENT_BUDGET and PlanOptions(alignment_budget=None).alignment_budget is None
     with pytest.raises(InputError, match="alignment-budget"):
         PlanOptions(alignment_budget=-0.1)
 
