@@ -192,3 +192,31 @@ def test_cli_study_with_a_contour_field_plans_every_variant_from_its_own_slices(
     data = json.loads((out / "l_bracket.study.json").read_text())
     row = data["variants"][0]
     assert not row["note"] and row["alignment"] > 0.9 and row["fiber_strands_per_layer"] > 0
+
+
+# ------------------------------------------------------------- the MBB fixture, the issue's targets
+@pytest.fixture(scope="module")
+def mbb_study():
+    """The default part (MBB half-beam, 7 layers), default process and plan options: ``A``, each single
+    configuration and the default pattern ``loops,field``."""
+    from pathlib import Path
+
+    part = Path(__file__).resolve().parents[1] / "fixtures" / "mbb" / "too.npz"
+    variants = build_variants("A,loops,field,loops+field", [], load_process(None), PlanOptions())
+    return run_study(part, None, variants, jobs=2)
+
+
+def test_the_default_alternation_meets_the_stacking_targets_on_the_mbb(mbb_study):
+    """Issue #7's targets for the default pattern against ``A``: ≥ 80 % fewer stacked fiber seams and ≥ 80 %
+    fewer stacked voids of the printed layer, mean f within 0.01 of the best single configuration, no more
+    fiber strands per layer."""
+    a, loops, field, ab = mbb_study
+    assert [r["variant"] for r in mbb_study] == ["A", "loops", "field", "loops+field"]
+    assert not any(r["note"] for r in mbb_study)
+    assert a["stacked_seams"] == a["stacked_gaps_after_gap_fill"] == 1.0  # A repeats one slice's plan
+    assert ab["seams_cut_vs_A"] >= 0.8
+    assert 1.0 - ab["stacked_gaps_after_gap_fill"] / a["stacked_gaps_after_gap_fill"] >= 0.8
+    assert ab["alignment"] >= max(r["alignment"] for r in (a, loops, field)) - 0.01
+    assert ab["fiber_strands_per_layer"] <= a["fiber_strands_per_layer"]
+    # The voids of the fiber roads alone (before the plastic gap fill) stack less, but not 80 % less.
+    assert ab["stacked_gaps"] < 0.5 * a["stacked_gaps"]
