@@ -25,7 +25,11 @@ kink where a road is perpendicular to the field; eq. 5 itself is always what is 
 ``t = linspace(0, 1, n)`` of every segment (both ends included: curvature jumps at a C¹ knot), either per
 sample, per offset segment (Kreisselmeier–Steinhauser aggregate, the default) or per family (one KS
 aggregate, the literal eq. 6). Inner offsets of a bend are tighter than the root, so all listed offsets
-are constrained.
+are constrained. On a family with spans (kept pieces) the samples are those inside the spans plus guard
+nodes up to one node gap beyond each span end; a guard the start already violates is dropped (it lies on
+road the seeder cut away, often the cusp of an inner offset past its turn's centre, which no move can
+open). A solver point that leaves a family below r_min although the start kept it is pulled back toward
+the start (:attr:`FitReport.backed_off`).
 
 **Staying in the part** (not in the paper; on unless ``stay_inside=False`` or ``paper_exact``): every free
 root knot is kept inside the slice (signed distance ≤ 0, or no further out than it started) and a penalty
@@ -261,6 +265,8 @@ class FitReport:
         families: per-family details.
         warm_started, cached: whether the fit started from a previous solution / was reused.
         n_variables, n_constraints: problem size.
+        backed_off: families the solver left below r_min although the start kept it, moved back toward
+            the start until they keep it (0 when the solver's point was kept).
     """
 
     f_before: float
@@ -282,6 +288,7 @@ class FitReport:
     cached: bool = False
     n_variables: int = 0
     n_constraints: int = 0
+    backed_off: int = 0
 
     def to_dict(self) -> dict:
         d = {k: _json_num(v) for k, v in dataclasses.asdict(self).items() if k not in ("families", "min_radius")}
@@ -525,7 +532,7 @@ class _Problem:
         # An instance is kept where its offset has road: inside the spans of a family with spans (the
         # constraint samples widened by one node gap, so the radius between samples is guarded too).
         pad = float(np.max(np.diff(self.tc))) if nc > 1 else 0.0
-        inst_seg, inst_d, inst_fam, inst_w, inst_grp, wm, cm = [], [], [], [], [], [], []
+        inst_seg, inst_d, inst_fam, inst_w, inst_grp, wm, cm, cc = [], [], [], [], [], [], [], []
         n_grp = 0
         for fi, fam in enumerate(fs.families):
             S = fam.root.n_segments
@@ -545,6 +552,7 @@ class _Problem:
                 inst_grp.append(np.full(keep.sum(), n_grp))
                 wm.append(mo[keep])
                 cm.append(mc[keep])
+                cc.append(_span_mask(rng, a[keep, None] + self.tc[None, :], S, fam.closed))
                 n_grp += 1
         cat = lambda lst, dt, shape: np.concatenate(lst) if lst else np.zeros(shape, dtype=dt)  # noqa: E731
         self.inst_seg = cat(inst_seg, np.intp, 0)
@@ -557,13 +565,12 @@ class _Problem:
         # Objective sample weights (1 inside the spans) and constraint sample masks, (I, T) / (I, Tc).
         self.wm = cat(wm, float, (0, n)).astype(float)
         self.cmask = cat(cm, bool, (0, nc))
+        # The nodes inside the spans themselves (the others in cmask are guards of the span ends).
+        self.ccore = cat(cc, bool, (0, nc))
         self.N = max(float(self.wm.sum()), 1.0)
         self.grp_n = np.bincount(self.inst_grp, self.wm.sum(axis=1), n_grp) if n_grp else np.zeros(0)
-        # Families with constraint samples (one KS aggregate each in "family" mode), compactly numbered.
-        fam_present = np.unique(self.inst_fam[self.cmask.any(axis=1)]) if self.I else np.zeros(0, np.intp)
-        self.fam_row = np.full(len(fs.families), -1, dtype=np.intp)
-        self.fam_row[fam_present] = np.arange(fam_present.size)
-        self.n_fam_rows = int(fam_present.size)
+        # Families with constraint samples (one KS aggregate each in "family" mode), compactly numbered
+        # below, once the guard nodes the start violates are dropped.
         self.L0 = None
         self.r_req = options.min_radius * (1.0 + options.radius_margin)
         self.exact = options.paper_exact
@@ -582,12 +589,27 @@ class _Problem:
         self._cache = None
         self.n_eval = 0
         self.length_term = options.length_weight > 0 and not options.paper_exact and self.I > 0
-        if self.length_term:
-            # Reference lengths: the start's sampled length of every offset (inside its spans).
-            self.L0 = np.maximum(self.evaluate(self.x0)["L"], 1e-9)
+        self.guards_dropped = 0
+        guarded = options.min_radius > 0 and bool((self.cmask & ~self.ccore).any())
+        if self.length_term or guarded:
+            ev = self.evaluate(self.x0)
+            if self.length_term:
+                # Reference lengths: the start's sampled length of every offset (inside its spans).
+                self.L0 = np.maximum(ev["L"], 1e-9)
+            if guarded:
+                # A guard node just outside a span that the start already violates lies on road the seeder
+                # cut away, typically the swallowtail of an inner offset past its turn's centre: no move
+                # can open it, and its penalty tore the kept turn apart (L bracket loops: 0.10 mm).
+                drop = self.cmask & ~self.ccore & (ev["g"] > 0.0)
+                self.guards_dropped = int(drop.sum())
+                self.cmask &= ~drop
             self._x = None
             self._cache = None
             self.n_eval = 0
+        fam_present = np.unique(self.inst_fam[self.cmask.any(axis=1)]) if self.I else np.zeros(0, np.intp)
+        self.fam_row = np.full(len(fs.families), -1, dtype=np.intp)
+        self.fam_row[fam_present] = np.arange(fam_present.size)
+        self.n_fam_rows = int(fam_present.size)
 
     # ------------------------------------------------------------------ setup
     def _setup_boundary(self, geom) -> None:
@@ -803,8 +825,11 @@ class _Problem:
         dg_db = inv * r2 * (-2 * cross * e2 * q - 6 * b * cross * cross) / (q3 * q)
         dg_de = -2 * inv * r2 * cross * b / q3
         dg_dg = 2 * inv * r2 * cross * a / q3
-        out["gd1"] = np.stack([dg_da, dg_db], axis=-1)  # (I, Tc, 2): dg/dx', dg/dx''
-        out["gd2"] = np.stack([dg_de, dg_dg], axis=-1)
+        # Masked samples are the constant −1e3: no gradient (an instance whose samples are all masked has
+        # uniform KS weights, which would otherwise hand its aggregate the curvature's gradient).
+        live = self.cmask[..., None]
+        out["gd1"] = np.where(live, np.stack([dg_da, dg_db], axis=-1), 0.0)  # (I, Tc, 2): dg/dx', dg/dx''
+        out["gd2"] = np.where(live, np.stack([dg_de, dg_dg], axis=-1), 0.0)
         self._cache = out
         self._x = x.copy()
         return out
@@ -1017,6 +1042,58 @@ def _fallback(prob: _Problem, x0: np.ndarray) -> np.ndarray:
     return x if ok_v and ok_f else x0
 
 
+def _back_off(prob: _Problem, fs: FamilySet, x: np.ndarray, options: FitOptions) -> tuple[np.ndarray, int]:
+    """Families that the fit left below r_min although the start kept it move back toward the start.
+
+    The start is the seed (or warm start), which the seeder makes keep r_min on its spans, so a fit that
+    ends worse there is a solver failure, not an infeasible request. Each such family's variables are
+    pulled to ``x0 + τ(x − x0)`` for τ = 1/2, 1/4, ... 0, the largest τ that brings it within r_min
+    without pushing another family out of it; if families remain out, the whole point is blended the
+    same way, and a result whose objective is worse than the start's is the start. Radii as in the
+    report (64 samples per segment inside the spans). Returns the point and how many families moved
+    (0: ``x`` unchanged).
+    """
+    if options.min_radius <= 0 or prob.V == 0:
+        return x, 0
+    need = options.min_radius * (1.0 - options.radius_tolerance)
+    x0 = prob.x0
+
+    def ok(z) -> np.ndarray:
+        r = offset_min_radii(fs.with_variables(prob.vm, z), 64, options.use_spans)
+        return np.array([r[f.id][0] >= need for f in fs.families])
+
+    ok_x = ok(x)
+    if ok_x.all():
+        return x, 0
+    ok_0 = ok(x0)
+    bad = np.flatnonzero(~ok_x & ok_0)
+    if not bad.size:
+        return x, 0
+    taus = np.r_[0.5 ** np.arange(1, 7), 0.0]
+    for fi in bad:
+        if ok_x[fi]:
+            continue  # an earlier family's move already restored it (shared knots)
+        cols = prob.pidx[prob.k0[fi]:prob.k0[fi] + prob.roots[fi].n_knots].ravel()
+        cols = np.unique(cols[cols >= 0])
+        for tau in taus:
+            z = x.copy()
+            z[cols] = x0[cols] + tau * (x[cols] - x0[cols])
+            ok_z = ok(z)
+            if ok_z[fi] and not np.any(ok_x & ~ok_z):
+                x, ok_x = z, ok_z
+                break
+    if np.any(~ok_x & ok_0):
+        for tau in taus:
+            z = x0 + tau * (x - x0)
+            ok_z = ok(z)
+            if not np.any(~ok_z & ok_0):
+                x = z
+                break
+    if prob.objective(x, np.zeros(0)) > prob.objective(x0, np.zeros(0)):
+        x = x0.copy()
+    return x, int(bad.size)
+
+
 def _apply_start(fs: FamilySet, start: FamilySet) -> FamilySet:
     """``fs`` with the free values of ``start`` (same structure); fixed knots/tangents keep fs's values."""
     if [f.id for f in fs.families] != [f.id for f in start.families]:
@@ -1065,6 +1142,7 @@ def fit_families(family_set: FamilySet, field, options: FitOptions | None = None
     out_before = outside(seed)
     seed_prob = prob if start is None else _Problem(seed, field, options, boundary)
     obj_before = seed_prob.objective(seed_prob.x0, np.zeros(0))
+    backed = 0
     if prob.V == 0:
         x, result = prob.x0, "NO_VARIABLES"
     else:
@@ -1080,11 +1158,16 @@ def fit_families(family_set: FamilySet, field, options: FitOptions | None = None
                 x0 = x1
         x, result = _run_nlopt(prob, options, x0, budget)
     iterations = prob.n_eval
+    r_min = options.min_radius
     fitted = fs.with_variables(prob.vm, x)
+    r_after = offset_min_radii(fitted, n_rep, spans)
+    if prob.V and r_min > 0 and any(r < r_min * (1.0 - options.radius_tolerance) for r, _ in r_after.values()):
+        x, backed = _back_off(prob, fs, x, options)
+        if backed:
+            fitted = fs.with_variables(prob.vm, x)
+            r_after = offset_min_radii(fitted, n_rep, spans)
     obj_after = prob.objective(x, np.zeros(0))
     f_after, fam_after = alignment_eq5(fitted, field, options.samples_per_segment, per_family=True, use_spans=spans)
-    r_after = offset_min_radii(fitted, n_rep, spans)
-    r_min = options.min_radius
     fams = []
     for fi, fam in enumerate(fitted.families):
         ra, k = r_after[fam.id]
@@ -1097,7 +1180,7 @@ def fit_families(family_set: FamilySet, field, options: FitOptions | None = None
         msg = (f"family {fr.id!r} cannot keep a turning radius of {r_min:g} mm: the tightest turn "
                f"(offset {fr.tightest_offset}) is {fr.min_radius_after:.3g} mm after fitting")
         if options.reachable_radius:
-            reach = _reachable_radius(fs, field, options, boundary, fi, prob.x0)
+            reach = _reachable_radius(fs, field, options, boundary, fi)
             fr.reachable_radius = max(reach, fr.min_radius_after, fr.min_radius_before)
             msg += f" and the largest minimum radius reachable is {fr.reachable_radius:.3g} mm"
         messages.append(msg)
@@ -1107,7 +1190,7 @@ def fit_families(family_set: FamilySet, field, options: FitOptions | None = None
         constraint_satisfied=all(fr.feasible for fr in fams), iterations=iterations,
         seconds=time.perf_counter() - t0, algorithm=options.algorithm, nlopt_result=result,
         outside_before=out_before, outside_after=outside(fitted), message="; ".join(messages), families=fams,
-        warm_started=start is not None, n_variables=prob.V, n_constraints=prob.n_constraints(),
+        warm_started=start is not None, n_variables=prob.V, n_constraints=prob.n_constraints(), backed_off=backed,
     )
     return fitted, report
 
@@ -1129,34 +1212,37 @@ def _outside_fraction(fs: FamilySet, grid: _DistanceGrid, n: int = 16, use_spans
     return float(np.mean(sd > 0))
 
 
-def _reachable_radius(fs: FamilySet, field, options: FitOptions, boundary, fi: int, x0: np.ndarray) -> float:
+def _reachable_radius(fs: FamilySet, field, options: FitOptions, boundary, fi: int) -> float:
     """Largest min radius (mm) family ``fi`` reaches when a fit maximises it under the same bounds and
-    side constraints: minimise t subject to r_min²κ² − 1 ≤ t on every offset segment of the family."""
+    side constraints: minimise t subject to r_min²κ² − 1 ≤ t on every offset segment of the family.
+
+    Only the family's own root is optimised (alone, its shared knots free): nothing else enters its
+    radius, and the whole layer's variables made this search ~50 s on the L bracket (544 variables under
+    MMA, where the family's 50 take SLSQP well under a second).
+    """
+    fam = fs.families[fi]
+    own = FamilySet([fam.copy()], [], dict(fs.tags))
     opts = dataclasses.replace(options, constraint="segment", paper_exact=False, stay_inside=options.inside_terms,
                                radius_margin=0.0, min_radius=max(options.min_radius, 1e-3))
-    prob = _Problem(fs, field, opts, boundary)
-    V, I = prob.V, prob.I
+    prob = _Problem(own, field, opts, boundary)
+    V = prob.V
     if V == 0:
-        return offset_min_radii(fs, use_spans=options.use_spans)[fs.families[fi].id][0]
-    own = (np.flatnonzero(prob.inst_fam == fi) if prob.aggregation == "segment"
-           else np.unique(prob.inst_grp[prob.inst_fam == fi]))
-    n_curv = I if prob.aggregation == "segment" else prob.n_grp
-    # Side constraints of this family's own free knots only (others' knots don't bound its radius).
-    kk = prob.k0[fi]
-    own_vars = prob.pidx[kk:kk + prob.roots[fi].n_knots, :2]
-    own_knots = np.flatnonzero(np.isin(prob.knot_vars[:, 0], own_vars[own_vars >= 0])) if prob.knot_vars.size \
-        else np.zeros(0, dtype=np.intp)
-    rows = np.r_[own, n_curv + own_knots]
-    curv = (rows < n_curv).astype(float)
+        return offset_min_radii(own, use_spans=options.use_spans)[fam.id][0]
+    n_curv = prob.I if prob.aggregation == "segment" else prob.n_grp
     m = prob.n_constraints()
+    curv = (np.arange(m) < n_curv).astype(float)
+    x0 = prob.x0
+    # The best point seen (least radius shortfall with the knots inside): SLSQP returns its start unless
+    # it ends feasible in t, which 200 evaluations often do not reach while the radius already grew.
+    best = [x0.copy(), math.inf]
 
     def cons(result, z, grad):
-        c = np.zeros(m)
-        J = np.zeros((m, V)) if grad.size else np.zeros(0)
-        prob.constraints(c, z[:V], J)
-        result[:] = c[rows] - z[V] * curv
+        prob.constraints(result, z[:V], grad[:, :V] if grad.size else np.zeros(0))
+        worst = float(result[:n_curv].max(initial=-math.inf))
+        if worst < best[1] and float(result[n_curv:].max(initial=0.0)) <= 1e-6:
+            best[:] = [z[:V].copy(), worst]
+        result[:] -= z[V] * curv
         if grad.size:
-            grad[:, :V] = J[rows]
             grad[:, V] = -curv
 
     def obj(z, grad):
@@ -1165,30 +1251,25 @@ def _reachable_radius(fs: FamilySet, field, options: FitOptions, boundary, fi: i
             grad[V] = 1.0
         return float(z[V])
 
-    x0 = np.clip(x0, prob.lb, prob.ub)
     c0 = np.zeros(m)
     prob.constraints(c0, x0, np.zeros(0))
-    t0 = float(c0[rows][curv > 0].max(initial=0.0)) + 1e-3
-    # SLSQP's dense quasi-Newton step is cubic in the variables (a whole auto-seeded layer took
-    # minutes); beyond SLSQP_MAX_VARIABLES MMA, whose dual has one variable per (own) constraint.
+    t0 = float(c0[curv > 0].max(initial=0.0)) + 1e-3
+    # SLSQP's dense quasi-Newton step is cubic in the variables; beyond SLSQP_MAX_VARIABLES (a family
+    # of ~40 knots) MMA, whose dual has one variable per constraint.
     small = V + 1 <= SLSQP_MAX_VARIABLES
     opt = nlopt.opt(nlopt.LD_SLSQP if small else nlopt.LD_MMA, V + 1)
     opt.set_lower_bounds(np.r_[prob.lb, -1.0])
     opt.set_upper_bounds(np.r_[prob.ub, max(t0, 1.0) * 10.0])
     opt.set_min_objective(obj)
-    opt.add_inequality_mconstraint(cons, np.full(rows.size, 1e-8))
+    opt.add_inequality_mconstraint(cons, np.full(m, 1e-8))
     opt.set_maxeval(int(min(options.max_eval, REACHABLE_EVALS)))
     opt.set_xtol_rel(1e-6)
     opt.set_ftol_rel(1e-9)
     try:
-        z = opt.optimize(np.r_[x0, t0])
+        opt.optimize(np.r_[x0, t0])
     except _NLOPT_FAILURES:
-        z = np.r_[x0, t0]
-    x = z[:V]
-    if prob.knot_vars.size and prob.max_violation(x) > 1e-6 and (
-            np.max(prob.grid(x[prob.knot_vars])[0] - prob.knot_limit) > 1e-6):
-        x = x0
-    return offset_min_radii(fs.with_variables(prob.vm, x), use_spans=options.use_spans)[fs.families[fi].id][0]
+        pass  # e.g. SLSQP's "more than iter line search steps": the best point is kept anyway
+    return offset_min_radii(own.with_variables(prob.vm, best[0]), use_spans=options.use_spans)[fam.id][0]
 
 
 # ==================================================================================== files, CLI

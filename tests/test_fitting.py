@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 import shapely
 
-from cam.fitting import (FitOptions, InfeasibleFit, _Problem, alignment_eq5, family_spans, fit_cache_key,
+from cam.fitting import (FitOptions, InfeasibleFit, _back_off, _Problem, alignment_eq5, family_spans, fit_cache_key,
                          fit_families, fit_family_file, fit_layers, offset_min_radii)
 from geometry.bezier import Spline
 from geometry.families import Family, FamilySet, KnotLink
@@ -340,6 +340,85 @@ def test_infeasible_without_reachable_radius_search_reports_only_what_was_reache
     _, rep = fit_families(fs, circular_field(), FitOptions(min_radius=8.0, max_eval=120, reachable_radius=False), disc)
     assert not rep.constraint_satisfied and "'ring'" in rep.message and "reachable" not in rep.message
     assert rep.families[0].reachable_radius is None
+
+
+def cut_corner_set() -> FamilySet:
+    """The L bracket's loops-configuration corner (layer 5, family p0t0, offsets 0..6, 4 decimals): a
+    root turning 90° at ~4 mm whose inner offsets 4..6 (3.6–5.4 mm in) are cut by the seeder's spans
+    short of the turn, their kept pieces starting 0.015 root parameters after knot 7."""
+    knots = np.array([[6.0132, 21.487], [6.2549, 13.444], [6.6832, 11.3806], [7.3994, 9.5589], [7.8875, 8.7796],
+                      [8.4741, 8.1101], [9.1679, 7.5666], [9.9777, 7.1656], [25.5513, 5.9999], [41.5012, 5.9999]])
+    angles = np.array([-1.5701, -1.428, -1.2929, -1.0809, -0.9357, -0.7618, -0.5643, -0.3565, 0.0, 0.0])
+    dp = np.array([2.0411, 0.7208, 0.681, 0.313, 0.3011, 0.2942, 0.296, 4.9847, 5.3166, 5.3166])
+    dm = np.array([4.0823, 2.8832, 0.681, 0.626, 0.3011, 0.2942, 0.296, 0.3097, 4.9392, 5.3166])
+    spans = {"0": [[0.0, 9.0]], "1": [[0.0, 6.3333], [6.6667, 9.0]], "2": [[0.0, 4.25], [6.8889, 9.0]],
+             "3": [[0.0, 3.1429], [7.0, 9.0]], "4": [[0.0, 3.1429], [7.0147, 9.0]],
+             "5": [[0.0, 2.4615], [7.0147, 9.0]], "6": [[0.0, 2.3077], [7.0147, 9.0]]}
+    root = Spline(knots, angles, dp, dm)
+    return FamilySet([Family(root, 0.9, tuple(range(7)), "corner", {"spans": spans})])
+
+
+def test_guard_nodes_on_cut_away_road_do_not_break_the_fit():
+    """The seed keeps r_min on its spans, but the constraint nodes guarding the span ends reach past
+    them into the swallowtail of the cut inner offsets (a cusp: r ~ 1e-5 mm). Their penalty used to
+    tear the kept turn apart (0.26 mm after 700 evaluations); they are dropped and the fit keeps r_min."""
+    fs = cut_corner_set()
+    r_min = 3.0
+    opts = FitOptions(min_radius=r_min, reachable_radius=False)
+    field = OrientationField.uniform(0.0)
+    seed_r = offset_min_radii(fs)["corner"][0]
+    assert seed_r >= r_min * (1 + opts.radius_margin)  # the seeder's promise holds on the spans
+    prob = _Problem(fs, field, opts, None)
+    assert prob.guards_dropped > 0
+    assert prob.max_violation(prob.x0) <= 0.0  # so the start is feasible for the fitter too
+    fitted, rep = fit_families(fs, field, opts)
+    assert rep.constraint_satisfied, rep.message
+    assert rep.backed_off == 0  # the solver itself ended within r_min
+    assert rep.min_radius["corner"] >= r_min * (1 - opts.radius_tolerance)
+    assert offset_min_radii(fitted, 256)["corner"][0] >= r_min * (1 - opts.radius_tolerance)
+    assert rep.f_after >= rep.f_before
+
+
+def test_constraint_rows_without_live_samples_have_no_gradient():
+    """Segments whose every constraint node is masked (the dropped guards) are constant: zero Jacobian rows."""
+    fs = cut_corner_set()
+    prob = _Problem(fs, OrientationField.uniform(0.3), FitOptions(min_radius=3.0), None)
+    dead = np.flatnonzero(~prob.cmask.any(axis=1))
+    assert dead.size and prob.aggregation == "segment"
+    x = prob.x0 + np.random.default_rng(2).normal(0.0, 0.01, prob.V)
+    c, J = np.zeros(prob.n_constraints()), np.zeros((prob.n_constraints(), prob.V))
+    prob.constraints(c, x, J)
+    assert np.all(J[dead] == 0.0)
+    assert_gradients_match_central_differences(prob, x)
+
+
+def test_back_off_restores_r_min_on_the_broken_family_only():
+    """A solver point that kinks one family (which started within r_min) is pulled back toward the start
+    for that family; the other family keeps its fitted values."""
+    fs = FamilySet(arc_set(radius=8.0).families + [straight_set().families[0]])
+    field = OrientationField.uniform(0.3)
+    opts = FitOptions(min_radius=3.0)
+    prob = _Problem(fs, field, opts, None)
+    good, rep = fit_families(fs, field, opts)
+    assert rep.constraint_satisfied
+    x = np.clip(good.variables().x0, prob.lb, prob.ub)  # the fitted set's variables, in the start's layout
+    arc_cols = np.unique(prob.pidx[prob.k0[0]:prob.k0[0] + prob.roots[0].n_knots].ravel())
+    arc_cols = arc_cols[arc_cols >= 0]
+    angle_col = prob.pidx[prob.k0[0] + 2, 2]
+    bad = x.copy()
+    bad[angle_col] += 1.2  # the middle knot of the arc turns away: a kink far below r_min
+    assert offset_min_radii(fs.with_variables(prob.vm, bad))["arc"][0] < 1.0
+    out, n = _back_off(prob, fs, bad, opts)
+    assert n == 1
+    radii = offset_min_radii(fs.with_variables(prob.vm, out))
+    need = opts.min_radius * (1 - opts.radius_tolerance)
+    assert radii["arc"][0] >= need and radii["line"][0] >= need
+    line = np.setdiff1d(np.arange(prob.V), arc_cols)
+    assert np.array_equal(out[line], bad[line]) and not np.array_equal(out[line], prob.x0[line])
+    assert prob.objective(out, np.zeros(0)) <= prob.objective(prob.x0, np.zeros(0))
+    # A point that already keeps r_min is left alone.
+    same, n0 = _back_off(prob, fs, x, opts)
+    assert n0 == 0 and np.array_equal(same, x)
 
 
 # --------------------------------------------------------------------------------------- the boundary
