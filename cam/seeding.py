@@ -9,9 +9,14 @@ The paper's user draws the initial families by hand; here they come from the sli
    - ``"branches"``: branches are chained into *strokes* through junctions (the pair of members
      that continues straightest — and, with a field, best along the field — passes through); each
      stroke is an open family (closed when the chain closes on itself) whose root is a
-     least-squares C¹ fit of the centre line, with offsets on both sides. A stroke ending at a
-     junction bends into the member that passes through and ends on one of its knots, shared
-     through a :class:`~geometry.families.KnotLink` (paper Fig. 5).
+     least-squares C¹ fit of the centre line, with offsets on both sides. Offsets sit at integer
+     multiples of w from the root, so a root on the centre line lays an odd number of roads;
+     each member of a stroke takes the lateral phase δ (0 .. w/2) whose roads at δ + k·w fill it
+     best by a strip model of its half-width profile (covered width less 1.25 × overhang), and
+     the root is fitted to the centre line moved by δ (ramped between members; see
+     :func:`_phase_profile`): a member 4 w wide gets 4 roads, not 3. A stroke ending at a
+     junction bends into the member that passes through and ends on one of its knots (of its
+     final, moved root), shared through a :class:`~geometry.families.KnotLink` (paper Fig. 5).
    - ``"loops"``: every skeleton cycle (one per hole) is a closed family whose root follows the
      centre lines around the hole and whose offsets step towards the hole; the outer walk of the
      skeleton is a closed family stepping outwards. Neighbouring loops run along the same member
@@ -1805,6 +1810,165 @@ def _offset_count(radius: np.ndarray, w: float, cap: int) -> int:
     return int(min(cap, max(0, math.ceil(r / w))))
 
 
+#: Lateral phases a member's offsets may take, as fractions of w (the strip model is symmetric
+#: under δ -> -δ and periodic in w, so [0, w/2] covers every phase).
+PHASE_STEPS = (0.0, 0.125, 0.25, 0.375, 0.5)
+#: A phase other than 0 is taken only when the strip model gains more than this share of the
+#: member's strip area over the centred roads (near ties keep the root on the centre line:
+#: gains under 1 % changed the MBB loops' plan by more than they covered).
+PHASE_MIN_GAIN = 0.01
+#: The strip model scores covered width less this times the road width beyond the edges: a road
+#: hanging over an edge is worse than a strip left open beside it (a 12 mm member's 14 roads at
+#: ±w/2 .. cover its last 0.3 mm only by hanging 0.3 mm over each edge). MBB branches, covered /
+#: outside: 1.0: 0.907 / 0.021, 1.25: 0.904 / 0.020, 1.5: 0.897 / 0.018, 2.0: 0.888 / 0.009
+#: (centred only: 0.893 / 0.019); at 1.0 a 5 mm member at a junction took 6 roads hanging out.
+PHASE_OUTSIDE_WEIGHT = 1.25
+
+
+def _strip_cover(radius: np.ndarray, phase: np.ndarray, w: float, margin: float,
+                 k_range: tuple[int, int]) -> tuple[np.ndarray, np.ndarray]:
+    """Strip model of a member: (covered, outside), each (P, N) mm, the width of a strip of
+    half-width ``radius`` (N,) that roads of width w centred at phase + k·w (k in ``k_range``)
+    cover, and the width of those roads beyond its edges, for each phase (P,). A road is laid
+    only where its centre line keeps ``margin`` from both edges, as the packer keeps it."""
+    r = np.asarray(radius, float)[None, :]
+    d = np.asarray(phase, float)[:, None]
+    reach = r - margin
+    k_hi = np.minimum(np.floor((reach - d) / w), k_range[1])
+    k_lo = np.maximum(np.ceil((-reach - d) / w), k_range[0])
+    top = d + k_hi * w + 0.5 * w
+    bottom = d + k_lo * w - 0.5 * w
+    some = k_hi >= k_lo
+    covered = np.where(some, np.maximum(np.minimum(r, top) - np.maximum(-r, bottom), 0.0), 0.0)
+    outside = np.where(some, np.maximum(top - r, 0.0) + np.maximum(-r - bottom, 0.0), 0.0)
+    return covered, outside
+
+
+def _arc_weights(points: np.ndarray) -> np.ndarray:
+    """(N,) arc length (mm) each polyline sample stands for: half of each adjacent segment."""
+    if len(points) < 2:
+        return np.zeros(len(points))
+    seg = _rownorm(np.diff(points, axis=0))
+    return np.r_[0.5 * seg, 0.0] + np.r_[0.0, 0.5 * seg]
+
+
+def _best_phase(covers: np.ndarray, area: float, phases: np.ndarray) -> float:
+    """The phase (mm) of best strip score (``covers`` (P,), mm²), the smallest of equals, or 0
+    when it gains no more than :data:`PHASE_MIN_GAIN` of the strip ``area`` (mm²)."""
+    best = int(np.argmax(covers))
+    if best == 0 or covers[best] - covers[0] <= PHASE_MIN_GAIN * max(area, 1e-12):
+        return 0.0
+    return float(phases[best])
+
+
+def _phase_profile(pieces: list[np.ndarray], radii: list[np.ndarray], closed: bool, opts: SeedOptions,
+                   m: int) -> np.ndarray:
+    """Lateral phase δ (mm) at every sample of a stroke's centre line (its ``pieces``, one per
+    member, concatenated): the stroke's offsets sit at δ + k·w from the centre line.
+
+    Each member takes the phase of :data:`PHASE_STEPS` whose roads cover the most of it, judged
+    from its half-width profile (strip model, :func:`_strip_cover`, weighted by arc length): a
+    member about 2 w wide holds 4 roads at ±w/2, ±3w/2 but only 3 centred ones; one about 3 w
+    wide keeps 3 centred roads. Of the equivalent phases ±δ + j·w each member takes the one
+    nearest its predecessor's, and the phase changes between members along a cosine ramp
+    centred on the junction gap, long enough (``max(6 w, 2 r_min)``) that the root's S-bend
+    turns far wider than r_min. A closed stroke takes one phase (its root must close)."""
+    w = opts.w
+    phases = w * np.asarray(PHASE_STEPS)
+    k_range = (-(m + 2), m + 1)
+    weights = [_arc_weights(p) for p in pieces]
+    covers = []
+    for r, wt in zip(radii, weights):
+        covered, outside = _strip_cover(r, phases, w, opts.margin, k_range)
+        covers.append((covered - PHASE_OUTSIDE_WEIGHT * outside) @ wt)
+    areas = [float(np.dot(2.0 * np.asarray(r, float), wt)) for r, wt in zip(radii, weights)]
+    n = sum(len(p) for p in pieces)
+    if closed or len(pieces) == 1:
+        return np.full(n, _best_phase(np.sum(covers, axis=0), float(sum(areas)), phases))
+    chosen = []
+    for cov, area in zip(covers, areas):
+        d = _best_phase(cov, area, phases)
+        if chosen:
+            prev = chosen[-1]
+            cands = [sign * d + j * w for sign in (1.0, -1.0)
+                     for j in range(int(math.floor(prev / w)) - 1, int(math.floor(prev / w)) + 3)]
+            d = min(cands, key=lambda c: (round(abs(c - prev), 9), abs(c)))
+        chosen.append(d)
+    if not any(chosen):
+        return np.zeros(n)
+    pts = np.vstack(pieces)
+    s = _cum(pts)
+    ramp = max(6.0 * w, 2.0 * float(opts.root_radius))
+    delta = np.full(n, chosen[0])
+    first = 0
+    for i in range(1, len(pieces)):
+        first += len(pieces[i - 1])
+        step = chosen[i] - chosen[i - 1]
+        if step == 0:
+            continue
+        mid = 0.5 * (s[first - 1] + s[first])
+        x = np.clip((s - mid) / ramp + 0.5, 0.0, 1.0)
+        delta += step * 0.5 * (1.0 - np.cos(math.pi * x))
+    return delta
+
+
+def _displace(points: np.ndarray, distance: np.ndarray, closed: bool, window: float) -> np.ndarray:
+    """A polyline (mm) with sample i moved ``distance[i]`` mm to the left of its direction of
+    travel, along the normal of its tangent smoothed over ±``window`` mm (a wide window, so the
+    normal turns slowly and the moved line does not fold at a kink; a closed polyline may
+    repeat its first point at the end, which moves with it)."""
+    p = np.asarray(points, float)
+    d = np.broadcast_to(np.asarray(distance, float), (len(p),))
+    if len(p) < 2 or not d.any():
+        return p
+    again = closed and len(p) > 2 and np.allclose(p[0], p[-1])
+    q = p[:-1] if again else p
+    t = _tangents(q, _cum(q), window, closed, 0.0)
+    out = q + d[:len(q), None] * np.column_stack([-t[:, 1], t[:, 0]])
+    return np.vstack([out, out[:1]]) if again else out
+
+
+#: A moved root may fit its line this many w worse than the centred root fits the centre line.
+PHASE_FIT_SLACK = 0.25
+
+
+def _fit_stroke(pts: np.ndarray, closed: bool, required, opts: SeedOptions):
+    """:func:`fit_root` of a stroke's centre line (mm; a closed one may repeat its first point at
+    the end), or None when it has no length."""
+    if closed and len(pts) > 2 and np.allclose(pts[0], pts[-1]):
+        pts = pts[:-1]
+    try:
+        return fit_root(pts, closed, opts.fit_tolerance, opts.max_knots, required=required,
+                        min_radius=opts.root_radius)
+    except ValueError:
+        return None
+
+
+def _fit_deviation(spline: Spline, pts: np.ndarray) -> float:
+    """Hausdorff distance (mm) between a polyline and a spline (sampled 16 per segment): a
+    root that leaves its line, or makes a loop the line does not, is that far off."""
+    dense, _ = spline.sample(16)
+    if spline.closed:
+        dense = np.vstack([dense, dense[:1]])
+    return float(shapely.hausdorff_distance(shapely.LineString(pts), shapely.LineString(dense)))
+
+
+def _phase_offsets(delta: np.ndarray, weight: np.ndarray, m: int, w: float) -> tuple[tuple[int, ...], list[int]]:
+    """Offset indices of a stroke whose root runs ``delta`` (N,) mm left of its centre line, and
+    their packing order: the indices reach (m + 1)·w beyond the centre line on both sides
+    everywhere; inner roads (nearest the centre line, arc-length weighted mean over the stroke
+    with sample ``weight`` (N,)) first, the left one of two equally near first. With δ = 0 this
+    is -(m + 1)..m + 1 in the order 0, 1, -1, 2, -2, ..."""
+    delta = np.asarray(delta, float)
+    lo = -(m + 1) - int(math.ceil(float(delta.max()) / w - 1e-9))
+    hi = (m + 1) + int(math.ceil(-float(delta.min()) / w - 1e-9))
+    ks = tuple(range(lo, hi + 1))
+    wt = np.asarray(weight, float)
+    wt = wt / wt.sum() if wt.sum() > 0 else np.full(len(delta), 1.0 / max(len(delta), 1))
+    near = {k: round(float(np.dot(np.abs(delta + k * w), wt)), 9) for k in ks}
+    return ks, sorted(ks, key=lambda k: (near[k], -k))
+
+
 def _stroke_candidates(ma: MedialAxis, grp: _Groups, field, opts: SeedOptions, allowed: set[int],
                        prefix: str, cap: int) -> list[_Candidate]:
     """Open (or closed) families along strokes, with merge links at terminating junction ends."""
@@ -1871,24 +2035,40 @@ def _stroke_candidates(ma: MedialAxis, grp: _Groups, field, opts: SeedOptions, a
                         req.append(r_side % s[-1] if closed else r_side)
                         req_groups.append((g, side))
         closed = body["closed"]
-        if closed:
-            pts_fit = pts[:-1] if np.allclose(pts[0], pts[-1]) else pts
-        else:
-            pts_fit = pts
-        try:
-            spline, where = fit_root(pts_fit, closed, opts.fit_tolerance, opts.max_knots, required=req,
-                    min_radius=opts.root_radius)
-        except ValueError:
+        m = _offset_count(rad, w, cap)
+        delta = _phase_profile(body["pts"], body["rad"], closed, opts, m)
+        fitted = _fit_stroke(pts, closed, req, opts)
+        if fitted is None:
             fits.append(None)
             continue
-        m = _offset_count(rad, w, cap)
-        spline, mapping = _refine_root(spline, [-(m + 1) * w, (m + 1) * w], opts.refine_tolerance * w, r_min=opts.min_radius, step=w)
+        if delta.any():
+            # The root runs on the centre line moved by the phase, so that its offsets at k·w
+            # sit at δ + k·w from the centre line; knots, merge targets and spans all follow
+            # from this root. Kept only if it fits its moved line about as well as the centred
+            # root fits the centre line (a stroke that doubles back on itself near a junction
+            # can smooth into a hairpin once moved).
+            moved = _displace(pts, delta, closed, max(2.0 * w, opts.root_radius))
+            sm = _cum(moved)
+            req_m = []
+            for g, side in req_groups:
+                i = int(np.argmin(_rownorm(moved - grp.centre[g])))
+                r_side = float(sm[i]) + side * reach
+                req_m.append(r_side % sm[-1] if closed else min(max(r_side, 0.0), float(sm[-1])))
+            shifted = _fit_stroke(moved, closed, req_m, opts)
+            if shifted is not None and (_fit_deviation(shifted[0], moved)
+                                        <= _fit_deviation(fitted[0], pts) + PHASE_FIT_SLACK * w):
+                fitted = shifted
+            else:
+                delta = np.zeros(len(pts))
+        spline, where = fitted
+        ks, order = _phase_offsets(delta, _arc_weights(pts), m, w)
+        spline, mapping = _refine_root(spline, [ks[0] * w, ks[-1] * w], opts.refine_tolerance * w, r_min=opts.min_radius, step=w)
         for (g, side), k in zip(req_groups, where):
             if side == 0:
                 knot_at.setdefault((g, si), int(mapping[k]))
             else:
                 side_at.setdefault((g, si), []).append(int(mapping[k]))
-        fits.append((spline, rad))
+        fits.append((spline, ks, order))
 
     # Which stroke passes through each group (for merges): prefer the longest.
     through: dict[int, int] = {}
@@ -1908,7 +2088,7 @@ def _stroke_candidates(ma: MedialAxis, grp: _Groups, field, opts: SeedOptions, a
     for si, body in enumerate(bodies):
         if fits[si] is None:
             continue
-        spline, rad = fits[si]
+        spline, ks, order = fits[si]
         merges = []
         for end, g in (("start", body["g_start"]), ("end", body["g_end"])):
             if g is None or g not in through or through[g] == si:
@@ -1919,9 +2099,7 @@ def _stroke_candidates(ma: MedialAxis, grp: _Groups, field, opts: SeedOptions, a
                        for tk in [knot_at[(g, tgt)]] + side_at.get((g, tgt), [])]
             merges.append((end, tgt, targets, grp.radius[g]))
         spline, link_specs = _attach_merges(spline, merges, opts)
-        m = _offset_count(rad, w, cap)
-        order = [0] + [k for i in range(1, m + 2) for k in (i, -i)]
-        fam = Family(spline, w, tuple(range(-(m + 1), m + 2)), id=ids[si], tags={"source": "branch"})
+        fam = Family(spline, w, ks, id=ids[si], tags={"source": "branch"})
         pending.append((si, fam, order, link_specs))
     # Knot indices of merge targets shift by the merge knots prepended to the target.
     # Merges cut and extend stroke ends, which renumbers knots: find each target knot again by

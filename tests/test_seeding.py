@@ -92,6 +92,78 @@ def test_rectangle_family_follows_centre_line():
     assert res.quality["branches"]["covered"] >= 0.88
 
 
+def _road_lines(fs):
+    """Median y (mm) of every kept road piece, sorted."""
+    return np.sort([float(np.median(st.points[:, 1])) for st in family_strands(fs)])
+
+
+def test_strip_four_roads_wide_seeds_four_roads_filling_it():
+    # Centred offsets at k·w hold only 3 roads (3 w of 4 w) in a strip 4 w wide; offsets at
+    # ±w/2, ±3w/2 from its centre line fill it exactly.
+    res = seed_layer(box(0, 0, 40, 4 * W), None, road_width=W, configurations="branches")
+    fs = res.configurations["branches"]
+    assert len(fs.families) == 1 and len(fs.families[0].offsets) == 4
+    assert np.allclose(_road_lines(fs), W * np.array([0.5, 1.5, 2.5, 3.5]), atol=0.05)
+    # The root itself is one of them: the centre line moved by w/2.
+    pts, _ = fs.families[0].root.sample(16)
+    assert np.abs(np.abs(pts[:, 1] - 2 * W) - W / 2).max() <= 0.05
+    q = res.quality["branches"]
+    assert q["covered"] >= 0.97 and q["outside"] <= 0.01
+
+
+def test_strip_three_roads_wide_stays_centred():
+    res = seed_layer(box(0, 0, 40, 3 * W), None, road_width=W, configurations="branches")
+    fs = res.configurations["branches"]
+    fam = fs.families[0]
+    assert fam.offsets == (-1, 0, 1)
+    pts, _ = fam.root.sample(16)
+    assert np.abs(pts[:, 1] - 1.5 * W).max() <= SeedOptions().fit_tolerance
+    assert np.allclose(_road_lines(fs), W * np.array([0.5, 1.5, 2.5]), atol=0.05)
+
+
+def test_strip_model_of_road_phases():
+    from cam.seeding import _strip_cover
+
+    m = 0.1 * W
+    r = np.array([2 * W, 1.5 * W, 3.0 * W, 0.4 * W])
+    phases = np.array([0.0, 0.2 * W, 0.5 * W, 0.8 * W])
+    covered, outside = _strip_cover(r, phases, W, m, (-20, 20))
+    # 2 w half-width: 3 centred roads cover 3 w, 4 roads at ±w/2, ±3w/2 all 4 w.
+    assert covered[0, 0] == pytest.approx(3 * W) and covered[2, 0] == pytest.approx(4 * W)
+    # 1.5 w: 3 centred roads fill 3 w exactly; a half phase leaves room for 2 only.
+    assert covered[0, 1] == pytest.approx(3 * W) and covered[2, 1] == pytest.approx(2 * W)
+    # Mirror symmetry: phase δ and w - δ lay the same roads mirrored.
+    assert np.allclose(covered[1], covered[3]) and np.allclose(outside[1], outside[3])
+    # Roads never overhang by more than w/2 - margin, nor cover more than the strip.
+    assert np.all(outside <= 2 * (W / 2 - m) + 1e-12) and np.all(covered <= 2 * r + 1e-12)
+    # A strip narrower than a road's margin takes none.
+    assert covered[:, 3].max() == pytest.approx(W) or covered[:, 3].min() == 0.0
+
+
+def test_phase_profile_per_member_is_continuous():
+    from cam.seeding import _phase_profile
+
+    opts = SeedOptions(road_width=W)
+    x1 = np.arange(0.0, 30.0, W / 2)
+    x2 = np.arange(33.0, 63.0, W / 2)
+    pieces = [np.column_stack([x1, np.zeros_like(x1)]), np.column_stack([x2, np.zeros_like(x2)])]
+    radii = [np.full(len(x1), 2 * W), np.full(len(x2), 1.5 * W)]
+    delta = _phase_profile(pieces, radii, False, opts, 3)
+    # The 4-road member takes a half phase, the 3-road one none (w/2 and -w/2 are the same road set
+    # as 0 shifted by one; the nearest representative of 0 is 0 or w: a step of w/2 either way).
+    assert delta[0] == pytest.approx(W / 2) and abs(delta[-1] - W / 2) == pytest.approx(W / 2)
+    x = np.r_[x1, x2]
+    ramp = max(6 * W, 2 * opts.root_radius)
+    # A cosine ramp centred on the gap: smooth, no steeper than (w/2)·pi/(2·ramp).
+    slope = np.abs(np.diff(delta) / np.diff(x))
+    assert slope.max() <= (W / 2) * math.pi / (2 * ramp) * 1.05
+    mid = 0.5 * (x1[-1] + x2[0])  # arc length = x here
+    assert np.all(delta[x <= mid - ramp / 2] == delta[0]) and np.all(delta[x >= mid + ramp / 2] == delta[-1])
+    # A closed stroke keeps one phase (its root must close).
+    closed = _phase_profile(pieces, radii, True, opts, 3)
+    assert np.all(closed == closed[0])
+
+
 def _truss_junction():
     chord = box(0, 0, 80, 6)
     direction = np.array([math.cos(math.radians(35)), math.sin(math.radians(35))])
@@ -123,6 +195,36 @@ def test_truss_junction_families_share_control_points(min_radius):
         # The merge bend onto the shared knot is an arc no tighter than r_min, not a kink.
         for f in fs.families:
             assert f.root.min_radius(64) >= min_radius
+
+
+def test_junction_links_hold_when_the_through_root_is_moved_by_its_phase():
+    # A chord 4 w wide: its family takes a half phase, so the member merging at the junction
+    # bends onto a knot of a root that runs w/2 off the chord's centre line.
+    chord = box(0, 0, 80, 4 * W)
+    d = np.array([math.cos(math.radians(35)), math.sin(math.radians(35))])
+    start = np.array([40.0, 2 * W])
+    diagonal = shapely.LineString([start, start + 45 * d]).buffer(2.5, cap_style="flat")
+    poly = shapely.union(chord, diagonal).buffer(0)
+    res = seed_layer(poly, None, road_width=W, configurations="branches")
+    fs = res.configurations["branches"]
+    assert fs.links
+    for lk in fs.links:
+        fa, fb = fs.family(lk.a[0]), fs.family(lk.b[0])
+        assert np.array_equal(fa.root.knots[lk.a[1]], fb.root.knots[lk.b[1]])
+        da = fa.root.angles[lk.a[1]] - fb.root.angles[lk.b[1]] - (math.pi if lk.reversed else 0.0)
+        assert abs(math.remainder(da, 2 * math.pi)) < 1e-9
+    for f in fs.families:
+        assert f.root.min_radius(64) >= SeedOptions().min_radius
+    # The chord's roads sit at w/2, 3w/2, ... (4 of them), not at the centre line.
+    pts = [st.points[(st.points[:, 0] > 10) & (st.points[:, 0] < 25)] for st in family_strands(fs)]
+    ys = np.sort([float(np.median(p[:, 1])) for p in pts if len(p) >= 5])
+    assert len(ys) == 4 and np.allclose(ys, W * np.array([0.5, 1.5, 2.5, 3.5]), atol=0.08)
+    q = res.quality["branches"]
+    assert q["covered"] >= 0.92 and q["overlap"] <= 0.01 and q["outside"] <= 0.01
+    from geometry.family_file import familyset_to_dict
+
+    again = seed_layer(poly, None, road_width=W, configurations="branches").configurations["branches"]
+    assert json.dumps(familyset_to_dict(again)) == json.dumps(familyset_to_dict(fs))
 
 
 def test_annulus_seeds_one_closed_family_of_concentric_offsets():
@@ -179,9 +281,10 @@ def test_huge_boundary_is_simplified():
 # MBB loops 0.848 -> 0.859 and L bracket loops 0.842 -> 0.885; the MBB hole tips and truss nodes
 # are voids a few mm across in which few pieces >= 4 w that keep r_min and the alignment fit.
 # The MBB branches: alignment first by default (misaligned corner roads are not laid), which leaves
-# the beam's two sharp corners partly void (0.888 -> 0.893 with the void fill); the coverage-first
-# options reach 90 % (test below).
-COVERED_MIN = {("mbb", "loops"): 0.855, ("l_bracket", "loops"): 0.88, ("mbb", "branches"): 0.89}
+# the beam's two sharp corners partly void (0.888 -> 0.893 with the void fill); each member's
+# offsets at the lateral phase that fills it best (4 roads at ±w/2, ±3w/2 in a member 4 w wide,
+# not 3 centred ones) lift it to 0.904, over the 90 % target.
+COVERED_MIN = {("mbb", "loops"): 0.855, ("l_bracket", "loops"): 0.88}
 
 
 @pytest.mark.parametrize("name", ["mbb", "plate_hole", "l_bracket"])
