@@ -21,8 +21,11 @@ The paper's user draws the initial families by hand; here they come from the sli
      centre lines around the hole and whose offsets step towards the hole; the outer walk of the
      skeleton is a closed family stepping outwards. Neighbouring loops run along the same member
      centre line, so their roots share the branch's knots (reversed links): the member is filled
-     from its centre line outwards by both loops with consistent spacing. Branches on no cycle
-     (free ends) become open families as in ``"branches"``.
+     from its centre line outwards by both loops with consistent spacing. A member on one cycle
+     only (between a hole and the outer boundary) takes its phase like a stroke's member: its
+     shared piece is moved by δ towards the hole, so the cycle's rings and the outer walk's sit
+     at δ + k·w from its centre line (members between two holes keep their centre line).
+     Branches on no cycle (free ends) become open families as in ``"branches"``.
    - ``"field"``: no skeleton family; every road is seeded along the field (step 4 over the whole
      slice: roots on field streamlines, offsets as far as they stay aligned and free), so its roads
      end where the field leaves the slice rather than at the skeleton's junctions. Alternated with
@@ -2219,9 +2222,11 @@ def _attach_merges(spline: Spline, merges, opts: SeedOptions):
 # configuration: loops (closed families around holes, sharing member centre lines)
 
 
-def _branch_piece(ma: MedialAxis, b: int, grp: _Groups, opts: SeedOptions):
-    """The fitted centre-line piece of a cycle branch, trimmed away from its junctions; None
-    for branches inside a junction zone."""
+def _branch_piece(ma: MedialAxis, b: int, grp: _Groups, opts: SeedOptions, phased: bool = False, side: int = 1):
+    """The fitted centre-line piece of a cycle branch, trimmed away from its junctions, and its
+    half-width profile (mm); None for branches inside a junction zone. With ``phased`` the piece
+    is moved by the member's phase (:func:`_member_phase`) to its left (``side`` +1) or right
+    (-1)."""
     br = ma.branches[b]
     if br.is_loop and grp.node_group.get(br.start_node) is None:
         return None
@@ -2236,7 +2241,32 @@ def _branch_piece(ma: MedialAxis, b: int, grp: _Groups, opts: SeedOptions):
         return None
     spline, _ = fit_root(p, False, opts.fit_tolerance, opts.max_knots,
                     min_radius=opts.root_radius)
+    phase = _member_phase(p, r, opts) if phased else 0.0
+    if phase:
+        # Every loop along this member runs on this piece and steps its rings from it towards
+        # its own hole, so the member's roads sit at phase + k·w from its centre line whichever
+        # loop lays them: moving the shared piece moves them all, and the loops still share its
+        # knots. Kept only if the moved piece fits its line about as well.
+        moved = _displace(p, np.full(len(p), side * phase), False, max(2.0 * opts.w, opts.root_radius))
+        try:
+            shifted, _ = fit_root(moved, False, opts.fit_tolerance, opts.max_knots, min_radius=opts.root_radius)
+        except ValueError:
+            shifted = None
+        if shifted is not None and (_fit_deviation(shifted, moved)
+                                    <= _fit_deviation(spline, p) + PHASE_FIT_SLACK * opts.w):
+            spline = shifted
     return spline, r
+
+
+def _member_phase(points: np.ndarray, radius: np.ndarray, opts: SeedOptions) -> float:
+    """Lateral phase (mm, 0 .. w/2) of the roads of one member, from its half-width profile (the
+    strip model of :func:`_phase_profile`, any number of roads)."""
+    w = opts.w
+    phases = w * np.asarray(PHASE_STEPS)
+    wt = _arc_weights(points)
+    covered, outside = _strip_cover(radius, phases, w, opts.margin, (-10 ** 6, 10 ** 6))
+    return _best_phase((covered - PHASE_OUTSIDE_WEIGHT * outside) @ wt,
+                       float(np.dot(2.0 * np.asarray(radius, float), wt)), phases)
 
 
 def _trim_piece(s: Spline, start_cut: float, end_cut: float) -> Spline | None:
@@ -2334,9 +2364,11 @@ def _loop_candidates(ma: MedialAxis, grp: _Groups, field, opts: SeedOptions, cap
     w = opts.w
     pieces: dict[int, tuple[Spline, np.ndarray] | None] = {}
     use_count: dict[int, int] = {}
+    hole_side: dict[int, int] = {}  # +1: the (one) hole of a branch's cycle is on its left
     for c in ma.cycles:
-        for b in c.branches:
+        for b, d in zip(c.branches, c.directions):
             use_count[b] = use_count.get(b, 0) + 1
+            hole_side[b] = int(d)
     loops = []  # (branches, directions, kind, cycle or None)
     for c in ma.cycles:
         loops.append((list(c.branches), list(c.directions), "cycle", c))
@@ -2350,7 +2382,10 @@ def _loop_candidates(ma: MedialAxis, grp: _Groups, field, opts: SeedOptions, cap
         for b in loop[0]:
             reach[b] = max(reach.get(b, 0.0), float(ma.branches[b].radius.max()))
     for b in sorted(use_count):
-        got = _branch_piece(ma, b, grp, opts)
+        # Members on one cycle only (between a hole and the outer boundary) are moved towards
+        # their hole; members between two holes keep their centre line (moved, they covered the
+        # MBB less: 0.859 -> 0.856, the corners at the truss nodes change with them).
+        got = _branch_piece(ma, b, grp, opts, phased=use_count[b] == 1, side=hole_side.get(b, 1))
         if got is not None:
             spline, r = got
             dmax = min(cap + 1, math.ceil(reach[b] / w) + 1) * w

@@ -247,6 +247,39 @@ def test_annulus_seeds_one_closed_family_of_concentric_offsets():
     assert res.quality["loops"]["covered"] >= 0.9
 
 
+def test_loops_move_a_member_between_hole_and_boundary_to_fill_it():
+    # A frame with two holes, every member 4 w wide. The outer members (on one cycle) are moved
+    # w/2 towards their hole: the cycle's rings and the outer walk's lay 4 roads across, not 3;
+    # the middle member (between the two holes) keeps its centre line and 3 roads.
+    t, length, height = 4 * W, 20.0, 15.0
+    poly = (box(0, 0, 3 * t + 2 * length, 2 * t + height)
+            .difference(box(t, t, t + length, t + height))
+            .difference(box(2 * t + length, t, 2 * t + 2 * length, t + height)))
+    res = seed_layer(poly, None, road_width=W, configurations="loops")
+    fs = res.configurations["loops"]
+
+    def crossings(a, b, origin):
+        cut = shapely.LineString([a, b])
+        out = []
+        for st in family_strands(fs):
+            hit = shapely.LineString(st.points).intersection(cut)
+            for g in getattr(hit, "geoms", [hit]):
+                if not g.is_empty:
+                    out.append(float(np.dot(np.array([g.x, g.y]) - origin, np.subtract(b, a)) / np.linalg.norm(np.subtract(b, a))))
+        return np.sort(out)
+
+    top = crossings((t + length / 2, t + height - 1), (t + length / 2, 2 * t + height + 1), np.array([0.0, t + height]))
+    assert np.allclose(top, W * np.array([0.5, 1.5, 2.5, 3.5]), atol=0.05), top
+    middle = crossings((t + length - 1, t + height / 2), (2 * t + length + 1, t + height / 2), np.array([t + length, 0.0]))
+    assert np.allclose(middle, W * np.array([1.0, 2.0, 3.0]), atol=0.05), middle
+    # The loops still share the moved pieces' knots (reversed links onto identical knots).
+    assert fs.links
+    for lk in fs.links:
+        assert np.array_equal(fs.family(lk.a[0]).root.knots[lk.a[1]], fs.family(lk.b[0]).root.knots[lk.b[1]])
+    q = res.quality["loops"]
+    assert q["covered"] >= 0.85 and q["overlap"] <= 0.01 and q["outside"] <= 0.02
+
+
 def test_narrow_slice_warns_and_seeds_nothing():
     res = seed_layer(box(0, 0, 30, 0.6), None, road_width=W)
     assert any("narrower than one road" in w for w in res.warnings)
