@@ -1935,16 +1935,24 @@ def _displace(points: np.ndarray, distance: np.ndarray, closed: bool, window: fl
 PHASE_FIT_SLACK = 0.25
 
 
-def _fit_stroke(pts: np.ndarray, closed: bool, required, opts: SeedOptions):
+def _fit_stroke(pts: np.ndarray, closed: bool, required, opts: SeedOptions, memo: dict | None = None):
     """:func:`fit_root` of a stroke's centre line (mm; a closed one may repeat its first point at
-    the end), or None when it has no length."""
+    the end), or None when it has no length. ``memo``: fits made before for the same line and
+    required knots (the configurations of one slice fit the same strokes); a copy is returned."""
     if closed and len(pts) > 2 and np.allclose(pts[0], pts[-1]):
         pts = pts[:-1]
+    key = (np.ascontiguousarray(pts).tobytes(), len(pts), bool(closed), tuple(float(r) for r in required))
+    if memo is not None and key in memo:
+        hit = memo[key]
+        return None if hit is None else (hit[0].copy(), hit[1].copy())
     try:
-        return fit_root(pts, closed, opts.fit_tolerance, opts.max_knots, required=required,
-                        min_radius=opts.root_radius)
+        got = fit_root(pts, closed, opts.fit_tolerance, opts.max_knots, required=required,
+                       min_radius=opts.root_radius)
     except ValueError:
-        return None
+        got = None
+    if memo is not None:
+        memo[key] = None if got is None else (got[0].copy(), np.array(got[1]))
+    return got
 
 
 def _fit_deviation(spline: Spline, pts: np.ndarray) -> float:
@@ -1973,7 +1981,7 @@ def _phase_offsets(delta: np.ndarray, weight: np.ndarray, m: int, w: float) -> t
 
 
 def _stroke_candidates(ma: MedialAxis, grp: _Groups, field, opts: SeedOptions, allowed: set[int],
-                       prefix: str, cap: int) -> list[_Candidate]:
+                       prefix: str, cap: int, fit_memo: dict | None = None) -> list[_Candidate]:
     """Open (or closed) families along strokes, with merge links at terminating junction ends."""
     partner, _ = _pair_ends(ma, grp, field, opts, allowed)
     chains = _strokes(ma, partner, allowed, grp)
@@ -2040,7 +2048,7 @@ def _stroke_candidates(ma: MedialAxis, grp: _Groups, field, opts: SeedOptions, a
         closed = body["closed"]
         m = _offset_count(rad, w, cap)
         delta = _phase_profile(body["pts"], body["rad"], closed, opts, m)
-        fitted = _fit_stroke(pts, closed, req, opts)
+        fitted = _fit_stroke(pts, closed, req, opts, fit_memo)
         if fitted is None:
             fits.append(None)
             continue
@@ -2057,7 +2065,7 @@ def _stroke_candidates(ma: MedialAxis, grp: _Groups, field, opts: SeedOptions, a
                 i = int(np.argmin(_rownorm(moved - grp.centre[g])))
                 r_side = float(sm[i]) + side * reach
                 req_m.append(r_side % sm[-1] if closed else min(max(r_side, 0.0), float(sm[-1])))
-            shifted = _fit_stroke(moved, closed, req_m, opts)
+            shifted = _fit_stroke(moved, closed, req_m, opts, fit_memo)
             if shifted is not None and (_fit_deviation(shifted[0], moved)
                                         <= _fit_deviation(fitted[0], pts) + PHASE_FIT_SLACK * w):
                 fitted = shifted
@@ -2918,7 +2926,8 @@ def _span_runs(cp: np.ndarray, closed: bool, S: int, ranges, r_min: float,
     return out
 
 
-def _run_configuration(name: str, parts_info, polygon, field, opts: SeedOptions) -> tuple[FamilySet, list[Strand]]:
+def _run_configuration(name: str, parts_info, polygon, field, opts: SeedOptions,
+                       fit_memo: dict | None = None) -> tuple[FamilySet, list[Strand]]:
     packer = _Packer(polygon, opts, field)
     placed: dict[str, tuple] = {}
     skeleton: list[_Candidate] = []
@@ -2931,14 +2940,14 @@ def _run_configuration(name: str, parts_info, polygon, field, opts: SeedOptions)
             pass  # every road comes from the field fill below
         elif name in ("branches", "field"):
             if not (wide and field is not None):
-                cands = _stroke_candidates(ma, grp, field, opts, all_branches, f"p{pi}b", cap)
+                cands = _stroke_candidates(ma, grp, field, opts, all_branches, f"p{pi}b", cap, fit_memo)
         else:
             on_cycle = {b for c in ma.cycles for b in c.branches}
             cands = _loop_candidates(ma, grp, field, opts, cap, f"p{pi}l")
             rest = all_branches - on_cycle
             if rest or not ma.cycles:
                 cands += _stroke_candidates(ma, grp, field, opts, rest if ma.cycles else all_branches,
-                                            f"p{pi}t", cap)
+                                            f"p{pi}t", cap, fit_memo)
         # Long, wide members first (they carry the load and should run unbroken).
         def priority(c: _Candidate):
             rank = {"cycle": 0, "outer": 1, "branch": 2}.get(c.source, 3)
@@ -3065,8 +3074,9 @@ def seed_layer(polygon, field=None, options: SeedOptions | None = None, quality:
         kept_parts.append(part)
     seeded = polygon
     configs, strands, report = {}, {}, {}
+    fit_memo: dict = {}  # stroke root fits, shared by the configurations (each fit is pure)
     for name in names:
-        fs, st = _run_configuration(name, parts_info, polygon, field, opts)
+        fs, st = _run_configuration(name, parts_info, polygon, field, opts, fit_memo)
         configs[name] = fs
         strands[name] = st
         report[name] = seed_quality(fs, seeded, w, st) if quality else _counts(fs, st)
