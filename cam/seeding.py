@@ -2033,6 +2033,7 @@ def _stroke_candidates(ma: MedialAxis, grp: _Groups, field, opts: SeedOptions, a
         # Required knots where the stroke passes through a junction (merge targets). With a
         # radius limit, a stroke ending there joins the through member one arc tangent length
         # past the junction (a 90° join of radius R needs about R), so knots go there too.
+        closed = body["closed"]
         s = _cum(pts)
         req, req_groups = [], []
         for g, _pos in body["passes"]:
@@ -2045,7 +2046,6 @@ def _stroke_candidates(ma: MedialAxis, grp: _Groups, field, opts: SeedOptions, a
                     if (0.0 < r_side < s[-1]) or closed:
                         req.append(r_side % s[-1] if closed else r_side)
                         req_groups.append((g, side))
-        closed = body["closed"]
         m = _offset_count(rad, w, cap)
         delta = _phase_profile(body["pts"], body["rad"], closed, opts, m)
         fitted = _fit_stroke(pts, closed, req, opts, fit_memo)
