@@ -986,14 +986,22 @@ class _Ctx:
         # (family, offset, segment, start node j, end node j, u at start, u at end, length mm)
         self.road = []
         self.node_roads: list[list[tuple[int, int, np.ndarray, np.ndarray]]] = [[] for _ in self.nodes]
+        # The walk names directions by id into ``dirs`` (the very arrays above), so that the dot products
+        # and road rankings it asks for again and again (every start, every budget attempt) are computed
+        # once, bit for bit as the direct ``leave @ want`` would give them (see :meth:`ranked_roads`).
+        self.dirs: list[np.ndarray] = []
+        self.node_road_ids: list[list[tuple[int, int, int, int]]] = [[] for _ in self.nodes]
         for e, (fi, k, _u, a, b, d) in enumerate(roads):
             start = d["start"]
             ja, jb = self.index[start], self.index[b if start == a else a]
             t0, t1 = d["t0"], d["t1"]
             self.road.append((fi, k, d["segment"], ja, jb, d["u0"], d["u1"], d["length"]))
             # (edge, other end, leaving tangent, arriving tangent at the other end)
-            self.node_roads[ja].append((e, jb, t0, t1))
-            self.node_roads[jb].append((e, ja, -t1, -t0))
+            fwd, bwd = (e, jb, t0, t1), (e, ja, -t1, -t0)
+            self.node_roads[ja].append(fwd)
+            self.node_roads[jb].append(bwd)
+            for j, (_e, other, leave, arrive) in ((ja, fwd), (jb, bwd)):
+                self.node_road_ids[j].append((e, other, self._add_dir(leave), self._add_dir(arrive)))
         self.node_conns: list[list[tuple[float, int, dict]]] = [[] for _ in self.nodes]
         for a, b, d in sorted(G.edges(data=True), key=lambda x: (x[0], x[1])):
             if d["kind"] != "connection":
@@ -1005,6 +1013,7 @@ class _Ctx:
             lst.sort(key=lambda x: (x[0], x[1]))
         # bridges: direction of leaving and of arriving, per node they are walked from
         self.bridge_dirs: dict = {}
+        self.bridge_dir_ids: dict = {}
         for a, b, d in G.edges(data=True):
             if d["kind"] == "connection" and "bridge" in d:
                 br = d["bridge"]
@@ -1012,16 +1021,79 @@ class _Ctx:
                 dst = self.index[b if br["from"] == a else a]
                 self.bridge_dirs[(src_, dst)] = (br["leave"], br["arrive"])
                 self.bridge_dirs[(dst, src_)] = (-br["arrive"], -br["leave"])
+                for pair in ((src_, dst), (dst, src_)):
+                    self.bridge_dir_ids[pair] = tuple(self._add_dir(t) for t in self.bridge_dirs[pair])
         self.n_roads = len(self.road)
+        self._neg: dict = {}
+        self._dots: dict = {}
+        self._ranked: dict = {}
+        # travel nodes in index order, and each node's place among them (-1: not one)
+        self.travel_nodes = np.flatnonzero(self.travel)
+        self.travel_place = np.full(len(self.nodes), -1, dtype=int)
+        self.travel_place[self.travel_nodes] = np.arange(len(self.travel_nodes))
+        self.travel_place = self.travel_place.tolist()
+        self._travel_rows: dict = {}
+
+    def travel_row(self, j: int) -> np.ndarray:
+        """Distances (mm) from node j to every travel node (``travel_nodes`` order), cached: a walk's cuts
+        search them again from the same nodes on every start."""
+        row = self._travel_rows.get(j)
+        if row is None:
+            row = self._travel_rows[j] = np.hypot(*(self.pos[self.travel_nodes] - self.pos[j]).T)
+        return row
+
+    def _add_dir(self, t: np.ndarray) -> int:
+        self.dirs.append(t)
+        return len(self.dirs) - 1
+
+    def neg(self, d: int) -> int:
+        """Id of the reversed direction ``-dirs[d]`` (negation is exact, so its dot products are too)."""
+        n = self._neg.get(d)
+        if n is None:
+            n = self._neg[d] = self._add_dir(-self.dirs[d])
+        return n
+
+    def dot(self, a: int, b: int) -> float:
+        """``float(dirs[a] @ dirs[b])``, cached (the walk's continuation test and ranking)."""
+        key = (a, b)
+        r = self._dots.get(key)
+        if r is None:
+            r = self._dots[key] = float(self.dirs[a] @ self.dirs[b])
+        return r
+
+    def ranked_roads(self, j: int, want: int | None, fo) -> list:
+        """The roads at node j a walk arriving along direction id ``want`` (None: after a travel) may take,
+        best first: the same offset ``fo`` first, then the straightest, then the lowest edge; entries
+        ``(key, edge, other end, arrival direction id)``. Roads turning 60° or more are left out. The
+        keys are unique (the edge), so the first unprinted entry is exactly the walk's choice; cached,
+        as it does not depend on what is printed."""
+        ck = (j, want, fo)
+        out = self._ranked.get(ck)
+        if out is None:
+            out = []
+            for e, other, leave, arrive in self.node_road_ids[j]:
+                dot = 1.0 if want is None else self.dot(leave, want)
+                if want is not None and dot < _COS_CONTINUE:
+                    continue
+                out.append(((0 if self.road[e][:2] == fo else 1, -dot, e), e, other, arrive))
+            out.sort(key=lambda x: x[0])
+            self._ranked[ck] = out
+        return out
 
     def drop_connections(self, audit) -> None:
         """Keep only the connections the audit passed; mark one-way lanes (``only_from``). With a damage
         budget, each node's connections are tried cheapest first (share of the budget, then span)."""
         if not hasattr(self, "_all_conns"):
             self._all_conns = [list(lst) for lst in self.node_conns]
+        # the budget's ranks depend on the audit's damage and budget only: kept while those are the same
+        # objects (the budget search calls this once per attempt with one audit)
+        src = getattr(self, "_rank_src", (None, None))
+        if src[0] is not audit.damage or src[1] is not audit.budget:
+            self._rank_src, self._ranks = (audit.damage, audit.budget), {}
+        ranks = self._ranks
         for j, lst in enumerate(self._all_conns):
             keep = []
-            for span, y, d in lst:
+            for i, (span, y, d) in enumerate(lst):
                 key = frozenset((self.nodes[j], self.nodes[y]))
                 if audit.verdict.get(key, "ok") != "ok":
                     continue
@@ -1029,7 +1101,9 @@ class _Ctx:
                     d["only_from"] = audit.only_from[key]
                 rank = span
                 if audit.budget is not None:
-                    rank = audit.budget.score(audit.damage_from(key, self.nodes[j]))
+                    rank = ranks.get((j, i))
+                    if rank is None:
+                        rank = ranks[(j, i)] = audit.budget.score(audit.damage_from(key, self.nodes[j]))
                 keep.append((rank, y, d))
             keep.sort(key=lambda x: (x[0], x[1]))
             self.node_conns[j] = keep
@@ -1058,32 +1132,32 @@ def _walk(ctx: _Ctx, start: int, bound: tuple | None = None) -> _Walk | None:
 
     With ``bound`` = (strands, travel mm) the walk gives up (returns None) as soon as it can no longer
     end at or below that key: both only grow along a walk."""
-    printed = np.zeros(ctx.n_roads, dtype=bool)
-    remaining = np.array([len(r) for r in ctx.node_roads], dtype=int)
+    # Directions are ids into ctx.dirs and the road choice at a node comes ranked from ctx (cached across
+    # walks); ``printed`` and ``rem`` (unprinted roads per node) are Python lists for the per-step look-ups.
+    # ``live_t`` marks the travel nodes with road left, so a cut's nearest-node search is one masked
+    # argmin over a cached distance row: the same first minimum, in node order, as over the live pool.
+    printed = [False] * ctx.n_roads
+    rem = [len(r) for r in ctx.node_roads]
+    place = ctx.travel_place
+    live_t = np.array([rem[j] > 0 for j in ctx.travel_nodes], dtype=bool)
+    n_live_t = int(live_t.sum())
     left = ctx.n_roads
     strands = []
     cur = start
     steps: list = []
-    v = None            # direction the next road must continue (unit), None after a travel
+    v = None            # direction id the next road must continue, None after a travel
     last_fo = None      # (family, offset) of the last road
     after_road = False  # the last step was a road (a connection may follow)
     travel = 0.0
     fallbacks = 0
     start_node = cur
+    ranked, roads, nodes = ctx.ranked_roads, ctx.road, ctx.nodes
 
     def road_options(j, want, fo):
-        best = None
-        for e, other, leave, arrive in ctx.node_roads[j]:
-            if printed[e]:
-                continue
-            dot = 1.0 if want is None else float(leave @ want)
-            if want is not None and dot < _COS_CONTINUE:
-                continue
-            fi, k = ctx.road[e][0], ctx.road[e][1]
-            key = (0 if (fi, k) == fo else 1, -dot, e)
-            if best is None or key < best[0]:
-                best = (key, e, other, arrive)
-        return best
+        for item in ranked(j, want, fo):
+            if not printed[item[1]]:
+                return item
+        return None
 
     def run_length(j, want, cap=200):
         """Unprinted road (mm) a strand entering node j along ``want`` prints before it must turn."""
@@ -1094,7 +1168,7 @@ def _walk(ctx: _Ctx, start: int, bound: tuple | None = None) -> _Walk | None:
                 break
             _, e, other, arrive = nxt
             seen.add(e)
-            total += ctx.road[e][7]
+            total += roads[e][7]
             j, want = other, arrive
         return total
 
@@ -1105,34 +1179,42 @@ def _walk(ctx: _Ctx, start: int, bound: tuple | None = None) -> _Walk | None:
             steps.append(("road", e, cur, other))
             printed[e] = True
             left -= 1
-            remaining[cur] -= 1
-            remaining[other] -= 1
+            rem[cur] -= 1
+            rem[other] -= 1
+            for x in (cur, other):
+                if rem[x] <= 0 and place[x] >= 0 and live_t[place[x]]:
+                    live_t[place[x]] = False
+                    n_live_t -= 1
             v = arrive
-            last_fo = ctx.road[e][:2]
+            last_fo = roads[e][:2]
             cur = other
             after_road = True
             continue
-        taken = None
+        taken = None  # [span, run length (computed only when a tie needs it), node, data, direction id]
         if after_road and v is not None:
             for span, y, d in ctx.node_conns[cur]:
-                if remaining[y] <= 0:
+                if rem[y] <= 0:
                     continue
-                if "only_from" in d and ctx.nodes[cur] not in d["only_from"]:
+                if "only_from" in d and nodes[cur] not in d["only_from"]:
                     continue
                 if "bridge" in d:
-                    leave, want = ctx.bridge_dirs[(cur, y)]
-                    if float(leave @ v) < _COS_CONTINUE:
+                    leave, want = ctx.bridge_dir_ids[(cur, y)]
+                    if ctx.dot(leave, v) < _COS_CONTINUE:
                         continue
                 else:
-                    want = -v if d["turn"] == "uturn" else v
+                    want = ctx.neg(v) if d["turn"] == "uturn" else v
                 if taken is not None and span > taken[0]:
                     break
-                nxt = road_options(y, want, None)
-                if nxt is not None:
+                if road_options(y, want, None) is not None:
                     # among equally wide connections, the one that leads on along the most unprinted road
+                    if taken is None:
+                        taken = [span, None, y, d, want]
+                        continue
+                    if taken[1] is None:
+                        taken[1] = run_length(taken[2], taken[4])
                     run = run_length(y, want)
-                    if taken is None or run > taken[1] + 1e-9:
-                        taken = (span, run, y, d, want)
+                    if run > taken[1] + 1e-9:
+                        taken = [span, run, y, d, want]
         if taken is not None:
             _, _, y, d, want = taken
             steps.append(("conn", cur, y, d))
@@ -1144,14 +1226,17 @@ def _walk(ctx: _Ctx, start: int, bound: tuple | None = None) -> _Walk | None:
         # stuck: cut and travel to the nearest node that still has road
         strands.append((start_node, steps))
         steps = []
-        live = remaining > 0
-        pool = np.flatnonzero(live & ctx.travel)
-        if not pool.size:
-            pool = np.flatnonzero(live)
+        if n_live_t:
+            d = np.where(live_t, ctx.travel_row(cur), np.inf)
+            i = int(np.argmin(d))
+            j = int(ctx.travel_nodes[i])
+            travel += float(d[i])
+        else:
+            pool = np.flatnonzero(np.array(rem) > 0)
             fallbacks += 1
-        d = np.hypot(*(ctx.pos[pool] - ctx.pos[cur]).T)
-        j = int(pool[np.argmin(d)])
-        travel += float(d.min())
+            d = np.hypot(*(ctx.pos[pool] - ctx.pos[cur]).T)
+            j = int(pool[np.argmin(d)])
+            travel += float(d.min())
         if bound is not None and (len(strands) + 1, round(travel, 9)) > bound:
             return None
         cur = start_node = j
@@ -1469,6 +1554,18 @@ class _RoadField:
         return self._t[i]
 
 
+def _overlap_areas(fp, others: np.ndarray) -> np.ndarray:
+    """Area (mm²) footprint ``fp`` shares with each geometry of ``others``, (n,), as
+    ``shapely.area(shapely.intersection(fp, others))`` gives it: the overlay runs only for those the
+    (cheaper, exact) predicate finds intersecting, the others share nothing and get 0."""
+    areas = np.zeros(len(others))
+    if len(others):
+        hit = shapely.intersects(fp, others)
+        if hit.any():
+            areas[hit] = shapely.area(shapely.intersection(fp, others[hit]))
+    return areas
+
+
 def _self_overlap(points: np.ndarray, w: float) -> float:
     """Area (mm²) a road of width w along ``points`` lays twice over itself, counted as
     :func:`cam.metrics.coverage` does: cut mid-segment each time the accumulated turning passes
@@ -1495,8 +1592,9 @@ def _self_overlap(points: np.ndarray, w: float) -> float:
     pieces.append(np.vstack([start, p[lo + 1:]]))
     polys = shapely.buffer(np.array([shapely.LineString(q) for q in pieces], dtype=object), w / 2.0,
                            cap_style="flat", join_style="round")
-    inter = [shapely.intersection(polys[i], polys[j]) for i in range(len(polys)) for j in range(i + 1, len(polys))]
-    inter = [g for g in inter if g.area > 0]
+    i, j = np.triu_indices(len(polys), 1)  # the pairs (i < j) in row order
+    hit = shapely.intersects(polys[i], polys[j])
+    inter = [g for g in shapely.intersection(polys[i[hit]], polys[j[hit]]) if g.area > 0]
     return float(shapely.union_all(inter).area) if inter else 0.0
 
 
@@ -1600,6 +1698,11 @@ def _audit_graph(G: nx.Graph, ctx: _Ctx, real: "_Realiser", opts: OrderingOption
     sections = []  # (key, from node, section points, overlap, outside)
     if guard:
         fps, tree = _road_footprints(ctx, real)
+        if opts.boundary is not None:
+            # a prepared copy (the caller's boundary is left as it is) to skip the difference for footprints
+            # strictly inside it: they have no area outside, exactly 0
+            inside = shapely.from_wkb(shapely.to_wkb(opts.boundary))
+            shapely.prepare(inside)
     conns = [(a, b, d) for a, b, d in G.edges(data=True) if d["kind"] == "connection"]
     for a, b, d in sorted(conns, key=lambda x: (x[0], x[1])):
         key = frozenset((a, b))
@@ -1654,12 +1757,14 @@ def _audit_graph(G: nx.Graph, ctx: _Ctx, real: "_Realiser", opts: OrderingOption
                 own = {st[1] for st in steps if st[0] == "road"}
                 near_roads = [int(i) for i in tree.query(fp) if int(i) not in own]
                 # summed, not united: the roads themselves barely overlap, and a sum errs on the safe side
-                ov = float(np.sum(shapely.area(shapely.intersection(fp, fps[near_roads])))) if near_roads else 0.0
-                ov += _self_overlap(sec, w)
+                ov = _overlap_areas(fp, fps[near_roads]).sum() if near_roads else 0.0
+                ov = float(ov) + _self_overlap(sec, w)
                 if opts.max_connection_overlap is not None and ov > opts.max_connection_overlap:
                     reasons.append("overlap")
                     continue
-                out = float(shapely.difference(fp, opts.boundary).area) if opts.boundary is not None else 0.0
+                out = 0.0
+                if opts.boundary is not None and not shapely.contains_properly(inside, fp):
+                    out = float(shapely.difference(fp, opts.boundary).area)
                 if opts.max_connection_outside is not None and out > opts.max_connection_outside:
                     reasons.append("outside")
                     continue
@@ -1894,8 +1999,10 @@ class OrderingStrategy(ABC):
         dropped for ``"budget"``."""
         lim = audit.budget.limits() + 1e-9
         ok = [k for k, v in audit.verdict.items() if v == "ok"]
-        cost = {k: min((audit.budget.score(dm) for (k2, _n), dm in audit.damage.items() if k2 == k), default=0.0)
-                for k in ok}
+        scores: dict = {}  # connection -> its directions' scores, in the damage table's order
+        for (k2, _n), dm in audit.damage.items():
+            scores.setdefault(k2, []).append(audit.budget.score(dm))
+        cost = {k: min(scores.get(k, ()), default=0.0) for k in ok}
         order = sorted(ok, key=lambda k: (cost[k], tuple(sorted(k))))
         few = replace(opts, max_starts=max(4, opts.max_starts // 8))
         seen: list = []
@@ -2072,7 +2179,9 @@ class ImprovedTSP(OrderingStrategy):
             return [(i, not r) for i, r in reversed(run)]
 
         def dist(a, b):
-            return np.hypot(*(np.asarray(b) - np.asarray(a)).T)
+            # points are arrays already; elementwise hypot gives the same value for a pair in any batch
+            d = b - a
+            return np.hypot(d[..., 0], d[..., 1])
 
         def ends(seq):
             return np.array([s.start for s in seq]), np.array([s.end for s in seq])
@@ -2120,9 +2229,8 @@ class ImprovedTSP(OrderingStrategy):
                         (float(dist(r1, S[p + length])) if p + length < n else 0.0)
                     if 0 < p and p + length < n:
                         removal -= float(dist(E[p - 1], S[p + length]))
-                    rest = np.r_[0:p, p + length:n]
-                    Er, Sr = E[rest], S[rest]
-                    m = len(rest)
+                    Er, Sr = np.concatenate((E[:p], E[p + length:])), np.concatenate((S[:p], S[p + length:]))
+                    m = n - length
                     best = (1e-9, None, None)
                     for rev, (a, z) in ((False, (r0, r1)), (True, (r1, r0))):
                         add = np.zeros(m + 1)
