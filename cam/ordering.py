@@ -2139,6 +2139,55 @@ def _roll(s: Strand, j: int) -> Strand:
     return replace(s, points=np.roll(s.points, -j, axis=0), connections=sorted((c - j) % m for c in s.connections))
 
 
+def _hypot(d: np.ndarray) -> np.ndarray:
+    return np.hypot(d[..., 0], d[..., 1])
+
+
+def _or_opt_first(S: np.ndarray, E: np.ndarray, p0: int, length: int, cells: int = 1 << 16):
+    """The first Or-opt move of a run of ``length`` strands starting at p ≥ p0 that shortens travel.
+
+    ``S``, ``E`` (n, 2) mm: start and end of the strands in order. The run seq[p:p+length] is taken out
+    and put into the gap g (0..n−length) of the rest, as it is or reversed, where travel drops the most
+    (more than 1e-9 mm; reversed only when strictly better; the first gap on ties). Returns (p, g,
+    reversed) or None. All runs p of a block are priced at once, each figure by the same floating-point
+    operations in the same order as pricing one run at a time, so the choice is the same bit for bit
+    (blocks of at most ``cells`` gap prices bound the memory)."""
+    n = len(S)
+    m = n - length
+    cap = max(1, cells // (m + 1))
+    b0, step = p0, min(8, cap)  # blocks grow: moves come often early in the search, rarely late
+    while b0 <= m:
+        pp = np.arange(b0, min(b0 + step, m + 1))
+        b0, step = b0 + step, min(2 * step, cap)
+        rows = np.arange(len(pp))
+        r0, r1 = S[pp], E[pp + length - 1]
+        before, after = pp > 0, pp + length < n
+        prev, nxt = E[np.maximum(pp - 1, 0)], S[np.minimum(pp + length, n - 1)]
+        removal = np.where(before, _hypot(r0 - prev), 0.0) + np.where(after, _hypot(nxt - r1), 0.0)
+        removal = np.where(before & after, removal - _hypot(nxt - prev), removal)
+        ii = np.arange(m)
+        rest = np.where(ii[None, :] < pp[:, None], ii[None, :], ii[None, :] + length)  # (runs, m)
+        Er, Sr = E[rest], S[rest]
+        link = _hypot(Sr[:, 1:] - Er[:, :-1])  # the gaps' own travel
+        gains = []
+        for a, z in ((r0, r1), (r1, r0)):  # as it is, reversed
+            add = np.zeros((len(pp), m + 1))
+            add[:, 1:] += _hypot(a[:, None, :] - Er)   # from the strand before the gap
+            add[:, :-1] += _hypot(Sr - z[:, None, :])  # to the strand after the gap
+            add[:, 1:-1] -= link
+            add[rows, pp] = np.inf                     # its own place (a flip is 2-opt's job)
+            g = np.argmin(add, axis=1)
+            gains.append((removal - add[rows, g], g))
+        (gf, g_f), (gr, g_r) = gains
+        take_f = gf > 1e-9
+        take_r = gr > np.where(take_f, gf, 1e-9)
+        hit = np.flatnonzero(take_f | take_r)
+        if hit.size:
+            k = int(hit[0])
+            return (int(pp[k]), int(g_r[k]), True) if take_r[k] else (int(pp[k]), int(g_f[k]), False)
+    return None
+
+
 class ImprovedTSP(OrderingStrategy):
     """Greedy from up to ``max_starts`` start nodes (fewest strands, then travel), then 2-opt and
     Or-opt on the strands' order and direction and the start vertex of closed strands.
@@ -2220,36 +2269,23 @@ class ImprovedTSP(OrderingStrategy):
                     ids[p:qq + 1] = flip(ids[p:qq + 1])
                     S, E = ends(seq)
                     changed = True
-            # Or-opt: move a run of 1..3 strands to another gap, either direction
+            # Or-opt: move a run of 1..3 strands to another gap, either direction; the runs are scanned in
+            # order and the first that gains is moved (then the scan goes on after it, on the new order)
             for length in (1, 2, 3):
                 p = 0
                 while p + length <= n:
-                    r0, r1 = S[p], E[p + length - 1]
-                    removal = (float(dist(E[p - 1], r0)) if p > 0 else 0.0) + \
-                        (float(dist(r1, S[p + length])) if p + length < n else 0.0)
-                    if 0 < p and p + length < n:
-                        removal -= float(dist(E[p - 1], S[p + length]))
-                    Er, Sr = np.concatenate((E[:p], E[p + length:])), np.concatenate((S[:p], S[p + length:]))
-                    m = n - length
-                    best = (1e-9, None, None)
-                    for rev, (a, z) in ((False, (r0, r1)), (True, (r1, r0))):
-                        add = np.zeros(m + 1)
-                        add[1:] += dist(Er, a)            # from the strand before the gap
-                        add[:-1] += dist(z, Sr)           # to the strand after the gap
-                        add[1:-1] -= dist(Er[:-1], Sr[1:])
-                        add[p] = np.inf                   # its own place (a flip is 2-opt's job)
-                        g = int(np.argmin(add))
-                        if removal - add[g] > best[0]:
-                            best = (removal - add[g], g, rev)
-                    if best[1] is not None:
-                        run, rid = seq[p:p + length], ids[p:p + length]
-                        if best[2]:
-                            run, rid = [_reverse(s) for s in reversed(run)], flip(rid)
-                        others, oid = seq[:p] + seq[p + length:], ids[:p] + ids[p + length:]
-                        seq = others[:best[1]] + run + others[best[1]:]
-                        ids[:] = oid[:best[1]] + rid + oid[best[1]:]
-                        S, E = ends(seq)
-                        changed = True
+                    move = _or_opt_first(S, E, p, length)
+                    if move is None:
+                        break
+                    p, g, rev = move
+                    run, rid = seq[p:p + length], ids[p:p + length]
+                    if rev:
+                        run, rid = [_reverse(s) for s in reversed(run)], flip(rid)
+                    others, oid = seq[:p] + seq[p + length:], ids[:p] + ids[p + length:]
+                    seq = others[:g] + run + others[g:]
+                    ids[:] = oid[:g] + rid + oid[g:]
+                    S, E = ends(seq)
+                    changed = True
                     p += 1
             if not changed:
                 break
