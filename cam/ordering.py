@@ -595,6 +595,23 @@ def offset_pieces(fam, use_spans: bool = True) -> dict[int, list[tuple[float, fl
     return out
 
 
+class _CachedSpline:
+    """A Spline's ``evaluate`` and ``tangents`` with its control points and knot tangents computed once
+    (``Spline.evaluate`` rebuilds the control points on every call): the same computation, so the same
+    numbers bit for bit."""
+
+    def __init__(self, sp):
+        self._sp, self._cp, self._tan = sp, sp.control_points(), sp.tangents()
+
+    def evaluate(self, u, deriv: int = 0) -> np.ndarray:
+        u = np.asarray(u, dtype=float)
+        seg, t = self._sp._split_param(u.ravel())
+        return eval_at(self._cp, seg, t, deriv).reshape(u.shape + (2,))
+
+    def tangents(self) -> np.ndarray:
+        return self._tan
+
+
 def _has_spans(fam, use_spans: bool) -> bool:
     return bool(use_spans) and isinstance(fam.tags, dict) and fam.tags.get("spans") is not None
 
@@ -663,6 +680,7 @@ def build_graph(family_set: FamilySet, pruned: bool = True, *, r_min: float | No
     canon = lambda key: rep.get(key, key)  # noqa: E731
     G = nx.Graph()
     offsets: dict = {}
+    fast: dict = {}  # the offsets' evaluators, control points computed once (see _CachedSpline)
     pieces: dict = {}
     spanned = [_has_spans(f, use_spans) for f in fs.families]
     on_road: dict = {}      # (fi, k) -> {knot: role} with role "lo" (piece starts), "hi" (ends), "in"
@@ -686,8 +704,9 @@ def build_graph(family_set: FamilySet, pruned: bool = True, *, r_min: float | No
         for k in fam.offsets:
             sp = fam.offset(k)
             offsets[(fi, int(k))] = sp
+            fast[(fi, int(k))] = _CachedSpline(sp)
         for k in fam.offsets:
-            sp = offsets[(fi, int(k))]
+            sp = fast[(fi, int(k))]
             roles = on_road.setdefault((fi, int(k)), {})
             for u0, u1 in pcs[int(k)]:
                 whole_ring = fam.closed and u1 - u0 >= S - 1e-9
@@ -830,7 +849,7 @@ def build_graph(family_set: FamilySet, pruned: bool = True, *, r_min: float | No
                            for y in G.neighbors(target)):
                     continue
                 ub = eu + du if role == "hi" else eu - du
-                sp = offsets[(fa, ek)]
+                sp = fast[(fa, ek)]
                 uu = np.linspace(eu, ub, 17)
                 q = sp.evaluate(np.mod(uu, S) if fam.closed else uu)
                 if float(np.hypot(*np.diff(q, axis=0).T).sum()) > blen:
@@ -858,7 +877,7 @@ def build_graph(family_set: FamilySet, pruned: bool = True, *, r_min: float | No
                 A, B = by_u.get((a1, "hi")), by_u.get((b0 - S if b0 >= S else b0, "lo"))
                 if A is None or B is None or b0 <= a1:
                     continue
-                sp = offsets[(fi, int(k))]
+                sp = fast[(fi, int(k))]
                 uu = np.linspace(a1, b0, 17)
                 q = sp.evaluate(np.mod(uu, S) if fam.closed else uu)
                 gap = float(np.hypot(*np.diff(q, axis=0).T).sum())
@@ -990,7 +1009,8 @@ class _Ctx:
         # and road rankings it asks for again and again (every start, every budget attempt) are computed
         # once, bit for bit as the direct ``leave @ want`` would give them (see :meth:`ranked_roads`).
         self.dirs: list[np.ndarray] = []
-        self.node_road_ids: list[list[tuple[int, int, int, int]]] = [[] for _ in self.nodes]
+        self.node_road_ids: list[list[tuple[int, int, int, int, int]]] = [[] for _ in self.nodes]
+        self._half: list = []  # per road walked one way (h = 2·edge, +1 backwards): (end node, arrival id)
         for e, (fi, k, _u, a, b, d) in enumerate(roads):
             start = d["start"]
             ja, jb = self.index[start], self.index[b if start == a else a]
@@ -1000,8 +1020,9 @@ class _Ctx:
             fwd, bwd = (e, jb, t0, t1), (e, ja, -t1, -t0)
             self.node_roads[ja].append(fwd)
             self.node_roads[jb].append(bwd)
-            for j, (_e, other, leave, arrive) in ((ja, fwd), (jb, bwd)):
-                self.node_road_ids[j].append((e, other, self._add_dir(leave), self._add_dir(arrive)))
+            for h, (j, (_e, other, leave, arrive)) in enumerate(((ja, fwd), (jb, bwd)), start=2 * e):
+                self.node_road_ids[j].append((e, other, self._add_dir(leave), self._add_dir(arrive), h))
+                self._half.append((other, self.node_road_ids[j][-1][3]))
         self.node_conns: list[list[tuple[float, int, dict]]] = [[] for _ in self.nodes]
         for a, b, d in sorted(G.edges(data=True), key=lambda x: (x[0], x[1])):
             if d["kind"] != "connection":
@@ -1027,6 +1048,7 @@ class _Ctx:
         self._neg: dict = {}
         self._dots: dict = {}
         self._ranked: dict = {}
+        self._after: list = [None] * len(self._half)
         # travel nodes in index order, and each node's place among them (-1: not one)
         self.travel_nodes = np.flatnonzero(self.travel)
         self.travel_place = np.full(len(self.nodes), -1, dtype=int)
@@ -1066,18 +1088,28 @@ class _Ctx:
         best first: the same offset ``fo`` first, then the straightest, then the lowest edge; entries
         ``(key, edge, other end, arrival direction id)``. Roads turning 60° or more are left out. The
         keys are unique (the edge), so the first unprinted entry is exactly the walk's choice; cached,
-        as it does not depend on what is printed."""
+        as it does not depend on what is printed. Entries end with the walked road's id h (see
+        :meth:`after`)."""
         ck = (j, want, fo)
         out = self._ranked.get(ck)
         if out is None:
             out = []
-            for e, other, leave, arrive in self.node_road_ids[j]:
+            for e, other, leave, arrive, h in self.node_road_ids[j]:
                 dot = 1.0 if want is None else self.dot(leave, want)
                 if want is not None and dot < _COS_CONTINUE:
                     continue
-                out.append(((0 if self.road[e][:2] == fo else 1, -dot, e), e, other, arrive))
+                out.append(((0 if self.road[e][:2] == fo else 1, -dot, e), e, other, arrive, h))
             out.sort(key=lambda x: x[0])
             self._ranked[ck] = out
+        return out
+
+    def after(self, h: int) -> list:
+        """:meth:`ranked_roads` at the end of road h walked that way, for a strand continuing on the same
+        offset (the walk's next choice after a road), cached per h."""
+        out = self._after[h]
+        if out is None:
+            other, arrive = self._half[h]
+            out = self._after[h] = self.ranked_roads(other, arrive, self.road[h >> 1][:2])
         return out
 
     def drop_connections(self, audit) -> None:
@@ -1146,12 +1178,14 @@ def _walk(ctx: _Ctx, start: int, bound: tuple | None = None) -> _Walk | None:
     cur = start
     steps: list = []
     v = None            # direction id the next road must continue, None after a travel
-    last_fo = None      # (family, offset) of the last road
     after_road = False  # the last step was a road (a connection may follow)
     travel = 0.0
     fallbacks = 0
     start_node = cur
-    ranked, roads, nodes = ctx.ranked_roads, ctx.road, ctx.nodes
+    ranked, after, roads, nodes = ctx.ranked_roads, ctx.after, ctx.road, ctx.nodes
+    # the roads at cur ranked for the walk's state: after a road by its end (ctx.after: same offset
+    # first), after a connection by the direction alone, after a travel by edge order
+    options = ranked(cur, None, None)
 
     def road_options(j, want, fo):
         for item in ranked(j, want, fo):
@@ -1166,16 +1200,21 @@ def _walk(ctx: _Ctx, start: int, bound: tuple | None = None) -> _Walk | None:
             nxt = road_options(j, want, None)
             if nxt is None or nxt[1] in seen:
                 break
-            _, e, other, arrive = nxt
+            _, e, other, arrive, _h = nxt
             seen.add(e)
             total += roads[e][7]
             j, want = other, arrive
         return total
 
     while left > 0:
-        best = road_options(cur, v, last_fo)
+        best = None
+        for item in options:
+            if not printed[item[1]]:
+                best = item
+                break
         if best is not None:
-            _, e, other, arrive = best
+            _, e, other, arrive, h = best
+            options = after(h)
             steps.append(("road", e, cur, other))
             printed[e] = True
             left -= 1
@@ -1186,7 +1225,6 @@ def _walk(ctx: _Ctx, start: int, bound: tuple | None = None) -> _Walk | None:
                     live_t[place[x]] = False
                     n_live_t -= 1
             v = arrive
-            last_fo = roads[e][:2]
             cur = other
             after_road = True
             continue
@@ -1219,8 +1257,8 @@ def _walk(ctx: _Ctx, start: int, bound: tuple | None = None) -> _Walk | None:
             _, _, y, d, want = taken
             steps.append(("conn", cur, y, d))
             v = want
-            last_fo = None
             cur = y
+            options = ranked(cur, v, None)
             after_road = False
             continue
         # stuck: cut and travel to the nearest node that still has road
@@ -1241,7 +1279,7 @@ def _walk(ctx: _Ctx, start: int, bound: tuple | None = None) -> _Walk | None:
             return None
         cur = start_node = j
         v = None
-        last_fo = None
+        options = ranked(cur, None, None)
         after_road = False
     if steps:
         strands.append((start_node, steps))
@@ -1347,7 +1385,9 @@ class _Realiser:
         blend["done"] += float(cum[-1])
         return pts
 
-    def strand(self, start, steps, index):
+    def strand(self, start, steps, index, measure: bool = True):
+        """Strand ``index`` of a walk: (Strand, its TurnInfo list); ``measure=False`` leaves the sampled
+        connections' radii unmeasured (inf), for callers that judge the points themselves."""
         ctx = self.ctx
         chunks = [ctx.pos[start][None, :]]
         n_pts = 1
@@ -1431,7 +1471,7 @@ class _Realiser:
         conns = [int(remap[c]) for c in conns]
         for t in turns:
             t.point = int(remap[min(t.point, len(remap) - 1)])
-        if sampled:
+        if sampled and measure:
             _measure_sampled_turns(pts, [(t, int(remap[min(a, len(remap) - 1)]), int(remap[min(b, len(remap) - 1)]))
                                          for t, a, b in sampled])
         closed = (not conns and len(used) == 1 and len(pts) > 2 and steps[-1][3] == start
@@ -1518,6 +1558,8 @@ class _Audit:
     kinds: dict              # frozenset -> connection kind (turn, or "omega"/"semicircle" for U-turns)
     damage: dict = field(default_factory=dict)  # (frozenset, from node) -> (overlap mm², outside mm², misalignment mm)
     budget: _Budget | None = None
+    # (id, id) of two footprints -> area they share, mm² (:func:`_spent`; the footprints live as long as this)
+    pair_overlap: dict = field(default_factory=dict)
 
     def damage_from(self, key, node):
         """Damage of connection ``key`` walked from ``node`` (U-turns are audited one way only: then
@@ -1536,7 +1578,8 @@ class _Audit:
         return fp
 
     def copy(self) -> "_Audit":
-        return _Audit(dict(self.verdict), self.only_from, self.footprint, self.kinds, self.damage, self.budget)
+        return _Audit(dict(self.verdict), self.only_from, self.footprint, self.kinds, self.damage, self.budget,
+                      self.pair_overlap)
 
 
 class _RoadField:
@@ -1732,7 +1775,7 @@ def _audit_graph(G: nx.Graph, ctx: _Ctx, real: "_Realiser", opts: OrderingOption
         for x, y, (start, steps) in probes:
             if x in done_x:
                 continue
-            strand, _ = real.strand(start, steps, -1)
+            strand, _ = real.strand(start, steps, -1, measure=False)  # radius judged below, on the points
             P = strand.points
             n_in = len(real.segment(steps[0][1], steps[0][2]))
             i0 = n_in - 1
@@ -1880,7 +1923,14 @@ def _spent(walk: "_Walk", ctx: _Ctx, audit: _Audit) -> np.ndarray:
         i, j = shapely.STRtree(arr).query(arr, predicate="intersects")
         keep = i < j
         if keep.any():
-            total[0] += float(np.sum(shapely.area(shapely.intersection(arr[i[keep]], arr[j[keep]]))))
+            # the budget search walks many times with mostly the same connections: each pair's overlay once
+            pairs = [(id(arr[a]), id(arr[b])) for a, b in zip(i[keep], j[keep])]
+            new = [k for k, key in enumerate(pairs) if key not in audit.pair_overlap]
+            if new:
+                ii, jj = i[keep][new], j[keep][new]
+                for k, area in zip(new, shapely.area(shapely.intersection(arr[ii], arr[jj]))):
+                    audit.pair_overlap[pairs[k]] = area
+            total[0] += float(np.sum(np.array([audit.pair_overlap[key] for key in pairs])))
     return total
 
 
@@ -2154,6 +2204,8 @@ def _or_opt_first(S: np.ndarray, E: np.ndarray, p0: int, length: int, cells: int
     (blocks of at most ``cells`` gap prices bound the memory)."""
     n = len(S)
     m = n - length
+    if m < 0:
+        return None
     cap = max(1, cells // (m + 1))
     b0, step = p0, min(8, cap)  # blocks grow: moves come often early in the search, rarely late
     while b0 <= m:

@@ -543,3 +543,75 @@ def test_mbb_budget_buys_cuts_that_zero_damage_cannot(mbb_layer):
     assert rep.strands <= 0.9 * pieces
     assert sum(row["dropped"].get("budget", 0) for row in rep.connections.values()) > 0
     assert rep.connections["link"]["used"] > 0
+
+
+# ------------------------------------------------------------------------------------- speed helpers
+
+
+def _or_opt_reference(S, E, p0, length):
+    """One run at a time, as the Or-opt loop priced runs before blocks: the first gaining (p, g, reversed)."""
+    n = len(S)
+
+    def dist(a, b):
+        d = b - a
+        return np.hypot(d[..., 0], d[..., 1])
+
+    for p in range(p0, n - length + 1):
+        r0, r1 = S[p], E[p + length - 1]
+        removal = (float(dist(E[p - 1], r0)) if p > 0 else 0.0) + \
+            (float(dist(r1, S[p + length])) if p + length < n else 0.0)
+        if 0 < p and p + length < n:
+            removal -= float(dist(E[p - 1], S[p + length]))
+        Er, Sr = np.concatenate((E[:p], E[p + length:])), np.concatenate((S[:p], S[p + length:]))
+        best = (1e-9, None, None)
+        for rev, (a, z) in ((False, (r0, r1)), (True, (r1, r0))):
+            add = np.zeros(n - length + 1)
+            add[1:] += dist(Er, a)
+            add[:-1] += dist(z, Sr)
+            add[1:-1] -= dist(Er[:-1], Sr[1:])
+            add[p] = np.inf
+            g = int(np.argmin(add))
+            if removal - add[g] > best[0]:
+                best = (removal - add[g], g, rev)
+        if best[1] is not None:
+            return p, best[1], best[2]
+    return None
+
+
+def test_or_opt_blocks_choose_the_move_one_run_at_a_time_would():
+    from cam.ordering import _or_opt_first
+
+    rng = np.random.default_rng(5)
+    found = 0
+    for trial in range(60):
+        n = int(rng.integers(2, 40))
+        # a chain of strands with small jumps, some shuffled: few gaining moves, found late or not at all
+        S = np.cumsum(rng.normal(size=(n, 2)), axis=0)
+        E = S + rng.normal(scale=0.3, size=(n, 2))
+        if trial % 3 == 0:
+            k = rng.permutation(n)[:2]
+            S[k], E[k] = S[k[::-1]], E[k[::-1]]
+        if trial % 5 == 0:
+            S = np.round(S)  # exact ties between gaps
+            E = np.round(E)
+        for length in (1, 2, 3):
+            for p0 in (0, n // 2):
+                ref = _or_opt_reference(S, E, p0, length)
+                found += ref is not None
+                for cells in (1, 7, 1 << 16):  # one run per block, several, all
+                    assert _or_opt_first(S, E, p0, length, cells) == ref
+    assert found > 20
+
+
+def test_overlap_areas_equal_the_plain_intersection_areas():
+    from cam.ordering import _overlap_areas
+
+    lines = [shapely.LineString([(0, y), (10, y + 0.1 * y)]) for y in np.arange(0.0, 6.0, 0.9)]
+    lines += [shapely.LineString([(20, 0), (30, 0)]), shapely.LineString([(4, -3), (4.5, 9)])]
+    others = shapely.buffer(np.array(lines, dtype=object), 0.45, cap_style="flat", join_style="round")
+    fp = shapely.LineString([(1, 1.5), (5, 2.2), (8, 0.4)]).buffer(0.45, cap_style="flat", join_style="round")
+    got = _overlap_areas(fp, others)
+    want = shapely.area(shapely.intersection(fp, others))
+    assert np.array_equal(got, want)  # bit for bit, disjoint ones 0
+    assert (got == 0).sum() >= 1 and (got > 0).sum() >= 3
+    assert _overlap_areas(fp, others[:0]).shape == (0,)

@@ -11,13 +11,20 @@ void, outside, alignment f (cam.metrics on the strands, roads 0.9 mm), min turni
 graphs), and whether the row keeps the default damage budget against the pieces (overlap +0.03, outside
 +0.02, f −0.01, r_min −1 %). The row ``pieces`` is the set's kept pieces printed one strand each, the
 reference the ordered rows are held to. Speed target: < 5 s per row.
+
+``--timing`` adds a column with the CPU seconds of the ordering's stages per row: graph (build_graph,
+pruned and unpruned), audit (realising and pricing every connection), walks (every greedy walk: the
+start nodes, the budget's attempts), realise (strands from walks), improve (2-opt / Or-opt).
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import time
 from pathlib import Path
+
+import cam.ordering as ordering
 
 from cam.metrics import layer_metrics, min_turning_radius
 from cam.ordering import OrderingOptions, order_layer
@@ -45,33 +52,65 @@ def load_sets(directory, layer, field):
     return out
 
 
+STAGES = (("graph", ordering, "build_graph"), ("audit", ordering, "_audit_graph"), ("walks", ordering, "_walk"),
+          ("realise", ordering._Realiser, "run"), ("improve", ordering.ImprovedTSP, "improve"))
+
+
+@contextlib.contextmanager
+def stage_timer():
+    """CPU seconds per ordering stage (:data:`STAGES`) while the block runs: dict stage -> s."""
+    acc = {name: 0.0 for name, _, _ in STAGES}
+    saved = []
+    for name, owner, attr in STAGES:
+        f = getattr(owner, attr)
+        saved.append((owner, attr, f))
+
+        def timed(*a, _f=f, _name=name, **k):
+            c0 = time.process_time()
+            try:
+                return _f(*a, **k)
+            finally:
+                acc[_name] += time.process_time() - c0
+
+        setattr(owner, attr, timed)
+    try:
+        yield acc
+    finally:
+        for owner, attr, f in saved:
+            setattr(owner, attr, f)
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--sets", default=None, help="folder with {branches,loops}_{seed,fitted}.json")
     ap.add_argument("--policies", default="auto,loop,skip,cut")
     ap.add_argument("--stages", default="seed,fitted", help="which family sets: seed, fitted or both")
+    ap.add_argument("--timing", action="store_true", help="CPU seconds per ordering stage, one more column")
     args = ap.parse_args(argv)
     inp = load_inputs(ROOT / "fixtures" / "mbb" / "too.npz")
     layer = run_slicing(inp, SliceOptions()).layers[0].layer
     field = inp.field.for_z(layer.z)
     sets = load_sets(args.sets, layer, field)
     print(f"MBB layer 0, r_min {R_MIN} mm, road {ROAD} mm\n")
+    extra = " CPU s graph/audit/walks/realise/improve |" if args.timing else ""
     print("| set | policy | strands | unpruned | overlap | void | outside | f | min radius mm | connections used | s "
-          "| in budget |")
-    print("|---|---|---|---|---|---|---|---|---|---|---|---|")
+          "| in budget |" + extra)
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|" + ("---|" if args.timing else ""))
     stages = args.stages.split(",")
     for (conf, stage), fs in sets.items():
         if stage not in stages:
             continue
         ref = layer_metrics(family_strands(fs), layer.polygon, field, ROAD)
         print(f"| {conf} {stage} | pieces | {ref['strands']} | | {ref['overlap']:.4f} | {ref['void']:.4f} | "
-              f"{ref['outside']:.4f} | {ref['alignment']:.4f} | {ref['min_turning_radius_mm']:.2f} | | | |")
+              f"{ref['outside']:.4f} | {ref['alignment']:.4f} | {ref['min_turning_radius_mm']:.2f} | | | |"
+              + (" |" if args.timing else ""))
         for pol in args.policies.split(","):
-            t0 = time.perf_counter()
-            strands, rep = order_layer(fs, "improved", OrderingOptions(r_min=R_MIN, boundary=layer.polygon,
-                                                                       turn_policy=pol, compare_unpruned=True,
-                                                                       field=field))
-            dt = time.perf_counter() - t0
+            with stage_timer() if args.timing else contextlib.nullcontext() as acc:
+                t0 = time.perf_counter()
+                strands, rep = order_layer(fs, "improved", OrderingOptions(r_min=R_MIN, boundary=layer.polygon,
+                                                                           turn_policy=pol, compare_unpruned=True,
+                                                                           field=field))
+                dt = time.perf_counter() - t0
             m = layer_metrics(strands, layer.polygon, field, ROAD)
             rmin = min_turning_radius(strands)
             ok = (m["overlap"] <= ref["overlap"] + 0.03 and m["outside"] <= ref["outside"] + 0.02
@@ -79,7 +118,8 @@ def main(argv=None) -> int:
             used = ", ".join(f"{k} {v['used']}" for k, v in rep.connections.items() if v["used"])
             print(f"| {conf} {stage} | {pol} | {len(strands)} | {rep.unpruned_strands} | {m['overlap']:.4f} | "
                   f"{m['void']:.4f} | {m['outside']:.4f} | {m['alignment']:.4f} | "
-                  f"{rmin:.2f} | {used} | {dt:.1f} | {'yes' if ok else 'no'} |")
+                  f"{rmin:.2f} | {used} | {dt:.1f} | {'yes' if ok else 'no'} |"
+                  + (" " + "/".join(f"{acc[n]:.2f}" for n, _, _ in STAGES) + " |" if args.timing else ""))
     return 0
 
 
