@@ -2206,8 +2206,9 @@ def _or_opt_first(S: np.ndarray, E: np.ndarray, p0: int, length: int, cells: int
     m = n - length
     if m < 0:
         return None
-    cap = max(1, cells // (m + 1))
+    cap = max(1, cells // (n + 1))
     b0, step = p0, min(8, cap)  # blocks grow: moves come often early in the search, rarely late
+    link = _hypot(S[1:] - E[:-1])  # travel between consecutive strands
     while b0 <= m:
         pp = np.arange(b0, min(b0 + step, m + 1))
         b0, step = b0 + step, min(2 * step, cap)
@@ -2217,19 +2218,20 @@ def _or_opt_first(S: np.ndarray, E: np.ndarray, p0: int, length: int, cells: int
         prev, nxt = E[np.maximum(pp - 1, 0)], S[np.minimum(pp + length, n - 1)]
         removal = np.where(before, _hypot(r0 - prev), 0.0) + np.where(after, _hypot(nxt - r1), 0.0)
         removal = np.where(before & after, removal - _hypot(nxt - prev), removal)
-        ii = np.arange(m)
-        rest = np.where(ii[None, :] < pp[:, None], ii[None, :], ii[None, :] + length)  # (runs, m)
-        Er, Sr = E[rest], S[rest]
-        link = _hypot(Sr[:, 1:] - Er[:, :-1])  # the gaps' own travel
+        # A gap of the rest is a gap G (0..n) of the whole order that does not touch the run: gap g < p
+        # is G = g, g > p is G = g + length, and g = p (G from p to p + length) is the run's own place.
+        # So the gaps are priced in the whole order, the run's own G set to inf, and G mapped back.
+        cols = np.arange(n + 1)
+        own = (cols[None, :] >= pp[:, None]) & (cols[None, :] <= pp[:, None] + length)
         gains = []
         for a, z in ((r0, r1), (r1, r0)):  # as it is, reversed
-            add = np.zeros((len(pp), m + 1))
-            add[:, 1:] += _hypot(a[:, None, :] - Er)   # from the strand before the gap
-            add[:, :-1] += _hypot(Sr - z[:, None, :])  # to the strand after the gap
+            add = np.zeros((len(pp), n + 1))
+            add[:, 1:] += _hypot(a[:, None, :] - E[None, :, :])   # from the strand before the gap
+            add[:, :-1] += _hypot(S[None, :, :] - z[:, None, :])  # to the strand after the gap
             add[:, 1:-1] -= link
-            add[rows, pp] = np.inf                     # its own place (a flip is 2-opt's job)
-            g = np.argmin(add, axis=1)
-            gains.append((removal - add[rows, g], g))
+            add[own] = np.inf  # its own place (a flip is 2-opt's job)
+            G = np.argmin(add, axis=1)
+            gains.append((removal - add[rows, G], np.where(G < pp, G, G - length)))
         (gf, g_f), (gr, g_r) = gains
         take_f = gf > 1e-9
         take_r = gr > np.where(take_f, gf, 1e-9)
