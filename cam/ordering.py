@@ -86,9 +86,9 @@ __all__ = [
 #: Turn policies for neighbouring offsets closer than 2·r_min.
 POLICIES = ("auto", "loop", "skip", "cut")
 #: Alignment f (paper eq. 5) a layer's connections may give up for fewer fiber cuts, by default. Measured on
-#: the MBB half-beam, default ``loops,field`` plan (README, "Alignment budget"): 0.01 gave f 0.9771 and 24.7
-#: fiber strands per layer, 0.004 gives f 0.9806 with 23.6 (turns that cost alignment there bought
-#: short strands of plastic, not fiber) and stacks 0.17 of the seams instead of 0.25.
+#: the MBB half-beam, default ``loops,field`` plan (README, "Alignment budget"): 0.01 gave f 0.978, 0.004
+#: gives f 0.981 with about as many fiber strands and 3 % less fiber. 0 would give f 0.984 on the MBB but
+#: no lane changes: concentric rings would no longer spiral into one strand (tests/test_ordering.py).
 DEFAULT_ALIGNMENT_BUDGET = 0.004
 #: Relative slack on r_min when deciding whether a turn is tight (numerical, 1 %).
 RADIUS_SLACK = 0.01
