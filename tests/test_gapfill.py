@@ -189,8 +189,9 @@ def mbb_seeds():
     return part.outline, res.strands
 
 
-# Measured on MBB layer 0 (w = 0.9 mm, defaults): branches void 11.2 % -> 2.0 %, loops 15.2 % -> 3.1 %;
-# overlap added 0.54 % / 0.62 % of the slice; plastic footprint outside the slice 0.18 % / 0.19 % of the slice.
+# Measured on MBB layer 0 (w = 0.9 mm, defaults): branches void 9.6 % -> 2.2 %, loops 13.8 % -> 3.0 %;
+# overlap added 0.49 % / 0.67 % of the slice (first measured: 11.2 % -> 2.0 %, 15.2 % -> 3.1 %, before the
+# seeder's void fill and offset phase left less to fill).
 @pytest.mark.parametrize("config", ["branches", "loops"])
 def test_mbb_layer_void_after_gap_fill(mbb_seeds, config):
     poly, seeds = mbb_seeds
@@ -198,7 +199,7 @@ def test_mbb_layer_void_after_gap_fill(mbb_seeds, config):
     fill = fill_gaps(poly, fiber, GapFillOptions(road_width=W))
     before = coverage(fiber, poly, W)
     after = coverage(fiber + fill, poly, W)
-    assert before["void"] > 0.10
+    assert before["void"] > 0.05  # the seeds leave real gaps to fill
     assert after["void"] <= 0.05
     assert after["overlap"] - before["overlap"] <= 0.01
     assert _outside(fill, poly) <= 0.01 * poly.area
