@@ -2517,24 +2517,27 @@ def _streamline_halves(seeds: np.ndarray, field, packer: _Packer, step: float, m
     x = np.concatenate([seeds, seeds])
     sign = np.concatenate([np.full(n, 1.0), np.full(n, -1.0)])[:, None]
     v_prev = field.direction(x) * sign
-    alive = np.ones(len(x), dtype=bool)
+    live = np.arange(len(x))  # the paths still growing: only they are stepped (most stop early)
     path = [x.copy()]
     for _ in range(max_steps):
-        if not alive.any():
+        if not live.size:
             break
-        v = field.direction(x)
-        v *= np.where(_rowdot(v, v_prev) < 0, -1.0, 1.0)[:, None]
-        xm = x + 0.5 * step * v
+        xa, va = x[live], v_prev[live]
+        v = field.direction(xa)
+        v *= np.where(_rowdot(v, va) < 0, -1.0, 1.0)[:, None]
+        xm = xa + 0.5 * step * v
         v2 = field.direction(xm)
         v2 *= np.where(_rowdot(v2, v) < 0, -1.0, 1.0)[:, None]
-        xn = x + step * v2
+        xn = xa + step * v2
         ok = shapely.contains_xy(packer.inner, xn[:, 0], xn[:, 1])
         ok &= packer.clearance(xn) >= thr
-        ok &= _rowdot(v2, v_prev) > 0.5  # no sudden reversal (a field singularity)
-        alive &= ok
-        x = np.where(alive[:, None], xn, x)
-        v_prev = np.where(alive[:, None], v2, v_prev)
-        path.append(np.where(alive[:, None], xn, np.nan))
+        ok &= _rowdot(v2, va) > 0.5  # no sudden reversal (a field singularity)
+        live = live[ok]
+        x[live] = xn[ok]
+        v_prev[live] = v2[ok]
+        grown = np.full(x.shape, np.nan)
+        grown[live] = xn[ok]
+        path.append(grown)
     paths = np.stack(path, axis=1)  # (2n, steps, 2)
     out = []
     for i in range(n):

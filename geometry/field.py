@@ -27,6 +27,7 @@ Inputs (see ``load_field``):
 
 from __future__ import annotations
 
+import bisect
 import io
 import math
 import os
@@ -128,6 +129,22 @@ def _locate(nodes: np.ndarray, step: float | None, p: np.ndarray):
     return i, t, np.where(inside, 1.0 / h, 0.0)
 
 
+#: :meth:`OrientationField.doubled` interpolates at most this many points in plain Python: the streamline
+#: tracers of the seeder step one or two points at a time, where numpy's per-call overhead is most of the cost.
+SMALL_BATCH = 8
+
+
+def _locate_small(nodes: list[float], step: float | None, v: float) -> tuple[int, float]:
+    """:func:`_locate` for one coordinate in plain floats: the same operations, so the same bits."""
+    pc = min(max(v, nodes[0]), nodes[-1])
+    last = len(nodes) - 2
+    if step is not None:
+        i = int(min((pc - nodes[0]) * (1.0 / step), last))
+    else:
+        i = min(max(bisect.bisect_right(nodes, pc) - 1, 0), last)
+    return i, (pc - nodes[i]) / (nodes[i + 1] - nodes[i])
+
+
 def _strict_axis(v: np.ndarray, name: str, path: _Path) -> tuple[np.ndarray, bool]:
     """Validate a 1-D coordinate axis; returns it ascending and whether it was flipped."""
     if v.ndim != 1 or v.size == 0:
@@ -199,6 +216,7 @@ class OrientationField:
         self._sflat = np.ascontiguousarray(values[..., 1]).ravel()
         self._xstep = _uniform_step(self._x)
         self._ystep = _uniform_step(self._y)
+        self._small = None  # plain-float copies for doubled()'s small batches, made on first use
         self._region = region
         self._layers = tuple(sorted(((float(z), f) for z, f in layers), key=lambda zf: zf[0]))
         if self._layers:
@@ -401,6 +419,8 @@ class OrientationField:
         (outside the grid) and one-sided (from the cell above) on a grid line.
         """
         p, shape = _as_points(xy)
+        if not grad and len(p) <= SMALL_BATCH and np.isfinite(p).all():
+            return self._doubled_small(p, shape)
         i, t, dt = _locate(self._x, self._xstep, p[:, 0])
         j, u, du = _locate(self._y, self._ystep, p[:, 1])
         nx = self._x.size
@@ -419,6 +439,25 @@ class OrientationField:
                 slopes.append(((bottom + u * (top - bottom)) * dt).reshape(shape))
                 slopes.append(((upper - lower) * du).reshape(shape))
         return (*out, *slopes)
+
+    def _doubled_small(self, p: np.ndarray, shape: tuple) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`doubled` (without gradient) of a few points (M, 2) in plain floats, bit for bit."""
+        if self._small is None:
+            self._small = (self._x.tolist(), self._y.tolist(), self._cflat.tolist(), self._sflat.tolist())
+        xs, ys, cs, ss = self._small
+        nx = len(xs)
+        c, s = [], []
+        for x, y in p.tolist():
+            i, t = _locate_small(xs, self._xstep, x)
+            j, u = _locate_small(ys, self._ystep, y)
+            k00 = j * nx + i
+            k01 = k00 + nx
+            for flat, out in ((cs, c), (ss, s)):
+                f00, f10, f01, f11 = flat[k00], flat[k00 + 1], flat[k01], flat[k01 + 1]
+                lower = f00 + t * (f10 - f00)
+                upper = f01 + t * (f11 - f01)
+                out.append(lower + u * (upper - lower))
+        return np.array(c, dtype=float).reshape(shape), np.array(s, dtype=float).reshape(shape)
 
     def theta(self, xy) -> np.ndarray:
         """Field angle at points xy (..., 2) mm: radians in [-π/2, π/2), shape (...).

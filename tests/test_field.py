@@ -469,3 +469,27 @@ def test_contour_field_is_deterministic_and_respects_spacing_and_cap():
         contour_field(shapely.Polygon())
     with pytest.raises(ValueError):
         contour_field(poly, spacing=0.0)
+
+
+@pytest.mark.parametrize("uniform", [True, False])
+def test_small_batches_interpolate_bit_for_bit_like_large_ones(uniform):
+    """doubled() takes a plain-float path for a few points (the seeder's streamline steps); it must give the
+    very bits of the array path, on grid lines and beyond the grid (clamped) included."""
+    from geometry.field import SMALL_BATCH
+
+    rng = np.random.default_rng(7)
+    x = np.linspace(0.0, 12.0, 13) if uniform else np.sort(rng.uniform(0.0, 12.0, 13))
+    y = np.linspace(-2.0, 4.0, 7) if uniform else np.sort(rng.uniform(-2.0, 4.0, 7))
+    f = OrientationField.from_grid(x, y, rng.uniform(-np.pi / 2, np.pi / 2, (7, 13)))
+    pts = rng.uniform([-3.0, -5.0], [15.0, 7.0], (600, 2))
+    pts[:50, 0] = x[rng.integers(0, 13, 50)]
+    pts[50:100, 1] = y[rng.integers(0, 7, 50)]
+    c, s = f.doubled(pts)
+    d = f.direction(pts)
+    assert len(pts) > SMALL_BATCH
+    for k in (1, 3, SMALL_BATCH):
+        for a in range(0, len(pts), k):
+            ck, sk = f.doubled(pts[a:a + k])
+            assert np.array_equal(ck, c[a:a + k]) and np.array_equal(sk, s[a:a + k])
+            assert np.array_equal(f.direction(pts[a:a + k]), d[a:a + k])
+    assert f.direction(pts[0]).shape == (2,) and np.array_equal(f.direction(pts[0]), d[0])
