@@ -36,7 +36,7 @@ then cross each other beyond the ends), ``"cut"`` (no turn: the strand ends), or
 candidate of every kind (U-turns of both kinds, lanes, bridges, joins, links) is realised and priced
 — overlap with other roads, area outside the slice, misalignment — and the connections are admitted
 cheapest first while the walk that uses them keeps within the layer's damage budget
-(``OrderingOptions.budget_*``: overlap +3 % of the slice, outside +2 %, alignment f −0.01); r_min is
+(``OrderingOptions.budget_*``: overlap +3 % of the slice, outside +2 %, alignment f −0.004); r_min is
 kept by every connection. (Unguarded, ``"auto"`` is the policy with the fewest strands whose turns all
 respect r_min, then the smallest excursion beyond the part or beyond the ends.) Lane changes between rings of closed families are cosine-profile
 blends of the two offsets, long enough that the added lateral curvature stays within r_min.

@@ -2514,7 +2514,7 @@ def _streamline_halves(seeds: np.ndarray, field, packer: _Packer, step: float, m
     step is elementwise, so each point follows the path it would alone, in half the calls."""
     thr = (1.0 - packer.opts.overlap_tolerance) * packer.opts.w
     n = len(seeds)
-    x = np.concatenate([seeds, seeds])
+    x = np.concatenate([seeds, seeds]).astype(float)  # stepped in place below
     sign = np.concatenate([np.full(n, 1.0), np.full(n, -1.0)])[:, None]
     v_prev = field.direction(x) * sign
     live = np.arange(len(x))  # the paths still growing: only they are stepped (most stop early)

@@ -440,6 +440,10 @@ class OrientationField:
                 slopes.append(((upper - lower) * du).reshape(shape))
         return (*out, *slopes)
 
+    def __getstate__(self) -> dict:
+        # The small-batch copies are rebuilt on demand: a pickled field (worker processes) stays as small as the grid.
+        return {**self.__dict__, "_small": None}
+
     def _doubled_small(self, p: np.ndarray, shape: tuple) -> tuple[np.ndarray, np.ndarray]:
         """:meth:`doubled` (without gradient) of a few points (M, 2) in plain floats, bit for bit."""
         if self._small is None:

@@ -493,3 +493,8 @@ def test_small_batches_interpolate_bit_for_bit_like_large_ones(uniform):
             assert np.array_equal(ck, c[a:a + k]) and np.array_equal(sk, s[a:a + k])
             assert np.array_equal(f.direction(pts[a:a + k]), d[a:a + k])
     assert f.direction(pts[0]).shape == (2,) and np.array_equal(f.direction(pts[0]), d[0])
+    # the plain-float copies stay out of a pickle (worker processes) and come back on first use
+    import pickle
+
+    g = pickle.loads(pickle.dumps(f))
+    assert g._small is None and np.array_equal(g.direction(pts[:2]), d[:2])

@@ -136,8 +136,10 @@ def test_strip_model_of_road_phases():
     assert np.allclose(covered[1], covered[3]) and np.allclose(outside[1], outside[3])
     # Roads never overhang by more than w/2 - margin, nor cover more than the strip.
     assert np.all(outside <= 2 * (W / 2 - m) + 1e-12) and np.all(covered <= 2 * r + 1e-12)
-    # A strip narrower than a road's margin takes none.
-    assert covered[:, 3].max() == pytest.approx(W) or covered[:, 3].min() == 0.0
+    # A strip narrower than a road (0.8 w): one centred road covers all of it and hangs 0.2 w over; a half
+    # phase puts no road centre inside it (|±w/2| > r − margin), so it lays none.
+    assert covered[0, 3] == pytest.approx(2 * r[3]) and outside[0, 3] == pytest.approx(W - 2 * r[3])
+    assert covered[2, 3] == 0.0
 
 
 def test_phase_profile_per_member_is_continuous():

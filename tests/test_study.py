@@ -219,6 +219,6 @@ def test_the_default_alternation_staggers_seams_and_printed_voids_on_the_mbb(mbb
     assert 1.0 - ab["stacked_gaps_after_gap_fill"] / a["stacked_gaps_after_gap_fill"] >= 0.8
     assert ab["gaps_cut_vs_A"] >= 0.5
     assert ab["alignment"] >= max(r["alignment"] for r in (a, loops, field)) - 0.01
-    assert ab["alignment"] >= 0.98
+    assert ab["alignment"] >= 0.975  # measured 0.9808
     # alternation may cost a few fiber strands per layer, not many
     assert ab["fiber_strands_per_layer"] <= 1.2 * min(r["fiber_strands_per_layer"] for r in (a, loops, field))

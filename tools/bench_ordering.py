@@ -9,7 +9,7 @@ boundary, the layer's field for the alignment budget) and prints a Markdown tabl
 void, outside, alignment f (cam.metrics on the strands, roads 0.9 mm), min turning radius (cam.metrics,
 1 mm window), connections used by kind, wall-clock seconds of ``order_layer`` (pruned and unpruned
 graphs), and whether the row keeps the default damage budget against the pieces (overlap +0.03, outside
-+0.02, f −0.01, r_min −1 %). The row ``pieces`` is the set's kept pieces printed one strand each, the
++0.02, f − the default alignment budget, r_min −1 %). The row ``pieces`` is the set's kept pieces printed one strand each, the
 reference the ordered rows are held to. Speed target: < 5 s per row.
 
 ``--timing`` adds a column with the CPU seconds of the ordering's stages per row: graph (build_graph,
@@ -27,7 +27,7 @@ from pathlib import Path
 import cam.ordering as ordering
 
 from cam.metrics import layer_metrics, min_turning_radius
-from cam.ordering import OrderingOptions, order_layer
+from cam.ordering import DEFAULT_ALIGNMENT_BUDGET, OrderingOptions, order_layer
 from cam.pipeline import load_inputs, run_slicing
 from cam.seeding import family_strands
 from geometry.family_file import read_families
@@ -114,7 +114,7 @@ def main(argv=None) -> int:
             m = layer_metrics(strands, layer.polygon, field, ROAD)
             rmin = min_turning_radius(strands)
             ok = (m["overlap"] <= ref["overlap"] + 0.03 and m["outside"] <= ref["outside"] + 0.02
-                  and m["alignment"] >= ref["alignment"] - 0.01 and rmin >= R_MIN * 0.99)
+                  and m["alignment"] >= ref["alignment"] - DEFAULT_ALIGNMENT_BUDGET and rmin >= R_MIN * 0.99)
             used = ", ".join(f"{k} {v['used']}" for k, v in rep.connections.items() if v["used"])
             print(f"| {conf} {stage} | {pol} | {len(strands)} | {rep.unpruned_strands} | {m['overlap']:.4f} | "
                   f"{m['void']:.4f} | {m['outside']:.4f} | {m['alignment']:.4f} | "
