@@ -1182,7 +1182,7 @@ def fit_families(family_set: FamilySet, field, options: FitOptions | None = None
         if options.reachable_radius:
             reach = _reachable_radius(fs, field, options, boundary, fi)
             fr.reachable_radius = max(reach, fr.min_radius_after, fr.min_radius_before)
-            msg += f" and the largest minimum radius reachable is {fr.reachable_radius:.3g} mm"
+            msg += f" and the largest minimum radius it reaches alone (shared knots free) is {fr.reachable_radius:.3g} mm"
         messages.append(msg)
     report = FitReport(
         f_before=f_before, f_after=f_after, objective_before=float(obj_before), objective_after=float(obj_after),
