@@ -1864,6 +1864,15 @@ def _best_phase(covers: np.ndarray, area: float, phases: np.ndarray) -> float:
     return float(phases[best])
 
 
+def _phase_scores(radius: np.ndarray, weight: np.ndarray, opts: SeedOptions,
+                  k_range: tuple[int, int]) -> tuple[np.ndarray, float]:
+    """Strip-model score (mm²) of each of :data:`PHASE_STEPS` for one member of half-width ``radius``
+    (N,) mm with sample arc-length ``weight`` (N,) mm — covered area less :data:`PHASE_OUTSIDE_WEIGHT`
+    × the area hanging over its edges — and the member's strip area (mm²)."""
+    covered, outside = _strip_cover(radius, opts.w * np.asarray(PHASE_STEPS), opts.w, opts.margin, k_range)
+    return (covered - PHASE_OUTSIDE_WEIGHT * outside) @ weight, float(np.dot(2.0 * np.asarray(radius, float), weight))
+
+
 def _phase_profile(pieces: list[np.ndarray], radii: list[np.ndarray], closed: bool, opts: SeedOptions,
                    m: int) -> np.ndarray:
     """Lateral phase δ (mm) at every sample of a stroke's centre line (its ``pieces``, one per
@@ -1879,12 +1888,8 @@ def _phase_profile(pieces: list[np.ndarray], radii: list[np.ndarray], closed: bo
     w = opts.w
     phases = w * np.asarray(PHASE_STEPS)
     k_range = (-(m + 2), m + 1)
-    weights = [_arc_weights(p) for p in pieces]
-    covers = []
-    for r, wt in zip(radii, weights):
-        covered, outside = _strip_cover(r, phases, w, opts.margin, k_range)
-        covers.append((covered - PHASE_OUTSIDE_WEIGHT * outside) @ wt)
-    areas = [float(np.dot(2.0 * np.asarray(r, float), wt)) for r, wt in zip(radii, weights)]
+    scores = [_phase_scores(r, _arc_weights(p), opts, k_range) for p, r in zip(pieces, radii)]
+    covers, areas = [c for c, _ in scores], [a for _, a in scores]
     n = sum(len(p) for p in pieces)
     if closed or len(pieces) == 1:
         return np.full(n, _best_phase(np.sum(covers, axis=0), float(sum(areas)), phases))
@@ -1953,6 +1958,12 @@ def _fit_stroke(pts: np.ndarray, closed: bool, required, opts: SeedOptions, memo
     if memo is not None:
         memo[key] = None if got is None else (got[0].copy(), np.array(got[1]))
     return got
+
+
+def _fits_as_well(moved_root: Spline, moved: np.ndarray, root: Spline, pts: np.ndarray, w: float) -> bool:
+    """Whether a root fitted to a line moved by the phase (mm) fits it about as well (within
+    :data:`PHASE_FIT_SLACK` w, Hausdorff) as the centred root fits the centre line ``pts``."""
+    return _fit_deviation(moved_root, moved) <= _fit_deviation(root, pts) + PHASE_FIT_SLACK * w
 
 
 def _fit_deviation(spline: Spline, pts: np.ndarray) -> float:
@@ -2066,8 +2077,7 @@ def _stroke_candidates(ma: MedialAxis, grp: _Groups, field, opts: SeedOptions, a
                 r_side = float(sm[i]) + side * reach
                 req_m.append(r_side % sm[-1] if closed else min(max(r_side, 0.0), float(sm[-1])))
             shifted = _fit_stroke(moved, closed, req_m, opts, fit_memo)
-            if shifted is not None and (_fit_deviation(shifted[0], moved)
-                                        <= _fit_deviation(fitted[0], pts) + PHASE_FIT_SLACK * w):
+            if shifted is not None and _fits_as_well(shifted[0], moved, fitted[0], pts, w):
                 fitted = shifted
             else:
                 delta = np.zeros(len(pts))
@@ -2256,25 +2266,17 @@ def _branch_piece(ma: MedialAxis, b: int, grp: _Groups, opts: SeedOptions, phase
         # loop lays them: moving the shared piece moves them all, and the loops still share its
         # knots. Kept only if the moved piece fits its line about as well.
         moved = _displace(p, np.full(len(p), side * phase), False, max(2.0 * opts.w, opts.root_radius))
-        try:
-            shifted, _ = fit_root(moved, False, opts.fit_tolerance, opts.max_knots, min_radius=opts.root_radius)
-        except ValueError:
-            shifted = None
-        if shifted is not None and (_fit_deviation(shifted, moved)
-                                    <= _fit_deviation(spline, p) + PHASE_FIT_SLACK * opts.w):
-            spline = shifted
+        shifted = _fit_stroke(moved, False, (), opts)
+        if shifted is not None and _fits_as_well(shifted[0], moved, spline, p, opts.w):
+            spline = shifted[0]
     return spline, r
 
 
 def _member_phase(points: np.ndarray, radius: np.ndarray, opts: SeedOptions) -> float:
     """Lateral phase (mm, 0 .. w/2) of the roads of one member, from its half-width profile (the
     strip model of :func:`_phase_profile`, any number of roads)."""
-    w = opts.w
-    phases = w * np.asarray(PHASE_STEPS)
-    wt = _arc_weights(points)
-    covered, outside = _strip_cover(radius, phases, w, opts.margin, (-10 ** 6, 10 ** 6))
-    return _best_phase((covered - PHASE_OUTSIDE_WEIGHT * outside) @ wt,
-                       float(np.dot(2.0 * np.asarray(radius, float), wt)), phases)
+    cover, area = _phase_scores(radius, _arc_weights(points), opts, (-10 ** 6, 10 ** 6))
+    return _best_phase(cover, area, opts.w * np.asarray(PHASE_STEPS))
 
 
 def _trim_piece(s: Spline, start_cut: float, end_cut: float) -> Spline | None:
@@ -2517,7 +2519,7 @@ def _streamline_halves(seeds: np.ndarray, field, packer: _Packer, step: float, m
     x = np.concatenate([seeds, seeds]).astype(float)  # stepped in place below
     sign = np.concatenate([np.full(n, 1.0), np.full(n, -1.0)])[:, None]
     v_prev = field.direction(x) * sign
-    live = np.arange(len(x))  # the paths still growing: only they are stepped (most stop early)
+    live = np.arange(len(x))  # the paths still growing: a stopped path is not stepped again
     path = [x.copy()]
     for _ in range(max_steps):
         if not live.size:
@@ -2972,10 +2974,11 @@ def _run_configuration(name: str, parts_info, polygon, field, opts: SeedOptions,
             # long road in two).
             for cand in cands:
                 _place_more(packer, cand, placed, opts, cand)
+    def accept(cand, spans, length, pts):  # a family the field fill or the void fill placed
+        placed[cand.family.id] = (cand, spans, length)
+
     if field is not None:
         if opts.field_fill or name == "field":  # the field configuration is nothing but field fill
-            def accept(cand, spans, length, pts):
-                placed[cand.family.id] = (cand, spans, length)
             _field_fill(packer, polygon, field, opts, f"{name[0]}f", accept)
         # Plug: where neither a skeleton road aligned with the field nor a field-seeded one
         # found room, the skeleton roads are laid after all (coverage before alignment).
@@ -2983,10 +2986,7 @@ def _run_configuration(name: str, parts_info, polygon, field, opts: SeedOptions,
             plug = (dataclasses.replace(cand, cos_limit=math.cos(opts.plug_misalignment))
                     if opts.plug_misalignment < math.pi / 2 else dataclasses.replace(cand, filter_field=False))
             _place_more(packer, cand, placed, opts, plug, give_up=len(plug.order))
-
-    def accept_void(cand, spans, length, pts):
-        placed[cand.family.id] = (cand, spans, length)
-    _void_fill(packer, polygon, opts, f"{name[0]}v", accept_void,
+    _void_fill(packer, polygon, opts, f"{name[0]}v", accept,
                sum(len(v) for _c, spans, _l in placed.values() for v in spans.values()))
     cache = _OffsetCache()  # the span check and the strands read the same offsets
     fs = _finish(list(placed.values()), links_all, {"configuration": name}, opts, cache)
