@@ -1042,7 +1042,8 @@ def _fallback(prob: _Problem, x0: np.ndarray) -> np.ndarray:
     return x if ok_v and ok_f else x0
 
 
-def _back_off(prob: _Problem, fs: FamilySet, x: np.ndarray, options: FitOptions) -> tuple[np.ndarray, int]:
+def _back_off(prob: _Problem, fs: FamilySet, x: np.ndarray, options: FitOptions,
+              radii: dict | None = None) -> tuple[np.ndarray, int]:
     """Families that the fit left below r_min although the start kept it move back toward the start.
 
     The start is the seed (or warm start), which the seeder makes keep r_min on its spans, so a fit that
@@ -1050,8 +1051,8 @@ def _back_off(prob: _Problem, fs: FamilySet, x: np.ndarray, options: FitOptions)
     pulled to ``x0 + τ(x − x0)`` for τ = 1/2, 1/4, ... 0, the largest τ that brings it within r_min
     without pushing another family out of it; if families remain out, the whole point is blended the
     same way, and a result whose objective is worse than the start's is the start. Radii as in the
-    report (64 samples per segment inside the spans). Returns the point and how many families moved
-    (0: ``x`` unchanged).
+    report (64 samples per segment inside the spans; ``radii``: :func:`offset_min_radii` of ``x`` when the
+    caller has it, computed otherwise). Returns the point and how many families moved (0: ``x`` unchanged).
     """
     if options.min_radius <= 0 or prob.V == 0:
         return x, 0
@@ -1062,7 +1063,11 @@ def _back_off(prob: _Problem, fs: FamilySet, x: np.ndarray, options: FitOptions)
         r = offset_min_radii(fs.with_variables(prob.vm, z), 64, options.use_spans)
         return np.array([r[f.id][0] >= need for f in fs.families])
 
-    ok_x = ok(x)
+    if radii is None:
+        radii = offset_min_radii(fs.with_variables(prob.vm, x), 64, options.use_spans)
+    if not any(radii[f.id][0] < need for f in fs.families):
+        return x, 0
+    ok_x = np.array([radii[f.id][0] >= need for f in fs.families])
     if ok_x.all():
         return x, 0
     ok_0 = ok(x0)
@@ -1161,8 +1166,8 @@ def fit_families(family_set: FamilySet, field, options: FitOptions | None = None
     r_min = options.min_radius
     fitted = fs.with_variables(prob.vm, x)
     r_after = offset_min_radii(fitted, n_rep, spans)
-    if prob.V and r_min > 0 and any(r < r_min * (1.0 - options.radius_tolerance) for r, _ in r_after.values()):
-        x, backed = _back_off(prob, fs, x, options)
+    if prob.V:
+        x, backed = _back_off(prob, fs, x, options, r_after)
         if backed:
             fitted = fs.with_variables(prob.vm, x)
             r_after = offset_min_radii(fitted, n_rep, spans)

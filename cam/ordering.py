@@ -1187,11 +1187,14 @@ def _walk(ctx: _Ctx, start: int, bound: tuple | None = None) -> _Walk | None:
     # first), after a connection by the direction alone, after a travel by edge order
     options = ranked(cur, None, None)
 
-    def road_options(j, want, fo):
-        for item in ranked(j, want, fo):
+    def first_unprinted(items):
+        for item in items:
             if not printed[item[1]]:
                 return item
         return None
+
+    def road_options(j, want, fo):
+        return first_unprinted(ranked(j, want, fo))
 
     def run_length(j, want, cap=200):
         """Unprinted road (mm) a strand entering node j along ``want`` prints before it must turn."""
@@ -1207,11 +1210,7 @@ def _walk(ctx: _Ctx, start: int, bound: tuple | None = None) -> _Walk | None:
         return total
 
     while left > 0:
-        best = None
-        for item in options:
-            if not printed[item[1]]:
-                best = item
-                break
+        best = first_unprinted(options)
         if best is not None:
             _, e, other, arrive, h = best
             options = after(h)
@@ -2283,8 +2282,7 @@ class ImprovedTSP(OrderingStrategy):
 
         def dist(a, b):
             # points are arrays already; elementwise hypot gives the same value for a pair in any batch
-            d = b - a
-            return np.hypot(d[..., 0], d[..., 1])
+            return _hypot(b - a)
 
         def ends(seq):
             return np.array([s.start for s in seq]), np.array([s.end for s in seq])
