@@ -477,7 +477,7 @@ def _replace_infeasible_fits(plan: Plan, keys: list, fits: list, configs: list[s
     """Layers whose fitted configuration cannot keep r_min print a configuration of their slice that does.
 
     A slice seeded in several configurations (an alternation) may have one whose families the fitter cannot
-    bring within r_min (e.g. ``loops`` rings round the L bracket's small holes); printing another one keeps
+    bring within r_min (the L bracket's ``loops`` rings did, before the fitter's guard fix); printing another one keeps
     every road within r_min, with a warning naming the fitter's message. Only when no fitted configuration
     of the slice keeps r_min does the plan stop with that message (InputError). Returns the keys and fits
     left, and each layer's configuration and phase.

@@ -254,8 +254,7 @@ def test_plan_with_a_contour_field_follows_the_walls_and_keeps_r_min():
     inputs = load_inputs(str(PARTS / "l_bracket.stl"), CONTOUR_FIELD)
     assert inputs.field is None and inputs.field_source == "contour"
     process = load_process(None)
-    # "field": families seeded along the contour field's streamlines (the default's loops fail on this part
-    # whatever the field: a pre-existing fitting limit)
+    # "field": families seeded along the contour field's streamlines (one configuration keeps the test fast)
     result = plan(inputs, SliceOptions(layer_height=1.0, first_layer_height=1.0), process,
                   PlanOptions(alternate="field"))
     assert inputs.field is None  # the caller's inputs are left as they were: the plan holds its own copy
@@ -282,8 +281,9 @@ def test_planning_without_a_field_names_the_contour_option():
 
 
 def test_a_configuration_that_cannot_keep_r_min_is_replaced_by_one_of_its_slice_that_can():
-    """On the L bracket the loops rings cannot keep r_min on any field; with an alternation the layers print
-    the slice's other configuration (warned), and only a slice with no feasible configuration stops the plan."""
+    """A configuration whose fit cannot keep r_min (the L bracket's loops rings, before the fitter dropped the
+    guard nodes on cut road) hands its layers to the slice's other configuration (warned); only a slice with
+    no feasible configuration stops the plan."""
     from types import SimpleNamespace
 
     from cam.pipeline import _replace_infeasible_fits
