@@ -11,7 +11,10 @@ import io
 import time
 from dataclasses import dataclass
 
+import numpy as np
+
 from cam.pipeline import PLANNERS, Plan, PlanOptions, plan
+from cam.strands import FIBER, Strand
 
 #: Table columns: (key, header, format). Per-layer figures are means over layers.
 COLUMNS = (
@@ -20,6 +23,8 @@ COLUMNS = (
     ("strands_per_layer", "strands / layer", "{:.1f}"),
     ("fiber_strands_per_layer", "fiber strands / layer", "{:.1f}"),
     ("fiber_mm_per_layer", "fiber mm / layer", "{:.0f}"),
+    ("fiber_strands_at_r_min_per_layer", "fiber strands / layer cut at r_min", "{:.1f}"),
+    ("fiber_mm_at_r_min_per_layer", "fiber mm / layer cut at r_min", "{:.0f}"),
     ("void_planned", "void of the roads", "{:.3f}"),
     ("void", "void after gap fill", "{:.3f}"),
     ("overlap", "overlap", "{:.3f}"),
@@ -27,6 +32,50 @@ COLUMNS = (
     ("min_turning_radius_mm", "min radius (mm)", "{:.2f}"),
     ("seconds", "planning time (s)", "{:.2f}"),
 )
+
+
+#: Relative slack on r_min when judging a sampled turn (the ordering's ``RADIUS_SLACK``, 1 %).
+RADIUS_SLACK = 0.01
+
+
+def fiber_within_radius(strands: list[Strand], r_min: float, min_length: float) -> tuple[int, float]:
+    """The fiber strands a layer needs when every turn tighter than ``r_min`` is cut.
+
+    A continuous fiber cannot turn tighter than r_min: a planner that ignores it (the paper's
+    baselines) needs a cut wherever its road does. Each fiber strand is split at the vertices whose
+    turning radius (:func:`cam.metrics.turning_radii`) is below ``r_min`` (1 % slack); the pieces at
+    least ``min_length`` long carry fiber, shorter ones would print plastic (the short-strand rule,
+    ``max(fiber.dead_length, fiber.min_strand_length)``).
+
+    Args:
+        strands: a layer's roads; only ``kind == "fiber"`` ones are counted.
+        r_min: minimum turning radius, mm.
+        min_length: shortest fiber strand, mm.
+
+    Returns:
+        (fiber strands, their length in mm).
+    """
+    from cam.metrics import _clean_path, turning_radii
+
+    count, total = 0, 0.0
+    for s in strands:
+        if s.kind != FIBER or len(s.points) < 2:
+            continue
+        path = _clean_path(np.asarray(s.points, dtype=float), s.closed)  # the vertices turning_radii reads
+        radii = turning_radii(path, s.closed)
+        verts = path[:-1] if s.closed and len(path) > 3 else path
+        cum = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(path, axis=0).T))])
+        cuts = np.flatnonzero(radii < r_min * (1.0 - RADIUS_SLACK))
+        if len(cuts) == 0:
+            pieces = [cum[-1]]
+        elif s.closed and len(path) > 3:  # between consecutive cut vertices, round the ring
+            pieces = list(np.diff(cum[cuts])) + [cum[-1] - cum[cuts[-1]] + cum[cuts[0]]]
+        else:  # the cut vertex ends one piece and starts the next
+            pieces = list(np.diff(cum[np.concatenate([[0], cuts, [len(verts) - 1]])]))
+        for length in pieces:
+            if length >= min_length:
+                count, total = count + 1, total + float(length)
+    return count, total
 
 
 @dataclass
@@ -42,6 +91,7 @@ class CompareRow:
 def run_compare(inputs, slice_options, process, planners=PLANNERS, jobs: int = 1, progress=None) -> list[CompareRow]:
     """Plan the same part with each planner; planners whose stages are pending get a note, not numbers."""
     rows = []
+    min_fiber = max(process.fiber.dead_length, process.fiber.min_strand_length)
     for name in planners:
         if progress is not None:
             progress(f"compare: planning with {name}")
@@ -49,6 +99,9 @@ def run_compare(inputs, slice_options, process, planners=PLANNERS, jobs: int = 1
         result = plan(inputs, slice_options, process, PlanOptions(planner=name, jobs=jobs), None)
         seconds = time.perf_counter() - t0
         t = result.totals
+        n_layers = max(1, len(result.layers))
+        cut = [fiber_within_radius(lp.planned, process.fiber.min_turning_radius, min_fiber)
+               for lp in result.layers]
         values = {
             "planner": name,
             "alignment": t.get("alignment"),
@@ -56,6 +109,9 @@ def run_compare(inputs, slice_options, process, planners=PLANNERS, jobs: int = 1
             # strands long enough to carry fiber (the others print plastic): the cuts per layer
             "fiber_strands_per_layer": t.get("fiber_strands", 0) / max(1, len(result.layers)),
             "fiber_mm_per_layer": (t.get("fiber_mm") or 0.0) / max(1, len(result.layers)),
+            # what a fiber head that cannot turn tighter than r_min needs: a cut at every tighter turn
+            "fiber_strands_at_r_min_per_layer": sum(c for c, _ in cut) / n_layers,
+            "fiber_mm_at_r_min_per_layer": sum(m for _, m in cut) / n_layers,
             "void_planned": t.get("void_planned", t.get("void")),
             "void": t.get("void"),
             "overlap": t.get("overlap"),
