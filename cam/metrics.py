@@ -120,11 +120,25 @@ def sample_polyline(points, spacing: float, closed: bool = False) -> tuple[np.nd
     return xy, d / seg_len[:, None]
 
 
-def _strand_samples(strands: Sequence[Strand], spacing: float):
+def _cached(memo: dict | None, tag, objs: tuple, compute):
+    """``compute()``, or what it returned before for the same objects (by identity) when ``memo`` (a
+    dict the caller keeps across the layers of one plan, where layers print the same strands) has it.
+    The objects are kept with the value, so their ids stay theirs while the memo lives."""
+    if memo is None:
+        return compute()
+    key = (tag, *map(id, objs))
+    hit = memo.get(key)
+    if hit is None or any(a is not b for a, b in zip(hit[0], objs)):
+        hit = memo[key] = (objs, compute())
+    return hit[1]
+
+
+def _strand_samples(strands: Sequence[Strand], spacing: float, memo: dict | None = None):
     """Concatenated samples of all strands and the strand index of each sample."""
     xs, ts, owner = [], [], []
     for i, st in enumerate(strands):
-        xy, t = sample_polyline(st.points, spacing, st.closed)
+        xy, t = _cached(memo, ("samples", spacing), (st,),
+                        lambda: sample_polyline(st.points, spacing, st.closed))
         xs.append(xy)
         ts.append(t)
         owner.append(np.full(len(xy), i))
@@ -137,8 +151,8 @@ def _strand_samples(strands: Sequence[Strand], spacing: float):
 # alignment
 
 
-def _alignment_samples(strands, field, spacing):
-    xy, t, owner = _strand_samples(strands, spacing)
+def _alignment_samples(strands, field, spacing, memo: dict | None = None):
+    xy, t, owner = _strand_samples(strands, spacing, memo)
     if len(xy) == 0:
         return np.zeros(0), owner
     v = np.asarray(field.direction(xy), dtype=float).reshape(-1, 2)
@@ -182,44 +196,130 @@ def alignment_per_strand(strands: Sequence[Strand], field, spacing: float = ALIG
 # coverage
 
 
-def _turning(path: np.ndarray) -> np.ndarray:
-    """Absolute turning angle at each interior vertex of a path, (P-2,) radians in [0, π]."""
+def _open_turning_radii(path: np.ndarray, starts: np.ndarray, counts: np.ndarray,
+                        h: np.ndarray) -> np.ndarray:
+    """:func:`turning_radii` ``(p, window=2 h[k])`` of many open polylines at once, concatenated, mm.
+
+    Polyline k is ``path[starts[k] : starts[k] + counts[k]]`` (mm, no zero-length segment, as
+    :func:`_coverage_path` gives them, at least 3 vertices). The floats are those of
+    :func:`turning_radii` on each polyline: every step is the same element-wise operation, and the
+    two that are not element-wise, arc length and the neighbour search, run per polyline.
+    """
+    n = len(path)
+    owner = np.repeat(np.arange(len(counts)), counts)
+    hv = h[owner]
+    first, last = starts[owner], (starts + counts - 1)[owner]
+    d = np.linalg.norm(np.diff(path, axis=0), axis=1)  # entries across two polylines are not used
+    s = np.empty(n)
+    right_lo, left_hi, right_hi = (np.empty(n, dtype=np.intp) for _ in range(3))
+    s[starts] = 0.0
+    for a, m in zip(starts.tolist(), counts.tolist()):
+        np.cumsum(d[a : a + m - 1], out=s[a + 1 : a + m])
+    # neighbours' arc lengths, clipped to the polyline
+    lo = np.clip(s - hv, s[first], s[last])
+    hi = np.clip(s + hv, s[first], s[last])
+    for a, m in zip(starts.tolist(), counts.tolist()):
+        sk = s[a : a + m]
+        right_lo[a : a + m] = sk.searchsorted(lo[a : a + m], side="right")
+        left_hi[a : a + m] = sk.searchsorted(hi[a : a + m], side="left")
+        right_hi[a : a + m] = sk.searchsorted(hi[a : a + m], side="right")
+    seg_len = np.diff(s)
+
+    def neighbour(target, v, snap, right):
+        seg = np.clip(right - 1, first, last - 1)
+        frac = (target - s[seg]) / seg_len[seg]
+        interp = path[seg] + (path[seg + 1] - path[seg]) * frac[:, None]
+        return np.where(snap[:, None], path[v], interp)
+
+    v = first + right_lo - 1  # last vertex at or before s - h
+    a = neighbour(lo, v, (s - s[v]) <= 2 * hv, first + right_lo)
+    v = np.minimum(first + left_hi, last)  # first vertex at or after s + h
+    c = neighbour(hi, v, (s[v] - s) <= 2 * hv, first + right_hi)
+    b = path
+    ab = np.linalg.norm(b - a, axis=1)
+    bc = np.linalg.norm(c - b, axis=1)
+    ca = np.linalg.norm(a - c, axis=1)
+    cross = np.abs((b - a)[:, 0] * (c - a)[:, 1] - (b - a)[:, 1] * (c - a)[:, 0])
+    with np.errstate(divide="ignore", invalid="ignore"):
+        r = ab * bc * ca / (2 * cross)
+    r[~np.isfinite(r) | (cross <= 1e-12 * np.maximum(ab * bc, _EPS))] = np.inf
+    r[(ab <= _EPS) | (bc <= _EPS)] = np.inf
+    return r
+
+
+def _split(paths: Sequence[np.ndarray], halves: np.ndarray):
+    """Cut paths for the overlap count (see the module doc), all at once.
+
+    Each path is cut at sharp vertices, every PIECE_TURN of accumulated turning and around every
+    segment that turns tighter than w/2 (``halves`` are the paths' w/2, mm). Paths are (P, 2) mm
+    with P >= 2 and no zero-length segment.
+
+    Returns:
+        ``(points, starts, counts, cuts)``: the paths with the smooth cuts' midpoints inserted,
+        concatenated (N, 2) mm; where each path starts in it and its vertex count; and the indices
+        of the cut vertices in ``points``, ascending (so grouped by path, in path order).
+    """
+    counts = np.array([len(p) for p in paths], dtype=np.intp)
+    path = np.concatenate(paths)
+    starts = np.r_[0, np.cumsum(counts)[:-1]].astype(np.intp)
+    owner = np.repeat(np.arange(len(paths)), counts)
+    pos = np.arange(len(path)) - starts[owner]
+    inner = np.flatnonzero((pos > 0) & (pos < counts[owner] - 1))  # interior vertices, grouped by path
+    if not len(inner):
+        return path, starts, counts, np.zeros(0, dtype=np.intp)
+    io = owner[inner]
+    # absolute turning at each interior vertex, radians in [0, π] (angles across two paths are not used)
     d = np.diff(path, axis=0)
-    a = np.arctan2(d[:, 1], d[:, 0])
-    return np.abs((np.diff(a) + np.pi) % (2 * np.pi) - np.pi)
-
-
-def _pieces(path: np.ndarray, half_width: float) -> list[np.ndarray]:
-    """Split a path for the overlap count: at sharp vertices, every PIECE_TURN of accumulated
-    turning, and around every segment that turns tighter than w/2 (see module doc)."""
-    if len(path) < 3:
-        return [path]
-    turn = _turning(path)
+    ang = np.arctan2(d[:, 1], d[:, 0])
+    turn = np.abs((ang[inner] - ang[inner - 1] + np.pi) % (2 * np.pi) - np.pi)
     sharp = turn > SHARP_TURN
     # Accumulated smooth turning, restarted after each sharp vertex so a corner does not shift the
-    # split points of the smooth run that follows it.
+    # split points of the smooth run that follows it. Each path's sum is its own (as one sum over
+    # all paths would round differently); runs are numbered across all paths.
     smooth = np.where(sharp, 0.0, turn)
-    run = np.cumsum(np.r_[0, sharp[:-1]])  # run id of each interior vertex
-    acc = np.cumsum(smooth)
-    run_start = np.r_[0.0, acc][np.r_[0, np.flatnonzero(np.diff(run)) + 1]]
-    bucket = np.floor((acc - run_start[run]) / PIECE_TURN)
+    head = inner == starts[io] + 1  # first interior vertex of its path
+    run = np.cumsum(head | np.r_[False, sharp[:-1]])
+    acc = np.empty(len(inner))
+    bounds = np.r_[np.flatnonzero(head), len(inner)]
+    for a, b in zip(bounds[:-1].tolist(), bounds[1:].tolist()):
+        np.cumsum(smooth[a:b], out=acc[a:b])
+    run_first = np.flatnonzero(np.r_[True, np.diff(run) != 0])
+    run_start = np.where(head[run_first], 0.0, acc[run_first - 1])
+    bucket = np.floor((acc - run_start[run - 1]) / PIECE_TURN)
     crosses = np.r_[False, (np.diff(bucket) > 0) & (np.diff(run) == 0)]
     # Where the road turns tighter than w/2 its inner offset folds over, and GEOS, which builds
     # flat-capped buffers from that offset, drops area near the caps; such stretches are cut into
     # single segments (exact rectangles). 10 % slack keeps a turn of radius exactly w/2 (offset
-    # collapsing to a point, no real overlap) in one piece.
-    tight = turning_radii(path, window=half_width)[1:-1] < TIGHT_FACTOR * half_width
-    corner = np.flatnonzero(sharp | tight) + 1  # vertex indices in path
+    # collapsing to a point, no real overlap) in one piece. The radius window is w/2.
+    big = counts >= 3
+    radii = np.full(len(path), np.inf)
+    on = np.flatnonzero(big[owner])
+    radii[on] = _open_turning_radii(path[on], np.r_[0, np.cumsum(counts[big])[:-1]].astype(np.intp),
+                                    counts[big], halves[big] / 2)
+    tight = radii[inner] < TIGHT_FACTOR * halves[io]
+    corner = inner[sharp | tight]
     # A smooth run is cut in the middle of the segment after the crossing vertex: both flat caps
     # are then square to the same segment and abut exactly, adding no overlap.
-    smooth_cut = np.flatnonzero(crosses & ~sharp & ~tight) + 1
+    smooth_cut = inner[crosses & ~sharp & ~tight]
     mids = 0.5 * (path[smooth_cut] + path[smooth_cut + 1])
-    path = np.insert(path, smooth_cut + 1, mids, axis=0)
-    corner = corner + np.searchsorted(smooth_cut, corner, side="left")
-    smooth_cut = smooth_cut + 1 + np.arange(len(smooth_cut))
-    cut = np.sort(np.r_[corner, smooth_cut])
-    bounds = np.r_[0, cut, len(path) - 1]
-    return [path[a : b + 1] for a, b in zip(bounds[:-1], bounds[1:]) if b > a]
+    points = np.insert(path, smooth_cut + 1, mids, axis=0)
+
+    def moved(i):  # where vertex i of path is in points
+        return i + np.searchsorted(smooth_cut, i, side="left")
+
+    cuts = np.sort(np.r_[moved(corner), smooth_cut + 1 + np.arange(len(smooth_cut))])
+    new_starts = moved(starts)
+    new_counts = np.diff(np.r_[new_starts, len(points)])
+    return points, new_starts, new_counts, cuts
+
+
+def _pieces(path: np.ndarray, half_width: float) -> list[np.ndarray]:
+    """One path's pieces for the overlap count (see :func:`_split`), each (Q, 2) mm."""
+    if len(path) < 3:
+        return [path]
+    points, _, _, cuts = _split([path], np.array([half_width]))
+    bounds = np.r_[0, cuts, len(points) - 1]
+    return [points[a : b + 1] for a, b in zip(bounds[:-1], bounds[1:]) if b > a]
 
 
 #: Coverage works on each path simplified (Douglas–Peucker) to this fraction of the road width:
@@ -242,31 +342,67 @@ def _coverage_path(strand: Strand, road_width: float) -> np.ndarray:
     return path
 
 
-def _road_parts(strands: Sequence[Strand], road_width: float, cap: str) -> tuple[list, list]:
+def _road_parts(strands: Sequence[Strand], road_width: float, cap: str,
+                memo: dict | None = None) -> tuple[list, list]:
     """The pieces (flat-capped buffers) and join discs whose union is the road footprint.
 
     Each strand is buffered by half of its own width (:attr:`Strand.width`, default ``road_width``).
     Roads are assembled from pieces (flat-capped) plus discs where pieces meet, which are the round
     joins there; round caps add discs at the strand's ends. One construction serves both the
-    footprint and the overlap count.
+    footprint and the overlap count. All strands are cut (:func:`_split`) and buffered together, in
+    one vectorised GEOS call each (the same buffers as one call per piece). ``memo`` (a dict owned
+    by the caller, for one ``road_width`` and ``cap``) keeps each strand's geometry so that strand
+    sets sharing strands build them once.
     """
+    memo = {} if memo is None else memo
+    todo = list({id(s): s for s in strands if id(s) not in memo}.values())
+    for s in todo:
+        memo[id(s)] = (s, [], [])
+    halves = np.array([s.road_width(road_width) / 2 for s in todo])
+    paths = [_coverage_path(s, 2 * h) for s, h in zip(todo, halves.tolist())]
+    # a lone point (one distinct vertex) is a disc with round caps, nothing with flat ones
+    for s, p, h in zip(todo, paths, halves.tolist()):
+        if len(p) == 1 and cap == "round":
+            memo[id(s)][2].append(shapely.Point(p[0]).buffer(h))
+    lined = [k for k, p in enumerate(paths) if len(p) >= 2]
+    if lined:
+        points, starts, counts, cuts = _split([paths[k] for k in lined], halves[lined])
+        ends = starts + counts - 1
+        # Piece i runs from its start (the path's start or a cut) to its end (a cut or the path's end).
+        first = np.sort(np.r_[starts, cuts])
+        last = np.sort(np.r_[cuts, ends])
+        owner = np.searchsorted(starts, first, side="right") - 1
+        size = last - first + 1
+        idx = np.repeat(first - np.r_[0, np.cumsum(size)[:-1]], size) + np.arange(size.sum())
+        lines = shapely.linestrings(points[idx], indices=np.repeat(np.arange(len(first)), size))
+        # quad_segs 16 as LineString.buffer; the join discs below keep shapely.buffer's 8
+        pieces = shapely.buffer(lines, halves[lined][owner], quad_segs=16, cap_style="flat",
+                                join_style="round")
+        # Join discs of each path: at its cuts, then where a closed path starts or, with round caps,
+        # at its ends.
+        closed = np.array([todo[k].closed for k in lined])
+        cut_owner = np.searchsorted(starts, cuts, side="right") - 1
+        centre = [points[cuts]]
+        at = [cut_owner]
+        if closed.any():
+            centre.append(points[starts[closed]])
+            at.append(np.flatnonzero(closed))
+        if cap == "round" and (~closed).any():
+            centre += [points[starts[~closed]], points[ends[~closed]]]
+            at += [np.flatnonzero(~closed)] * 2
+        at = np.concatenate(at)
+        order = np.argsort(at, kind="stable")
+        centre, at = np.concatenate(centre)[order], at[order]
+        discs = shapely.buffer(shapely.points(centre), halves[lined][at])
+        p0 = np.searchsorted(owner, np.arange(len(lined) + 1))
+        d0 = np.searchsorted(at, np.arange(len(lined) + 1))
+        for j, k in enumerate(lined):
+            memo[id(todo[k])][1].extend(pieces[p0[j] : p0[j + 1]])
+            memo[id(todo[k])][2].extend(discs[d0[j] : d0[j + 1]])
     pieces, joins = [], []
     for s in strands:
-        width = s.road_width(road_width)
-        half = width / 2
-        path = _coverage_path(s, width)
-        if len(path) == 1 and cap == "round":
-            joins.append(shapely.Point(path[0]).buffer(half))
-        if len(path) < 2:
-            continue
-        parts = _pieces(path, half)
-        pieces += [shapely.LineString(q).buffer(half, cap_style="flat", join_style="round") for q in parts]
-        ends = [q[-1] for q in parts[:-1]]
-        if s.closed:
-            ends.append(path[0])
-        elif cap == "round":
-            ends += [path[0], path[-1]]
-        joins += list(shapely.buffer(shapely.points(np.array(ends).reshape(-1, 2)), half))
+        pieces += memo[id(s)][1]
+        joins += memo[id(s)][2]
     return pieces, joins
 
 
@@ -292,8 +428,7 @@ def road_footprint(strands: Sequence[Strand], road_width: float, cap: str = "fla
         shapely (Multi)Polygon, mm (empty Polygon when there is no road).
     """
     _check_road_args(road_width, cap)
-    pieces, joins = _road_parts(strands, road_width, cap)
-    return shapely.union_all(pieces + joins) if pieces or joins else shapely.Polygon()
+    return _union(*_road_parts(strands, road_width, cap))
 
 
 def coverage(
@@ -320,30 +455,60 @@ def coverage(
         ``void_geometry`` (shapely, slice minus roads, slivers dropped). Fractions are NaN when the
         denominator is zero (empty slice or no road).
     """
+    return coverages([strands], polygon, road_width, cap, min_void_area)[0]
+
+
+def coverages(
+    strand_sets: Sequence[Sequence[Strand]],
+    polygon,
+    road_width: float,
+    cap: str = "flat",
+    min_void_area: float | None = None,
+) -> list[dict]:
+    """:func:`coverage` of several sets of roads on one slice (mm), each strand's road built once.
+
+    A plan measures its planned roads and then the same roads with the gap fill added; the roads
+    the sets share are buffered once. Each result is the one :func:`coverage` gives for that set.
+
+    Args:
+        strand_sets: the sets of roads; a strand may be in several.
+        polygon, road_width, cap, min_void_area: as for :func:`coverage` (mm, mm², shared by all sets).
+
+    Returns:
+        one :func:`coverage` dict per set, in order.
+    """
     _check_road_args(road_width, cap)
     if min_void_area is None:
         min_void_area = (road_width / 20) ** 2
-    pieces, joins = _road_parts(strands, road_width, cap)
-    deposit = shapely.union_all(pieces + joins) if pieces or joins else shapely.Polygon()
+    memo: dict = {}
+    # Predicates against the slice are much faster on a prepared geometry; the caller's stays as it was.
+    prepared = shapely.is_prepared(polygon)
+    shapely.prepare(polygon)
+    try:
+        # Each footprint is the union of all its set's pieces and joins, as in road_footprint: adding
+        # the gap fill to the planned roads' union instead would be quicker, but GEOS then splits the
+        # void into slightly different components and a few slivers pass min_void_area or not.
+        return [_coverage(*_road_parts(strands, road_width, cap, memo), polygon, min_void_area)
+                for strands in strand_sets]
+    finally:
+        if not prepared:
+            shapely.destroy_prepared(polygon)
+
+
+def _union(pieces: list, joins: list):
+    return shapely.union_all(pieces + joins) if pieces or joins else shapely.Polygon()
+
+
+def _coverage(pieces: list, joins: list, polygon, min_void_area: float) -> dict:
+    deposit = _union(pieces, joins)
     slice_area = float(polygon.area)
     deposited_area = float(deposit.area)
     inside = float(shapely.intersection(deposit, polygon).area)
+    overlap_area = _overlap_area(pieces, polygon)
 
-    # Pieces that meet end to end only touch (flat caps), so any area two pieces share is a second
-    # pass of material. Join discs are left out: they add the outer side of a corner, laid once.
-    overlap_area = 0.0
-    if len(pieces) > 1:
-        arr = np.array(pieces, dtype=object)
-        i, j = shapely.STRtree(arr).query(arr, predicate="intersects")
-        keep = i < j
-        inter = shapely.intersection(arr[i[keep]], arr[j[keep]])
-        inter = inter[shapely.area(inter) > 0]
-        if len(inter):
-            overlap_area = float(shapely.intersection(shapely.union_all(inter), polygon).area)
-
-    void_geom = shapely.difference(polygon, deposit)
-    parts = [g for g in shapely.get_parts(void_geom) if g.area >= min_void_area]
-    void_geom = shapely.union_all(parts) if parts else shapely.Polygon()
+    # The parts of the difference are disjoint polygons: those kept form a valid multipolygon as they are.
+    parts = [g for g in shapely.get_parts(shapely.difference(polygon, deposit)) if g.area >= min_void_area]
+    void_geom = (parts[0] if len(parts) == 1 else shapely.MultiPolygon(parts)) if parts else shapely.Polygon()
 
     def frac(a, b):
         return a / b if b > 0 else math.nan
@@ -358,6 +523,38 @@ def coverage(
         "deposited_area": deposited_area,
         "void_geometry": void_geom,
     }
+
+
+def _overlap_area(pieces: list, polygon) -> float:
+    """Area inside ``polygon`` covered by two or more of the road pieces, mm²: the union of their
+    pairwise intersections.
+
+    Pieces that meet end to end only touch (flat caps), so any area two pieces share is a second
+    pass of material. Join discs are left out: they add the outer side of a corner, laid once.
+    """
+    if len(pieces) < 2:
+        return 0.0
+    arr = np.array(pieces, dtype=object)
+    i, j = shapely.STRtree(arr).query(arr, predicate="intersects")
+    keep = i < j
+    inter = shapely.get_parts(shapely.intersection(arr[i[keep]], arr[j[keep]]))
+    # Pieces that touch meet in lines and points, which have no area; GEOS unions polygons alone far
+    # faster than collections mixing them with lines.
+    inter = inter[(shapely.get_type_id(inter) == shapely.GeometryType.POLYGON) & (shapely.area(inter) > 0)]
+    if not len(inter):
+        return 0.0
+    # Most intersections meet no other one: they are parts of the union as they are, and only the
+    # rest need the (costly) union.
+    a, b = shapely.STRtree(inter).query(inter, predicate="intersects")
+    meets = np.zeros(len(inter), dtype=bool)
+    meets[a[a != b]] = True
+    shapes = inter[~meets]
+    if meets.any():
+        shapes = np.concatenate([shapes, shapely.get_parts(shapely.union_all(inter[meets]))])
+    # Clip to the slice only what is not inside it (coverages prepares the slice for this test).
+    inside = shapely.contains_properly(polygon, shapes)
+    clipped = shapely.intersection(shapes[~inside], polygon)
+    return float(shapely.area(shapes[inside]).sum() + shapely.area(clipped).sum())
 
 
 # ---------------------------------------------------------------------------------------------
@@ -437,18 +634,23 @@ def min_turning_radius(
     strands: Sequence[Strand], window: float = RADIUS_WINDOW, kind: str | None = None
 ) -> float:
     """Smallest :func:`turning_radii` over the strands (optionally only one ``kind``), mm; inf if none."""
-    radii = [
-        turning_radii(s.points, s.closed, window) for s in strands if kind is None or s.kind == kind
-    ]
-    radii = [r for r in radii if len(r)]
-    return float(np.min(np.concatenate(radii))) if radii else math.inf
+    return _min_turning_radius([s for s in strands if kind is None or s.kind == kind], window)
+
+
+def _min_turning_radius(strands: Sequence[Strand], window: float, memo: dict | None = None) -> float:
+    def smallest(s: Strand) -> float:
+        r = turning_radii(s.points, s.closed, window)
+        return float(r.min()) if len(r) else math.inf
+
+    return min((_cached(memo, ("radius", window), (s,), lambda: smallest(s)) for s in strands),
+               default=math.inf)
 
 
 # ---------------------------------------------------------------------------------------------
 # strand counts and lengths
 
 
-def strand_stats(strands: Sequence[Strand]) -> dict:
+def strand_stats(strands: Sequence[Strand], memo: dict | None = None) -> dict:
     """Counts and lengths of a layer's strands, in printing order.
 
     Returns:
@@ -457,9 +659,11 @@ def strand_stats(strands: Sequence[Strand]) -> dict:
         ``fiber_length`` (mm of it laid with fiber) and ``travel_length`` (mm, straight moves from each
         strand's end to the next one's start; travel before the first and after the last strand of the
         layer is not included).
+        ``memo``: see :func:`layer_metrics`.
     """
     fiber = [s for s in strands if s.kind == FIBER]
-    extruded = float(sum(s.length for s in strands))
+    length = {id(s): _cached(memo, "length", (s,), lambda: s.length) for s in strands}
+    extruded = float(sum(length[id(s)] for s in strands))
     if len(strands) > 1:
         ends = np.array([s.end for s in strands[:-1]])
         starts = np.array([s.start for s in strands[1:]])
@@ -471,7 +675,7 @@ def strand_stats(strands: Sequence[Strand]) -> dict:
         "fiber_strands": len(fiber),
         "cuts": len(fiber) - sum(1 for s in fiber if s.continues_to_next_layer),
         "extruded_length": extruded,
-        "fiber_length": float(sum(s.length for s in fiber)),
+        "fiber_length": float(sum(length[id(s)] for s in fiber)),
         "travel_length": travel,
     }
 
@@ -563,6 +767,7 @@ def layer_metrics(
     spacing: float = ALIGNMENT_SPACING,
     window: float = RADIUS_WINDOW,
     cap: str = "flat",
+    memo: dict | None = None,
 ) -> dict:
     """All per-layer metrics as a JSON-serialisable dict for report.json.
 
@@ -573,6 +778,10 @@ def layer_metrics(
         cov: this layer's :func:`coverage` result if already computed (keeps its void geometry for
             the next layer without computing it twice).
         spacing, window, cap: see :func:`alignment`, :func:`turning_radii`, :func:`coverage`.
+        memo: a dict the caller keeps (empty at first) while it measures the layers of one plan:
+            what is computed per strand (samples, radii, lengths) or per pair of void geometries
+            (stacked gaps) is computed once for the layers that print the same strand objects. Only
+            for strands and geometries not changed meanwhile.
 
     Alignment and the turning radius are over :func:`fiber_roads` (plastic gap fill left out, see the
     module docstring); coverage and counts over every strand.
@@ -587,8 +796,8 @@ def layer_metrics(
     if cov is None:
         cov = coverage(strands, polygon, road_width, cap=cap)
     roads = fiber_roads(strands)
-    dots, _ = _alignment_samples(roads, field, spacing)
-    stats = strand_stats(strands)
+    dots, _ = _alignment_samples(roads, field, spacing, memo)
+    stats = strand_stats(strands, memo)
     out = {
         "alignment": _json_number(dots.mean() if len(dots) else math.nan, 5),
         "alignment_samples": int(len(dots)),
@@ -597,7 +806,7 @@ def layer_metrics(
         "overlap": _json_number(cov["overlap"], 5),
         "outside": _json_number(cov["outside"], 5),
         "slice_area_mm2": _json_number(cov["slice_area"], 3),
-        "min_turning_radius_mm": _json_number(min_turning_radius(roads, window), 3),
+        "min_turning_radius_mm": _json_number(_min_turning_radius(roads, window, memo), 3),
         "strands": stats["strands"],
         "fiber_strands": stats["fiber_strands"],
         "cuts": stats["cuts"],
@@ -608,8 +817,13 @@ def layer_metrics(
     if below is not None:
         strands_below, void_below = below
         out["stacked_seams"] = _json_number(stacked_seams(strands_below, strands, road_width), 5)
-        out["stacked_gaps"] = _json_number(stacked_gaps(void_below, cov["void_geometry"]), 5)
+        out["stacked_gaps"] = _json_number(_stacked_gaps(void_below, cov["void_geometry"], memo), 5)
     return out
+
+
+def _stacked_gaps(void_below, void_above, memo: dict | None = None) -> float:
+    return _cached(memo, "stacked_gaps", (void_below, void_above),
+                   lambda: stacked_gaps(void_below, void_above))
 
 
 def total_metrics(layers: Sequence[dict]) -> dict:

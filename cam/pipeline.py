@@ -336,40 +336,42 @@ def measure(plan: Plan, process, progress=None) -> None:
     ``gap_fill_roads`` / ``gap_fill_mm`` what gap fill added. ``stacked_gaps_printed`` is the
     stacking of what stays empty once the gap fill is printed (through-thickness porosity).
     """
-    from cam.metrics import (ALIGNMENT_SPACING, _alignment_samples, _json_number, coverage, fiber_roads,
-                             layer_metrics, stacked_gaps, stacked_seams, strand_stats, total_metrics)
+    from cam.metrics import (ALIGNMENT_SPACING, _alignment_samples, _json_number, _stacked_gaps, coverages,
+                             fiber_roads, layer_metrics, stacked_seams, strand_stats, total_metrics)
 
     road_width = process.process.road_width
     field = plan.inputs.field
     t0 = time.perf_counter()
     below = None
     covs: dict[tuple, tuple] = {}  # identical slice and strands: identical coverage
+    memo: dict = {}  # per strand and per pair of voids, for the layers that reuse another's roads
     for lp, first in zip(plan.layers, plan.same_as):
         key = _share_key(lp, first)
         planned = lp.planned
         if key not in covs:
-            cov_planned = coverage(planned, lp.layer.polygon, road_width)
-            covs[key] = (cov_planned, coverage(lp.strands, lp.layer.polygon, road_width) if lp.gap_fill
-                         else cov_planned)
+            # the gap fill is laid on top of the planned roads: their roads are built once for both
+            sets = coverages([planned, lp.strands] if lp.gap_fill else [planned], lp.layer.polygon, road_width)
+            covs[key] = (sets[0], sets[-1])
         cov_planned, cov = covs[key]
         fz = field.for_z(lp.layer.z)
-        m = layer_metrics(planned, lp.layer.polygon, fz, road_width, below=None if below is None else below[:2], cov=cov_planned)
+        m = layer_metrics(planned, lp.layer.polygon, fz, road_width, below=None if below is None else below[:2],
+                          cov=cov_planned, memo=memo)
         if below is not None:
             # A seam is where a fiber starts or ends (the paper's delayed starts); a road too short for
             # fiber prints plastic and leaves none. Over every road, as the issue first counted it:
             m["stacked_seams_roads"] = m["stacked_seams"]
             m["stacked_seams"] = _json_number(stacked_seams(fiber_roads(below[0]), fiber_roads(planned), road_width), 5)
-            m["stacked_gaps_printed"] = _json_number(stacked_gaps(below[2], cov["void_geometry"]), 5)
+            m["stacked_gaps_printed"] = _json_number(_stacked_gaps(below[2], cov["void_geometry"], memo), 5)
         # layer_metrics takes alignment over the fiber strands; the paper's f is over every road the
         # planner laid, short ones printed plastic included, so planners compare on the same roads
         fiber_f, fiber_n = m["alignment"], m["alignment_samples"]
-        dots, _ = _alignment_samples(planned, fz, ALIGNMENT_SPACING)
+        dots, _ = _alignment_samples(planned, fz, ALIGNMENT_SPACING, memo)
         m |= {"alignment": _json_number(dots.mean() if len(dots) else math.nan, 5), "alignment_samples": int(len(dots)),
               "alignment_fiber": fiber_f, "alignment_fiber_samples": fiber_n}
-        stats = strand_stats(lp.strands)
+        stats = strand_stats(lp.strands, memo)
         m |= {k: _json_number(cov[k], 5) for k in ("covered", "void", "overlap", "outside")}
         m |= {"void_planned": _json_number(cov_planned["void"], 5), "gap_fill_roads": len(lp.gap_fill),
-              "gap_fill_mm": _json_number(sum(s.length for s in lp.gap_fill), 3),
+              "gap_fill_mm": _json_number(strand_stats(lp.gap_fill, memo)["extruded_length"], 3),
               "extruded_mm": _json_number(stats["extruded_length"], 3),
               "travel_mm": _json_number(stats["travel_length"], 3)}
         lp.metrics = m

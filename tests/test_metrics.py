@@ -9,10 +9,12 @@ import numpy as np
 import pytest
 import shapely
 
+from cam import metrics
 from cam.metrics import (
     alignment,
     alignment_per_strand,
     coverage,
+    coverages,
     layer_metrics,
     min_turning_radius,
     road_footprint,
@@ -417,3 +419,161 @@ def test_alignment_and_radius_are_over_fiber_roads():
     p = layer_metrics(all_plastic, rect, field, W)
     assert p["alignment"] == pytest.approx(alignment(all_plastic, field), abs=1e-5)
     assert p["min_turning_radius_mm"] == pytest.approx(0.6, rel=0.02)
+
+
+# --- the batched road construction is the per-strand one ---------------------------------------------
+# cam.metrics cuts and buffers all strands of a layer at once; road_footprint feeds gap fill, so the
+# pieces must be the very floats one strand at a time gives. The reference below is that per-strand
+# construction (the pieces' definition in the module docstring, one numpy pass per path).
+
+
+def _reference_pieces(path: np.ndarray, half_width: float) -> list[np.ndarray]:
+    if len(path) < 3:
+        return [path]
+    d = np.diff(path, axis=0)
+    a = np.arctan2(d[:, 1], d[:, 0])
+    turn = np.abs((np.diff(a) + np.pi) % (2 * np.pi) - np.pi)
+    sharp = turn > metrics.SHARP_TURN
+    smooth = np.where(sharp, 0.0, turn)
+    run = np.cumsum(np.r_[0, sharp[:-1]])
+    acc = np.cumsum(smooth)
+    run_start = np.r_[0.0, acc][np.r_[0, np.flatnonzero(np.diff(run)) + 1]]
+    bucket = np.floor((acc - run_start[run]) / metrics.PIECE_TURN)
+    crosses = np.r_[False, (np.diff(bucket) > 0) & (np.diff(run) == 0)]
+    tight = turning_radii(path, window=half_width)[1:-1] < metrics.TIGHT_FACTOR * half_width
+    corner = np.flatnonzero(sharp | tight) + 1
+    smooth_cut = np.flatnonzero(crosses & ~sharp & ~tight) + 1
+    mids = 0.5 * (path[smooth_cut] + path[smooth_cut + 1])
+    path = np.insert(path, smooth_cut + 1, mids, axis=0)
+    corner = corner + np.searchsorted(smooth_cut, corner, side="left")
+    smooth_cut = smooth_cut + 1 + np.arange(len(smooth_cut))
+    bounds = np.r_[0, np.sort(np.r_[corner, smooth_cut]), len(path) - 1]
+    return [path[a : b + 1] for a, b in zip(bounds[:-1], bounds[1:]) if b > a]
+
+
+def _reference_road_parts(strands, road_width, cap):
+    pieces, joins = [], []
+    for s in strands:
+        half = s.road_width(road_width) / 2
+        path = metrics._coverage_path(s, 2 * half)
+        if len(path) == 1 and cap == "round":
+            joins.append(shapely.Point(path[0]).buffer(half))
+        if len(path) < 2:
+            continue
+        parts = _reference_pieces(path, half)
+        pieces += [shapely.LineString(q).buffer(half, cap_style="flat", join_style="round") for q in parts]
+        ends = [q[-1] for q in parts[:-1]]
+        if s.closed:
+            ends.append(path[0])
+        elif cap == "round":
+            ends += [path[0], path[-1]]
+        joins += list(shapely.buffer(shapely.points(np.array(ends).reshape(-1, 2)), half))
+    return pieces, joins
+
+
+def random_strands(rng: np.random.Generator, n: int) -> list[Strand]:
+    """Open walks with smooth bends, sharp corners and turns tighter than w/2 at steps from 0.02 to
+    2 mm, small and large loops, two-point and one-point strands, some with their own width."""
+    out = []
+    for k in range(n):
+        kind = k % 5
+        if kind == 3:
+            r = rng.uniform(0.2, 3.0)
+            pts = circle(r, int(rng.integers(5, 120)), rng.uniform(-5, 5, 2)) + rng.normal(0, 0.01 * r, (1, 2))
+            out.append(Strand(pts, closed=True, width=rng.choice([None, 0.5])))
+            continue
+        if kind == 4:
+            m = int(rng.integers(1, 3))
+            out.append(Strand(rng.uniform(-5, 5, (m, 2)), width=rng.choice([None, 0.3])))
+            continue
+        m = int(rng.integers(3, 80))
+        step = rng.uniform(0.02, 2.0) * rng.uniform(0.5, 1.5, m)
+        turn = rng.normal(0, [0.05, 0.4, 1.5][kind], m)
+        turn[rng.random(m) < 0.1] += rng.choice([-1, 1]) * rng.uniform(0.5, 3.0)
+        heading = np.cumsum(turn)
+        pts = np.cumsum(np.c_[np.cos(heading), np.sin(heading)] * step[:, None], axis=0)
+        out.append(Strand(pts + rng.uniform(-5, 5, 2), width=rng.choice([None, W * 0.6, W * 1.2])))
+    return out
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_batched_turning_radii_are_the_per_polyline_floats(seed):
+    rng = np.random.default_rng(seed)
+    paths = [metrics._coverage_path(s, W) for s in random_strands(rng, 60)]
+    paths = [p for p in paths if len(p) >= 3]
+    h = rng.uniform(0.1, 1.0, len(paths))
+    counts = np.array([len(p) for p in paths])
+    got = metrics._open_turning_radii(np.concatenate(paths), np.r_[0, np.cumsum(counts)[:-1]], counts, h)
+    want = np.concatenate([turning_radii(p, window=2 * hk) for p, hk in zip(paths, h)])
+    assert np.array_equal(got, want)
+    assert np.isfinite(want).any() and np.isinf(want).any()  # curved and straight stretches both met
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_batched_road_parts_are_the_per_strand_ones(seed):
+    strands = random_strands(np.random.default_rng(seed), 40)
+    for cap in ("flat", "round"):
+        got, want = metrics._road_parts(strands, W, cap), _reference_road_parts(strands, W, cap)
+        for g, r in zip(got, want):
+            assert len(g) == len(r)
+            assert all(shapely.equals_exact(a, b, tolerance=0.0) for a, b in zip(g, r))
+    cut = [len(_reference_pieces(metrics._coverage_path(s, s.road_width(W)), s.road_width(W) / 2))
+           for s in strands if len(s.points) > 2]
+    assert max(cut) > 3  # the walks are cut (sharp, tight and smooth cuts), not taken whole
+    # one path alone is cut as in the batch
+    s = strands[1]
+    path = metrics._coverage_path(s, s.road_width(W))
+    for a, b in zip(metrics._pieces(path, s.road_width(W) / 2), _reference_pieces(path, s.road_width(W) / 2)):
+        assert np.array_equal(a, b)
+
+
+def test_overlap_area_is_the_union_of_pairwise_intersections_in_the_slice():
+    rng = np.random.default_rng(7)
+    strands = random_strands(rng, 10)
+    box = shapely.box(-6, -6, 4, 4)  # cuts through many roads
+    pieces, _ = metrics._road_parts(strands, W, "flat")
+    arr = np.array(pieces, dtype=object)
+    i, j = shapely.STRtree(arr).query(arr)  # every pair whose boxes meet (the others share nothing)
+    i, j = i[i < j], j[i < j]
+    inter = shapely.intersection(arr[i], arr[j])
+    want = shapely.intersection(shapely.union_all(inter[shapely.area(inter) > 0]), box).area
+    got = metrics._overlap_area(pieces, box)
+    assert want > 1.0 and got == pytest.approx(want, rel=1e-10)
+    assert coverage(strands, box, W)["overlap"] * box.area == pytest.approx(want, rel=1e-10)
+
+
+def test_coverages_of_planned_and_filled_sets_are_each_sets_coverage():
+    rng = np.random.default_rng(3)
+    planned = random_strands(rng, 12)
+    fill = [Strand(s.points, kind=PLASTIC, width=0.4) for s in random_strands(rng, 8)]
+    box = shapely.box(-8, -8, 8, 8)
+    both = planned[:8] + fill + planned[8:]  # gap fill goes among the planned roads' order
+    got = coverages([planned, both], box, W)
+    for cov, strands in zip(got, (planned, both)):
+        want = coverage(strands, box, W)
+        for key in ("covered", "void", "overlap", "outside", "slice_area", "deposited_area"):
+            assert cov[key] == want[key]
+        assert cov["void_geometry"].equals(want["void_geometry"])
+    assert got[1]["covered"] > got[0]["covered"]
+    assert not shapely.is_prepared(box)  # the slice is prepared for the call only
+    shapely.prepare(box)
+    coverages([planned], box, W)
+    assert shapely.is_prepared(box)
+
+
+def test_layer_metrics_with_a_memo_equal_those_without():
+    rng = np.random.default_rng(5)
+    strands = random_strands(rng, 10)
+    box = shapely.box(-8, -8, 8, 8)
+    field = UniformStandIn(0.3)
+    cov = coverage(strands, box, W)
+    plain = layer_metrics(strands, box, field, W, below=(strands[::-1], cov["void_geometry"]), cov=cov)
+    memo: dict = {}
+    for _ in range(2):  # the second call reads every per-strand value from the memo
+        m = layer_metrics(strands, box, field, W, below=(strands[::-1], cov["void_geometry"]), cov=cov,
+                          memo=memo)
+        assert m == plain
+    assert any(k[0] == "stacked_gaps" for k in memo) and any(k[0] == "length" for k in memo)
+    # a strand built anew (another object at possibly the same id) is not taken from the memo
+    moved = [Strand(s.points + 1.0, kind=s.kind, closed=s.closed, width=s.width) for s in strands]
+    assert layer_metrics(moved, box, field, W, memo=memo) == layer_metrics(moved, box, field, W)
