@@ -2580,8 +2580,73 @@ def _traced_lines(top: np.ndarray, grid: np.ndarray, traced: dict, field, packer
                 halves.append(half[:1 + near[0]] if near.size else half)
             fwd, bwd = halves
             traced[int(g)] = (fwd, bwd, len(packer.pts))
-        lines.append(np.vstack([bwd[::-1], fwd[1:]]))
+        j = _orbit_return(fwd, step)
+        lines.append((fwd[:j], True) if j else (_self_clear(np.vstack([bwd[::-1], fwd[1:]]), len(bwd) - 1, thr), False))
     return lines
+
+
+def _self_clear(line: np.ndarray, seed: int, thr: float) -> np.ndarray:
+    """The longest stretch of an open streamline round its seed point that never comes within
+    ``thr`` mm of itself further along (a spiral round a field's centre, or a near-closed orbit whose
+    two halves meet): grown from ``seed`` one point at a time on either side, shorter side first, a
+    side stops at its first point too close to a point already kept. The packer checks a road
+    against the others but not against itself, so a winding root would lay its offsets on one
+    another."""
+    n = len(line)
+    if n < 4:
+        return line
+    s = np.concatenate([[0.0], np.cumsum(_rownorm(np.diff(line, axis=0)))])
+    pairs = _tree(line).query_pairs(thr, output_type="ndarray")
+    if len(pairs):
+        pairs = pairs[np.abs(s[pairs[:, 1]] - s[pairs[:, 0]]) > 3.0 * thr]
+    if not len(pairs):
+        return line
+    near: dict[int, list[int]] = {}
+    for a, b in pairs.tolist():
+        near.setdefault(a, []).append(b)
+        near.setdefault(b, []).append(a)
+    lo = hi = int(seed)
+    open_lo, open_hi = lo > 0, hi < n - 1
+    while open_lo or open_hi:
+        grow_lo = open_lo and (not open_hi or s[seed] - s[lo] <= s[hi] - s[seed])
+        nxt = lo - 1 if grow_lo else hi + 1
+        if any(lo <= o <= hi for o in near.get(nxt, ())):
+            if grow_lo:
+                open_lo = False
+            else:
+                open_hi = False
+            continue
+        if grow_lo:
+            lo = nxt
+            open_lo = lo > 0
+        else:
+            hi = nxt
+            open_hi = hi < n - 1
+    return line[lo:hi + 1]
+
+
+def _orbit_return(fwd: np.ndarray, step: float) -> int | None:
+    """Index at which a forward streamline half comes back to its seed, or None: a closed orbit
+    (a contour field round a hole or a boss). Untraced, both halves would wind round it until
+    ``max_steps``, a road lying on itself that the packer cuts everywhere. The return is the
+    nearest approach to the seed, heading the same way, once the path has gone 4·step from it."""
+    if len(fwd) < 8:
+        return None
+    d = _rownorm(fwd - fwd[0])
+    away = np.flatnonzero(d > 4.0 * step)
+    if not away.size:
+        return None
+    near = np.flatnonzero(d[away[0]:] < step) + away[0]
+    if not near.size:
+        return None
+    # the closest point of the first pass near the seed
+    run_end = near[0]
+    while run_end + 1 < len(d) and d[run_end + 1] < step:
+        run_end += 1
+    j = int(near[0] + np.argmin(d[near[0]:run_end + 1]))
+    if _rowdot((fwd[1] - fwd[0])[None], (fwd[j] - fwd[j - 1])[None])[0] <= 0:
+        return None
+    return j
 
 
 def _field_fill(packer: _Packer, polygon, field, opts: SeedOptions, prefix: str,
@@ -2633,17 +2698,20 @@ def _field_fill(packer: _Packer, polygon, field, opts: SeedOptions, prefix: str,
             break
         idx = np.flatnonzero(ok)
         top = idx[np.argsort(-free[idx], kind="stable")[:12]]
-        lines = _traced_lines(top, grid, traced, field, packer, step, max_steps)
-        lengths = np.array([_polyline_length(p) for p in lines])
+        traced_lines = _traced_lines(top, grid, traced, field, packer, step, max_steps)
+        lines = [p for p, _ in traced_lines]
+        loops = [c for _, c in traced_lines]
+        lengths = np.array([_polyline_length(np.vstack([p, p[:1]]) if c else p) for p, c in traced_lines])
         score = lengths * np.minimum(free[top], opts.max_offsets * w)
         best = int(np.argmax(score))
         seed_i = top[best]
-        line = lines[best]
-        if lengths[best] < max(min_len, 2 * w):
+        line, closed = lines[best], loops[best]
+        # a closed orbit shorter than a circle of radius r_min cannot be printed round
+        if lengths[best] < max(min_len, 2 * w, 2 * math.pi * opts.root_radius if closed else 0.0):
             blocked[_rownorm(grid - grid[seed_i]) < max(free[seed_i], 2 * w)] = True
             continue
         try:
-            root, _ = fit_root(line, False, opts.fit_tolerance, opts.max_knots,
+            root, _ = fit_root(line, closed, opts.fit_tolerance, opts.max_knots,
                     min_radius=opts.root_radius)
         except ValueError:
             blocked[seed_i] = True

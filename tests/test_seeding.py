@@ -743,10 +743,12 @@ def test_field_fill_reuses_streamlines_exactly():
     top = np.arange(len(grid))
     traced = {}
     first = _traced_lines(top, grid, traced, field, packer, W, 200)
+    assert not any(closed for _, closed in first)  # straight streamlines: no orbit
+    first = [line for line, _ in first]
     assert all(np.array_equal(a, b) for a, b in zip(first, _streamlines(grid, field, packer, W, 200)))
     wall = np.column_stack([np.full(60, 40.0), np.linspace(0.0, 20.0, 60)])  # a road across the lines
     packer.commit(_Samples(wall, np.full(len(wall), "wall k=0", dtype=object)))
-    again = _traced_lines(top, grid, traced, field, packer, W, 200)
+    again = [line for line, _ in _traced_lines(top, grid, traced, field, packer, W, 200)]
     fresh = _streamlines(grid, field, packer, W, 200)
     assert all(a.tobytes() == b.tobytes() for a, b in zip(again, fresh))
     assert sum(len(a) for a in again) < sum(len(a) for a in first)  # the wall did cut them
@@ -795,3 +797,62 @@ def test_trim_spans_to_radius_restores_r_min_after_a_phase_shift(fixture_seeds):
     assert after and min(after) >= 0.99 * opts.min_radius
     kept = sum(len(p.points) for p in family_strands(trimmed)) / sum(len(p.points) for p in family_strands(shifted))
     assert 0.8 < kept < 1.0
+
+
+# ------------------------------------------------------------------------------ closed orbits
+
+
+def _tangential_field(half: float = 25.0, step: float = 0.5):
+    """Directions round the origin (a contour field of a ring)."""
+    from geometry.field import OrientationField
+
+    x = np.arange(-half, half + step / 2, step)
+    X, Y = np.meshgrid(x, x)
+    theta = np.arctan2(Y, X) + math.pi / 2
+    return OrientationField.from_grid(x, x, theta)
+
+
+def test_orbit_return_finds_one_turn_of_a_closed_streamline():
+    from cam.seeding import _orbit_return
+
+    t = np.arange(0.0, 2.5 * 2 * math.pi, 0.09)  # 2.5 turns of r = 10 at 0.9 mm steps
+    circle = np.c_[10 * np.cos(t), 10 * np.sin(t)]
+    j = _orbit_return(circle, 0.9)
+    assert j is not None and abs(t[j] - 2 * math.pi) < 0.09
+    assert _orbit_return(np.c_[np.arange(0.0, 50.0, 0.9), np.zeros(56)], 0.9) is None
+    # a spiral drifting 2 mm a turn never comes back within a step of its seed
+    spiral = np.c_[(10 + t / math.pi) * np.cos(t), (10 + t / math.pi) * np.sin(t)]
+    assert _orbit_return(spiral, 0.9) is None
+
+
+def test_self_clear_keeps_a_winding_streamline_off_itself():
+    from scipy.spatial import cKDTree
+
+    from cam.seeding import _self_clear
+
+    t = np.arange(-3 * math.pi, 3 * math.pi, 0.05)
+    spiral = np.c_[(10 + 0.08 * t) * np.cos(t), (10 + 0.08 * t) * np.sin(t)]  # turns 0.5 mm apart
+    seed = int(np.argmin(np.abs(t)))
+    kept = _self_clear(spiral, seed, 0.8)
+    s = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(kept, axis=0).T))])
+    pairs = cKDTree(kept).query_pairs(0.8, output_type="ndarray")
+    assert not len(pairs) or np.all(np.abs(s[pairs[:, 1]] - s[pairs[:, 0]]) <= 2.4)
+    assert any(np.allclose(p, spiral[seed]) for p in kept)  # grown round the seed
+    assert 0.9 * 2 * math.pi * 10 < s[-1] < 1.05 * 2 * math.pi * 10.5  # about one turn
+    line = np.c_[np.arange(0.0, 30.0, 0.5), np.zeros(60)]
+    assert np.array_equal(_self_clear(line, 10, 0.8), line)  # a straight streamline is kept whole
+
+
+def test_field_fill_seeds_closed_rings_on_a_closed_orbit_field():
+    ring = Point(0, 0).buffer(20, 256).difference(Point(0, 0).buffer(6, 256))
+    res = seed_layer(ring, _tangential_field(), SeedOptions(road_width=W, min_radius=3.0),
+                     configurations=["field"])
+    fs = res.configurations["field"]
+    closed = [f for f in fs.families if f.closed]
+    assert closed, [f.id for f in fs.families]
+    q = res.quality["field"]
+    assert q["covered"] >= 0.85 and q["overlap"] <= 0.01 and q["outside"] <= 0.01
+    for st in family_strands(fs):
+        if st.closed:
+            r = np.hypot(st.points[:, 0], st.points[:, 1])
+            assert r.std() < 0.1  # concentric with the hole
