@@ -235,16 +235,7 @@ def _open_turning_radii(path: np.ndarray, starts: np.ndarray, counts: np.ndarray
     a = neighbour(lo, v, (s - s[v]) <= 2 * hv, first + right_lo)
     v = np.minimum(first + left_hi, last)  # first vertex at or after s + h
     c = neighbour(hi, v, (s[v] - s) <= 2 * hv, first + right_hi)
-    b = path
-    ab = np.linalg.norm(b - a, axis=1)
-    bc = np.linalg.norm(c - b, axis=1)
-    ca = np.linalg.norm(a - c, axis=1)
-    cross = np.abs((b - a)[:, 0] * (c - a)[:, 1] - (b - a)[:, 1] * (c - a)[:, 0])
-    with np.errstate(divide="ignore", invalid="ignore"):
-        r = ab * bc * ca / (2 * cross)
-    r[~np.isfinite(r) | (cross <= 1e-12 * np.maximum(ab * bc, _EPS))] = np.inf
-    r[(ab <= _EPS) | (bc <= _EPS)] = np.inf
-    return r
+    return _circum_radius(a, path, c)
 
 
 def _split(paths: Sequence[np.ndarray], halves: np.ndarray):
@@ -615,16 +606,18 @@ def turning_radii(points, closed: bool = False, window: float = RADIUS_WINDOW) -
         interp = ext[seg] + (ext[seg + 1] - ext[seg]) * frac[:, None]
         return np.where(snap[:, None], ext[v], interp)
 
-    a = neighbour(sc - h, -1)
-    b = ext[centres]
-    c = neighbour(sc + h, +1)
+    return _circum_radius(neighbour(sc - h, -1), ext[centres], neighbour(sc + h, +1))
+
+
+def _circum_radius(a: np.ndarray, b: np.ndarray, c: np.ndarray) -> np.ndarray:
+    """Radius (mm) of the circle through each row's three points; ``inf`` where they are collinear
+    (cross ~ 0 relative to the triangle's size) or b coincides with a neighbour (a degenerate end)."""
     ab = np.linalg.norm(b - a, axis=1)
     bc = np.linalg.norm(c - b, axis=1)
     ca = np.linalg.norm(a - c, axis=1)
     cross = np.abs((b - a)[:, 0] * (c - a)[:, 1] - (b - a)[:, 1] * (c - a)[:, 0])
     with np.errstate(divide="ignore", invalid="ignore"):
         r = ab * bc * ca / (2 * cross)
-    # Collinear points (cross ~ 0 relative to the triangle's size) and degenerate ends are straight.
     r[~np.isfinite(r) | (cross <= 1e-12 * np.maximum(ab * bc, _EPS))] = np.inf
     r[(ab <= _EPS) | (bc <= _EPS)] = np.inf
     return r
