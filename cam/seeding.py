@@ -2556,21 +2556,24 @@ def _streamlines(seeds: np.ndarray, field, packer: _Packer, step: float, max_ste
 
 
 def _traced_lines(top: np.ndarray, grid: np.ndarray, traced: dict, field, packer: _Packer, step: float,
-                  max_steps: int) -> list[np.ndarray]:
-    """:func:`_streamlines` of seeds ``grid[top]``, reusing the halves traced for a seed before
-    (``traced``: grid index -> (forward, backward, samples committed then)). Roads committed
-    since can only end a streamline earlier: a traced half is cut before its first point within
-    the clearance of the new samples, which is where tracing it again would stop (every other
-    test of a step depends on the field and the slice only)."""
+                  max_steps: int) -> list[tuple[np.ndarray, bool]]:
+    """The streamlines of seeds ``grid[top]`` as (polyline mm, closed) pairs: a closed orbit's one turn
+    (:func:`_orbit_return`), else :func:`_streamlines`' line kept off itself (:func:`_self_clear`).
+
+    The halves traced for a seed before are reused (``traced``: grid index -> (forward, backward,
+    samples committed then, the line made of them or None)). Roads committed since can only end a
+    streamline earlier: a traced half is cut before its first point within the clearance of the new
+    samples, which is where tracing it again would stop (every other test of a step depends on the
+    field and the slice only); the line is made again only when a half was cut."""
     need = [int(g) for g in top if int(g) not in traced]
     if need:
         for g, (fwd, bwd) in zip(need, _streamline_halves(grid[need], field, packer, step, max_steps)):
-            traced[g] = (fwd, bwd, len(packer.pts))
+            traced[g] = (fwd, bwd, len(packer.pts), None)
     thr = (1.0 - packer.opts.overlap_tolerance) * packer.opts.w
     trees: dict[int, cKDTree] = {}
     lines = []
     for g in top:
-        fwd, bwd, n0 = traced[int(g)]
+        fwd, bwd, n0, line = traced[int(g)]
         if len(packer.pts) > n0:
             if n0 not in trees:
                 trees[n0] = _tree(packer.pts[n0:])
@@ -2578,27 +2581,70 @@ def _traced_lines(top: np.ndarray, grid: np.ndarray, traced: dict, field, packer
             for half in (fwd, bwd):
                 near = np.flatnonzero(trees[n0].query(half[1:], distance_upper_bound=thr)[0] < thr)
                 halves.append(half[:1 + near[0]] if near.size else half)
+            if len(halves[0]) < len(fwd) or len(halves[1]) < len(bwd):
+                line = None
             fwd, bwd = halves
-            traced[int(g)] = (fwd, bwd, len(packer.pts))
-        j = _orbit_return(fwd, step)
-        lines.append((fwd[:j], True) if j else (_self_clear(np.vstack([bwd[::-1], fwd[1:]]), len(bwd) - 1, thr), False))
+        if line is None:
+            j = _orbit_return(fwd, step)
+            line = (fwd[:j], True) if j else (_self_clear(np.vstack([bwd[::-1], fwd[1:]]), len(bwd) - 1, thr), False)
+        traced[int(g)] = (fwd, bwd, len(packer.pts), line)
+        lines.append(line)
     return lines
 
 
+def _orbit_return(fwd: np.ndarray, step: float) -> int | None:
+    """Index at which a forward streamline half comes back to its seed, or None: a closed orbit
+    (a contour field round a hole or a boss). Untraced, both halves would wind round it until
+    ``max_steps``, a road lying on itself that the packer cuts everywhere. The return is the
+    nearest approach to the seed, within one step of it and heading the same way (a path that
+    only passes by, a U-turn, heads back), once the path has gone 2 steps from it; a spiral whose
+    turns are less than a step apart therefore closes too, with a seam that short."""
+    if len(fwd) < 5:
+        return None
+    d = _rownorm(fwd - fwd[0])
+    away = np.flatnonzero(d > 2.0 * step)
+    if not away.size:
+        return None
+    near = np.flatnonzero(d[away[0]:] < step) + away[0]
+    if not near.size:
+        return None
+    # the closest point of the first pass near the seed
+    run_end = near[0]
+    while run_end + 1 < len(d) and d[run_end + 1] < step:
+        run_end += 1
+    j = int(near[0] + np.argmin(d[near[0]:run_end + 1]))
+    if _rowdot((fwd[1] - fwd[0])[None], (fwd[j] - fwd[j - 1])[None])[0] <= 0:
+        return None
+    return j
+
+
 def _self_clear(line: np.ndarray, seed: int, thr: float) -> np.ndarray:
-    """The longest stretch of an open streamline round its seed point that never comes within
-    ``thr`` mm of itself further along (a spiral round a field's centre, or a near-closed orbit whose
-    two halves meet): grown from ``seed`` one point at a time on either side, shorter side first, a
-    side stops at its first point too close to a point already kept. The packer checks a road
-    against the others but not against itself, so a winding root would lay its offsets on one
-    another."""
+    """A stretch of an open streamline round its seed point that never comes within ``thr`` mm of
+    itself further along (a spiral round a field's centre, or a near-closed orbit whose two halves
+    meet): grown from ``seed`` one point at a time on either side, shorter side first, a side stops
+    at its first point too close to the part already kept. Closeness is point to segment, so two
+    passes whose samples are staggered are caught too. The packer checks a road against the others
+    but not against itself, so a winding root would lay its offsets on one another."""
     n = len(line)
     if n < 4:
         return line
-    s = np.concatenate([[0.0], np.cumsum(_rownorm(np.diff(line, axis=0)))])
-    pairs = _tree(line).query_pairs(thr, output_type="ndarray")
+    seg = np.diff(line, axis=0)
+    s = np.concatenate([[0.0], np.cumsum(_rownorm(seg))])
+    pairs = _tree(line).query_pairs(thr + 0.5 * float(_rownorm(seg).max()), output_type="ndarray")
     if len(pairs):
         pairs = pairs[np.abs(s[pairs[:, 1]] - s[pairs[:, 0]]) > 3.0 * thr]
+    if len(pairs):
+        # both ways round: point i against the segments either side of point j, and j against i's
+        i, j = np.concatenate([pairs[:, 0], pairs[:, 1]]), np.concatenate([pairs[:, 1], pairs[:, 0]])
+        dist = np.full(len(i), np.inf)
+        for k in (j - 1, j):  # segment k runs from point k to point k + 1
+            ok = (k >= 0) & (k < n - 1)
+            kk = np.clip(k, 0, n - 2)
+            rel, d = line[i] - line[kk], seg[kk]
+            t = np.clip(_rowdot(rel, d) / np.maximum(_rowdot(d, d), 1e-18), 0.0, 1.0)
+            dist = np.where(ok, np.minimum(dist, _rownorm(rel - t[:, None] * d)), dist)
+        close = dist < thr
+        pairs = np.column_stack([i[close], j[close]])
     if not len(pairs):
         return line
     near: dict[int, list[int]] = {}
@@ -2623,30 +2669,6 @@ def _self_clear(line: np.ndarray, seed: int, thr: float) -> np.ndarray:
             hi = nxt
             open_hi = hi < n - 1
     return line[lo:hi + 1]
-
-
-def _orbit_return(fwd: np.ndarray, step: float) -> int | None:
-    """Index at which a forward streamline half comes back to its seed, or None: a closed orbit
-    (a contour field round a hole or a boss). Untraced, both halves would wind round it until
-    ``max_steps``, a road lying on itself that the packer cuts everywhere. The return is the
-    nearest approach to the seed, heading the same way, once the path has gone 4·step from it."""
-    if len(fwd) < 8:
-        return None
-    d = _rownorm(fwd - fwd[0])
-    away = np.flatnonzero(d > 4.0 * step)
-    if not away.size:
-        return None
-    near = np.flatnonzero(d[away[0]:] < step) + away[0]
-    if not near.size:
-        return None
-    # the closest point of the first pass near the seed
-    run_end = near[0]
-    while run_end + 1 < len(d) and d[run_end + 1] < step:
-        run_end += 1
-    j = int(near[0] + np.argmin(d[near[0]:run_end + 1]))
-    if _rowdot((fwd[1] - fwd[0])[None], (fwd[j] - fwd[j - 1])[None])[0] <= 0:
-        return None
-    return j
 
 
 def _field_fill(packer: _Packer, polygon, field, opts: SeedOptions, prefix: str,
@@ -2699,13 +2721,11 @@ def _field_fill(packer: _Packer, polygon, field, opts: SeedOptions, prefix: str,
         idx = np.flatnonzero(ok)
         top = idx[np.argsort(-free[idx], kind="stable")[:12]]
         traced_lines = _traced_lines(top, grid, traced, field, packer, step, max_steps)
-        lines = [p for p, _ in traced_lines]
-        loops = [c for _, c in traced_lines]
         lengths = np.array([_polyline_length(np.vstack([p, p[:1]]) if c else p) for p, c in traced_lines])
         score = lengths * np.minimum(free[top], opts.max_offsets * w)
         best = int(np.argmax(score))
         seed_i = top[best]
-        line, closed = lines[best], loops[best]
+        line, closed = traced_lines[best]
         # a closed orbit shorter than a circle of radius r_min cannot be printed round
         if lengths[best] < max(min_len, 2 * w, 2 * math.pi * opts.root_radius if closed else 0.0):
             blocked[_rownorm(grid - grid[seed_i]) < max(free[seed_i], 2 * w)] = True

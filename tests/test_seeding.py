@@ -823,6 +823,13 @@ def test_orbit_return_finds_one_turn_of_a_closed_streamline():
     # a spiral drifting 2 mm a turn never comes back within a step of its seed
     spiral = np.c_[(10 + t / math.pi) * np.cos(t), (10 + t / math.pi) * np.sin(t)]
     assert _orbit_return(spiral, 0.9) is None
+    # a U-turn whose return arm passes 0.8 mm from the seed heads back: not an orbit
+    arm = np.arange(0.0, 20.0, 0.9)
+    u = np.r_[np.c_[arm, np.zeros_like(arm)], np.c_[arm[::-1], np.full_like(arm, 0.8)]]
+    assert _orbit_return(u, 0.9) is None
+    # a small orbit (r = 1.5 mm, 3 mm across) is found too, to be judged by its length
+    ts = np.arange(0.0, 4 * math.pi, 0.9 / 1.5)
+    assert _orbit_return(np.c_[1.5 * np.cos(ts), 1.5 * np.sin(ts)], 0.9) is not None
 
 
 def test_self_clear_keeps_a_winding_streamline_off_itself():
@@ -841,6 +848,13 @@ def test_self_clear_keeps_a_winding_streamline_off_itself():
     assert 0.9 * 2 * math.pi * 10 < s[-1] < 1.05 * 2 * math.pi * 10.5  # about one turn
     line = np.c_[np.arange(0.0, 30.0, 0.5), np.zeros(60)]
     assert np.array_equal(_self_clear(line, 10, 0.8), line)  # a straight streamline is kept whole
+    assert np.array_equal(_self_clear(line, 0, 0.8), line) and np.array_equal(_self_clear(line, 59, 0.8), line)
+    # a hairpin whose arms are 0.75 mm apart with samples staggered by half a step: point-to-point
+    # the arms are 0.87 mm apart, but a road on one lies 0.75 mm from the other's centre line
+    x = np.arange(0.0, 20.0, 0.9)
+    hairpin = np.r_[np.c_[x, np.zeros_like(x)], [[20.3, 0.375]], np.c_[x[::-1] + 0.45, np.full_like(x, 0.75)]]
+    kept = _self_clear(hairpin, 5, 0.8)
+    assert len(kept) < 0.6 * len(hairpin)  # one arm and the bend, not both arms
 
 
 def test_field_fill_seeds_closed_rings_on_a_closed_orbit_field():
@@ -856,3 +870,24 @@ def test_field_fill_seeds_closed_rings_on_a_closed_orbit_field():
         if st.closed:
             r = np.hypot(st.points[:, 0], st.points[:, 1])
             assert r.std() < 0.1  # concentric with the hole
+
+
+def test_traced_orbits_reused_from_the_cache_equal_a_fresh_trace():
+    """Closed orbits cut by a road committed since come back open, exactly as traced afresh."""
+    from cam.seeding import _Packer, _Samples, _traced_lines
+
+    ring = Point(0, 0).buffer(20, 256).difference(Point(0, 0).buffer(6, 256))
+    field = _tangential_field()
+    packer = _Packer(ring, SeedOptions(road_width=W), field)
+    grid = np.array([[8.0, 0.0], [12.0, 0.0], [0.0, 15.0], [-17.0, 0.0]])
+    top = np.arange(len(grid))
+    traced = {}
+    first = _traced_lines(top, grid, traced, field, packer, W, 400)
+    assert all(closed for _, closed in first)
+    wall = np.column_stack([np.linspace(6.5, 19.5, 40), np.full(40, -3.0)])  # a radial road
+    packer.commit(_Samples(wall, np.full(len(wall), "wall k=0", dtype=object)))
+    again = _traced_lines(top, grid, traced, field, packer, W, 400)
+    fresh = _traced_lines(top, grid, {}, field, packer, W, 400)
+    assert [c for _, c in again] == [c for _, c in fresh]
+    assert all(a.tobytes() == b.tobytes() for (a, _), (b, _) in zip(again, fresh))
+    assert not all(c for _, c in again)  # the wall opened the orbits it crosses
