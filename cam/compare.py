@@ -45,7 +45,9 @@ def fiber_within_radius(strands: list[Strand], r_min: float, min_length: float) 
     baselines) needs a cut wherever its road does. Each fiber strand is split at the vertices whose
     turning radius (:func:`cam.metrics.turning_radii`) is below ``r_min`` (1 % slack); the pieces at
     least ``min_length`` long carry fiber, shorter ones would print plastic (the short-strand rule,
-    ``max(fiber.dead_length, fiber.min_strand_length)``).
+    ``max(fiber.dead_length, fiber.min_strand_length)``). Strands are judged one by one: a fiber run
+    the writer carries on into the next layer (``continues_to_next_layer``) is longer than its strand
+    here, so the count can read below the report's ``fiber_strands`` there.
 
     Args:
         strands: a layer's roads; only ``kind == "fiber"`` ones are counted.
@@ -73,7 +75,7 @@ def fiber_within_radius(strands: list[Strand], r_min: float, min_length: float) 
         else:  # the cut vertex ends one piece and starts the next
             pieces = list(np.diff(cum[np.concatenate([[0], cuts, [len(verts) - 1]])]))
         for length in pieces:
-            if length >= min_length:
+            if length >= min_length and length > 0:
                 count, total = count + 1, total + float(length)
     return count, total
 

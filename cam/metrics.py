@@ -611,7 +611,8 @@ def turning_radii(points, closed: bool = False, window: float = RADIUS_WINDOW) -
 
 def _circum_radius(a: np.ndarray, b: np.ndarray, c: np.ndarray) -> np.ndarray:
     """Radius (mm) of the circle through each row's three points; ``inf`` where they are collinear
-    (cross ~ 0 relative to the triangle's size) or b coincides with a neighbour (a degenerate end)."""
+    (cross ~ 0 relative to the triangle's size) or b coincides with a neighbour (a degenerate end),
+    0 where the path doubles back on itself (a and c coincide: a hairpin, not a straight line)."""
     ab = np.linalg.norm(b - a, axis=1)
     bc = np.linalg.norm(c - b, axis=1)
     ca = np.linalg.norm(a - c, axis=1)
@@ -619,6 +620,7 @@ def _circum_radius(a: np.ndarray, b: np.ndarray, c: np.ndarray) -> np.ndarray:
     with np.errstate(divide="ignore", invalid="ignore"):
         r = ab * bc * ca / (2 * cross)
     r[~np.isfinite(r) | (cross <= 1e-12 * np.maximum(ab * bc, _EPS))] = np.inf
+    r[ca <= 1e-9 * np.maximum(ab, bc)] = 0.0
     r[(ab <= _EPS) | (bc <= _EPS)] = np.inf
     return r
 

@@ -37,3 +37,24 @@ def test_pieces_shorter_than_the_fiber_minimum_and_plastic_roads_do_not_count():
     assert fiber_within_radius([Strand(leg, "plastic")], 3.0, 30.0) == (0, 0.0)
     # within r_min nothing is cut: the whole strand counts once
     assert fiber_within_radius([Strand(leg, "fiber")], 3.0, 30.0) == (1, 40.0)
+
+
+def test_closed_strands_cut_round_their_start_and_repeated_first_vertices():
+    square = np.array([[20, 0], [40, 0], [40, 40], [0, 40], [0, 0]], float)  # starts mid-side
+    assert fiber_within_radius([Strand(square, "fiber", closed=True)], 3.0, 30.0) == (4, 160.0)
+    # the same ring written with its first vertex repeated at the end
+    assert fiber_within_radius([Strand(np.vstack([square, square[:1]]), "fiber", closed=True)], 3.0, 30.0) == (4, 160.0)
+    # one tight vertex on a ring: one cut, one strand of the whole length
+    t = np.linspace(0.0, 2 * math.pi, 400, endpoint=False)
+    ring = np.c_[10 * np.cos(t), 10 * np.sin(t)]
+    ring[100] *= 1.05  # a kink
+    count, length = fiber_within_radius([Strand(ring, "fiber", closed=True)], 3.0, 30.0)
+    total = np.hypot(*np.diff(np.vstack([ring, ring[:1]]), axis=0).T).sum()
+    # the kink reads tight over a few vertices; the rest, round the start, is one strand
+    assert count == 1 and 0.95 * total < length < total
+
+
+def test_a_hairpin_is_a_cut_not_a_straight_line():
+    out_and_back = np.array([[0.0, 0.0], [50.0, 0.0], [0.0, 0.0]])
+    assert fiber_within_radius([Strand(out_and_back, "fiber")], 3.0, 30.0) == (2, 100.0)
+    assert fiber_within_radius([Strand(np.zeros((5, 2)), "fiber")], 3.0, 0.0) == (0, 0.0)  # no road at all

@@ -577,3 +577,13 @@ def test_layer_metrics_with_a_memo_equal_those_without():
     # a strand built anew (another object at possibly the same id) is not taken from the memo
     moved = [Strand(s.points + 1.0, kind=s.kind, closed=s.closed, width=s.width) for s in strands]
     assert layer_metrics(moved, box, field, W, memo=memo) == layer_metrics(moved, box, field, W)
+
+
+def test_a_path_doubling_back_turns_at_zero_radius():
+    from cam.metrics import turning_radii
+
+    r = turning_radii(np.array([[0.0, 0.0], [50.0, 0.0], [0.0, 0.0]]))
+    assert r[1] == 0.0 and np.isinf(r[0]) and np.isinf(r[2])
+    dense = np.c_[np.r_[np.linspace(0, 50, 51), np.linspace(49, 0, 50)], np.zeros(101)]
+    assert turning_radii(dense).min() == 0.0
+    assert np.isinf(turning_radii(np.c_[np.linspace(0, 50, 51), np.zeros(51)])).all()  # straight stays straight
