@@ -47,8 +47,8 @@ PIECES_MAX = {("mbb", "branches"): 90, ("mbb", "loops"): 125}
 
 def fixtures(only=None):
     """(name, slice polygon, field or None): MBB layer 0 as the pipeline slices it (its TOO
-    outline), the plate with a hole (STEP + Kirsch field) at mid height, then the middle slice of
-    each other fixture. ``only``: name prefixes to load (default all)."""
+    outline), the plate with a hole (STEP + Kirsch field) at mid height, the plate and the L bracket
+    (STEP) on their contour fields at mid height, then the middle slice of each other fixture. ``only``: name prefixes to load (default all)."""
     from cam.pipeline import SliceOptions, load_inputs, run_slicing
 
     def wanted(name):
@@ -65,6 +65,13 @@ def fixtures(only=None):
         layers = run_slicing(inp, SliceOptions()).layers
         layer = layers[len(layers) // 2].layer
         out.append(("plate_hole kirsch", layer.polygon, inp.field.for_z(layer.z)))
+    for name in ("plate_hole contour", "l_bracket contour"):  # contour-parallel fields (closed streamlines)
+        if not wanted(name):
+            continue
+        sliced = run_slicing(load_inputs(str(REPO / "fixtures" / "parts" / f"{name.split()[0]}.step"), "contour"),
+                             SliceOptions())
+        layer = sliced.layers[len(sliced.layers) // 2].layer
+        out.append((name, layer.polygon, sliced.inputs.field.for_z(layer.z)))
     for name in ("cantilever",):
         if not wanted(name):
             continue
