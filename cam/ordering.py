@@ -39,7 +39,8 @@ cheapest first while the walk that uses them keeps within the layer's damage bud
 (``OrderingOptions.budget_*``: overlap +3 % of the slice, outside +2 %, alignment f −0.004); r_min is
 kept by every connection. (Unguarded, ``"auto"`` is the policy with the fewest strands whose turns all
 respect r_min, then the smallest excursion beyond the part or beyond the ends.) Lane changes between rings of closed families are cosine-profile
-blends of the two offsets, long enough that the added lateral curvature stays within r_min.
+blends of the two offsets, long enough that the added lateral curvature stays within r_min; the blend
+covers the road that follows it in the walk, so the budget prices each lane as the walk builds it.
 
 **Strands** are polylines sampled from the splines with chord error ≤ ``chord_tol`` (0.01 mm),
 adaptively in curvature (interval subdivision until the largest sagitta is within the tolerance);
@@ -1453,11 +1454,7 @@ class _Realiser:
                 chunks.append(pts)
                 n_pts += len(pts)
             else:
-                key_to = (fi, k_to)
-                avail = self._lane_avail(steps, si + 1, key_to)
-                kap = max(self.kappa(key_to), self.kappa((fi, k_from)))
-                L = _lane_length(d["span"], self.r_min, kap)
-                L = avail if L is None else min(L, avail)
+                L = self.lane_cover(steps, si, fi, k_from, k_to)[1]
                 blend = {"family": fi, "from": k_from, "to": k_to, "length": max(L, 1e-6), "done": 0.0,
                          "points": [], "start": n_pts - 1, "strand": index, "fid": fams[fi].id}
         if blend is not None:
@@ -1492,13 +1489,31 @@ class _Realiser:
                 return arrive / max(float(np.hypot(*arrive)), _EPS)
         raise AssertionError("road step not found")
 
-    def _lane_avail(self, steps, si, key) -> float:
-        total = 0.0
-        for st in steps[si:]:
-            if st[0] != "road" or self.ctx.road[st[1]][:2] != key:
+    def lane_cover(self, steps, si, fi, k_from, k_to) -> tuple[tuple, float]:
+        """The lane change at step ``si`` of ``steps`` (family ``fi``, offset k_from -> k_to) as
+        :meth:`strand` builds it: (the road edges its blend covers, the blend's length, mm). The blend is
+        :func:`_lane_length` long, cut to the run of road on k_to that follows; where that length does not
+        exist (the offsets bend tighter than r_min somewhere) it spans the whole run. The blend, hence
+        its damage, depends on these two alone, so the audit's price of a lane holds for a walk whose
+        cover is the one audited (:func:`_spent`)."""
+        key_to = (fi, k_to)
+        kap = max(self.kappa(key_to), self.kappa((fi, k_from)))
+        need = _lane_length(steps[si][3]["span"], self.r_min, kap)
+        total, cover = 0.0, []
+        for st in steps[si + 1:]:
+            if st[0] != "road" or self.ctx.road[st[1]][:2] != key_to:
                 break
+            if need is not None and total >= need:
+                break  # road past the blend's end is printed plainly
             total += float(self.ctx.road[st[1]][7])
-        return total
+            cover.append(st[1])
+        # the blend length the walk used before the cover was named: the sum runs over the whole run
+        avail = total
+        for st in steps[si + 1 + len(cover):]:
+            if st[0] != "road" or self.ctx.road[st[1]][:2] != key_to:
+                break
+            avail += float(self.ctx.road[st[1]][7])
+        return tuple(cover), (avail if need is None else min(need, avail))
 
     def _finish_lane(self, b, turns, sampled):
         pts = np.vstack(b["points"]) if b["points"] else np.zeros((0, 2))
@@ -1559,6 +1574,8 @@ class _Audit:
     budget: _Budget | None = None
     # (id, id) of two footprints -> area they share, mm² (:func:`_spent`; the footprints live as long as this)
     pair_overlap: dict = field(default_factory=dict)
+    # prices lanes as a walk realises them when that differs from the audited blend (:func:`_spent`)
+    lanes: "_LanePricer | None" = None
 
     def damage_from(self, key, node):
         """Damage of connection ``key`` walked from ``node`` (U-turns are audited one way only: then
@@ -1578,7 +1595,7 @@ class _Audit:
 
     def copy(self) -> "_Audit":
         return _Audit(dict(self.verdict), self.only_from, self.footprint, self.kinds, self.damage, self.budget,
-                      self.pair_overlap)
+                      self.pair_overlap, self.lanes)
 
 
 class _RoadField:
@@ -1658,15 +1675,22 @@ def _road_footprints(ctx: _Ctx, real: "_Realiser"):
     return fps, shapely.STRtree(fps)
 
 
-def _probe_steps(ctx: _Ctx, real: "_Realiser", x: int, y: int, d: dict, skip_roads=()):
-    """Steps of a short strand that arrives at node x on a road, takes connection (x, y) and leaves y
-    on the road the walk would take (for a lane, all the roads its blend covers); None when the
-    connection cannot be walked from x."""
+def _probe_offsets(ctx: _Ctx, real: "_Realiser", x: int, y: int, d: dict) -> tuple[int, int]:
+    """The offsets (k at x, k at y) connection (x, y) joins, walked from x."""
     fi = d["family"]
     key_x = d["ends"][ctx.nodes[x]] if "ends" in d else (
         d["offsets"][0] if real._on(x, fi, d["offsets"][0]) else d["offsets"][1])
     key_y = d["ends"][ctx.nodes[y]] if "ends" in d else (
         d["offsets"][1] if key_x == d["offsets"][0] else d["offsets"][0])
+    return key_x, key_y
+
+
+def _probe_steps(ctx: _Ctx, real: "_Realiser", x: int, y: int, d: dict, skip_roads=()):
+    """Steps of a short strand that arrives at node x on a road, takes connection (x, y) and leaves y
+    on the road the walk would take (for a lane, all the roads its blend covers); None when the
+    connection cannot be walked from x."""
+    fi = d["family"]
+    key_x, key_y = _probe_offsets(ctx, real, x, y, d)
     bridge = "bridge" in d
     best = None
     for e, other, leave, _arrive in ctx.node_roads[x]:
@@ -1734,9 +1758,9 @@ def _audit_graph(G: nx.Graph, ctx: _Ctx, real: "_Realiser", opts: OrderingOption
     """
     from cam.metrics import ALIGNMENT_SPACING, sample_polyline
 
-    verdict, only_from, footprint, kinds, damage = {}, {}, {}, {}, {}
+    verdict, only_from, footprint, kinds, damage, lane_cover = {}, {}, {}, {}, {}, {}
     r_min = real.r_min
-    fps = tree = None
+    fps = tree = inside = None
     sections = []  # (key, from node, section points, overlap, outside)
     if guard:
         fps, tree = _road_footprints(ctx, real)
@@ -1813,6 +1837,9 @@ def _audit_graph(G: nx.Graph, ctx: _Ctx, real: "_Realiser", opts: OrderingOption
                 sections.append((key, ctx.nodes[x], sec, ov, out))
             good.append((x, fp))
             done_x.add(x)
+            if d["turn"] == "lane":
+                k_from, k_to = _probe_offsets(ctx, real, x, y, d)
+                lane_cover[(key, ctx.nodes[x])] = real.lane_cover(steps, 1, d["family"], k_from, k_to)[0]
         if not good:
             verdict[key] = reasons[0] if reasons else "unreachable"
             continue
@@ -1850,6 +1877,8 @@ def _audit_graph(G: nx.Graph, ctx: _Ctx, real: "_Realiser", opts: OrderingOption
             integral = np.where(nsm > 0, integral, 0.0)
             for (key, node, _sec, ov, out), L, A in zip(sections, slen, integral):
                 damage[(key, node)] = np.array([ov, out, (f0 - (opts.budget_alignment or 0.0)) * L - A])
+        lanes = _LanePricer(ctx, real, opts, fps, tree, inside, f0, fld, lane_cover)
+        return _Audit(verdict, only_from, footprint, kinds, damage, budget, lanes=lanes)
     return _Audit(verdict, only_from, footprint, kinds, damage, budget)
 
 
@@ -1902,19 +1931,80 @@ def _apply_audit(G: nx.Graph, audit: _Audit, extra_drop=()) -> None:
     G.remove_edges_from(drop)
 
 
+class _LanePricer:
+    """Prices a lane change as a walk builds it. A lane's blend covers the run of road on the offset it
+    changes to (:meth:`_Realiser.lane_cover`), so it depends on the walk that follows: the audit prices
+    the blend of its probe, and a walk that covers other road (a longer run where the blend spans the
+    whole run, a shorter one, the other sense of travel round a ring) lays a different road. Such a
+    lane is realised from the walk's own steps and priced like the audit's sections (overlap with the
+    roads other than its own, outside ``boundary``, misalignment), once per cover."""
+
+    def __init__(self, ctx, real, opts, fps, tree, inside, f0, fld, cover):
+        self.ctx, self.real, self.opts = ctx, real, opts
+        self.fps, self.tree, self.inside, self.f0, self.fld = fps, tree, inside, f0, fld
+        self.cover = cover      # (connection, from node) -> road edges the audited blend covers
+        self._priced: dict = {}  # (connection, from node, cover) -> (damage, footprint)
+
+    def price(self, ctx: _Ctx, steps, si: int):
+        """(damage, footprint) of the lane at step ``si`` of a walk strand's ``steps``, or None when the
+        audit's price holds (the walk's blend is the audited one) or cannot be checked here."""
+        _, x, y, d = steps[si]
+        if si == 0 or steps[si - 1][0] != "road" or (ctx is not self.ctx and ctx.road != self.ctx.road):
+            return None
+        key, node = frozenset((ctx.nodes[x], ctx.nodes[y])), ctx.nodes[x]
+        real = self.real
+        k_from, k_to = _probe_offsets(ctx, real, x, y, d)
+        cover = real.lane_cover(steps, si, d["family"], k_from, k_to)[0]
+        audited = self.cover.get((key, node))
+        if audited is None or cover == audited:
+            return None
+        memo = (key, node, cover)
+        if memo not in self._priced:
+            self._priced[memo] = self._realise(steps[si - 1:si + 1 + len(cover)], d)
+        return self._priced[memo]
+
+    def _realise(self, steps, d):
+        from cam.metrics import ALIGNMENT_SPACING, sample_polyline
+
+        real, opts = self.real, self.opts
+        strand, _ = real.strand(steps[0][2], steps, -1, measure=False)
+        sec = strand.points[len(real.segment(steps[0][1], steps[0][2])) - 1:]
+        if len(sec) < 2:
+            return np.zeros(3), None
+        w = self.ctx.G.graph["spacing"][d["family"]]
+        fp = shapely.LineString(sec).buffer(w / 2.0, cap_style="flat", join_style="round")
+        own = {st[1] for st in steps if st[0] == "road"}
+        near = [int(i) for i in self.tree.query(fp) if int(i) not in own]
+        ov = (float(_overlap_areas(fp, self.fps[near]).sum()) if near else 0.0) + _self_overlap(sec, w)
+        out = 0.0
+        if opts.boundary is not None and not shapely.contains_properly(self.inside, fp):
+            out = float(shapely.difference(fp, opts.boundary).area)
+        xy, tg = sample_polyline(sec, ALIGNMENT_SPACING)
+        L = float(np.hypot(*np.diff(sec, axis=0).T).sum())
+        A = float(np.sum(np.abs(np.einsum("ij,ij->i", tg, self.fld.direction(xy))))) * L / max(len(xy), 1)
+        return np.array([ov, out, (self.f0 - (opts.budget_alignment or 0.0)) * L - A]), fp
+
+
 def _spent(walk: "_Walk", ctx: _Ctx, audit: _Audit) -> np.ndarray:
     """Damage (overlap mm², outside mm², misalignment mm) of the connections a walk uses: their own
-    (see :func:`_audit_graph`) plus the area their roads share with each other."""
+    (see :func:`_audit_graph`; a lane priced as this walk builds it, :class:`_LanePricer`) plus the area
+    their roads share with each other."""
     total = np.zeros(3)
     fps = []
     for _start, steps in walk.strands:
-        for st in steps:
+        for si, st in enumerate(steps):
             if st[0] == "conn":
                 key = frozenset((ctx.nodes[st[1]], ctx.nodes[st[2]]))
-                dm = audit.damage_from(key, ctx.nodes[st[1]])
+                priced = None
+                if st[3]["turn"] == "lane" and audit.lanes is not None:
+                    priced = audit.lanes.price(ctx, steps, si)
+                if priced is not None:
+                    dm, fp = priced
+                else:
+                    dm = audit.damage_from(key, ctx.nodes[st[1]])
+                    fp = audit.footprint_from(key, ctx.nodes[st[1]])
                 if dm is not None:
                     total += dm
-                fp = audit.footprint_from(key, ctx.nodes[st[1]])
                 if fp is not None:
                     fps.append(fp)
     if len(fps) > 1:

@@ -615,3 +615,36 @@ def test_overlap_areas_equal_the_plain_intersection_areas():
     assert np.array_equal(got, want)  # bit for bit, disjoint ones 0
     assert (got == 0).sum() >= 1 and (got > 0).sum() >= 3
     assert _overlap_areas(fp, others[:0]).shape == (0,)
+
+
+# ------------------------------------------------------------------------- lanes priced as walked
+
+
+def test_lane_is_priced_as_the_walk_builds_it():
+    """A lane whose offsets bend tighter than r_min somewhere has no r_min length of its own: its blend
+    spans the whole run of road that follows in the walk (here two 5 mm roads), while the audit's probe
+    walks one. The source offset runs on past its piece outside the slice, so the longer blend lays about
+    twice the outside area the probe did (5.0 vs 2.6 mm²); the budget must count what is laid."""
+    xs = np.arange(0.0, 36.0, 5.0)
+    # straight roads every 5 mm, and past the pieces a bend of radius ~2 mm < r_min (unprinted)
+    root = polyline_spline(np.vstack([np.c_[xs, 0 * xs], [[37.0, 2.0]]]), np.r_[np.zeros(len(xs)), math.pi / 2])
+    fam = spanned(Family(root, 1.0, (0, 1), "bar"), {0: [[0.0, 4.0]], 1: [[4.0, 6.0]]})
+    fs = FamilySet([fam])
+    roads = [shapely.LineString(s.points).buffer(0.5, cap_style="flat") for s in family_strands(fs)]
+    boundary = shapely.union_all(roads).buffer(1e-6)  # the roads' own footprint: every excursion is outside
+
+    def outside(strands):
+        fp = shapely.union_all([shapely.LineString(s.points).buffer(0.5, cap_style="flat") for s in strands])
+        return float(shapely.difference(fp, boundary).area)
+
+    wide = OrderingOptions(r_min=3.0, boundary=boundary, budget_outside=0.5, compare_unpruned=False)
+    strands, rep = order_layer(fs, "improved", wide)
+    assert len(strands) == 1 and rep.connections["lane"]["used"] == 1
+    laid = outside(strands)
+    assert laid > 4.0  # the lane blends over 10 mm (over 5 mm it would lay about 2.6 mm²)
+    assert rep.budget["outside"]["spent"] >= laid - 0.05
+    # a budget between the probe's price and the laid area: the lane no longer fits
+    tight = replace(wide, budget_outside=0.12)
+    strands, rep = order_layer(fs, "improved", tight)
+    assert outside(strands) <= rep.budget["outside"]["limit"] + 1e-9
+    assert rep.budget["outside"]["spent"] >= outside(strands) - 0.05
