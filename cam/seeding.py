@@ -2513,15 +2513,26 @@ def _streamline_halves(seeds: np.ndarray, field, packer: _Packer, step: float, m
     starting at the seed.
 
     Both directions are traced together (seeds stacked twice, the second copy reversed): every
-    step is elementwise, so each point follows the path it would alone, in half the calls."""
+    step is elementwise, so each point follows the path it would alone, in half the calls.
+
+    A path that comes back to its seed (the return :func:`_orbit_return` finds: the first approach
+    within a step after going 2 steps away, heading the same way) stops once that approach is
+    over: beyond it a closed orbit only goes round again, and only its first turn is used."""
     thr = (1.0 - packer.opts.overlap_tolerance) * packer.opts.w
     n = len(seeds)
     x = np.concatenate([seeds, seeds]).astype(float)  # stepped in place below
+    start = x.copy()
     sign = np.concatenate([np.full(n, 1.0), np.full(n, -1.0)])[:, None]
     v_prev = field.direction(x) * sign
     live = np.arange(len(x))  # the paths still growing: a stopped path is not stepped again
     path = [x.copy()]
-    for _ in range(max_steps):
+    first = np.zeros_like(x)  # each path's first step
+    away = np.zeros(len(x), dtype=bool)  # has been 2 steps from its seed
+    decided = np.zeros(len(x), dtype=bool)  # its first approach back to the seed is over
+    in_run = np.zeros(len(x), dtype=bool)
+    best = np.full(len(x), np.inf)  # nearest approach in the current run, and the heading there
+    heading = np.zeros(len(x))
+    for it in range(max_steps):
         if not live.size:
             break
         xa, va = x[live], v_prev[live]
@@ -2540,6 +2551,22 @@ def _streamline_halves(seeds: np.ndarray, field, packer: _Packer, step: float, m
         grown = np.full(x.shape, np.nan)
         grown[live] = xn[ok]
         path.append(grown)
+        moved = xn[ok] - xa[ok]
+        if it == 0:
+            first[live] = moved
+        d = _rownorm(x[live] - start[live])
+        watch = away[live] & ~decided[live]
+        near = watch & (d < step)
+        closer = near & (~in_run[live] | (d < best[live]))
+        best[live[closer]] = d[closer]
+        heading[live[closer]] = _rowdot(moved[closer], first[live[closer]])
+        ended = watch & ~near & in_run[live]
+        in_run[live[near]] = True
+        decided[live[ended]] = True
+        away[live] |= d > 2.0 * step
+        stop = ended & (heading[live] > 0)
+        if stop.any():
+            live = live[~stop]
     paths = np.stack(path, axis=1)  # (2n, steps, 2)
     out = []
     for i in range(n):
