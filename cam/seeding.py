@@ -2735,8 +2735,8 @@ def _field_fill(packer: _Packer, polygon, field, opts: SeedOptions, prefix: str,
     seen = len(packer.pts)
     traced: dict[int, tuple] = {}  # streamline halves per seed, see _traced_lines
     for _ in range(cap * 3):
-        if added >= cap:
-            break
+        if added >= cap or (max_pieces is not None and pieces >= max_pieces):
+            break  # every family lays at least one piece: none fits once the pieces are spent
         if len(packer.pts) > seen:
             clear = np.minimum(clear, _tree(packer.pts[seen:]).query(grid)[0])
             seen = len(packer.pts)
