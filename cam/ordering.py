@@ -1499,19 +1499,12 @@ class _Realiser:
         key_to = (fi, k_to)
         kap = max(self.kappa(key_to), self.kappa((fi, k_from)))
         need = _lane_length(steps[si][3]["span"], self.r_min, kap)
-        total, cover = 0.0, []
+        avail, cover = 0.0, []  # the run's length, and the roads the blend reaches into
         for st in steps[si + 1:]:
             if st[0] != "road" or self.ctx.road[st[1]][:2] != key_to:
                 break
-            if need is not None and total >= need:
-                break  # road past the blend's end is printed plainly
-            total += float(self.ctx.road[st[1]][7])
-            cover.append(st[1])
-        # the blend length the walk used before the cover was named: the sum runs over the whole run
-        avail = total
-        for st in steps[si + 1 + len(cover):]:
-            if st[0] != "road" or self.ctx.road[st[1]][:2] != key_to:
-                break
+            if need is None or avail < need:  # road past the blend's end is printed plainly
+                cover.append(st[1])
             avail += float(self.ctx.road[st[1]][7])
         return tuple(cover), (avail if need is None else min(need, avail))
 
@@ -1818,19 +1811,13 @@ def _audit_graph(G: nx.Graph, ctx: _Ctx, real: "_Realiser", opts: OrderingOption
                 if guard:
                     damage[(key, ctx.nodes[x])] = np.zeros(3)
                 continue
-            fp = shapely.LineString(sec).buffer(w / 2.0, cap_style="flat", join_style="round")
+            fp = _section_footprint(sec, w)
             if guard:
-                own = {st[1] for st in steps if st[0] == "road"}
-                near_roads = [int(i) for i in tree.query(fp) if int(i) not in own]
-                # summed, not united: the roads themselves barely overlap, and a sum errs on the safe side
-                ov = _overlap_areas(fp, fps[near_roads]).sum() if near_roads else 0.0
-                ov = float(ov) + _self_overlap(sec, w)
+                ov = _section_overlap(fp, sec, w, steps, tree, fps)
                 if opts.max_connection_overlap is not None and ov > opts.max_connection_overlap:
                     reasons.append("overlap")
                     continue
-                out = 0.0
-                if opts.boundary is not None and not shapely.contains_properly(inside, fp):
-                    out = float(shapely.difference(fp, opts.boundary).area)
+                out = _section_outside(fp, inside, opts.boundary)
                 if opts.max_connection_outside is not None and out > opts.max_connection_outside:
                     reasons.append("outside")
                     continue
@@ -1931,6 +1918,29 @@ def _apply_audit(G: nx.Graph, audit: _Audit, extra_drop=()) -> None:
     G.remove_edges_from(drop)
 
 
+def _section_footprint(sec: np.ndarray, w: float):
+    """A connection's road: its points (mm) buffered by w/2, flat caps, round joins."""
+    return shapely.LineString(sec).buffer(w / 2.0, cap_style="flat", join_style="round")
+
+
+def _section_overlap(fp, sec: np.ndarray, w: float, steps, tree, fps) -> float:
+    """Area (mm²) a connection's road ``fp`` shares with the roads other than those of its own walk
+    ``steps`` (``fps``, indexed by ``tree``) and with itself."""
+    own = {st[1] for st in steps if st[0] == "road"}
+    near = [int(i) for i in tree.query(fp) if int(i) not in own]
+    # summed, not united: the roads themselves barely overlap, and a sum errs on the safe side
+    ov = _overlap_areas(fp, fps[near]).sum() if near else 0.0
+    return float(ov) + _self_overlap(sec, w)
+
+
+def _section_outside(fp, inside, boundary) -> float:
+    """Area (mm²) of a connection's road outside ``boundary`` (None: 0); ``inside`` is the boundary
+    prepared, so a road well inside skips the difference."""
+    if boundary is None or shapely.contains_properly(inside, fp):
+        return 0.0
+    return float(shapely.difference(fp, boundary).area)
+
+
 class _LanePricer:
     """Prices a lane change as a walk builds it. A lane's blend covers the run of road on the offset it
     changes to (:meth:`_Realiser.lane_cover`), so it depends on the walk that follows: the audit prices
@@ -1972,13 +1982,9 @@ class _LanePricer:
         if len(sec) < 2:
             return np.zeros(3), None
         w = self.ctx.G.graph["spacing"][d["family"]]
-        fp = shapely.LineString(sec).buffer(w / 2.0, cap_style="flat", join_style="round")
-        own = {st[1] for st in steps if st[0] == "road"}
-        near = [int(i) for i in self.tree.query(fp) if int(i) not in own]
-        ov = (float(_overlap_areas(fp, self.fps[near]).sum()) if near else 0.0) + _self_overlap(sec, w)
-        out = 0.0
-        if opts.boundary is not None and not shapely.contains_properly(self.inside, fp):
-            out = float(shapely.difference(fp, opts.boundary).area)
+        fp = _section_footprint(sec, w)
+        ov = _section_overlap(fp, sec, w, steps, self.tree, self.fps)
+        out = _section_outside(fp, self.inside, opts.boundary)
         xy, tg = sample_polyline(sec, ALIGNMENT_SPACING)
         L = float(np.hypot(*np.diff(sec, axis=0).T).sum())
         A = float(np.sum(np.abs(np.einsum("ij,ij->i", tg, self.fld.direction(xy))))) * L / max(len(xy), 1)
