@@ -34,18 +34,14 @@ COLUMNS = (
 )
 
 
-#: Relative slack on r_min when judging a sampled turn (the ordering's ``RADIUS_SLACK``, 1 %).
-RADIUS_SLACK = 0.01
-
-
 def fiber_within_radius(strands: list[Strand], r_min: float, min_length: float) -> tuple[int, float]:
     """The fiber strands a layer needs when every turn tighter than ``r_min`` is cut.
 
     A continuous fiber cannot turn tighter than r_min: a planner that ignores it (the paper's
     baselines) needs a cut wherever its road does. Each fiber strand is split at the vertices whose
-    turning radius (:func:`cam.metrics.turning_radii`) is below ``r_min`` (1 % slack); the pieces at
-    least ``min_length`` long carry fiber, shorter ones would print plastic (the short-strand rule,
-    ``max(fiber.dead_length, fiber.min_strand_length)``). Strands are judged one by one: a fiber run
+    turning radius (:func:`cam.metrics.turning_radii`) is below ``r_min`` (the ordering's
+    ``RADIUS_SLACK``, 1 %); the pieces at least ``min_length`` long carry fiber, shorter ones would print
+    plastic (the short-strand rule, ``fiber.shortest_strand``). Strands are judged one by one: a fiber run
     the writer carries on into the next layer (``continues_to_next_layer``) is longer than its strand
     here, so the count can read below the report's ``fiber_strands`` there.
 
@@ -58,6 +54,7 @@ def fiber_within_radius(strands: list[Strand], r_min: float, min_length: float) 
         (fiber strands, their length in mm).
     """
     from cam.metrics import _clean_path, turning_radii
+    from cam.ordering import RADIUS_SLACK
 
     count, total = 0, 0.0
     for s in strands:
@@ -93,7 +90,7 @@ class CompareRow:
 def run_compare(inputs, slice_options, process, planners=PLANNERS, jobs: int = 1, progress=None) -> list[CompareRow]:
     """Plan the same part with each planner; planners whose stages are pending get a note, not numbers."""
     rows = []
-    min_fiber = max(process.fiber.dead_length, process.fiber.min_strand_length)
+    min_fiber = process.fiber.shortest_strand
     for name in planners:
         if progress is not None:
             progress(f"compare: planning with {name}")
@@ -107,10 +104,10 @@ def run_compare(inputs, slice_options, process, planners=PLANNERS, jobs: int = 1
         values = {
             "planner": name,
             "alignment": t.get("alignment"),
-            "strands_per_layer": t["strands"] / max(1, len(result.layers)),
+            "strands_per_layer": t["strands"] / n_layers,
             # strands long enough to carry fiber (the others print plastic): the cuts per layer
-            "fiber_strands_per_layer": t.get("fiber_strands", 0) / max(1, len(result.layers)),
-            "fiber_mm_per_layer": (t.get("fiber_mm") or 0.0) / max(1, len(result.layers)),
+            "fiber_strands_per_layer": t.get("fiber_strands", 0) / n_layers,
+            "fiber_mm_per_layer": (t.get("fiber_mm") or 0.0) / n_layers,
             # what a fiber head that cannot turn tighter than r_min needs: a cut at every tighter turn
             "fiber_strands_at_r_min_per_layer": sum(c for c, _ in cut) / n_layers,
             "fiber_mm_at_r_min_per_layer": sum(m for _, m in cut) / n_layers,

@@ -376,7 +376,7 @@ def _plan(layers: Sequence[LayerToolpath], process: Process, stats: GcodeStats) 
     """Per layer, the strands to print: kind as printed, cut position, and layer-change joins."""
     fib = process.fiber
     per_layer: list[list[_Item]] = [[] for _ in layers]
-    threshold = max(fib.dead_length, fib.min_strand_length)
+    threshold = fib.shortest_strand
     runs: list[list[_Item]] = []
     joins: list[list[float]] = []  # XY join lengths between consecutive items of a run
     open_run = False

@@ -160,6 +160,12 @@ class Fiber:
     short_strand_policy: str = _p("plastic", "", "short fiber strands: drop (not printed) or plastic (printed "
                                   "without fiber cut, reported)", choices=SHORT_STRAND_POLICIES)
 
+    @property
+    def shortest_strand(self) -> float:
+        """Shortest fiber run that carries fiber, mm: max(``min_strand_length``, ``dead_length``) (on a
+        shorter one the cut would fall before its start)."""
+        return max(self.dead_length, self.min_strand_length)
+
 
 SECTIONS: dict[str, type] = {"machine": Machine, "material": Material, "process": ProcessSettings, "fiber": Fiber}
 
