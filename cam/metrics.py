@@ -201,9 +201,9 @@ def _open_turning_radii(path: np.ndarray, starts: np.ndarray, counts: np.ndarray
     """:func:`turning_radii` ``(p, window=2 h[k])`` of many open polylines at once, concatenated, mm.
 
     Polyline k is ``path[starts[k] : starts[k] + counts[k]]`` (mm, no zero-length segment, as
-    :func:`_coverage_path` gives them, at least 3 vertices). The floats are those of
-    :func:`turning_radii` on each polyline: every step is the same element-wise operation, and the
-    two that are not element-wise, arc length and the neighbour search, run per polyline.
+    :func:`_clean_path` and :func:`_coverage_path` give them, at least 3 vertices). :func:`turning_radii`
+    is this on one polyline; batched, each polyline gets the floats it gets alone: every step is
+    element-wise, and the two that are not, arc length and the neighbour search, run per polyline.
     """
     n = len(path)
     owner = np.repeat(np.arange(len(counts)), counts)
@@ -576,37 +576,15 @@ def turning_radii(points, closed: bool = False, window: float = RADIUS_WINDOW) -
     """
     if window <= 0:
         raise ValueError(f"window must be > 0 mm, not {window}")
-    h = window / 2
     path = _clean_path(points, closed)
     if closed and len(path) > 3:
         core = path[:-1]
         n = len(core)
         ext = np.vstack([core, core, core, core[:1]])  # three periods, the middle one is measured
-        s = _arc_length(ext)
-        centres = np.arange(n, 2 * n)
-    else:
-        n = len(path)
-        if n < 3:
-            return np.full(n, np.inf)
-        ext, s, centres = path, _arc_length(path), np.arange(n)
-    sc = s[centres]
-    seg_len = np.diff(s)
-
-    def neighbour(target: np.ndarray, side: int) -> np.ndarray:
-        target = np.clip(target, s[0], s[-1])
-        if side < 0:
-            v = np.searchsorted(s, target, side="right") - 1  # last vertex at or before target
-            snap = (sc - s[v]) <= 2 * h
-        else:
-            v = np.searchsorted(s, target, side="left")  # first vertex at or after target
-            v = np.minimum(v, len(s) - 1)
-            snap = (s[v] - sc) <= 2 * h
-        seg = np.clip(np.searchsorted(s, target, side="right") - 1, 0, len(s) - 2)
-        frac = (target - s[seg]) / seg_len[seg]
-        interp = ext[seg] + (ext[seg + 1] - ext[seg]) * frac[:, None]
-        return np.where(snap[:, None], ext[v], interp)
-
-    return _circum_radius(neighbour(sc - h, -1), ext[centres], neighbour(sc + h, +1))
+        return _open_turning_radii(ext, np.array([0]), np.array([len(ext)]), np.array([window / 2]))[n:2 * n]
+    if len(path) < 3:
+        return np.full(len(path), np.inf)
+    return _open_turning_radii(path, np.array([0]), np.array([len(path)]), np.array([window / 2]))
 
 
 def _circum_radius(a: np.ndarray, b: np.ndarray, c: np.ndarray) -> np.ndarray:

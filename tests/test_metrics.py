@@ -496,6 +496,58 @@ def random_strands(rng: np.random.Generator, n: int) -> list[Strand]:
     return out
 
 
+def _reference_turning_radii(points, closed=False, window=metrics.RADIUS_WINDOW):
+    """turning_radii as it was written before it ran through the batched code, step for step."""
+    h = window / 2
+    path = metrics._clean_path(points, closed)
+    if closed and len(path) > 3:
+        core = path[:-1]
+        n = len(core)
+        ext = np.vstack([core, core, core, core[:1]])
+        s = metrics._arc_length(ext)
+        centres = np.arange(n, 2 * n)
+    else:
+        n = len(path)
+        if n < 3:
+            return np.full(n, np.inf)
+        ext, s, centres = path, metrics._arc_length(path), np.arange(n)
+    sc = s[centres]
+    seg_len = np.diff(s)
+
+    def neighbour(target, side):
+        target = np.clip(target, s[0], s[-1])
+        if side < 0:
+            v = np.searchsorted(s, target, side="right") - 1
+            snap = (sc - s[v]) <= 2 * h
+        else:
+            v = np.minimum(np.searchsorted(s, target, side="left"), len(s) - 1)
+            snap = (s[v] - sc) <= 2 * h
+        seg = np.clip(np.searchsorted(s, target, side="right") - 1, 0, len(s) - 2)
+        frac = (target - s[seg]) / seg_len[seg]
+        interp = ext[seg] + (ext[seg + 1] - ext[seg]) * frac[:, None]
+        return np.where(snap[:, None], ext[v], interp)
+
+    return metrics._circum_radius(neighbour(sc - h, -1), ext[centres], neighbour(sc + h, +1))
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_turning_radii_are_the_reference_floats_open_and_closed(seed):
+    rng = np.random.default_rng(seed)
+    strands = random_strands(rng, 40)
+    checked = 0
+    for st in strands:
+        for closed in (False, True):
+            for window in (0.2, 1.0, 5.0):
+                got = turning_radii(st.points, closed, window)
+                want = _reference_turning_radii(st.points, closed, window)
+                assert got.tobytes() == want.tobytes()
+                checked += len(got)
+    assert checked > 1000
+    for pts in ([[0.0, 0.0]], [[0.0, 0.0], [1.0, 0.0]], [[0.0, 0.0], [1.0, 0.0], [1.0, 1.0]]):  # few vertices
+        for closed in (False, True):
+            assert turning_radii(pts, closed).tobytes() == _reference_turning_radii(pts, closed).tobytes()
+
+
 @pytest.mark.parametrize("seed", range(4))
 def test_batched_turning_radii_are_the_per_polyline_floats(seed):
     rng = np.random.default_rng(seed)
