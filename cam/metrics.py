@@ -197,32 +197,37 @@ def alignment_per_strand(strands: Sequence[Strand], field, spacing: float = ALIG
 
 
 def _open_turning_radii(path: np.ndarray, starts: np.ndarray, counts: np.ndarray,
-                        h: np.ndarray) -> np.ndarray:
+                        h: np.ndarray, at: slice = slice(None)) -> np.ndarray:
     """:func:`turning_radii` ``(p, window=2 h[k])`` of many open polylines at once, concatenated, mm.
 
     Polyline k is ``path[starts[k] : starts[k] + counts[k]]`` (mm, no zero-length segment, as
     :func:`_clean_path` and :func:`_coverage_path` give them, at least 3 vertices). :func:`turning_radii`
     is this on one polyline; batched, each polyline gets the floats it gets alone: every step is
     element-wise, and the two that are not, arc length and the neighbour search, run per polyline.
+    ``at``: the vertices (of ``path``) whose radii are returned, e.g. a closed path's middle period.
     """
     n = len(path)
-    owner = np.repeat(np.arange(len(counts)), counts)
+    sel = np.arange(n)[at]
+    owner = np.repeat(np.arange(len(counts)), counts)[sel]
     hv = h[owner]
     first, last = starts[owner], (starts + counts - 1)[owner]
     d = np.linalg.norm(np.diff(path, axis=0), axis=1)  # entries across two polylines are not used
     s = np.empty(n)
-    right_lo, left_hi, right_hi = (np.empty(n, dtype=np.intp) for _ in range(3))
+    right_lo, left_hi, right_hi = (np.empty(len(sel), dtype=np.intp) for _ in range(3))
     s[starts] = 0.0
     for a, m in zip(starts.tolist(), counts.tolist()):
         np.cumsum(d[a : a + m - 1], out=s[a + 1 : a + m])
+    sc = s[sel]
     # neighbours' arc lengths, clipped to the polyline
-    lo = np.clip(s - hv, s[first], s[last])
-    hi = np.clip(s + hv, s[first], s[last])
-    for a, m in zip(starts.tolist(), counts.tolist()):
+    lo = np.clip(sc - hv, s[first], s[last])
+    hi = np.clip(sc + hv, s[first], s[last])
+    group = np.searchsorted(sel, np.r_[starts, n]).tolist()  # each polyline's entries of sel
+    for k, (a, m) in enumerate(zip(starts.tolist(), counts.tolist())):
+        g = slice(group[k], group[k + 1])
         sk = s[a : a + m]
-        right_lo[a : a + m] = sk.searchsorted(lo[a : a + m], side="right")
-        left_hi[a : a + m] = sk.searchsorted(hi[a : a + m], side="left")
-        right_hi[a : a + m] = sk.searchsorted(hi[a : a + m], side="right")
+        right_lo[g] = sk.searchsorted(lo[g], side="right")
+        left_hi[g] = sk.searchsorted(hi[g], side="left")
+        right_hi[g] = sk.searchsorted(hi[g], side="right")
     seg_len = np.diff(s)
 
     def neighbour(target, v, snap, right):
@@ -232,10 +237,10 @@ def _open_turning_radii(path: np.ndarray, starts: np.ndarray, counts: np.ndarray
         return np.where(snap[:, None], path[v], interp)
 
     v = first + right_lo - 1  # last vertex at or before s - h
-    a = neighbour(lo, v, (s - s[v]) <= 2 * hv, first + right_lo)
+    a = neighbour(lo, v, (sc - s[v]) <= 2 * hv, first + right_lo)
     v = np.minimum(first + left_hi, last)  # first vertex at or after s + h
-    c = neighbour(hi, v, (s[v] - s) <= 2 * hv, first + right_hi)
-    return _circum_radius(a, path, c)
+    c = neighbour(hi, v, (s[v] - sc) <= 2 * hv, first + right_hi)
+    return _circum_radius(a, path[sel], c)
 
 
 def _split(paths: Sequence[np.ndarray], halves: np.ndarray):
@@ -581,7 +586,8 @@ def turning_radii(points, closed: bool = False, window: float = RADIUS_WINDOW) -
         core = path[:-1]
         n = len(core)
         ext = np.vstack([core, core, core, core[:1]])  # three periods, the middle one is measured
-        return _open_turning_radii(ext, np.array([0]), np.array([len(ext)]), np.array([window / 2]))[n:2 * n]
+        return _open_turning_radii(ext, np.array([0]), np.array([len(ext)]), np.array([window / 2]),
+                                   at=slice(n, 2 * n))
     if len(path) < 3:
         return np.full(len(path), np.inf)
     return _open_turning_radii(path, np.array([0]), np.array([len(path)]), np.array([window / 2]))
