@@ -25,7 +25,12 @@ The paper's user draws the initial families by hand; here they come from the sli
      only (between a hole and the outer boundary) takes its phase like a stroke's member: its
      shared piece is moved by δ towards the hole, so the cycle's rings and the outer walk's sit
      at δ + k·w from its centre line (members between two holes keep their centre line).
-     Branches on no cycle (free ends) become open families as in ``"branches"``.
+     Branches on no cycle (free ends) become open families as in ``"branches"``. A hole round
+     enough for it (nearly convex, its first ring keeping r_min within 1.5 w of it; with a field,
+     only while the field runs round it, for two rings at least) gets concentric rings first, stepping outwards from a
+     first ring as close to the hole as r_min lets it (:func:`_hole_ring_candidates`): the L
+     bracket's 5 mm holes, the plate's hole on its contour field. Sharp TOO holes keep the
+     skeleton loops.
    - ``"field"``: no skeleton family; every road is seeded along the field (step 4 over the whole
      slice: roots on field streamlines, offsets as far as they stay aligned and free), so its roads
      end where the field leaves the slice rather than at the skeleton's junctions. Alternated with
@@ -137,11 +142,19 @@ VOID_MIN_ROOM = 1.0
 #: the pieces seeded before it (each piece is a strand).
 VOID_TRACE_STEP = 0.5
 VOID_PIECE_SHARE = 0.12
-
-
-
-
-
+#: Hole rings (``loops``): a hole is round enough for concentric rings when its area is at least
+#: this share of its convex hull's, ...
+HOLE_RING_CONVEXITY = 0.97
+#: ... the smallest radius of its edge is at least this share of its inscribed circle's radius
+#: (a circle: 1, an ellipse 2:1 or a slot: 0.5 and 1; a triangle with rounded tips: far less), ...
+HOLE_RING_ROUNDNESS = 0.5
+#: ... the first ring that keeps r_min stands off it by at most this many w, ...
+HOLE_RING_STANDOFF = 1.5
+#: ... and, with a field, a ring is laid while at least this share of its length runs within
+#: ``max_misalignment`` of the field.
+HOLE_RING_ALIGNED = 0.95
+#: ... for at least this many rings (a plate in tension: its field runs round the hole for one).
+HOLE_RING_MIN_ALIGNED = 2
 
 
 
@@ -2467,6 +2480,83 @@ def _loop_candidates(ma: MedialAxis, grp: _Groups, field, opts: SeedOptions, cap
     return cands
 
 
+def _edge_radius(hole: Polygon, w: float) -> float:
+    """Smallest radius of curvature of a convex hole's edge, mm, read on its offset at w/2 (whose
+    radius is the edge's plus w/2, and which rounds off a tessellated edge's facets)."""
+    probe = hole.buffer(w / 2, quad_segs=16).exterior
+    q, _s = _resample(np.asarray(probe.coords)[:-1], min(w / 2, probe.length / 64), True)
+    d1 = np.roll(q, -1, 0) - q
+    d0 = q - np.roll(q, 1, 0)
+    turn = np.abs(np.arctan2(d0[:, 0] * d1[:, 1] - d0[:, 1] * d1[:, 0], _rowdot(d0, d1)))
+    return float(np.min(_rownorm(d1) / np.maximum(turn, 1e-12))) - w / 2
+
+
+def _rings_along_field(hole: Polygon, part: Polygon, field, d_first: float, n: int,
+                       opts: SeedOptions) -> int:
+    """How many of the rings at d_first + k·w (k = 0 .. n) round ``hole`` the field runs round:
+    rings from the first outwards, while at least :data:`HOLE_RING_ALIGNED` of each ring's
+    length inside the part is within ``max_misalignment`` of the field."""
+    cos_limit = math.cos(opts.max_misalignment)
+    for k in range(n + 1):
+        ring = hole.buffer(d_first + k * opts.w, quad_segs=32).exterior
+        q, _s = _resample(np.asarray(ring.coords)[:-1], opts.w, True)
+        inside = shapely.contains_xy(part, q[:, 0], q[:, 1])
+        t = np.roll(q, -1, 0) - np.roll(q, 1, 0)
+        cos = np.abs(_rowdot(t / _rownorm(t)[:, None], field.direction(q)))
+        if not inside.any() or np.mean(cos[inside] >= cos_limit) < HOLE_RING_ALIGNED:
+            return k
+    return n + 1
+
+
+def _hole_ring_candidates(part: Polygon, field, opts: SeedOptions, cap: int, prefix: str) -> list[_Candidate]:
+    """Closed families of concentric rings round each hole round enough to have them.
+
+    A hole qualifies when it is nearly convex (area at least :data:`HOLE_RING_CONVEXITY` of its
+    hull's: its outward offsets then only grow rounder), round (its edge's smallest radius at least
+    :data:`HOLE_RING_ROUNDNESS` of its inscribed radius) and its first ring keeps r_min within
+    :data:`HOLE_RING_STANDOFF` road widths of the hole: a ring at distance d round an edge of
+    radius rho turns at rho + d, so the first ring sits at max(w/2 + margin, r_min·(1 +
+    ROOT_RADIUS_MARGIN) - rho), as close as the fiber can turn (a 5 mm hole at r_min 3 mm: its
+    first ring at 0.65 mm rather than the skeleton loop's, whose offsets towards the hole are cut
+    where they turn tighter). The root is that first ring; its offsets step outwards at w, as far
+    as the part reaches (the packer cuts them where they leave it or meet other roads), and, with
+    a field, only as far as the field runs round the hole (:func:`_rings_along_field`; a hole
+    the field runs round for fewer than :data:`HOLE_RING_MIN_ALIGNED` rings gets none). Sharp TOO
+    holes do not qualify and keep the skeleton loops."""
+    w = opts.w
+    cands = []
+    for hi, interior in enumerate(part.interiors):
+        hole = Polygon(interior)
+        if hole.area <= 0 or hole.area < HOLE_RING_CONVEXITY * hole.convex_hull.area:
+            continue
+        rho = _edge_radius(hole, w)
+        inscribed = float(shapely.maximum_inscribed_circle(hole, 0.01 * w).length)
+        if rho < HOLE_RING_ROUNDNESS * inscribed:
+            continue  # a corner or a tip: rings would stand off it (the skeleton loops fill it better)
+        d_first = max(w / 2 + opts.margin, opts.root_radius - rho)
+        if d_first > HOLE_RING_STANDOFF * w:
+            continue
+        n_out = min(cap, int(math.ceil((float(shapely.hausdorff_distance(hole, part.exterior)) - d_first) / w)))
+        if field is not None:
+            n_out = _rings_along_field(hole, part, field, d_first, n_out, opts) - 1
+            if n_out + 1 < HOLE_RING_MIN_ALIGNED:
+                continue  # the field runs round the hole for a ring at most: the loops do as well
+        if n_out < 0:
+            continue
+        ring = np.asarray(hole.buffer(d_first, quad_segs=32).exterior.coords)[:-1]
+        # No smoothing: it aims above root_radius and cannot shrink a ring that is just round enough.
+        root, _ = fit_root(ring, True, opts.fit_tolerance, opts.max_knots, min_radius=0.0)
+        if opts.min_radius > 0 and float(_segment_min_radius(root).min()) < opts.span_radius:
+            continue
+        dmax = (n_out + 1) * w
+        root, _ = _refine_root(root, [-dmax, dmax], opts.refine_tolerance * w, r_min=opts.min_radius, step=w)
+        outward = -1 if root.signed_area() > 0 else 1  # the left of a CCW ring is the hole
+        order = [0] + [outward * k for k in range(1, n_out + 1)]
+        fam = Family(root, w, tuple(order), id=f"{prefix}{hi}", tags={"source": "hole"})
+        cands.append(_Candidate(fam, order, "hole", True, []))
+    return cands
+
+
 def _outer_walks(ma: MedialAxis, use_count: dict[int, int]) -> list[list[tuple[int, int]]]:
     """Closed walks along branches on exactly one cycle, opposite to that cycle's direction
     (the outer boundary of the union of the cycles' faces)."""
@@ -3063,14 +3153,15 @@ def _run_configuration(name: str, parts_info, polygon, field, opts: SeedOptions,
                 cands = _stroke_candidates(ma, grp, field, opts, all_branches, f"p{pi}b", cap, fit_memo)
         else:
             on_cycle = {b for c in ma.cycles for b in c.branches}
-            cands = _loop_candidates(ma, grp, field, opts, cap, f"p{pi}l")
+            cands = _hole_ring_candidates(_part, field, opts, cap, f"p{pi}h")
+            cands += _loop_candidates(ma, grp, field, opts, cap, f"p{pi}l")
             rest = all_branches - on_cycle
             if rest or not ma.cycles:
                 cands += _stroke_candidates(ma, grp, field, opts, rest if ma.cycles else all_branches,
                                             f"p{pi}t", cap, fit_memo)
         # Long, wide members first (they carry the load and should run unbroken).
         def priority(c: _Candidate):
-            rank = {"cycle": 0, "outer": 1, "branch": 2}.get(c.source, 3)
+            rank = {"hole": -1, "cycle": 0, "outer": 1, "branch": 2}.get(c.source, 3)
             return (rank if name == "loops" else 0, -c.family.root.length())
         cands.sort(key=priority)
         long_piece = max(opts.long_piece, opts.piece_min)

@@ -236,7 +236,10 @@ def test_annulus_seeds_one_closed_family_of_concentric_offsets():
     closed = [f for f in fs.families if f.closed]
     assert len(closed) == 1
     fam = closed[0]
-    assert min(fam.offsets) < 0 < max(fam.offsets)  # rings both inside and outside the root
+    # A round hole gets rings stepping outwards from a first ring as close to it as the road
+    # lets it (r_min is far below the hole's 10 mm radius): w/2 plus the edge margin.
+    assert fam.tags["source"] == "hole"
+    assert len({int(np.sign(k)) for k in fam.offsets if k}) == 1
     radii = []
     for st in family_strands(fs):
         if st.source.startswith(fam.id + " "):
@@ -246,7 +249,56 @@ def test_annulus_seeds_one_closed_family_of_concentric_offsets():
     radii = np.sort(radii)
     steps = np.diff(radii)
     assert len(radii) >= 9 and np.allclose(steps, W, atol=0.02)
+    assert abs(radii[0] - (10 + 0.6 * W)) < 0.02 and radii[-1] < 20 - 0.1 * W
     assert res.quality["loops"]["covered"] >= 0.9
+
+
+def _hole_families(fs):
+    return [f for f in fs.families if f.tags.get("source") == "hole"]
+
+
+def test_a_small_round_hole_gets_rings_from_as_close_as_r_min_lets_them():
+    # A 5 mm hole (radius 2.5) in a 14 mm block, r_min 3 mm: the first ring sits at the smallest
+    # radius the fiber turns at, r_min (1 + ROOT_RADIUS_MARGIN) = 3.15 mm, the others at +w;
+    # every printed ring keeps r_min.
+    from cam.seeding import ROOT_RADIUS_MARGIN
+
+    poly = box(-7, -7, 7, 7).difference(Point(0, 0).buffer(2.5, 128))
+    res = seed_layer(poly, None, road_width=W, configurations="loops")
+    fs = res.configurations["loops"]
+    (fam,) = _hole_families(fs)
+    assert fam.closed
+    r_first = SeedOptions().min_radius * (1 + ROOT_RADIUS_MARGIN)
+    radii = []
+    for st in family_strands(fs):
+        if st.source.startswith(fam.id + " ") and st.closed:
+            r = np.hypot(st.points[:, 0], st.points[:, 1])
+            assert r.std() < 0.03
+            radii.append(r.mean())
+    radii = np.sort(radii)
+    assert len(radii) >= 4 and abs(radii[0] - r_first) < 0.03 and np.allclose(np.diff(radii), W, atol=0.03)
+    assert min(_span_radii(fam)) >= SeedOptions().min_radius
+    # The skeleton loop's rings towards the hole turn tighter than r_min and were cut there: it
+    # covered 0.78 of the block, the hole's rings 0.88 (its corners stay to the gap fill).
+    assert res.quality["loops"]["covered"] >= 0.85
+
+
+def test_no_rings_round_a_sharp_hole_or_one_the_field_crosses():
+    from geometry.field import OrientationField
+
+    tri = Polygon([(-4, -3), (4, -3), (0, 4)])
+    res = seed_layer(box(-9, -9, 9, 9).difference(tri), None, road_width=W, configurations="loops")
+    assert not _hole_families(res.configurations["loops"])  # tips: the skeleton loops fill it
+    round_hole = box(-15, -10, 15, 10).difference(Point(0, 0).buffer(4, 128))
+    along_x = OrientationField.uniform(0.0, bounds=(-20, -20, 20, 20))
+    res = seed_layer(round_hole, along_x, road_width=W, configurations="loops")
+    assert not _hole_families(res.configurations["loops"])  # tension along x: no rings
+    xs = np.linspace(-20, 20, 81)
+    X, Y = np.meshgrid(xs, xs)
+    hoop = OrientationField.from_grid(xs, xs, np.arctan2(Y, X) + np.pi / 2)
+    res = seed_layer(round_hole, hoop, road_width=W, configurations="loops")
+    (fam,) = _hole_families(res.configurations["loops"])
+    assert len(fam.offsets) >= 5  # the field runs round the hole: rings out to the plate's edges
 
 
 def test_loops_move_a_member_between_hole_and_boundary_to_fill_it():
@@ -310,16 +362,16 @@ def test_huge_boundary_is_simplified():
 
 
 # Covered fraction the radius rule (r_min = 3 mm) leaves: the MBB holes have corners far
-# tighter than 3 mm and the L bracket's holes a radius of 2.5 mm, and the rings of "loops"
-# stepping towards them are cut there (0.91 / 0.916 without the rule). The void fill (last pass,
-# roads parallel to their neighbours in what is left) and the outer walks' extra rings lift
-# MBB loops 0.848 -> 0.859 and L bracket loops 0.842 -> 0.885; the MBB hole tips and truss nodes
-# are voids a few mm across in which few pieces >= 4 w that keep r_min and the alignment fit.
+# tighter than 3 mm, and the rings of "loops" stepping towards them are cut there. The void fill
+# (last pass, roads parallel to their neighbours in what is left) and the outer walks' extra
+# rings lift MBB loops 0.848 -> 0.859; its hole tips and truss nodes are voids a few mm across in
+# which few pieces >= 4 w keep r_min and the alignment fit. The L bracket's 5 mm holes are round:
+# their rings step outwards from a first ring at 3.15 mm radius (0.885 -> 0.910).
 # The MBB branches: alignment first by default (misaligned corner roads are not laid), which leaves
 # the beam's two sharp corners partly void (0.888 -> 0.893 with the void fill); each member's
 # offsets at the lateral phase that fills it best (4 roads at ±w/2, ±3w/2 in a member 4 w wide,
 # not 3 centred ones) lift it to 0.904, over the 90 % target.
-COVERED_MIN = {("mbb", "loops"): 0.855, ("l_bracket", "loops"): 0.88}
+COVERED_MIN = {("mbb", "loops"): 0.855}
 
 
 @pytest.mark.parametrize("name", ["mbb", "plate_hole", "l_bracket"])
@@ -431,7 +483,8 @@ def test_void_fill_covers_more_within_the_piece_and_alignment_budget(fixture_see
                 f1 = alignment_eq5(with_fill.configurations[config], fld)
                 assert f1 >= f0 - 0.005, (name, config, f0, f1)
             gained = max(gained, q1["covered"] - q0["covered"])
-        assert gained >= 0.005, name
+        # The L bracket's rings round its holes leave little for the fill (0.004 in each configuration).
+        assert gained >= {"mbb": 0.005, "l_bracket": 0.003}[name], name
 
 
 def test_road_directions_follow_the_nearest_kept_road():
