@@ -1326,6 +1326,8 @@ class _Realiser:
         self._seglen: dict = {}
         self._curves: dict = {}
         self._segs: dict = {}
+        self._at: dict = {}   # (road, forwards, offset, parameter bytes) -> points (see _road_at)
+        self._arc: dict = {}  # (road, forwards[, parameter bytes]) -> arc lengths (see _blend_arc)
 
     def kappa(self, key) -> float:
         if key not in self._kappa:
@@ -1351,38 +1353,67 @@ class _Realiser:
             self._curves[key] = f
         return self._curves[key]
 
+    def _road_at(self, e, fwd: bool, t: np.ndarray, k=None) -> np.ndarray:
+        """Points (n, 2) mm of offset ``k`` (default: road ``e``'s own) at road ``e``'s local parameters
+        ``t`` (n,) in [0, 1], walked forwards or backwards; memoised by ``t``'s bytes, read-only.
+
+        The audit realises every lane as a blend over the roads it covers, and :func:`sample_adaptive`
+        starts every one of them at the same parameters, so the same evaluations come back again and
+        again; memoised, they are the very floats the evaluation gives (same array in, same array out)."""
+        fi, k_own, _s, _ja, _jb, ua, ub = self.ctx.road[e][:7]
+        k = k_own if k is None else k
+        memo = (e, fwd, k, t.tobytes())
+        pts = self._at.get(memo)
+        if pts is None:
+            du = ub - ua
+            pts = self.curve((fi, k))(ua + du * t if fwd else ub - du * t)
+            pts.setflags(write=False)
+            self._at[memo] = pts
+        return pts
+
+    def _road_arc(self, e, fwd: bool) -> tuple[np.ndarray, np.ndarray]:
+        """(65 evenly spaced local parameters, arc length (mm) along road ``e`` walked ``fwd`` or not at
+        each): the lane blend's measure of how far along the road it is; cached."""
+        base = self._arc.get((e, fwd))
+        if base is None:
+            tt = np.linspace(0.0, 1.0, 65)
+            q = self._road_at(e, fwd, tt)
+            base = self._arc[(e, fwd)] = (tt, np.r_[0.0, np.cumsum(np.hypot(*np.diff(q, axis=0).T))])
+        return base
+
+    def _blend_arc(self, e, fwd: bool, t: np.ndarray) -> np.ndarray:
+        """:meth:`_road_arc` interpolated at local parameters ``t`` (n,), mm; memoised like
+        :meth:`_road_at`."""
+        memo = (e, fwd, t.tobytes())
+        s = self._arc.get(memo)
+        if s is None:
+            s = np.interp(t, *self._road_arc(e, fwd))
+            s.setflags(write=False)
+            self._arc[memo] = s
+        return s
+
     def segment(self, e, frm, blend=None):
         """Points of road ``e`` walked from node ``frm`` (first point included)."""
-        fi, k, s, ja, jb, ua, ub = self.ctx.road[e][:7]
-        sp = _Curve(self.curve((fi, k)))
-        fwd = frm == ja
+        fwd = frm == self.ctx.road[e][3]
         tol = self.opts.chord_tol
-        du = ub - ua
-
-        def par(t):
-            return ua + du * t if fwd else ub - du * t
-
         if blend is None:
             key = (e, fwd)
             if key not in self._segs:
-                pts, _ = sample_adaptive(lambda t: sp.evaluate(par(t)), 0.0, 1.0, tol)
+                pts, _ = sample_adaptive(lambda t: self._road_at(e, fwd, t), 0.0, 1.0, tol)
                 self._segs[key] = pts
             return self._segs[key]
-        src = _Curve(self.curve((fi, blend["from"])))
-        tt = np.linspace(0.0, 1.0, 65)
-        q = sp.evaluate(par(tt))
-        cum = np.r_[0.0, np.cumsum(np.hypot(*np.diff(q, axis=0).T))]
+        k_src = blend["from"]
         s0, L = blend["done"], blend["length"]
 
         def f(t):
             t = np.asarray(t, float)
-            sig = np.clip((s0 + np.interp(t, tt, cum)) / L, 0.0, 1.0)
+            sig = np.clip((s0 + self._blend_arc(e, fwd, t)) / L, 0.0, 1.0)
             sig = 0.5 * (1.0 - np.cos(math.pi * sig))
-            a, b = src.evaluate(par(t)), sp.evaluate(par(t))
+            a, b = self._road_at(e, fwd, t, k_src), self._road_at(e, fwd, t)
             return a + sig[:, None] * (b - a)
 
         pts, _ = sample_adaptive(f, 0.0, 1.0, tol)
-        blend["done"] += float(cum[-1])
+        blend["done"] += float(self._road_arc(e, fwd)[1][-1])
         return pts
 
     def strand(self, start, steps, index, measure: bool = True):

@@ -648,3 +648,74 @@ def test_lane_is_priced_as_the_walk_builds_it():
     strands, rep = order_layer(fs, "improved", tight)
     assert outside(strands) <= rep.budget["outside"]["limit"] + 1e-9
     assert rep.budget["outside"]["spent"] >= outside(strands) - 0.05
+
+
+# ------------------------------------------------------------------------- memoised road sampling
+
+
+def _segment_reference(real, e, frm, blend=None):
+    """The road sampling :meth:`_Realiser.segment` memoises, written out without any cache."""
+    from cam.ordering import sample_adaptive
+    from geometry.bezier import eval_at
+
+    fi, k, _s, ja, _jb, ua, ub = real.ctx.road[e][:7]
+    du = ub - ua
+
+    def curve(kk):
+        sp = real.ctx.offsets[(fi, kk)]
+        cp = sp.control_points()
+
+        def f(u):
+            seg, t = sp._split_param(np.asarray(u, float).ravel())
+            return eval_at(cp, seg, t)
+        return f
+
+    def par(t):
+        return ua + du * t if frm == ja else ub - du * t
+
+    own = curve(k)
+    if blend is None:
+        return sample_adaptive(lambda t: own(par(t)), 0.0, 1.0, real.opts.chord_tol)[0], None
+    src = curve(blend["from"])
+    tt = np.linspace(0.0, 1.0, 65)
+    q = own(par(tt))
+    cum = np.r_[0.0, np.cumsum(np.hypot(*np.diff(q, axis=0).T))]
+    s0, L = blend["done"], blend["length"]
+
+    def f(t):
+        t = np.asarray(t, float)
+        sig = np.clip((s0 + np.interp(t, tt, cum)) / L, 0.0, 1.0)
+        sig = 0.5 * (1.0 - np.cos(math.pi * sig))
+        a, b = src(par(t)), own(par(t))
+        return a + sig[:, None] * (b - a)
+
+    return sample_adaptive(f, 0.0, 1.0, real.opts.chord_tol)[0], s0 + float(cum[-1])
+
+
+def test_memoised_road_sampling_is_bit_for_bit_the_uncached_one():
+    """Roads and lane blends over them, sampled through the realiser's memo (twice: the second time
+    from the memo), equal the uncached sampling exactly, and the memo's arrays cannot be written."""
+    from cam.ordering import _Ctx, _Realiser
+
+    fs = FamilySet([rings(3, 1.0, radius=12.0), straight_family(3, 1.0)])
+    G = build_graph(fs, True, r_min=3.0, turn_policy="auto")
+    real = _Realiser(_Ctx(G), OrderingOptions(r_min=3.0, chord_tol=TOL))
+    offsets = {k for (_, k) in real.ctx.offsets}
+    n_blend = 0
+    for _ in range(2):
+        for e, (fi, k, _s, ja, jb, *_r) in enumerate(real.ctx.road):
+            for frm in (ja, jb):
+                want, _ = _segment_reference(real, e, frm)
+                got = real.segment(e, frm)
+                assert np.array_equal(got, want)
+                for k_src in sorted({k - 1, k + 1} & offsets):
+                    if (fi, k_src) not in real.ctx.offsets:
+                        continue
+                    for done, length in ((0.0, 4.0), (1.3, 2.5)):
+                        b = {"from": k_src, "done": done, "length": length}
+                        want, done_want = _segment_reference(real, e, frm, dict(b))
+                        got = real.segment(e, frm, b)
+                        assert np.array_equal(got, want) and b["done"] == done_want
+                        n_blend += 1
+    assert n_blend > 20 and len(real._at) > len(real._segs)
+    assert not any(a.flags.writeable for a in real._at.values())
