@@ -1417,8 +1417,9 @@ class _Realiser:
         return pts
 
     def strand(self, start, steps, index, measure: bool = True):
-        """Strand ``index`` of a walk: (Strand, its TurnInfo list); ``measure=False`` leaves the sampled
-        connections' radii unmeasured (inf), for callers that judge the points themselves."""
+        """Strand ``index`` of a walk: (Strand, its TurnInfo list); ``measure=False`` leaves the turns
+        unmeasured (sampled connections' radii inf, every ``outside`` None), for callers that judge the
+        points themselves and drop the turns (the audit's trial strands)."""
         ctx = self.ctx
         chunks = [ctx.pos[start][None, :]]
         n_pts = 1
@@ -1429,6 +1430,7 @@ class _Realiser:
         used: list = []
         # (turn, first, last raw point index) of sampled connections, measured once the strand is whole
         sampled: list[tuple[TurnInfo, int, int]] = []
+        boundary = self.opts.boundary if measure else None  # None: _outside gives None at no cost
         for si, st in enumerate(steps):
             if st[0] == "road":
                 _, e, frm, to = st
@@ -1440,10 +1442,10 @@ class _Realiser:
                 if b is not None:
                     b["points"].append(pts)
                     if b["done"] >= b["length"] - 1e-9:
-                        self._finish_lane(b, turns, sampled)
+                        self._finish_lane(b, turns, sampled, boundary)
                         blend = None
                 elif blend is not None:
-                    self._finish_lane(blend, turns, sampled)
+                    self._finish_lane(blend, turns, sampled, boundary)
                     blend = None
                 chunks.append(pts[1:])
                 n_pts += len(pts) - 1
@@ -1470,7 +1472,7 @@ class _Realiser:
                     pts = pts[1:]
                 pts[-1] = ctx.pos[to]
                 turns.append(TurnInfo(d["turn"], fams[fi].id, (k_from, k_to), math.inf,
-                                      0.0, _outside(pts, self.opts.boundary), index, n_pts - 1))
+                                      0.0, _outside(pts, boundary), index, n_pts - 1))
                 sampled.append((turns[-1], n_pts - 1, n_pts - 1 + len(pts)))
                 chunks.append(pts)
                 n_pts += len(pts)
@@ -1481,7 +1483,7 @@ class _Realiser:
                 pts, kind, rad = _staggered_uturn(e0, ctx.pos[to], v, self.r_min, self.loop, self.opts.chord_tol)
                 reach = float(np.max((pts - e0) @ v))
                 turns.append(TurnInfo(kind, fams[fi].id, (k_from, k_to), rad, max(reach, 0.0),
-                                      _outside(pts, self.opts.boundary), index, n_pts - 1))
+                                      _outside(pts, boundary), index, n_pts - 1))
                 chunks.append(pts)
                 n_pts += len(pts)
             else:
@@ -1489,9 +1491,9 @@ class _Realiser:
                 blend = {"family": fi, "from": k_from, "to": k_to, "length": max(L, 1e-6), "done": 0.0,
                          "points": [], "start": n_pts - 1, "strand": index, "fid": fams[fi].id}
         if blend is not None:
-            self._finish_lane(blend, turns, sampled)
+            self._finish_lane(blend, turns, sampled, boundary)
         pts = np.vstack(chunks)
-        keep = np.r_[True, np.hypot(*np.diff(pts, axis=0).T) > 1e-9]
+        keep = np.concatenate(([True], np.hypot(*np.diff(pts, axis=0).T) > 1e-9))
         # connection indices refer to kept points
         remap = np.cumsum(keep) - 1
         pts = pts[keep]
@@ -1539,10 +1541,10 @@ class _Realiser:
             avail += float(self.ctx.road[st[1]][7])
         return tuple(cover), (avail if need is None else min(need, avail))
 
-    def _finish_lane(self, b, turns, sampled):
-        pts = np.vstack(b["points"]) if b["points"] else np.zeros((0, 2))
+    def _finish_lane(self, b, turns, sampled, boundary):
+        pts = np.vstack(b["points"]) if b["points"] and boundary is not None else np.zeros((0, 2))
         turns.append(TurnInfo("lane", b["fid"], (b["from"], b["to"]), math.inf,
-                              0.0, _outside(pts, self.opts.boundary), b["strand"], b["start"]))
+                              0.0, _outside(pts, boundary), b["strand"], b["start"]))
         sampled.append((turns[-1], b["start"], b["start"] + sum(max(len(p) - 1, 0) for p in b["points"])))
 
     def run(self, walk: _Walk):
@@ -1663,7 +1665,7 @@ def _self_overlap(points: np.ndarray, w: float) -> float:
         return 0.0
     a = np.arctan2(d[:, 1], d[:, 0])
     turn = np.abs((np.diff(a) + math.pi) % (2 * math.pi) - math.pi)
-    pid = np.floor(np.r_[0.0, np.cumsum(turn)] / PIECE_TURN).astype(int)  # per segment
+    pid = np.floor(np.concatenate(([0.0], np.cumsum(turn))) / PIECE_TURN).astype(int)  # per segment
     cuts = np.flatnonzero(np.diff(pid)) + 1
     if not cuts.size:
         return 0.0
@@ -1960,6 +1962,8 @@ def _section_overlap(fp, sec: np.ndarray, w: float, steps, tree, fps) -> float:
     own = {st[1] for st in steps if st[0] == "road"}
     near = [int(i) for i in tree.query(fp) if int(i) not in own]
     # summed, not united: the roads themselves barely overlap, and a sum errs on the safe side
+    if len(near) > 1:
+        shapely.prepare(fp)  # one footprint against several: the prepared predicate (same answers) is cheaper
     ov = _overlap_areas(fp, fps[near]).sum() if near else 0.0
     return float(ov) + _self_overlap(sec, w)
 
@@ -2085,7 +2089,7 @@ def _radius_near(points: np.ndarray, ranges) -> list[float]:
     rad = turning_radii(points, window=RADIUS_WINDOW)
     if len(rad) != len(points):
         return [math.inf] * len(ranges)
-    s = np.r_[0.0, np.cumsum(np.hypot(*np.diff(points, axis=0).T))]
+    s = np.concatenate(([0.0], np.cumsum(np.hypot(*np.diff(points, axis=0).T))))
     out = []
     for a, b in ranges:
         near = (s >= s[a] - RADIUS_WINDOW / 2) & (s <= s[max(a, b)] + RADIUS_WINDOW / 2)
