@@ -277,6 +277,10 @@ class OrderingReport:
 # sampling and radii
 
 
+_QUARTERS = np.array([0.25, 0.5, 0.75])
+_START_PARAMS: dict = {}  # (u0, u1, n0) -> read-only np.linspace(u0, u1, n0 + 1)
+
+
 def sample_adaptive(f, u0: float, u1: float, tol: float, n0: int = 8, max_rounds: int = 24):
     """Sample a planar curve ``f(u) -> (n, 2)`` mm on [u0, u1] until every chord is within ``tol`` mm.
 
@@ -284,11 +288,20 @@ def sample_adaptive(f, u0: float, u1: float, tol: float, n0: int = 8, max_rounds
     halved, all at once per round (vectorised), so samples gather where the curvature is high.
     Returns (points (M, 2) mm, parameters (M,)), both ends included.
     """
-    u = np.linspace(u0, u1, n0 + 1)
+    # Called tens of thousands of times on a few dozen points (every road and lane blend the audit
+    # realises), so the fixed costs are trimmed: the start parameters are built once per (u0, u1, n0)
+    # and the halving inserts by mask; every float is the one np.linspace / np.diff / np.insert gives.
+    key = (u0, u1, n0)
+    u = _START_PARAMS.get(key)
+    if u is None:
+        u = np.linspace(u0, u1, n0 + 1)
+        u.setflags(write=False)
+        if len(_START_PARAMS) < 256:
+            _START_PARAMS[key] = u
     p = np.asarray(f(u), dtype=float)
-    fr = np.array([0.25, 0.5, 0.75])
+    fr = _QUARTERS
     for _ in range(max_rounds):
-        du = np.diff(u)
+        du = u[1:] - u[:-1]
         uq = (u[:-1, None] + du[:, None] * fr[None, :]).ravel()
         pq = np.asarray(f(uq), dtype=float).reshape(-1, 3, 2)
         a, b = p[:-1], p[1:]
@@ -302,8 +315,16 @@ def sample_adaptive(f, u0: float, u1: float, tol: float, n0: int = 8, max_rounds
         if not bad.any():
             break
         idx = np.flatnonzero(bad)
-        u = np.insert(u, idx + 1, uq.reshape(-1, 3)[idx, 1])
-        p = np.insert(p, idx + 1, pq[idx, 1], axis=0)
+        # np.insert(u, idx + 1, mid): the midpoints land after their interval's start, shifted by the
+        # midpoints inserted before them
+        at = idx + 1 + np.arange(len(idx))
+        old = np.ones(len(u) + len(idx), dtype=bool)
+        old[at] = False
+        u2 = np.empty(len(old))
+        u2[old], u2[at] = u, uq[3 * idx + 1]
+        p2 = np.empty((len(old), 2))
+        p2[old], p2[at] = p, pq[idx, 1]
+        u, p = u2, p2
     return p, u
 
 

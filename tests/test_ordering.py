@@ -719,3 +719,49 @@ def test_memoised_road_sampling_is_bit_for_bit_the_uncached_one():
                         n_blend += 1
     assert n_blend > 20 and len(real._at) > len(real._segs)
     assert not any(a.flags.writeable for a in real._at.values())
+
+
+def _sample_adaptive_reference(f, u0, u1, tol, n0=8, max_rounds=24):
+    """:func:`cam.ordering.sample_adaptive` as first written (np.linspace, np.diff, np.insert)."""
+    u = np.linspace(u0, u1, n0 + 1)
+    p = np.asarray(f(u), dtype=float)
+    fr = np.array([0.25, 0.5, 0.75])
+    for _ in range(max_rounds):
+        du = np.diff(u)
+        uq = (u[:-1, None] + du[:, None] * fr[None, :]).ravel()
+        pq = np.asarray(f(uq), dtype=float).reshape(-1, 3, 2)
+        a, b = p[:-1], p[1:]
+        d = b - a
+        ln = np.hypot(d[:, 0], d[:, 1])
+        rel = pq - a[:, None, :]
+        cross = np.abs(d[:, None, 0] * rel[..., 1] - d[:, None, 1] * rel[..., 0])
+        dist = np.where(ln[:, None] > 1e-12, cross / np.maximum(ln[:, None], 1e-12),
+                        np.hypot(rel[..., 0], rel[..., 1]))
+        bad = dist.max(axis=1) > tol
+        if not bad.any():
+            break
+        idx = np.flatnonzero(bad)
+        u = np.insert(u, idx + 1, uq.reshape(-1, 3)[idx, 1])
+        p = np.insert(p, idx + 1, pq[idx, 1], axis=0)
+    return p, u
+
+
+def test_sample_adaptive_is_bit_for_bit_the_plain_insert_version():
+    """The trimmed sampler gives the very points and parameters of the np.insert one, on curves that
+    need no refinement, a little and a lot (a cusp), forwards and on a sub-range, and with the round
+    limit hit."""
+    from cam.ordering import _cubic, sample_adaptive
+
+    rng = np.random.default_rng(7)
+    cases = [np.array([[0, 0], [1, 0], [2, 0], [3, 0.0]]), np.array([[0, 0], [4, 4], [0, 4], [4, 0.0]])]
+    cases += [rng.uniform(-10, 10, (4, 2)) for _ in range(20)]
+    refined = 0
+    for cp in cases:
+        def f(t, cp=cp):
+            return _cubic(cp, t)
+        for u0, u1, tol, rounds in ((0.0, 1.0, 0.01, 24), (0.2, 0.7, 0.001, 24), (0.0, 1.0, 1e-6, 3)):
+            want = _sample_adaptive_reference(f, u0, u1, tol, max_rounds=rounds)
+            got = sample_adaptive(f, u0, u1, tol, max_rounds=rounds)
+            assert np.array_equal(got[0], want[0]) and np.array_equal(got[1], want[1])
+            refined += len(got[1]) > 9
+    assert refined > 40
