@@ -146,8 +146,9 @@ VOID_PIECE_SHARE = 0.12
 #: this share of its convex hull's, ...
 HOLE_RING_CONVEXITY = 0.97
 #: ... the smallest radius of its edge is at least this share of its inscribed circle's radius
-#: (a circle: 1, an ellipse 2:1 or a slot: 0.5 and 1; a triangle with rounded tips: far less), ...
-HOLE_RING_ROUNDNESS = 0.5
+#: (a circle or a slot: 1, an ellipse: its axis ratio, a triangle with tips rounded to a fifth of
+#: its inscribed radius: 0.2 — rings round it covered 0.91-0.93 against the loops' 0.93-0.94), ...
+HOLE_RING_ROUNDNESS = 0.25
 #: ... the first ring that keeps r_min stands off it by at most this many w, ...
 HOLE_RING_STANDOFF = 1.5
 #: ... and, with a field, a ring is laid while at least this share of its length runs within
@@ -2480,15 +2481,35 @@ def _loop_candidates(ma: MedialAxis, grp: _Groups, field, opts: SeedOptions, cap
     return cands
 
 
-def _edge_radius(hole: Polygon, w: float) -> float:
-    """Smallest radius of curvature of a convex hole's edge, mm, read on its offset at w/2 (whose
-    radius is the edge's plus w/2, and which rounds off a tessellated edge's facets)."""
-    probe = hole.buffer(w / 2, quad_segs=16).exterior
-    q, _s = _resample(np.asarray(probe.coords)[:-1], min(w / 2, probe.length / 64), True)
-    d1 = np.roll(q, -1, 0) - q
-    d0 = q - np.roll(q, 1, 0)
-    turn = np.abs(np.arctan2(d0[:, 0] * d1[:, 1] - d0[:, 1] * d1[:, 0], _rowdot(d0, d1)))
-    return float(np.min(_rownorm(d1) / np.maximum(turn, 1e-12))) - w / 2
+def _edge_radius(hole: Polygon, opts: SeedOptions) -> float:
+    """Smallest radius of curvature of a convex hole's edge, mm: that of a closed root fitted to its
+    offset at w/2, less w/2. (Read off the polyline instead, a tessellated hole's facet corners
+    count as tight turns: a 5 mm hole of 24 facets read 0.85 mm.)"""
+    probe = np.asarray(hole.buffer(opts.w / 2, quad_segs=16).exterior.coords)[:-1]
+    root, _ = fit_root(probe, True, opts.fit_tolerance, opts.max_knots, min_radius=0.0)
+    return float(_segment_min_radius(root).min()) - opts.w / 2
+
+
+def _hole_cells(part: Polygon, holes: list[Polygon], step: float) -> np.ndarray:
+    """(H,) the farthest distance, mm, from each hole of the part's points nearer to it than to
+    any other hole (sampled on a grid ``step`` apart): how far its rings can reach before they
+    meet the rings of another hole, or leave the part."""
+    x0, y0, x1, y1 = part.bounds
+    gx, gy = np.meshgrid(np.arange(x0, x1, step) + step / 2, np.arange(y0, y1, step) + step / 2)
+    g = np.column_stack([gx.ravel(), gy.ravel()])
+    g = g[shapely.contains_xy(part, g[:, 0], g[:, 1])]
+    if not len(g):
+        return np.zeros(len(holes))
+    pts, owner = [], []
+    for i, h in enumerate(holes):
+        q, _s = _resample(np.asarray(h.exterior.coords)[:-1], step / 2, True)
+        pts.append(q)
+        owner.append(np.full(len(q), i))
+    dist, at = cKDTree(np.vstack(pts)).query(g)
+    near = np.concatenate(owner)[at]
+    far = np.zeros(len(holes))
+    np.maximum.at(far, near, dist)
+    return far
 
 
 def _rings_along_field(hole: Polygon, part: Polygon, field, d_first: float, n: int,
@@ -2518,35 +2539,45 @@ def _hole_ring_candidates(part: Polygon, field, opts: SeedOptions, cap: int, pre
     radius rho turns at rho + d, so the first ring sits at max(w/2 + margin, r_min·(1 +
     ROOT_RADIUS_MARGIN) - rho), as close as the fiber can turn (a 5 mm hole at r_min 3 mm: its
     first ring at 0.65 mm rather than the skeleton loop's, whose offsets towards the hole are cut
-    where they turn tighter). The root is that first ring; its offsets step outwards at w, as far
-    as the part reaches (the packer cuts them where they leave it or meet other roads), and, with
-    a field, only as far as the field runs round the hole (:func:`_rings_along_field`; a hole
-    the field runs round for fewer than :data:`HOLE_RING_MIN_ALIGNED` rings gets none). Sharp TOO
-    holes do not qualify and keep the skeleton loops."""
+    where they turn tighter), and a little farther where the fitted ring turns tighter than that
+    (a slot, where its sides meet its ends). The root is that first ring; its offsets step
+    outwards at w, out to the farthest point of the part nearer to this hole than to any other
+    (:func:`_hole_cells`; the packer cuts them where they leave the part or meet other roads),
+    and, with a field, only as far as the field runs round the hole (:func:`_rings_along_field`,
+    capped at ``cap``; a hole the field runs round for fewer than :data:`HOLE_RING_MIN_ALIGNED`
+    rings gets none). Sharp TOO holes do not qualify and keep the skeleton loops."""
     w = opts.w
+    holes = [Polygon(r) for r in part.interiors]
+    reach = None  # computed for the first hole that qualifies
     cands = []
-    for hi, interior in enumerate(part.interiors):
-        hole = Polygon(interior)
+    for hi, hole in enumerate(holes):
         if hole.area <= 0 or hole.area < HOLE_RING_CONVEXITY * hole.convex_hull.area:
             continue
-        rho = _edge_radius(hole, w)
+        rho = _edge_radius(hole, opts)
         inscribed = float(shapely.maximum_inscribed_circle(hole, 0.01 * w).length)
         if rho < HOLE_RING_ROUNDNESS * inscribed:
             continue  # a corner or a tip: rings would stand off it (the skeleton loops fill it better)
         d_first = max(w / 2 + opts.margin, opts.root_radius - rho)
-        if d_first > HOLE_RING_STANDOFF * w:
+        root = None
+        while d_first <= HOLE_RING_STANDOFF * w:
+            ring = np.asarray(hole.buffer(d_first, quad_segs=32).exterior.coords)[:-1]
+            # No smoothing: it aims above root_radius and cannot shrink a ring just round enough.
+            root, _ = fit_root(ring, True, opts.fit_tolerance, opts.max_knots, min_radius=0.0)
+            short = opts.root_radius - float(_segment_min_radius(root).min())
+            if short <= 1e-9:
+                break
+            d_first += max(short, 0.01 * w)  # a ring d farther out turns about d wider
+            root = None
+        if root is None:
             continue
-        n_out = min(cap, int(math.ceil((float(shapely.hausdorff_distance(hole, part.exterior)) - d_first) / w)))
+        if reach is None:
+            reach = _hole_cells(part, holes, w)
+        n_out = int(math.ceil((float(reach[hi]) - d_first) / w))
         if field is not None:
-            n_out = _rings_along_field(hole, part, field, d_first, n_out, opts) - 1
+            n_out = _rings_along_field(hole, part, field, d_first, min(cap, n_out), opts) - 1
             if n_out + 1 < HOLE_RING_MIN_ALIGNED:
                 continue  # the field runs round the hole for a ring at most: the loops do as well
         if n_out < 0:
-            continue
-        ring = np.asarray(hole.buffer(d_first, quad_segs=32).exterior.coords)[:-1]
-        # No smoothing: it aims above root_radius and cannot shrink a ring that is just round enough.
-        root, _ = fit_root(ring, True, opts.fit_tolerance, opts.max_knots, min_radius=0.0)
-        if opts.min_radius > 0 and float(_segment_min_radius(root).min()) < opts.span_radius:
             continue
         dmax = (n_out + 1) * w
         root, _ = _refine_root(root, [-dmax, dmax], opts.refine_tolerance * w, r_min=opts.min_radius, step=w)

@@ -276,11 +276,61 @@ def test_a_small_round_hole_gets_rings_from_as_close_as_r_min_lets_them():
             assert r.std() < 0.03
             radii.append(r.mean())
     radii = np.sort(radii)
-    assert len(radii) >= 4 and abs(radii[0] - r_first) < 0.03 and np.allclose(np.diff(radii), W, atol=0.03)
+    # (The cubic ring fitted at exactly r_first turns at about 3.12 mm somewhere: it is pushed out
+    # until its root keeps r_first.)
+    assert len(radii) >= 4 and r_first - 0.01 < radii[0] < r_first + 0.05
+    assert np.allclose(np.diff(radii), W, atol=0.03)
     assert min(_span_radii(fam)) >= SeedOptions().min_radius
     # The skeleton loop's rings towards the hole turn tighter than r_min and were cut there: it
     # covered 0.78 of the block, the hole's rings 0.88 (its corners stay to the gap fill).
     assert res.quality["loops"]["covered"] >= 0.85
+
+
+def test_hole_rings_reach_the_far_side_of_an_off_centre_hole_and_a_faceted_one():
+    # No field: the rings reach out to the part's farthest point nearer to this hole than to any
+    # other, not just max_offsets rings (capped at 12 they hid the skeleton loop, which gave up,
+    # and left the far side empty: 0.62 of this box). A 24-facet hole reads its edge radius from
+    # a fitted ring, not from the facet corners, and gets rings too.
+    res = seed_layer(box(-15, -10, 15, 10).difference(Point(-8, 3).buffer(2.5, 128)), None,
+                     road_width=W, configurations="loops")
+    (fam,) = _hole_families(res.configurations["loops"])
+    far = np.hypot(15 + 8, 10 + 3) - 2.5  # the farthest corner from the hole's edge
+    assert max(abs(k) for k in fam.offsets) * W > far - 3 * W
+    assert res.quality["loops"]["covered"] >= 0.93
+    faceted = box(-7, -7, 7, 7).difference(Point(0, 0).buffer(2.5, 6))
+    res = seed_layer(faceted, None, road_width=W, configurations="loops")
+    (fam,) = _hole_families(res.configurations["loops"])
+    assert min(_span_radii(fam)) >= SeedOptions().min_radius
+    assert res.quality["loops"]["covered"] >= 0.85
+
+
+def test_hole_rings_need_a_round_hole_and_a_field_round_it_for_two_rings():
+    from shapely import affinity
+
+    from geometry.field import OrientationField
+
+    # Without r_min every convex hole could have rings; a triangle with tips rounded to 1 mm
+    # (edge radius against an inscribed radius of 5.8 mm: 0.05) keeps the skeleton loops, which
+    # fill it better (0.94 against 0.91 with rings).
+    tri = Polygon([(-10, -5.8), (10, -5.8), (0, 11.5)]).buffer(-1.0).buffer(1.0, 64)
+    res = seed_layer(box(-16, -10, 16, 16).difference(tri), None, road_width=W, min_radius=0.0,
+                     configurations="loops")
+    assert not _hole_families(res.configurations["loops"])
+    # A long smooth hole is round enough (an ellipse 32 x 12 mm: 0.375): rings, and more covered.
+    ell = affinity.scale(Point(0, 0).buffer(1.0, 128), 16, 6)
+    res = seed_layer(box(-24, -12, 24, 12).difference(ell), None, road_width=W, configurations="loops")
+    assert len(_hole_families(res.configurations["loops"])) == 1
+    assert res.quality["loops"]["covered"] >= 0.94
+    # A field that runs round the 5 mm hole out to radius `hoop` only, along x beyond.
+    xs = np.linspace(-20, 20, 161)
+    X, Y = np.meshgrid(xs, xs)
+    hole = box(-12, -12, 12, 12).difference(Point(0, 0).buffer(2.5, 128))
+    counts = {}
+    for hoop in (3.6, 4.5):  # rings at 3.15, 4.05, ... mm radius: one ring round, or two
+        theta = np.where(np.hypot(X, Y) < hoop, np.arctan2(Y, X) + np.pi / 2, 0.0)
+        res = seed_layer(hole, OrientationField.from_grid(xs, xs, theta), road_width=W, configurations="loops")
+        counts[hoop] = [len(f.offsets) for f in _hole_families(res.configurations["loops"])]
+    assert counts[3.6] == [] and counts[4.5] == [2]
 
 
 def test_no_rings_round_a_sharp_hole_or_one_the_field_crosses():
@@ -944,3 +994,16 @@ def test_traced_orbits_reused_from_the_cache_equal_a_fresh_trace():
     assert [c for _, c in again] == [c for _, c in fresh]
     assert all(a.tobytes() == b.tobytes() for (a, _), (b, _) in zip(again, fresh))
     assert not all(c for _, c in again)  # the wall opened the orbits it crosses
+
+
+def test_hole_ring_roots_keep_the_root_radius_on_the_l_bracket(fixture_seeds):
+    from cam.seeding import ROOT_RADIUS_MARGIN
+
+    _poly, res = fixture_seeds["l_bracket"]
+    fams = _hole_families(res.configurations["loops"])
+    assert len(fams) == 2  # its two 5 mm holes
+    for fam in fams:
+        u = np.linspace(0, fam.root.n_segments, 64 * fam.root.n_segments + 1)
+        r = 1.0 / np.abs(fam.root.curvature(u)).max()
+        assert r >= SeedOptions().min_radius * (1 + ROOT_RADIUS_MARGIN) * 0.999, (fam.id, r)
+        assert min(_span_radii(fam)) >= SeedOptions().min_radius
