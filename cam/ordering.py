@@ -1231,20 +1231,31 @@ def _walk(ctx: _Ctx, start: int, bound: tuple | None = None) -> _Walk | None:
             j, want = other, arrive
         return total
 
+    after_cache = ctx._after  # ctx.after's own list, read directly on the hot path
     while left > 0:
-        best = first_unprinted(options)
+        # first_unprinted(options), inline: this loop runs once per road of every walk
+        for best in options:
+            if not printed[best[1]]:
+                break
+        else:
+            best = None
         if best is not None:
             _, e, other, arrive, h = best
-            options = after(h)
+            options = after_cache[h]
+            if options is None:
+                options = after(h)
             steps.append(("road", e, cur, other))
             printed[e] = True
             left -= 1
             rem[cur] -= 1
             rem[other] -= 1
-            for x in (cur, other):
-                if rem[x] <= 0 and place[x] >= 0 and live_t[place[x]]:
-                    live_t[place[x]] = False
-                    n_live_t -= 1
+            # a travel node whose roads are all printed leaves the cut's pool (both ends, unrolled)
+            if rem[cur] <= 0 and place[cur] >= 0 and live_t[place[cur]]:
+                live_t[place[cur]] = False
+                n_live_t -= 1
+            if rem[other] <= 0 and place[other] >= 0 and live_t[place[other]]:
+                live_t[place[other]] = False
+                n_live_t -= 1
             v = arrive
             cur = other
             after_road = True
