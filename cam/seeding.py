@@ -2481,13 +2481,19 @@ def _loop_candidates(ma: MedialAxis, grp: _Groups, field, opts: SeedOptions, cap
     return cands
 
 
+def _ring_root(hole: Polygon, d: float, opts: SeedOptions, quad_segs: int = 32) -> tuple[Spline, float]:
+    """A closed root fitted to the ring ``d`` mm round a hole, and its smallest radius of curvature,
+    mm. No smoothing: it aims above root_radius and cannot shrink a ring just round enough."""
+    ring = np.asarray(hole.buffer(d, quad_segs=quad_segs).exterior.coords)[:-1]
+    root, _ = fit_root(ring, True, opts.fit_tolerance, opts.max_knots, min_radius=0.0)
+    return root, float(_segment_min_radius(root).min())
+
+
 def _edge_radius(hole: Polygon, opts: SeedOptions) -> float:
-    """Smallest radius of curvature of a convex hole's edge, mm: that of a closed root fitted to its
-    offset at w/2, less w/2. (Read off the polyline instead, a tessellated hole's facet corners
-    count as tight turns: a 5 mm hole of 24 facets read 0.85 mm.)"""
-    probe = np.asarray(hole.buffer(opts.w / 2, quad_segs=16).exterior.coords)[:-1]
-    root, _ = fit_root(probe, True, opts.fit_tolerance, opts.max_knots, min_radius=0.0)
-    return float(_segment_min_radius(root).min()) - opts.w / 2
+    """Smallest radius of curvature of a convex hole's edge, mm: that of the ring fitted w/2 round
+    it, less w/2. (Read off the polyline instead, a tessellated hole's facet corners count as
+    tight turns: a 5 mm hole of 24 facets read 0.85 mm.)"""
+    return _ring_root(hole, opts.w / 2, opts, quad_segs=16)[1] - opts.w / 2
 
 
 def _hole_cells(part: Polygon, holes: list[Polygon], step: float) -> np.ndarray:
@@ -2560,10 +2566,8 @@ def _hole_ring_candidates(part: Polygon, field, opts: SeedOptions, cap: int, pre
         d_first = max(w / 2 + opts.margin, opts.root_radius - rho)
         root = None
         while d_first <= HOLE_RING_STANDOFF * w:
-            ring = np.asarray(hole.buffer(d_first, quad_segs=32).exterior.coords)[:-1]
-            # No smoothing: it aims above root_radius and cannot shrink a ring just round enough.
-            root, _ = fit_root(ring, True, opts.fit_tolerance, opts.max_knots, min_radius=0.0)
-            short = opts.root_radius - float(_segment_min_radius(root).min())
+            root, r = _ring_root(hole, d_first, opts)
+            short = opts.root_radius - r
             if short <= 1e-9:
                 break
             d_first += max(short, 0.01 * w)  # a ring d farther out turns about d wider
