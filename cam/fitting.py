@@ -167,6 +167,11 @@ class FitOptions:
         max_segment_constraints: with ``constraint="segment"``, a problem with more offset segments than
             this is aggregated per offset instead (``"offset"``): NLopt's CCSA dual has one variable per
             constraint and took minutes per iteration on automatically seeded layers (~1500 segments).
+        max_polygon_turn: largest turn (rad) of a root segment's control polygon at either handle end.
+            The Tiller–Hansen offsets lengthen handles by d·tan(turn/2), so a polygon that folds back
+            (turn → π: handles that overlap once knots have moved closer) gives every offset a cusp
+            that falls between the curvature samples; a one-segment half circle turns π/2 at each end.
+            Larger admits sharper polygons; ≥ π drops the constraint (``paper_exact`` has none).
     """
 
     min_radius: float = 3.0
@@ -192,6 +197,7 @@ class FitOptions:
     length_weight: float = 20.0
     max_segment_constraints: int = 400
     reachable_radius: bool = True
+    max_polygon_turn: float = 0.6 * math.pi
 
     def __post_init__(self) -> None:
         if self.algorithm not in ALGORITHMS:
@@ -582,6 +588,13 @@ class _Problem:
         self.knot_vars = np.zeros((0, 2), dtype=np.intp)
         self.knot_limit = np.zeros(0)
         self._setup_bounds()
+        # Segments whose control polygon may fold: those with a free parameter (a fixed one cannot
+        # move, and a fold it starts with is the seed's, not the fit's).
+        self.fold_cos = math.cos(options.max_polygon_turn)
+        if options.paper_exact or options.max_polygon_turn >= math.pi:
+            self.fold_segs = np.zeros(0, dtype=np.intp)
+        else:
+            self.fold_segs = np.flatnonzero((self.seg_vars >= 0).any(axis=1))
         if boundary is not None:
             # The grid also serves the report's outside fraction when the fit ignores the boundary.
             self._setup_boundary(boundary)
@@ -850,7 +863,7 @@ class _Problem:
         return gmax + np.log(ssum) / rho, ex / ssum[groups]
 
     def n_constraints(self) -> int:
-        m = self.knot_vars.shape[0]
+        m = self.knot_vars.shape[0] + 2 * self.fold_segs.size
         if self.opt.min_radius > 0:
             m += {"sample": int(self.cmask.sum()), "segment": self.I,
                   "offset": self.n_grp}.get(self.aggregation, self.n_fam_rows)
@@ -909,9 +922,45 @@ class _Problem:
                 J[rr, self.knot_vars[:, 0]] = gsd[:, 0]
                 J[rr, self.knot_vars[:, 1]] = gsd[:, 1]
                 jacs.append(J)
+        if self.fold_segs.size:
+            val, J = self._fold_rows(need)
+            parts.append(val)
+            if need:
+                jacs.append(J)
         result[:] = np.concatenate(parts) if parts else np.zeros(0)
         if need:
             grad[:] = np.concatenate(jacs, axis=0)
+
+    def _fold_rows(self, need: bool):
+        """cos(max_polygon_turn) − cos(turn) ≤ 0 at both handle ends of every foldable segment.
+
+        cos α = v̂·n_a and cos β = v̂·n_b, v the control polygon's middle leg; rows ordered
+        (α of each segment, then β of each). Uses the geometry of the last :meth:`evaluate`.
+        """
+        g = self._geo
+        seg = self.fold_segs
+        v = g["v"][seg]
+        vlen = np.sqrt(g["v2"][seg])[:, None]
+        u = v / vlen
+        rows, jac = [], []
+        for n, nu, end in ((g["na"][seg], g["nua"][seg], "a"), (g["nb"][seg], g["nub"][seg], "b")):
+            c = np.sum(u * n, axis=1)
+            rows.append(self.fold_cos - c)
+            if not need:
+                continue
+            # dc = w·dv + (v̂·n⊥)·dθ_end, with w = (n − c v̂)/|v| and v = Pb − d⁻_b n_b − Pa − d⁺_a n_a.
+            w = (n - c[:, None] * u) / vlen
+            dot = lambda p, q: p[:, 0] * q[:, 0] + p[:, 1] * q[:, 1]  # noqa: E731
+            own = dot(u, nu)
+            dtha = -g["dpa"][seg] * dot(w, g["nua"][seg]) + (own if end == "a" else 0.0)
+            dthb = -g["dmb"][seg] * dot(w, g["nub"][seg]) + (own if end == "b" else 0.0)
+            dc = np.stack([-w[:, 0], -w[:, 1], w[:, 0], w[:, 1], dtha, dthb,
+                           -dot(w, g["na"][seg]), -dot(w, g["nb"][seg])], axis=1)
+            idx = self.seg_vars[seg]
+            m = idx >= 0
+            r = np.arange(seg.size)[:, None] * self.V + idx
+            jac.append(-np.bincount(r[m], dc[m], seg.size * self.V).reshape(seg.size, self.V))
+        return np.concatenate(rows), (np.concatenate(jac, axis=0) if need else None)
 
     def max_violation(self, x) -> float:
         m = self.n_constraints()

@@ -299,6 +299,37 @@ def test_fixed_tangent_on_straight_family_in_uniform_field():
     assert rep.constraint_satisfied
 
 
+def _polygon_turns(spline: Spline) -> np.ndarray:
+    """Turn (rad) of every segment's control polygon at both handle ends."""
+    cp = spline.control_points()
+    leg = np.arctan2(*(cp[:, 2] - cp[:, 1])[:, ::-1].T)
+    ends = spline.angles[(np.arange(spline.n_segments) + 1) % spline.n_knots]
+    wrap = lambda a: np.abs(np.mod(a + np.pi, 2 * np.pi) - np.pi)  # noqa: E731
+    return np.r_[wrap(leg - spline.angles[:spline.n_segments]), wrap(ends - leg)]
+
+
+@pytest.mark.parametrize("eps", [1e-12, 1e-9, 1e-6])
+def test_fit_does_not_depend_on_the_last_bits(eps):
+    """Knots moved by eps (what another CPU's rounding does to a fit's path) give the same quality:
+    before the polygon-turn constraint, 4 of 8 such fits folded a segment's control polygon back
+    (turn ≈ π), whose Tiller–Hansen offsets then had a cusp (radius 0.0002 mm at 1024 samples)
+    between the constraint samples, and the back-off left f at 0.983-0.988 instead of 0.999."""
+    rng = np.random.default_rng(7)
+    opts = FitOptions(min_radius=2.0)
+    for _ in range(4):
+        fs = straight_set()
+        fs.families[0].root.fixed_tangent[0] = True
+        fs.families[0].root.knots[:] += rng.normal(0.0, eps, fs.families[0].root.knots.shape)
+        fitted, rep = fit_families(fs, OrientationField.uniform(0.3), opts)
+        assert rep.backed_off == 0 and rep.constraint_satisfied
+        # 0.9992-0.9994 measured over 31 perturbed starts; 0.998 leaves room for another path.
+        assert rep.f_after > 0.998
+        # The radius between the report's 64 samples too (a cusp is a spike narrower than 1/64).
+        dense = offset_min_radii(fitted, 1024)["line"][0]
+        assert dense >= opts.min_radius * (1 - opts.radius_tolerance)
+        assert _polygon_turns(fitted.families[0].root).max() <= opts.max_polygon_turn + 1e-3
+
+
 def test_shared_segments_stay_identical(mbb_fit):
     fitted, _ = mbb_fit
     shared = fitted.shared_segments()
