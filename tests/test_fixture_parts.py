@@ -187,7 +187,26 @@ def test_field_npz_is_the_major_principal_direction():
     assert abs(theta[0, 0]) < 0.05 and abs(theta[-1, -1]) < 0.05
 
 
-def test_fields_regenerate_byte_identically(tmp_path):
+def test_fields_regenerate_the_checked_in_fields(tmp_path):
+    """The script remakes the fixtures' numbers on any machine: the stresses and coordinates within
+    1e-9 (MPa, mm), the angle within 1e-9 rad modulo π (another BLAS/CPU moves the last bits of
+    arctan2 and the eigen-directions, 1.4e-14 rad measured, so bytes may differ)."""
     make_fields.build_all(tmp_path)
+    new_csv, old_csv = (np.loadtxt(d / "kirsch.csv", delimiter=",", skiprows=1) for d in (tmp_path, PLATE))
+    assert new_csv.shape == old_csv.shape
+    np.testing.assert_allclose(new_csv, old_csv, rtol=0, atol=1e-9)
+    new, old = np.load(tmp_path / "field.npz"), np.load(PLATE / "field.npz")
+    assert sorted(new.files) == sorted(old.files)
+    for key in ("x", "y", "density"):
+        np.testing.assert_allclose(new[key], old[key], rtol=0, atol=1e-9, err_msg=key)
+    assert new["theta"].shape == old["theta"].shape
+    assert np.abs(np.sin(new["theta"] - old["theta"])).max() <= 1e-9
+
+
+def test_field_files_are_byte_identical_between_runs(tmp_path):
+    """The writers add nothing of their own (np.savez's zip entry clock, float formatting): the same
+    numbers, made twice in one process, give the same bytes."""
+    make_fields.build_all(tmp_path / "a")
+    make_fields.build_all(tmp_path / "b")
     for name in ("kirsch.csv", "field.npz"):
-        assert (tmp_path / name).read_bytes() == (PLATE / name).read_bytes(), name
+        assert (tmp_path / "a" / name).read_bytes() == (tmp_path / "b" / name).read_bytes(), name
