@@ -36,13 +36,13 @@ def _fenced(text: str, langs=("sh", "bash", "console", "")) -> list[str]:
     return [body for lang, body in blocks if lang in langs]
 
 
-def readme_commands() -> list[str]:
-    """Every ``fiberslice …`` line of the README's shell blocks (comments stripped)."""
+def readme_commands(text: str = README) -> list[str]:
+    """Every ``fiberslice …`` line of the shell blocks of ``text`` (comments stripped; synopses skipped)."""
     cmds = []
-    for block in _fenced(README):
+    for block in _fenced(text):
         for line in block.splitlines():
             line = line.strip()
-            if line.startswith("fiberslice "):
+            if line.startswith("fiberslice ") and not re.search(r"\s\[|PART|\.\.\.", line):
                 cmds.append(" ".join(shlex.split(line, comments=True)))
     return cmds
 
@@ -112,6 +112,19 @@ def test_quick_readme_command_runs(cmd, tmp_path):
     for out in (getattr(args, "output", None), getattr(args, "report", None), getattr(args, "preview", None)):
         if out:
             assert (tmp_path / out).is_file(), out
+
+
+def docs_commands() -> list[str]:
+    return sorted({c for page in sorted(DOCS.rglob("*.md")) for c in readme_commands(page.read_text(encoding="utf-8"))})
+
+
+@pytest.mark.parametrize("cmd", docs_commands())
+def test_docs_command_parses_and_names_existing_files(cmd):
+    args = _parse(cmd)
+    for name in ("part", "families", "field", "config"):
+        value = getattr(args, name, None)
+        if value and ("/" in value or "." in value):
+            assert (ROOT / value).is_file(), (cmd, value)
 
 
 def test_readme_toml_example_is_a_valid_profile(tmp_path):
