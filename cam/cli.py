@@ -17,6 +17,8 @@ from cam.alternation import DEFAULT_PATTERN  # light: no numpy at import
 TURN_POLICIES = ("auto", "loop", "skip", "cut")
 #: cam.ordering.DEFAULT_ALIGNMENT_BUDGET (and cam.pipeline's), repeated for the same reason (tested equal).
 DEFAULT_ALIGNMENT_BUDGET = 0.004
+#: cam.pipeline.PLANNERS, repeated for the same reason (tested equal).
+PLANNERS = ("splines", "streamlines", "poisson", "concentric")
 
 EXIT_INPUT = 2
 
@@ -89,8 +91,8 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("plan", help="plan toolpaths from part and field; writes G-code, report and preview")
     _add_part_options(p)
     _add_process_options(p)
-    p.add_argument("--planner", choices=("splines", "streamlines", "poisson"), default="splines",
-                   help="toolpath planner: splines (default) or a baseline (streamlines, poisson)")
+    p.add_argument("--planner", choices=PLANNERS, default="splines",
+                   help="toolpath planner: splines (default) or a baseline (streamlines, poisson, concentric)")
     p.add_argument("--alternate", default=DEFAULT_PATTERN, metavar="PATTERN",
                    help="seeding configuration per layer: letters A, AB, ABC… (branches, loops, field) or names; "
                         f"default {DEFAULT_PATTERN}")
@@ -112,11 +114,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--preview-layer", type=int, default=0, metavar="K", help="layer drawn in the preview (default 0)")
     p.set_defaults(func=cmd_plan)
 
-    p = sub.add_parser("compare", help="the paper's comparison: splines vs streamlines vs Poisson (table and figure)")
+    p = sub.add_parser("compare", help="the paper's comparison: splines vs the baselines (table and figure)")
     _add_part_options(p)
     _add_process_options(p)
-    p.add_argument("--planners", default=",".join(("splines", "streamlines", "poisson")), metavar="LIST",
-                   help="comma-separated planners to compare (default all three)")
+    p.add_argument("--planners", default=",".join(PLANNERS), metavar="LIST",
+                   help=f"comma-separated planners to compare (default all: {','.join(PLANNERS)})")
     p.add_argument("--out-dir", default="out", metavar="DIR", help="where the table and figure go (default out/)")
     p.add_argument("--preview-layer", type=int, default=0, metavar="K", help="layer drawn in the figure (default 0)")
     p.set_defaults(func=cmd_compare)
@@ -130,7 +132,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--vary", action="extend", nargs="+", default=[], metavar="KEY=V1,V2",
                    help="also vary a parameter over values (cross product), e.g. road-width=0.8,0.9 "
                         "fiber.min_turning_radius=2,3 phase-shift=off,on")
-    p.add_argument("--planner", choices=("splines", "streamlines", "poisson"), default="splines",
+    p.add_argument("--planner", choices=PLANNERS, default="splines",
                    help="toolpath planner of every variant (default splines)")
     p.add_argument("--no-rotate-seams", action="store_true", help="keep closed strands' starts in place between layers")
     p.add_argument("--phase-shift", action="store_true", help="shift odd layers' offsets by half a road width")

@@ -21,7 +21,7 @@ from geometry.parts import Part, load_part
 from geometry.slicing import Layer, SliceOptions, identical_slices, slice_part
 
 #: Planners ``plan`` can run; baselines emit strands like the spline planner.
-PLANNERS = ("splines", "streamlines", "poisson")
+PLANNERS = ("splines", "streamlines", "poisson", "concentric")
 #: cam.ordering.POLICIES, repeated here so the CLI need not import the ordering stage (tested equal).
 TURN_POLICIES = ("auto", "loop", "skip", "cut")
 #: cam.ordering.DEFAULT_ALIGNMENT_BUDGET, repeated for the same reason (tested equal).
@@ -270,18 +270,19 @@ def run_slicing(inputs: Inputs, options: SliceOptions, progress=None,
 # --------------------------------------------------------------------------- per-layer planners
 
 
-def plan_layer_baseline(planner: str, polygon, field, road_width: float) -> tuple[list[Strand], dict, dict]:
-    """Strands of one slice by a baseline planner, sequenced nearest-first.
+def plan_layer_baseline(planner: str, polygon, field, road_width: float,
+                        min_radius: float = 0.0) -> tuple[list[Strand], dict, dict]:
+    """Strands of one slice by a baseline planner, sequenced nearest-first (``min_radius``: the fiber's
+    r_min, mm, for the planners that keep it).
 
     Returns:
         (strands in printing order, planner info, timings in seconds).
     """
-    from cam.baselines import PLANNERS as BASELINES
-    from cam.baselines import sequence_strands
+    from cam.baselines import plan_baseline, sequence_strands
 
     timings: dict = {}
     t0 = time.perf_counter()
-    strands = BASELINES[planner](polygon, field, road_width, timings=timings)
+    strands = plan_baseline(planner, polygon, field, road_width, min_radius=min_radius, timings=timings)
     t1 = time.perf_counter()
     strands = sequence_strands(strands)
     timings = {f"{planner}.{k}": v for k, v in timings.items()}
@@ -292,8 +293,7 @@ def plan_layer_baseline(planner: str, polygon, field, road_width: float) -> tupl
 
 def _layer_job(args):
     """Worker entry point (top level so process pools can pickle it)."""
-    planner, polygon, field, road_width = args
-    return plan_layer_baseline(planner, polygon, field, road_width)
+    return plan_layer_baseline(*args)
 
 
 def run_baseline(plan: Plan, process, options: PlanOptions, progress=None) -> None:
@@ -304,8 +304,9 @@ def run_baseline(plan: Plan, process, options: PlanOptions, progress=None) -> No
     field = plan.inputs.field
     distinct = sorted(set(plan.same_as))
     t0 = time.perf_counter()
+    r_min = process.fiber.min_turning_radius if process.fiber.enabled else 0.0
     results = dict(zip(distinct, _map(_layer_job, [(options.planner, plan.layers[i].layer.polygon,
-                                                    field.for_z(plan.layers[i].layer.z), road_width)
+                                                    field.for_z(plan.layers[i].layer.z), road_width, r_min)
                                                    for i in distinct], options.jobs)))
     plan.timings[options.planner] = time.perf_counter() - t0
     for lp, first in zip(plan.layers, plan.same_as):

@@ -229,8 +229,8 @@ def test_mbb_fixture_baselines_align_and_fill():
     polygon = too_outline(read_too(MBB))
     field = load_field(MBB)
     w = 2.0  # coarse roads keep this test quick; the README's figures use the profile's 0.9 mm
-    for name, fn in PLANNERS.items():
-        strands = fn(polygon, field, w)
+    for name in ("streamlines", "poisson"):  # the field-following baselines (concentric ignores the field)
+        strands = PLANNERS[name](polygon, field, w)
         cov = metrics.coverage(strands, polygon, w)
         assert metrics.alignment(strands, field) > 0.95, name
         assert cov["void"] < 0.35 and cov["overlap"] < 0.1 and cov["outside"] < 0.15, name

@@ -112,6 +112,7 @@ def test_turn_policies_are_the_ordering_stage_policies():
     from cam.ordering import DEFAULT_ALIGNMENT_BUDGET, POLICIES, OrderingOptions
 
     assert cam.cli.TURN_POLICIES == cam.pipeline.TURN_POLICIES == POLICIES
+    assert cam.cli.PLANNERS == cam.pipeline.PLANNERS
     assert (cam.cli.DEFAULT_ALIGNMENT_BUDGET == cam.pipeline.DEFAULT_ALIGNMENT_BUDGET == DEFAULT_ALIGNMENT_BUDGET
             == OrderingOptions().budget_alignment)
     assert PlanOptions(turn_policy="cut").turn_policy == "cut"

@@ -1,6 +1,6 @@
 """Baseline toolpath planners from the literature, for the paper's §3.3 comparison.
 
-Both planners turn one slice (a shapely Polygon/MultiPolygon, mm) and an orientation field
+The planners turn one slice (a shapely Polygon/MultiPolygon, mm) and an orientation field
 (:class:`geometry.field.OrientationField`) into the same data as the spline planner — a list of
 :class:`cam.strands.Strand` for the layer — so they share the G-code writer and the metrics:
 
@@ -8,9 +8,11 @@ Both planners turn one slice (a shapely Polygon/MultiPolygon, mm) and an orienta
   ``evenlyspacedstreamlines`` package on a triangulation of the slice;
 - :func:`plan_poisson` — analytic integration (the paper's ref. [20]): a scalar φ whose gradient
   best matches the field's unit normal (a Poisson equation), with isocontours of φ every road
-  width as roads.
+  width as roads;
+- :func:`plan_concentric` — concentric rings joined into spirals that keep r_min, as commercial
+  concentric fiber fills lay them: the reference for how few cuts a layer can have.
 
-Lengths are mm, angles radians. Both are deterministic (seeded) and record their stage times in
+Lengths are mm, angles radians. All are deterministic (seeded) and record their stage times in
 seconds in an optional ``timings`` dict.
 """
 
@@ -21,7 +23,8 @@ import shapely
 
 from cam.strands import FIBER, Strand
 
-__all__ = ["plan_streamlines", "plan_poisson", "StreamlineOptions", "PoissonOptions", "PLANNERS",
+__all__ = ["plan_streamlines", "plan_poisson", "plan_concentric", "plan_baseline", "StreamlineOptions",
+           "PoissonOptions", "ConcentricOptions", "PLANNERS",
            "clip_polylines"]
 
 
@@ -76,11 +79,21 @@ def clip_polylines(
     return out
 
 
+from cam.baselines.concentric import ConcentricOptions, plan_concentric  # noqa: E402
 from cam.baselines.poisson import PoissonOptions, plan_poisson  # noqa: E402
 from cam.baselines.streamlines import StreamlineOptions, plan_streamlines  # noqa: E402
 
 #: Planner name (as in ``fiberslice plan --planner``) -> function(polygon, field, road_width, ...).
-PLANNERS = {"streamlines": plan_streamlines, "poisson": plan_poisson}
+PLANNERS = {"streamlines": plan_streamlines, "poisson": plan_poisson, "concentric": plan_concentric}
+
+
+def plan_baseline(name: str, polygon, field, road_width: float, *, min_radius: float,
+                  timings: dict | None = None) -> list[Strand]:
+    """One slice's strands by baseline ``name`` with the process's fiber r_min (mm) where the planner
+    honours it (``concentric``); the paper's baselines ignore it, as they do in the paper."""
+    if name == "concentric":
+        return plan_concentric(polygon, field, road_width, ConcentricOptions(min_radius=min_radius), timings=timings)
+    return PLANNERS[name](polygon, field, road_width, timings=timings)
 
 
 def sequence_strands(strands: list[Strand], start=None) -> list[Strand]:
