@@ -579,7 +579,7 @@ def _or_opt_reference(S, E, p0, length):
 
 
 def test_or_opt_blocks_choose_the_move_one_run_at_a_time_would():
-    from cam.ordering import _or_opt_first
+    from cam.ordering.strategies import _or_opt_first
 
     rng = np.random.default_rng(5)
     found = 0
@@ -604,7 +604,7 @@ def test_or_opt_blocks_choose_the_move_one_run_at_a_time_would():
 
 
 def test_overlap_areas_equal_the_plain_intersection_areas():
-    from cam.ordering import _overlap_areas
+    from cam.ordering.audit import _overlap_areas
 
     lines = [shapely.LineString([(0, y), (10, y + 0.1 * y)]) for y in np.arange(0.0, 6.0, 0.9)]
     lines += [shapely.LineString([(20, 0), (30, 0)]), shapely.LineString([(4, -3), (4.5, 9)])]
@@ -695,7 +695,8 @@ def _segment_reference(real, e, frm, blend=None):
 def test_memoised_road_sampling_is_bit_for_bit_the_uncached_one():
     """Roads and lane blends over them, sampled through the realiser's memo (twice: the second time
     from the memo), equal the uncached sampling exactly, and the memo's arrays cannot be written."""
-    from cam.ordering import _Ctx, _Realiser
+    from cam.ordering.realiser import _Realiser
+    from cam.ordering.walk import _Ctx
 
     fs = FamilySet([rings(3, 1.0, radius=12.0), straight_family(3, 1.0)])
     G = build_graph(fs, True, r_min=3.0, turn_policy="auto")
@@ -750,7 +751,8 @@ def test_sample_adaptive_is_bit_for_bit_the_plain_insert_version():
     """The trimmed sampler gives the very points and parameters of the np.insert one, on curves that
     need no refinement, a little and a lot (a cusp), forwards and on a sub-range, and with the round
     limit hit."""
-    from cam.ordering import _cubic, sample_adaptive
+    from cam.ordering import sample_adaptive
+    from cam.ordering.sampling import _cubic
 
     rng = np.random.default_rng(7)
     cases = [np.array([[0, 0], [1, 0], [2, 0], [3, 0.0]]), np.array([[0, 0], [4, 4], [0, 4], [4, 0.0]])]

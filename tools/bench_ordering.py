@@ -24,10 +24,9 @@ import contextlib
 import time
 from pathlib import Path
 
-import cam.ordering as ordering
-
 from cam.metrics import layer_metrics, min_turning_radius
-from cam.ordering import DEFAULT_ALIGNMENT_BUDGET, OrderingOptions, order_layer
+from cam.ordering import DEFAULT_ALIGNMENT_BUDGET, OrderingOptions, order_layer, strategies
+from cam.ordering.realiser import _Realiser
 from cam.pipeline import load_inputs, run_slicing
 from cam.seeding import family_strands
 from geometry.family_file import read_families
@@ -52,8 +51,10 @@ def load_sets(directory, layer, field):
     return out
 
 
-STAGES = (("graph", ordering, "build_graph"), ("audit", ordering, "_audit_graph"), ("walks", ordering, "_walk"),
-          ("realise", ordering._Realiser, "run"), ("improve", ordering.ImprovedTSP, "improve"))
+# (stage, where the name is looked up, name): the strategies call build_graph, _audit_graph and _walk by the
+# names they import, so those are timed in cam.ordering.strategies
+STAGES = (("graph", strategies, "build_graph"), ("audit", strategies, "_audit_graph"), ("walks", strategies, "_walk"),
+          ("realise", _Realiser, "run"), ("improve", strategies.ImprovedTSP, "improve"))
 
 
 @contextlib.contextmanager
