@@ -54,7 +54,6 @@ class _Budget:
         return max(float(np.sum(np.where(dm != 0, dm / np.maximum(lim, _EPS), 0.0))), 0.0)
 
 
-
 @dataclass
 class _Audit:
     """Result of :func:`_audit_graph`: per connection edge its verdict and the footprint walked."""
@@ -91,7 +90,6 @@ class _Audit:
                       self.pair_overlap, self.lanes)
 
 
-
 class _RoadField:
     """Stand-in orientation field when none is given: the direction of the nearest road sample (the
     roads were fitted to the field, so near them this is the field up to their own misalignment)."""
@@ -107,7 +105,6 @@ class _RoadField:
         return self._t[i]
 
 
-
 def _overlap_areas(fp, others: np.ndarray) -> np.ndarray:
     """Area (mm²) footprint ``fp`` shares with each geometry of ``others``, (n,), as
     ``shapely.area(shapely.intersection(fp, others))`` gives it: the overlay runs only for those the
@@ -118,7 +115,6 @@ def _overlap_areas(fp, others: np.ndarray) -> np.ndarray:
         if hit.any():
             areas[hit] = shapely.area(shapely.intersection(fp, others[hit]))
     return areas
-
 
 
 def _self_overlap(points: np.ndarray, w: float) -> float:
@@ -153,11 +149,9 @@ def _self_overlap(points: np.ndarray, w: float) -> float:
     return float(shapely.union_all(inter).area) if inter else 0.0
 
 
-
 def _section_footprint(sec: np.ndarray, w: float):
     """A connection's road: its points (mm) buffered by w/2, flat caps, round joins."""
     return shapely.LineString(sec).buffer(w / 2.0, cap_style="flat", join_style="round")
-
 
 
 def _section_overlap(fp, sec: np.ndarray, w: float, steps, tree, fps) -> float:
@@ -172,7 +166,6 @@ def _section_overlap(fp, sec: np.ndarray, w: float, steps, tree, fps) -> float:
     return float(ov) + _self_overlap(sec, w)
 
 
-
 def _section_outside(fp, inside, boundary) -> float:
     """Area (mm²) of a connection's road outside ``boundary`` (None: 0); ``inside`` is the boundary
     prepared, so a road well inside skips the difference."""
@@ -181,14 +174,12 @@ def _section_outside(fp, inside, boundary) -> float:
     return float(shapely.difference(fp, boundary).area)
 
 
-
 def _conn_kind(d, G) -> str:
     if d["turn"] != "uturn":
         return d["turn"]
     r_min = G.graph["r_min"]
     return "omega" if (_tight(d["span"], r_min) and G.graph["turn_policy"] in ("loop", "auto", None)) else \
         ("skip" if abs(d["offsets"][1] - d["offsets"][0]) > 1 else "semicircle")
-
 
 
 def _road_footprints(ctx: _Ctx, real: "_Realiser"):
@@ -201,7 +192,6 @@ def _road_footprints(ctx: _Ctx, real: "_Realiser"):
     return fps, shapely.STRtree(fps)
 
 
-
 def _probe_offsets(ctx: _Ctx, real: "_Realiser", x: int, y: int, d: dict) -> tuple[int, int]:
     """The offsets (k at x, k at y) connection (x, y) joins, walked from x."""
     fi = d["family"]
@@ -210,7 +200,6 @@ def _probe_offsets(ctx: _Ctx, real: "_Realiser", x: int, y: int, d: dict) -> tup
     key_y = d["ends"][ctx.nodes[y]] if "ends" in d else (
         d["offsets"][1] if key_x == d["offsets"][0] else d["offsets"][0])
     return key_x, key_y
-
 
 
 def _probe_steps(ctx: _Ctx, real: "_Realiser", x: int, y: int, d: dict, skip_roads=()):
@@ -263,7 +252,6 @@ def _probe_steps(ctx: _Ctx, real: "_Realiser", x: int, y: int, d: dict, skip_roa
     if steps[-1][0] != "road":
         return None
     return other, steps
-
 
 
 def _audit_graph(G: nx.Graph, ctx: _Ctx, real: "_Realiser", opts: OrderingOptions, guard: bool) -> _Audit:
@@ -405,7 +393,6 @@ def _audit_graph(G: nx.Graph, ctx: _Ctx, real: "_Realiser", opts: OrderingOption
     return _Audit(verdict, only_from, footprint, kinds, damage, budget)
 
 
-
 class _LanePricer:
     """Prices a lane change as a walk builds it. A lane's blend covers the run of road on the offset it
     changes to (:meth:`_Realiser.lane_cover`), so it depends on the walk that follows: the audit prices
@@ -456,7 +443,6 @@ class _LanePricer:
         return np.array([ov, out, (self.f0 - (opts.budget_alignment or 0.0)) * L - A]), fp
 
 
-
 def _spent(walk: "_Walk", ctx: _Ctx, audit: _Audit) -> np.ndarray:
     """Damage (overlap mm², outside mm², misalignment mm) of the connections a walk uses: their own
     (see :func:`_audit_graph`; a lane priced as this walk builds it, :class:`_LanePricer`) plus the area
@@ -495,7 +481,6 @@ def _spent(walk: "_Walk", ctx: _Ctx, audit: _Audit) -> np.ndarray:
     return total
 
 
-
 def _connection_summary(G: nx.Graph, audit: "_Audit | None", walk: "_Walk", ctx: _Ctx) -> dict:
     """Per connection kind: candidates, dropped by reason, used by the walk."""
     out: dict = {}
@@ -516,7 +501,6 @@ def _connection_summary(G: nx.Graph, audit: "_Audit | None", walk: "_Walk", ctx:
                 kind = audit.kinds.get(key, st[3]["turn"]) if audit is not None else _conn_kind(st[3], G)
                 out.setdefault(kind, {"candidates": 0, "dropped": {}, "used": 0})["used"] += 1
     return {k: out[k] for k in sorted(out)}
-
 
 
 def _budget_summary(audit: "_Audit | None", walk: "_Walk") -> dict | None:

@@ -28,7 +28,6 @@ def _tight(gap: float, r_min: float | None) -> bool:
     return r_min is not None and gap < 2.0 * r_min * (1.0 - RADIUS_SLACK)
 
 
-
 def _uturn_steps(w: float, r_min: float | None, policy: str | None, max_dk: int) -> set:
     """Offset-index steps a U-turn between piece ends may make under ``policy``."""
     if not _tight(w, r_min):
@@ -39,7 +38,6 @@ def _uturn_steps(w: float, r_min: float | None, policy: str | None, max_dk: int)
         m = int(math.ceil(2.0 * r_min * (1.0 - RADIUS_SLACK) / w - 1e-9))
         return set(range(m, min(max_dk, 2 * m + 1) + 1)) | ({1} if policy == "auto" else set())
     return {1}
-
 
 
 def skip_sequences(positions, min_gap: float, node_budget: int = 20000) -> list[list[int]]:
@@ -104,7 +102,6 @@ def skip_sequences(positions, min_gap: float, node_budget: int = 20000) -> list[
     return out
 
 
-
 def _arc_points(center, radius, a0, a1, tol):
     """Points on a circular arc from angle a0 to a1 (radians, signed sweep), excluding the start."""
     sweep = a1 - a0
@@ -112,7 +109,6 @@ def _arc_points(center, radius, a0, a1, tol):
     n = max(2, int(math.ceil(abs(sweep) / max(step, 1e-6))))
     a = a0 + sweep * np.arange(1, n + 1) / n
     return np.asarray(center) + radius * np.stack([np.cos(a), np.sin(a)], axis=1)
-
 
 
 def _uturn(e0, e1, v, r_min, loop: bool, tol: float):
@@ -165,7 +161,6 @@ def _uturn(e0, e1, v, r_min, loop: bool, tol: float):
     return pts, "omega", r
 
 
-
 def _staggered_uturn(e0, e1, v, r_min, loop: bool, tol: float):
     """U-turn from e0 (arriving along unit v) to e1 (leaving along -v) when e1 is not level with e0:
     the end that lies behind is prolonged straight (along v) to the other's level, then :func:`_uturn`.
@@ -183,7 +178,6 @@ def _staggered_uturn(e0, e1, v, r_min, loop: bool, tol: float):
     if front - delta > 1e-9:
         parts.append(e1[None, :])
     return np.vstack(parts), kind, rad
-
 
 
 def _lane_length(span: float, r_min: float | None, kappa: float) -> float | None:

@@ -90,17 +90,14 @@ def offset_pieces(fam, use_spans: bool = True) -> dict[int, list[tuple[float, fl
     return out
 
 
-
 def _has_spans(fam, use_spans: bool) -> bool:
     return bool(use_spans) and isinstance(fam.tags, dict) and fam.tags.get("spans") is not None
-
 
 
 def _same_piece(pcs, ua: float, ub: float) -> bool:
     """Whether root parameters ua and ub are the two ends of one piece in ``pcs``."""
     lo, hi = min(ua, ub), max(ua, ub)
     return any(abs(a - lo) < 1e-9 and abs(b - hi) < 1e-9 for a, b in pcs)
-
 
 
 def _ukey(fi: int, k: int, u: float, S: int, closed: bool):
@@ -111,7 +108,6 @@ def _ukey(fi: int, k: int, u: float, S: int, closed: bool):
     if abs(u - r) < 1e-7:
         return (fi, int(k), int(r) % S if closed else int(r))
     return (fi, int(k), float(u))
-
 
 
 def _merge_map(fs: FamilySet) -> dict:
@@ -133,7 +129,6 @@ def _merge_map(fs: FamilySet) -> dict:
     return rep
 
 
-
 def _closed_shared_knots(fs: FamilySet) -> dict:
     """Per family index: the knots it shares with another closed family (it being closed)."""
     idx = {f.id: i for i, f in enumerate(fs.families)}
@@ -145,7 +140,6 @@ def _closed_shared_knots(fs: FamilySet) -> dict:
             for fi, knot in closed_members:
                 shared[fi].add(int(knot))
     return shared
-
 
 
 def _travel_keys(fs: FamilySet, include=None) -> set:
@@ -167,7 +161,6 @@ def _travel_keys(fs: FamilySet, include=None) -> set:
                 if abs(k) == far:
                     keys.update((fi, int(k), int(i)) for i in knots)
     return keys
-
 
 
 def build_graph(family_set: FamilySet, pruned: bool = True, *, r_min: float | None = None,
@@ -498,11 +491,9 @@ def build_graph(family_set: FamilySet, pruned: bool = True, *, r_min: float | No
     return G
 
 
-
 def graph_edge_counts(G: nx.Graph) -> dict:
     """Edges by kind (road, connection, travel) and in total, plus node and travel-node counts."""
     return dict(G.graph["edge_counts"])
-
 
 
 def _tight_anywhere(fs: FamilySet, r_min: float | None, use_spans: bool = True) -> bool:

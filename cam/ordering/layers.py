@@ -44,7 +44,6 @@ def rotate_starts(strands, layer_index: int, fraction: float) -> list[Strand]:
     return out
 
 
-
 def _reverse(s: Strand) -> Strand:
     m = len(s.points)
     if s.closed:
@@ -56,18 +55,15 @@ def _reverse(s: Strand) -> Strand:
     return replace(s, points=pts.copy(), connections=conns)
 
 
-
 def _roll(s: Strand, j: int) -> Strand:
     m = len(s.points)
     return replace(s, points=np.roll(s.points, -j, axis=0), connections=sorted((c - j) % m for c in s.connections))
-
 
 
 def _dir(a, b) -> np.ndarray | None:
     v = np.asarray(b, float) - np.asarray(a, float)
     n = float(np.hypot(*v))
     return v / n if n > 1e-9 else None
-
 
 
 def _end_tangent(s: Strand) -> np.ndarray | None:
@@ -79,7 +75,6 @@ def _end_tangent(s: Strand) -> np.ndarray | None:
     return None
 
 
-
 def _start_tangent(s: Strand) -> np.ndarray | None:
     p = s.path()
     for i in range(1, len(p)):
@@ -89,10 +84,8 @@ def _start_tangent(s: Strand) -> np.ndarray | None:
     return None
 
 
-
 def _angle(a, b) -> float:
     return math.acos(float(np.clip(a @ b, -1.0, 1.0)))
-
 
 
 def can_continue(prev: Strand, nxt: Strand, r_min: float, layer_height: float, tol: float | None = None) -> bool:
@@ -117,7 +110,6 @@ def can_continue(prev: Strand, nxt: Strand, r_min: float, layer_height: float, t
     return turn * r_min <= max(d, float(layer_height)) + 1e-12
 
 
-
 @dataclass
 class ContinuationReport:
     """Layer continuations and the fiber cuts they leave.
@@ -133,7 +125,6 @@ class ContinuationReport:
     cuts_per_layer: list[int]
     cuts_total: int
     strands_per_layer: list[int]
-
 
 
 def link_layers(layers, r_min: float, layer_heights, tol: float | None = None, enabled: bool = True):

@@ -31,7 +31,6 @@ def _outside(points: np.ndarray, boundary) -> float | None:
     return float(np.max(np.where(inside, 0.0, d)))
 
 
-
 class _Realiser:
     def __init__(self, ctx: _Ctx, opts: OrderingOptions):
         self.ctx, self.opts = ctx, opts

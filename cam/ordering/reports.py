@@ -35,7 +35,6 @@ class TurnInfo:
     point: int = -1
 
 
-
 @dataclass
 class OrderingReport:
     """Figures of one ordered layer (lengths mm).

@@ -18,9 +18,7 @@ from geometry.bezier import eval_at
 
 
 _QUARTERS = np.array([0.25, 0.5, 0.75])
-
 _START_PARAMS: dict = {}  # (u0, u1, n0) -> read-only np.linspace(u0, u1, n0 + 1)
-
 
 
 def sample_adaptive(f, u0: float, u1: float, tol: float, n0: int = 8, max_rounds: int = 24):
@@ -70,7 +68,6 @@ def sample_adaptive(f, u0: float, u1: float, tol: float, n0: int = 8, max_rounds
     return p, u
 
 
-
 def _cubic(cp, t):
     """Points (n, 2) of the cubic Bézier with control points ``cp`` (4, 2) at parameters t."""
     t = np.asarray(t, float)[:, None]
@@ -78,12 +75,10 @@ def _cubic(cp, t):
     return m ** 3 * cp[0] + 3 * m * m * t * cp[1] + 3 * m * t * t * cp[2] + t ** 3 * cp[3]
 
 
-
 def _unit(v):
     v = np.asarray(v, float)
     n = np.hypot(v[..., 0], v[..., 1])
     return v / np.maximum(n, _EPS)[..., None]
-
 
 
 class _CachedSpline:
@@ -101,7 +96,6 @@ class _CachedSpline:
 
     def tangents(self) -> np.ndarray:
         return self._tan
-
 
 
 def discrete_turning_radii(points, closed: bool = False) -> np.ndarray:
@@ -133,7 +127,6 @@ def discrete_turning_radii(points, closed: bool = False) -> np.ndarray:
     return r
 
 
-
 def _windowed_min_radius(points, closed: bool = False) -> float:
     """Smallest turning radius of a polyline (mm) by :func:`cam.metrics.turning_radii` with the
     metrics' window: the estimate the audit drops connections by and the report's metrics print, so
@@ -143,7 +136,6 @@ def _windowed_min_radius(points, closed: bool = False) -> float:
 
     r = turning_radii(points, closed, RADIUS_WINDOW) if len(points) > 2 else np.zeros(0)
     return float(r.min()) if r.size else math.inf
-
 
 
 def _radius_near(points: np.ndarray, ranges) -> list[float]:
@@ -164,7 +156,6 @@ def _radius_near(points: np.ndarray, ranges) -> list[float]:
     return out
 
 
-
 def _measure_sampled_turns(points: np.ndarray, turns) -> None:
     """Set each sampled connection's radius (``turns``: (TurnInfo, first, last point index) into the
     assembled strand ``points``) to the audit's measure (:func:`_radius_near`)."""
@@ -172,11 +163,9 @@ def _measure_sampled_turns(points: np.ndarray, turns) -> None:
         t.radius = r
 
 
-
 def _min_radius(strands) -> float:
     rs = [_windowed_min_radius(s.points, s.closed) for s in strands]
     return min(rs, default=math.inf)
-
 
 
 def strand_travel(strands) -> float:

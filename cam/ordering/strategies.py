@@ -202,7 +202,6 @@ class OrderingStrategy(ABC):
         return strands, rep
 
 
-
 class GreedyTSP(OrderingStrategy):
     """The paper's greedy TSP: from the start node, repeatedly the cheapest edge to unprinted road."""
 
@@ -212,10 +211,8 @@ class GreedyTSP(OrderingStrategy):
         return _walk(ctx, ctx.default_start(options.start_point))
 
 
-
 def _hypot(d: np.ndarray) -> np.ndarray:
     return np.hypot(d[..., 0], d[..., 1])
-
 
 
 def _or_opt_first(S: np.ndarray, E: np.ndarray, p0: int, length: int, cells: int = 1 << 16):
@@ -265,7 +262,6 @@ def _or_opt_first(S: np.ndarray, E: np.ndarray, p0: int, length: int, cells: int
             k = int(hit[0])
             return (int(pp[k]), int(g_r[k]), True) if take_r[k] else (int(pp[k]), int(g_f[k]), False)
     return None
-
 
 
 class ImprovedTSP(OrderingStrategy):
@@ -372,9 +368,7 @@ class ImprovedTSP(OrderingStrategy):
         return seq
 
 
-
 STRATEGIES = {"greedy": GreedyTSP, "improved": ImprovedTSP}
-
 
 
 def order_layer(family_set: FamilySet, strategy: str = "improved", options: OrderingOptions | None = None):

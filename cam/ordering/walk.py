@@ -185,14 +185,12 @@ class _Ctx:
         return int(cand[np.argmin(d)])
 
 
-
 @dataclass
 class _Walk:
     strands: list  # each: (start node, [steps]); step = ("road", e, from, to) | ("conn", from, to, data)
     travel: float
     fallbacks: int
     spent: np.ndarray | None = None  # damage of the used connections (see _spent)
-
 
 
 def _walk(ctx: _Ctx, start: int, bound: tuple | None = None) -> _Walk | None:
