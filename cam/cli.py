@@ -33,6 +33,8 @@ def _add_part_options(p: argparse.ArgumentParser, layers: bool = True) -> None:
         p.add_argument("--first-layer-height", type=float, metavar="H", help="first layer height, mm (default: the layer height)")
         p.add_argument("--sliver-area", type=float, default=0.05, metavar="A",
                        help="drop slice regions and holes smaller than A mm² (default 0.05)")
+        p.add_argument("--max-gap", type=float, default=2.0, metavar="G",
+                       help="close open section loops of a mesh with holes across gaps up to G mm (default 2; 0: off)")
 
 
 def _add_process_options(p: argparse.ArgumentParser, jobs: bool = True) -> None:
@@ -156,7 +158,7 @@ def _slice_options(args, process=None):
         height = process.process.layer_height if height is None else height
         first = process.process.first_layer_height if first is None else first
     opts = SliceOptions(layer_height=0.25 if height is None else height, first_layer_height=first,
-                        sliver_area=args.sliver_area)
+                        sliver_area=args.sliver_area, max_gap=args.max_gap)
     return opts
 
 

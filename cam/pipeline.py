@@ -257,6 +257,13 @@ def run_slicing(inputs: Inputs, options: SliceOptions, progress=None,
         plan.stages_run.append("field")
     if empty:
         plan.warnings.append(f"{len(empty)} empty layer(s): {empty[:10]}")
+    gapped = [l for l in layers if l.gap_closed > 0]
+    if gapped:
+        plan.warnings.append(f"closed open section loops in {len(gapped)} layer(s) (the mesh has holes), widest gap "
+                             f"{max(l.gap_closed for l in gapped):.3g} mm")
+    left_open = sum(l.open_dropped for l in layers)
+    if left_open:
+        plan.warnings.append(f"left out {left_open} open section chain(s) wider apart than max_gap {options.max_gap:g} mm")
     slivers = sum(l.dropped_slivers for l in layers)
     if slivers:
         plan.warnings.append(f"dropped {slivers} sliver region(s) below {options.sliver_area} mm²")

@@ -57,11 +57,16 @@ class Part:
     Attributes:
         source: the file it came from.
         kind: ``"mesh"`` (STL/OBJ/PLY/3MF), ``"step"`` or ``"too"``.
-        mesh: watertight triangle mesh in the part's coordinates, mm.
+        mesh: triangle mesh in the part's coordinates, mm; cleaned (no
+            duplicate vertices, zero-area or repeated triangles) but not
+            necessarily watertight: the slicer closes open sections.
         outline: for prismatic parts (TOO results), the exact XY profile
             (holes kept); the slicer uses it instead of sectioning the mesh.
         too: the TOO grid for ``kind == "too"``; it brings its own field.
         repaired: what mesh repair had to do, for the report.
+        shells: (F,) shell of every mesh face (a STEP assembly's solid, or a
+            mesh's connected component); the slicer unites the shells' sections.
+            ``None``: the slicer finds the connected components itself.
     """
 
     source: str
@@ -70,6 +75,7 @@ class Part:
     outline: Polygon | MultiPolygon | None = None
     too: TooResult | None = None
     repaired: list[str] = field(default_factory=list)
+    shells: np.ndarray | None = None
 
     @property
     def bounds(self) -> np.ndarray:
@@ -92,8 +98,8 @@ def load_part(path: str | os.PathLike, too_threshold: float = 0.5) -> Part:
 
     Raises:
         InputError: missing or unreadable file, unknown extension, empty or
-            zero-volume mesh, mesh that cannot be made watertight, STEP without
-            solids, TOO density with nothing above the threshold.
+            flat mesh, STEP without solids, TOO density with nothing above the
+            threshold. Meshes need not be watertight (see :func:`_check_mesh`).
     """
     path = Path(path)
     if not path.exists():
@@ -110,46 +116,81 @@ def load_part(path: str | os.PathLike, too_threshold: float = 0.5) -> Part:
     raise InputError(path, f"unknown part extension {suffix or '(none)'!r}; expected one of {', '.join(PART_SUFFIXES)}")
 
 
-def _check_mesh(path: Path, mesh) -> list[str]:
-    """Validate and, where trimesh can, repair a mesh in place; returns what was done."""
-    import trimesh
+def _check_mesh(path: Path, mesh, shells: np.ndarray | None = None) -> tuple[list[str], np.ndarray]:
+    """Clean a mesh in place as slicers do; returns (what was done, shell label of every face).
 
+    Duplicate vertices are merged, zero-area and repeated triangles dropped, winding made consistent
+    within each shell and an inside-out mesh turned the right way. Holes are not filled here: the
+    slicer closes the open section chains they leave (``SliceOptions.max_gap``), which works for a
+    hole of any outline, where trimesh's ``fill_holes`` closes only triangles and quads.
+    """
     if mesh is None or len(mesh.faces) == 0:
         raise InputError(path, "mesh is empty (no triangles)")
     if not np.all(np.isfinite(mesh.vertices)):
         raise InputError(path, "mesh has NaN or infinite vertex coordinates")
     done: list[str] = []
-    if not mesh.is_watertight:
-        mesh.merge_vertices()
-        mesh.update_faces(mesh.nondegenerate_faces())
-        mesh.update_faces(mesh.unique_faces())
+    # not reported: every STL stores each triangle's corners anew
+    mesh.merge_vertices()
+    keep = np.ones(len(mesh.faces), dtype=bool)
+    good = mesh.nondegenerate_faces()
+    if not good.all():
+        done.append(f"dropped {int((~good).sum())} zero-area triangle(s)")
+    keep &= good
+    unique = np.zeros(len(mesh.faces), dtype=bool)
+    unique[mesh.unique_faces()] = True
+    if (keep & ~unique).any():
+        done.append(f"dropped {int((keep & ~unique).sum())} duplicate triangle(s)")
+    keep &= unique
+    if not keep.all():
+        if shells is not None:
+            shells = shells[keep]
+        mesh.update_faces(keep)
         mesh.remove_unreferenced_vertices()
-        trimesh.repair.fill_holes(mesh)
-        done.append("merged vertices and filled holes")
-        if not mesh.is_watertight:
-            raise InputError(path, "mesh is not watertight and trimesh repair could not close it")
+    if len(mesh.faces) == 0:
+        raise InputError(path, "mesh has no triangle with an area")
+    extent = np.ptp(mesh.vertices, axis=0)
+    if extent.min() <= 1e-9 * max(1.0, float(extent.max())):
+        raise InputError(path, "mesh has zero volume (it is flat)")
+    from geometry.slicing import shell_labels
+
+    if shells is None:
+        shells = shell_labels(mesh)
+    n_shells = int(shells.max()) + 1
+    if n_shells > 1:
+        done.append(f"{n_shells} shells (sections united per layer)")
     if not mesh.is_winding_consistent:
+        import trimesh
+
+        before = mesh.faces.copy()
         trimesh.repair.fix_winding(mesh)
-        done.append("fixed winding")
+        done.append(f"fixed the winding of {int(np.any(before != mesh.faces, axis=1).sum())} triangle(s)")
     if mesh.volume < 0:
         mesh.invert()
         done.append("inverted normals")
-    if abs(mesh.volume) <= 1e-9 * max(1.0, float(np.ptp(mesh.vertices, axis=0).max()) ** 3):
-        raise InputError(path, "mesh has zero volume")
-    return done
+    open_edges = int((np.bincount(mesh.edges_unique_inverse, minlength=len(mesh.edges_unique)) == 1).sum())
+    if open_edges:
+        done.append(f"not watertight: {open_edges} open edge(s), open sections closed when slicing")
+    return done, shells
 
 
 def _load_mesh(path: Path) -> Part:
     import trimesh
 
     try:
-        loaded = trimesh.load(str(path), force="mesh", process=True)
+        # process=False: _check_mesh merges vertices itself, to report how many
+        loaded = trimesh.load(str(path), force="mesh", process=False)
     except Exception as exc:  # trimesh raises many types for corrupt files
         raise InputError(path, f"cannot read mesh ({type(exc).__name__}: {exc})") from None
     if isinstance(loaded, list) or not hasattr(loaded, "faces"):
         raise InputError(path, "file holds no triangle mesh")
-    repaired = _check_mesh(path, loaded)
-    return Part(source=str(path), kind="mesh", mesh=loaded, repaired=repaired)
+    repaired, shells = _check_mesh(path, loaded)
+    return Part(source=str(path), kind="mesh", mesh=loaded, repaired=repaired, shells=shells)
+
+
+def _tessellate(solid) -> tuple[np.ndarray, np.ndarray]:
+    vertices, triangles = solid.tessellate(STEP_LINEAR_TOLERANCE, STEP_ANGULAR_TOLERANCE)
+    return np.array([(v.X, v.Y, v.Z) for v in vertices], dtype=float).reshape(-1, 3), \
+        np.asarray(triangles, dtype=np.int64).reshape(-1, 3)
 
 
 def _load_step(path: Path) -> Part:
@@ -166,14 +207,32 @@ def _load_step(path: Path) -> Part:
     solids = list(shape.solids())
     if not solids:
         raise InputError(path, "STEP file holds no solids")
-    solid = solids[0] if len(solids) == 1 else solids[0].fuse(*solids[1:]).clean()
-    vertices, triangles = solid.tessellate(STEP_LINEAR_TOLERANCE, STEP_ANGULAR_TOLERANCE)
-    verts = np.array([(v.X, v.Y, v.Z) for v in vertices], dtype=float)
-    mesh = trimesh.Trimesh(verts, np.asarray(triangles, dtype=np.int64), process=True)
-    repaired = _check_mesh(path, mesh)
+    note, fused = None, solids[0]
     if len(solids) > 1:
-        repaired.insert(0, f"united {len(solids)} solids")
-    return Part(source=str(path), kind="step", mesh=mesh, repaired=repaired)
+        # An exact boolean union gives one clean mesh; when OpenCascade cannot fuse the assembly,
+        # each solid is tessellated on its own and the slicer unites their sections per layer.
+        try:
+            fused = solids[0].fuse(*solids[1:]).clean()
+            if not fused.solids() or not fused.is_valid:
+                raise ValueError("invalid union")
+            note = f"united {len(solids)} solids"
+        except Exception:
+            fused = None
+    shells = None
+    if fused is not None:
+        verts, tris = _tessellate(fused)
+    else:
+        parts = [_tessellate(s) for s in solids]
+        offsets = np.cumsum([0] + [len(v) for v, _ in parts])
+        verts = np.vstack([v for v, _ in parts])
+        tris = np.vstack([t + o for (_, t), o in zip(parts, offsets)])
+        shells = np.repeat(np.arange(len(parts)), [len(t) for _, t in parts])
+        note = f"{len(solids)} solids sliced together (sections united per layer)"
+    mesh = trimesh.Trimesh(verts, tris, process=False)
+    repaired, shells = _check_mesh(path, mesh, shells)
+    if note:
+        repaired.insert(0, note)
+    return Part(source=str(path), kind="step", mesh=mesh, repaired=repaired, shells=shells)
 
 
 # --------------------------------------------------------------------------- TOO

@@ -71,7 +71,6 @@ def _write(tmp_path, name, data: bytes | str):
         (lambda t: _write(t, "garbage.stl", b"solid x\nthis is not an stl\n"), "empty|cannot read|no triangle"),
         (lambda t: _write(t, "flat.stl", "solid f\nfacet normal 0 0 1\nouter loop\nvertex 0 0 0\nvertex 1 0 0\n"
                           "vertex 0 1 0\nendloop\nendfacet\nendsolid f\n"), "watertight|zero volume"),
-        (lambda t: PARTS / "open_box.stl", "not watertight"),
         (lambda t: PARTS / "no_solid.step", "no solids"),
         (lambda t: _write(t, "bad.step", "ISO-10303-21;\nnonsense\n"), "STEP|no solids"),
         (lambda t: _too(t / "nokeys.npz", theta=None), "lacks array"),
@@ -88,3 +87,18 @@ def test_bad_part_inputs_name_the_file(tmp_path, make, message):
         load_part(path)
     text = str(err.value)
     assert path.name in text and "\n" not in text
+
+
+def test_open_box_slices_as_a_slicer_would():
+    """open_box.stl lacks its top face (a 16-edge rim trimesh cannot fill). Below the rim its walls are
+    whole, so every section is a closed 20 x 10 mm rectangle: PrusaSlicer prints it as the full box,
+    and so do we, saying the mesh was open instead of refusing it."""
+    from geometry.slicing import SliceOptions, slice_part
+
+    part = load_part(PARTS / "open_box.stl")
+    assert any("16 open edge" in r for r in part.repaired)
+    layers = slice_part(part, SliceOptions(layer_height=0.5))
+    assert len(layers) == 10
+    for layer in layers:
+        assert layer.polygon.area == pytest.approx(200.0, rel=1e-9)
+        assert len(layer.regions) == 1 and layer.holes == 0 and layer.gap_closed == 0.0
