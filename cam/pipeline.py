@@ -696,10 +696,40 @@ def run_gap_fill(plan: Plan, process, jobs: int = 1, progress=None) -> None:
     plan.stages_run.append("gap_fill")
 
 
+def check_bed(part: Part, process) -> None:
+    """Refuse (InputError) a part the machine cannot print, before any slicing.
+
+    The G-code placement (cam.gcode.placement) centres the toolpath's XY extent on the bed, or adds
+    machine.placement_offset to part coordinates; roads lie inside the part, so the part's own extent
+    is what must fit: its XY size within the bed (centre), or its offset XY bounds within
+    [0, bed] (offset), and its height plus the offset's Z within machine.max_height.
+    """
+    import numpy as np
+
+    mach = process.machine
+    b = part.bounds
+    size = b[1] - b[0]
+    bx, by = (float(v) for v in mach.bed_size)
+    off = np.asarray(mach.placement_offset, dtype=float)
+    tol = 1e-6
+    if size[0] > bx + tol or size[1] > by + tol:
+        raise InputError(part.source, f"part is {size[0]:.1f} × {size[1]:.1f} mm, bed is {bx:g} × {by:g} mm "
+                         "(machine.bed_size)")
+    if mach.placement == "offset":
+        lo, hi = b[0, :2] + off[:2], b[1, :2] + off[:2]
+        if lo.min() < -tol or hi[0] > bx + tol or hi[1] > by + tol:
+            raise InputError(part.source, f"part spans x {lo[0]:.1f}..{hi[0]:.1f}, y {lo[1]:.1f}..{hi[1]:.1f} mm "
+                             f"after machine.placement_offset, bed is 0..{bx:g} × 0..{by:g} mm")
+    if size[2] + off[2] > mach.max_height + tol:
+        raise InputError(part.source, f"part is {size[2]:.1f} mm tall (plus placement z {off[2]:g} mm), "
+                         f"machine.max_height is {mach.max_height:g} mm")
+
+
 def plan(inputs: Inputs, slice_options: SliceOptions, process, options: PlanOptions | None = None,
          progress=None) -> Plan:
-    """Slice, plan every layer with ``options.planner``, and measure the result."""
+    """Check the part fits the bed, slice, plan every layer with ``options.planner``, and measure the result."""
     options = options or PlanOptions()
+    check_bed(inputs.part, process)
     result = run_slicing(inputs, slice_options, progress, process.fiber.min_turning_radius)
     result.options = options
     if options.planner == "splines":
