@@ -89,7 +89,8 @@ def _bad(tmp_path):
         (["slice", tmp_path / "nope.stl"], "nope.stl: no such file"),
         (["slice", tmp_path], "not a file"),
         (["slice", PARTS / "analytic.json"], "unknown part extension"),
-        (["slice", PARTS / "open_box.stl"], "not watertight"),
+        (["slice", _open_corner(tmp_path)], "no closed area"),
+        (["slice", PARTS / "plate_hole.stl", "--max-gap", "-1"], "max gap must be >= 0"),
         (["slice", PARTS / "no_solid.step"], "no solids"),
         (["slice", PARTS / "plate_hole.stl", "--layer-height", "0"], "layer height must be positive"),
         (["slice", PARTS / "plate_hole.stl", "--layer-height", "-1"], "layer height must be positive"),
@@ -100,6 +101,18 @@ def _bad(tmp_path):
         (["plan", PARTS / "plate_hole.stl", "--config", "no_such_profile", "--out-dir", tmp_path / "o"], "no_such_profile"),
         (["export", PARTS / "plate_hole.stl", "-o", PARTS / "plate_hole.stl"], "overwrite"),
     ]
+
+
+def _open_corner(tmp_path):
+    """Two walls meeting at a corner, 10 mm each, and nothing else: a surface, whose sections are
+    open chains with ends 14 mm apart, too far to close (open_box.stl now slices: its walls close)."""
+    import trimesh
+
+    v = [(10, 0, 0), (0, 0, 0), (0, 10, 0), (10, 0, 5), (0, 0, 5), (0, 10, 5)]
+    mesh = trimesh.Trimesh(v, [(0, 1, 4), (0, 4, 3), (1, 2, 5), (1, 5, 4)], process=False)
+    path = tmp_path / "corner.stl"
+    mesh.export(path)
+    return path
 
 
 def test_bad_input_one_line_exit_2_nothing_written(tmp_path):
