@@ -110,7 +110,15 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--report", metavar="FILE", help="report JSON (default DIR/<part>.report.json)")
     p.add_argument("--preview", metavar="FILE", help="preview picture (default DIR/<part>.preview.png)")
     p.add_argument("--preview-layer", type=int, default=0, metavar="K", help="layer drawn in the preview (default 0)")
+    p.add_argument("--html", metavar="FILE", help="interactive toolpath report, one self-contained page "
+                   "(default DIR/<part>.report.html)")
     p.set_defaults(func=cmd_plan)
+
+    p = sub.add_parser("view", help="interactive toolpath report (one HTML page) from a plan's report or a G-code file")
+    p.add_argument("input", help="report JSON written by `fiberslice plan`, or G-code with ;LAYER: and ;TYPE: comments")
+    p.add_argument("-o", "--output", metavar="FILE",
+                   help="the page (default beside the input: <name>.html, e.g. out/too.report.html)")
+    p.set_defaults(func=cmd_view)
 
     p = sub.add_parser("compare", help="the paper's comparison: splines vs streamlines vs Poisson (table and figure)")
     _add_part_options(p)
@@ -322,7 +330,7 @@ def _budget(text: str) -> float | None:
 
 def cmd_plan(args) -> int:
     from cam.gcode import build_gcode, write_gcode_file
-    from cam.outputs import check_output, write_json
+    from cam.outputs import check_output, write_json, write_text
     from cam.pipeline import PlanOptions, load_inputs, plan, toolpath_layers
     from cam.preview import plot_layers, plot_toolpath
     from geometry.errors import InputError
@@ -340,6 +348,7 @@ def cmd_plan(args) -> int:
     gcode_path = check_output(args.output or out_dir / f"{stem}.gcode", sources)
     report_path = check_output(args.report or out_dir / f"{stem}.report.json", sources)
     preview_path = check_output(args.preview or out_dir / f"{stem}.preview.png", sources)
+    html_path = check_output(args.html or out_dir / f"{stem}.report.html", sources)
     result = plan(inputs, _slice_options(args, process), process, options, progress)
     if not 0 <= args.preview_layer < len(result.layers):
         raise InputError(None, f"--preview-layer {args.preview_layer} is outside 0..{len(result.layers) - 1}")
@@ -365,14 +374,38 @@ def cmd_plan(args) -> int:
                       gap_fill=lp.gap_fill)
     else:
         plot_layers([lp.layer], preview_path, field=result.inputs.field, title=f"{Path(args.part).name}: preview")
+    from cam.viewer import render_html, view_from_plan
+
+    t0 = time.perf_counter()
+    report["view"] = view_from_plan(result, process, progress)
+    page = render_html(report, report["view"], f"{Path(args.part).name}: {args.planner}")
+    report["timings_s"]["view"] = round(time.perf_counter() - t0, 3)
     write_gcode_file(gcode_path, program.text)
     write_json(report_path, report)
-    progress(f"wrote {gcode_path}, {report_path}, {preview_path}")
+    write_text(html_path, page)
+    progress(f"wrote {gcode_path}, {report_path}, {preview_path}, {html_path} ({len(page.encode()) / 1e6:.2f} MB)")
     t = result.totals
     print(f"{Path(args.part).name}: {len(result.layers)} layers, f = {t.get('alignment')}, "
           f"{t.get('strands')} strands ({t.get('fiber_strands')} fiber, {t.get('cuts')} cuts), void {t.get('void')}"
           + (f" ({t.get('void_planned')} before {t.get('gap_fill_roads')} gap-fill roads)" if t.get("gap_fill_roads") else "")
           + f", overlap {t.get('overlap')}, outside {t.get('outside')}, min radius {t.get('min_turning_radius_mm')} mm")
+    return 0
+
+
+def cmd_view(args) -> int:
+    from cam.outputs import check_output, write_text
+    from cam.viewer import load_view_input, render_html
+
+    progress = _progress(args)
+    src = Path(args.input)
+    out = check_output(args.output or src.with_name(f"{src.stem}.html"), [args.input])
+    report, view = load_view_input(src, progress)
+    name = (report.get("part") or {}).get("source") or src.name
+    title = f"{name}: {report['planner']}" if report.get("planner") else name
+    page = render_html(report, view, title)
+    write_text(out, page)
+    n = sum(len(view["roadsets"][L["roads"]]) for L in view["layers"]) // len(view["road_fields"])
+    progress(f"wrote {out} ({len(page.encode()) / 1e6:.2f} MB): {len(view['layers'])} layers, {n} roads")
     return 0
 
 
