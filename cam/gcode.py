@@ -26,8 +26,9 @@ Conventions (all lengths mm, speeds mm/s in parameters, F in mm/min in the outpu
 - Travels: retract, lift, G0 XY, lower, unretract. Between consecutive pieces of one variable-width
   plastic road (the next plastic strand, one of the two with its own ``width``, starts where this
   one ends) there is no retraction and no travel. Comments ``;LAYER_CHANGE``, ``;LAYER:n``,
-  ``;Z:z``, ``;HEIGHT:h``, ``;TYPE:Fiber|Plastic``, ``;WIDTH:w`` (the strand's road width) for
-  PrusaSlicer/Cura viewers.
+  ``;Z:z``, ``;HEIGHT:h``, ``;TYPE:<role>``, ``;WIDTH:w`` (the strand's road width) for
+  PrusaSlicer/Cura viewers; the role names are PrusaSlicer's (:data:`GCODE_TYPES`), so its viewer
+  colours and filters them; Cura shows every road whatever the name.
 - Formatting is fixed (X Y Z I J 3 decimals, E 5 decimals, F integer), so identical inputs give
   identical bytes.
 """
@@ -59,6 +60,10 @@ _EPS = 1e-9
 LINE_ROUNDING = 0.0008  # mm
 ARC_ROUNDING = 0.0015   # mm
 _FLAVOR_NAMES = {"marlin": "Marlin", "klipper": "Klipper", "reprap": "RepRapFirmware"}
+#: ``;TYPE:`` name per printed role, from PrusaSlicer's role vocabulary (its G-code viewer drops names it
+#: does not know, Cura's shows any): fiber roads fill the slice solid, plastic roads printed in the
+#: planner's place (short fiber strands, fiber off) are infill, gap fill is gap fill.
+GCODE_TYPES = {"fiber": "Solid infill", "plastic": "Internal infill", "gap_fill": "Gap fill"}
 
 
 @dataclass
@@ -549,7 +554,7 @@ def build_gcode(layers: Sequence[LayerToolpath], process: Process, summary: dict
             e_before = w.e
             if it.joins_previous and w.pos is not None:
                 # carry on from the previous layer's end: one extruding move with the Z step
-                w.emit(f";TYPE:{'Fiber' if it.kind == FIBER else 'Plastic'}")
+                w.emit(f";TYPE:{gcode_type(it.strand, it.kind)}")
                 w.emit(f";WIDTH:{_f(width, 3)}")
                 d = float(np.linalg.norm(path[0] - w.pos))
                 if d > 5e-4:
@@ -563,7 +568,7 @@ def build_gcode(layers: Sequence[LayerToolpath], process: Process, summary: dict
                 ls.travel_length += _travel(w, path[0], z_top, retracted)
                 retracted = False
                 e_before = w.e  # after the unretract: only the road's own E counts
-                w.emit(f";TYPE:{'Fiber' if it.kind == FIBER else 'Plastic'}")
+                w.emit(f";TYPE:{gcode_type(it.strand, it.kind)}")
                 w.emit(f";WIDTH:{_f(width, 3)}")
             pieces = [path]
             if it.kind == FIBER and it.cut_at is not None:
@@ -623,6 +628,14 @@ def write_gcode_file(path: str | os.PathLike, text: str) -> None:
 
 
 # ---------------------------------------------------------------------------------------------
+
+
+def gcode_type(strand: Strand, kind: str) -> str:
+    """The ``;TYPE:`` name of a strand printed as ``kind`` (:data:`GCODE_TYPES`); gap fill is the
+    plastic whose ``source`` says so (:mod:`cam.gapfill`)."""
+    if kind == FIBER:
+        return GCODE_TYPES["fiber"]
+    return GCODE_TYPES["gap_fill"] if strand.source.startswith("gap fill") else GCODE_TYPES["plastic"]
 
 
 def _continues_road(it: _Item, nxt: _Item | None) -> bool:

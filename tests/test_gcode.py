@@ -15,6 +15,7 @@ import shapely
 from gcodeparser import parse_gcode_lines
 
 from cam.gcode import (
+    GCODE_TYPES,
     LayerToolpath,
     placement,
     build_gcode,
@@ -271,11 +272,11 @@ def test_short_strands_follow_the_policy(policy):
     if policy == "drop":
         assert prog.stats.dropped == 2 and prog.stats.dropped_length == pytest.approx(19.0)
         assert r["extruded"] == pytest.approx(long_.length, rel=0.01)
-        assert r["layers"][0]["types"] == ["Fiber"]
+        assert r["layers"][0]["types"] == [GCODE_TYPES["fiber"]]
     else:
         assert prog.stats.plastic_fallback == 2 and prog.stats.dropped == 0
         assert r["extruded"] == pytest.approx(long_.length + 19.0, rel=0.01)
-        assert r["layers"][0]["types"] == ["Fiber", "Plastic", "Plastic"]
+        assert r["layers"][0]["types"] == [GCODE_TYPES["fiber"], GCODE_TYPES["plastic"], GCODE_TYPES["plastic"]]
 
 
 def test_fiber_disabled_prints_everything_without_cuts():
@@ -285,7 +286,7 @@ def test_fiber_disabled_prints_everything_without_cuts():
     r = replay(prog.text)
     assert r["cuts"] == [] and prog.stats.cuts == 0
     assert r["extruded"] == pytest.approx(sum(s.length for L in layers for s in L.strands), rel=0.01)
-    assert {t for L in r["layers"] for t in L["types"]} == {"Plastic"}
+    assert {t for L in r["layers"] for t in L["types"]} == {GCODE_TYPES["plastic"]}
 
 
 @pytest.mark.parametrize("allowed", [True, False])
@@ -499,3 +500,27 @@ def test_pieces_of_one_variable_width_road_print_without_retraction(widths):
     else:
         assert out["e_only"] == pytest.approx([-r, r] * 3 + [-r])
     assert out["e_violations"] == 0
+
+
+#: PrusaSlicer's extrusion role names (ExtrusionEntity::role_to_string), the ;TYPE: values its G-code viewer
+#: colours and filters; Cura's viewer shows roads of any ;TYPE: name.
+PRUSASLICER_ROLES = {"Perimeter", "External perimeter", "Overhang perimeter", "Internal infill", "Solid infill",
+                     "Top solid infill", "Ironing", "Bridge infill", "Gap fill", "Skirt/Brim", "Support material",
+                     "Support material interface", "Wipe tower", "Custom"}
+
+
+def test_type_comments_are_role_names_the_viewers_know():
+    proc = make_process(fiber={"short_strand_policy": "plastic", "dead_length": 10.0, "min_strand_length": 20.0})
+    fiber = Strand(wave())
+    plastic = Strand(np.array([[0.0, 10.0], [15.0, 10.0]]))  # too short for fiber: printed plastic
+    gap = Strand(np.array([[0.0, 14.0], [30.0, 14.0]]), kind="plastic", source="gap fill", width=0.5)
+    prog = build_gcode([LayerToolpath(0, 0.15, 0.3, [fiber, plastic, gap])], proc)
+    r = replay(prog.text)
+    types = r["layers"][0]["types"]
+    assert types == [GCODE_TYPES["fiber"], GCODE_TYPES["plastic"], GCODE_TYPES["gap_fill"]]
+    assert set(types) <= PRUSASLICER_ROLES and len(set(types)) == 3 and GCODE_TYPES["gap_fill"] == "Gap fill"
+    lines = prog.text.splitlines()
+    for i, line in enumerate(lines):  # every ;TYPE: is followed by its ;WIDTH:, as both viewers read them
+        if line.startswith(";TYPE:"):
+            assert lines[i + 1].startswith(";WIDTH:")
+    assert ";LAYER:0" in lines
