@@ -90,6 +90,9 @@ def test_readme_command_parses_and_its_inputs_load(cmd):
     from geometry.parts import load_part
 
     args = _parse(cmd)
+    if args.command == "view":  # its input is a plan's output, made by the commands before it
+        assert args.input.startswith("out/"), cmd
+        return
     if args.command == "fit":
         read_families(ROOT / args.families)
         if args.part:
