@@ -238,45 +238,20 @@ def view_from_plan(plan, process, progress=None) -> dict:
                 field_of[key] = field_ids[gkey]
             fid = field_of[key]
         fill = {id(s) for s in lp.gap_fill}
-        planned = [s for s in lp.strands if id(s) not in fill]
+        fkey = id(fz)
+        todo = [s for s in lp.strands if id(s) not in fill and (id(s), fkey) not in memo]
         per_align = {}
-        if fz is not None and planned:
-            per_align = dict(zip((id(s) for s in planned), alignment_per_strand(planned, fz)))
+        if fz is not None and todo:
+            per_align = dict(zip((id(s) for s in todo), alignment_per_strand(todo, fz)))
         recs = []
         for s in lp.strands:
-            drawn = simplify_polyline(s.path(), DRAW_TOLERANCE)
-            closed = bool(s.closed and len(drawn) > 3)
-            q = table.quantise(drawn[:-1] if closed else drawn)
-            if not len(q):
-                continue
-            if len(q) == 1:  # a road shorter than the quantum: drawn as a dot, still counted
-                q = np.vstack([q, q])
-            start = 0
-            closed = closed and len(q) >= 3
-            if closed:
-                q, start = _canonical_closed(q)
-            fiber = s.kind == FIBER
-            align = None
-            if fiber and fz is not None:
-                akey = (q.tobytes(), closed, id(fz))
-                align = memo.get(akey)
-                if align is None:
-                    align = memo[akey] = _segment_alignment(q, closed, table.scale, origin, fz)
-            pid = table.add(q, closed, align)
-            rkey = ("r", pid)
-            if rkey not in memo:
-                r = turning_radii(s.points, s.closed)
-                memo[rkey] = float(r.min()) if len(r) else math.inf
-            role = 0 if fiber else (1 if id(s) in fill else 2)
-            src = sources.setdefault(s.source or "", len(sources))
-            length = s.length
-            cut = -1
-            if fiber and not s.continues_to_next_layer:
-                cut = _q(max(0.0, length - dead), 0.01)
-            flags = (1 if closed else 0) | (2 if s.continues_to_next_layer else 0)
-            a = per_align.get(id(s)) if fiber or id(s) not in fill else None
-            recs += [pid, role, _q(s.road_width(w), 0.001), src, _q(length, 0.01),
-                     _q(None if a is None else float(a), 1e-4), _q(memo[rkey], 0.01), flags, start, cut]
+            # layers that reuse a plan print the same Strand objects (the plan holds them all, so ids are unique)
+            got = memo.get((id(s), fkey))
+            if got is None:
+                got = memo[(id(s), fkey)] = _road_record(s, id(s) in fill, per_align.get(id(s)), fz, table,
+                                                         sources, memo, w, dead, simplify_polyline, turning_radii)
+            if got:
+                recs += got
         rs_key = tuple(recs)
         if rs_key not in roadset_ids:
             roadset_ids[rs_key] = len(roadsets)
@@ -290,6 +265,61 @@ def view_from_plan(plan, process, progress=None) -> dict:
             "road_width": w, "dead_length": dead, "roles": roles, "fiber_roles": [0],
             "sources": list(sources), "paths": table.to_dict(), "outlines": outlines, "fields": fields,
             "roadsets": roadsets, "layers": out_layers, "road_fields": list(ROAD_FIELDS)}
+
+
+def _road_record(s, gap_fill: bool, align_f, fz, table: PathTable, sources: dict, memo: dict, w: float, dead: float,
+                 simplify_polyline, turning_radii) -> list[int]:
+    """One road's :data:`ROAD_FIELDS` integers (its polyline added to ``table``); [] for an empty strand."""
+    from cam.strands import FIBER
+
+    drawn = simplify_polyline(s.path(), DRAW_TOLERANCE)
+    closed = bool(s.closed and len(drawn) > 3)
+    q = table.quantise(drawn[:-1] if closed else drawn)
+    if not len(q):
+        return []
+    if len(q) == 1:  # a road shorter than the quantum: drawn as a dot, still counted
+        q = np.vstack([q, q])
+    start = 0
+    closed = closed and len(q) >= 3
+    if closed:
+        q, start = _canonical_closed(q)
+    fiber = s.kind == FIBER
+    align = None
+    if fiber and fz is not None:
+        akey = (q.tobytes(), closed, id(fz))
+        align = memo.get(akey)
+        if align is None:
+            align = memo[akey] = _segment_alignment(q, closed, table.scale, table.origin, fz)
+    pid = table.add(q, closed, align)
+    rkey = ("r", pid)
+    if rkey not in memo:
+        r = turning_radii(s.points, s.closed)
+        memo[rkey] = float(r.min()) if len(r) else math.inf
+    role = 0 if fiber else (1 if gap_fill else 2)
+    src = sources.setdefault(s.source or "", len(sources))
+    length = s.length
+    cut = _q(max(0.0, length - dead), 0.01) if fiber and not s.continues_to_next_layer else -1
+    flags = (1 if closed else 0) | (2 if s.continues_to_next_layer else 0)
+    a = None if gap_fill or align_f is None else float(align_f)
+    return [pid, role, _q(s.road_width(w), 0.001), src, _q(length, 0.01), _q(a, 1e-4), _q(memo[rkey], 0.01),
+            flags, start, cut]
+
+
+def slim_report(report: dict) -> dict:
+    """The report as the page embeds it: without ``view`` (embedded beside it), the G-code's per-layer
+    accounting, and the planners' per-layer diagnostics (fit and ordering internals) the page does not show."""
+    out = {k: v for k, v in report.items() if k != "view"}
+    if isinstance(out.get("gcode"), dict):
+        out["gcode"] = {k: v for k, v in out["gcode"].items() if k != "per_layer"}
+    layers = []
+    for L in out.get("layers") or []:
+        keep = {k: v for k, v in L.items() if not isinstance(v, (dict, list)) or k == "timings_s"}
+        planner = L.get("planner")
+        if isinstance(planner, dict):
+            keep["planner"] = {k: planner[k] for k in ("name", "configuration", "phase_shift") if k in planner}
+        layers.append(keep)
+    out["layers"] = layers
+    return out
 
 
 # --------------------------------------------------------------------------- from G-code
@@ -512,7 +542,7 @@ def view_from_gcode(path: str | Path, progress=None) -> tuple[dict, dict]:
 def render_html(report: dict, view: dict, title: str) -> str:
     """The self-contained page: the template with the report (without its ``view``) and the view inlined."""
     template = resources.files("cam.viewer").joinpath("page.html").read_text(encoding="utf-8")
-    data = {"report": {k: v for k, v in report.items() if k != "view"}, "view": view, "title": title}
+    data = {"report": slim_report(report), "view": view, "title": title}
     blob = json.dumps(data, separators=(",", ":"), allow_nan=False, sort_keys=True)
     blob = blob.replace("<", "\\u003c").replace(">", "\\u003e").replace("&", "\\u0026")
     return (template.replace("__FIBERSLICE_TITLE__", html.escape(title))
