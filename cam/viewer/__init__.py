@@ -239,16 +239,20 @@ def view_from_plan(plan, process, progress=None) -> dict:
             fid = field_of[key]
         fill = {id(s) for s in lp.gap_fill}
         fkey = id(fz)
-        todo = [s for s in lp.strands if id(s) not in fill and (id(s), fkey) not in memo]
+        # layers that reuse a plan print the same polylines, in Strand objects that are often new
+        # (dataclasses.replace keeps the points array): key on the array and what the record reads
+        def skey(s):
+            return (id(s.points), s.kind, s.closed, s.continues_to_next_layer, s.width, s.source, id(s) in fill, fkey)
+
+        todo = [s for s in lp.strands if id(s) not in fill and skey(s) not in memo]
         per_align = {}
         if fz is not None and todo:
             per_align = dict(zip((id(s) for s in todo), alignment_per_strand(todo, fz)))
         recs = []
         for s in lp.strands:
-            # layers that reuse a plan print the same Strand objects (the plan holds them all, so ids are unique)
-            got = memo.get((id(s), fkey))
+            got = memo.get(skey(s))  # the plan holds every array, so ids stay unique while this runs
             if got is None:
-                got = memo[(id(s), fkey)] = _road_record(s, id(s) in fill, per_align.get(id(s)), fz, table,
+                got = memo[skey(s)] = _road_record(s, id(s) in fill, per_align.get(id(s)), fz, table,
                                                          sources, memo, w, dead, simplify_polyline, turning_radii)
             if got:
                 recs += got
