@@ -1289,6 +1289,13 @@ class _Packer:
         """The sample parameters u of ``fam`` (see :meth:`_grid`), for offsets up to ``kmax``;
         cached per family, as a family is placed up to three times (two rounds, plug)."""
         hit = self._grids.get(fam.id)
+        # Ids are not unique over a packer's life: the field fill names a candidate by the count of
+        # families added so far, so a rejected candidate's id comes back on the next, different
+        # family. Every cache below is keyed by id, so a family whose root differs from the cached
+        # one's (shape or closedness) starts afresh; identical geometry keeps the caches.
+        cps = fam.root.control_points()
+        if hit is not None and (hit[-1][0] != fam.root.closed or not np.array_equal(hit[-1][1], cps)):
+            hit = None
         if hit is None or hit[0] < kmax:
             u, seg, t, dt = self._grid(fam.root, kmax * self.opts.w)
             B = _bases(t)
@@ -1296,7 +1303,7 @@ class _Packer:
             r1 = np.einsum("mj,mjd->md", B[1], rcp)
             kappa = curvature_from_derivatives(r1, np.einsum("mj,mjd->md", B[2], rcp))
             tm = t + 0.5 * dt
-            hit = (kmax, u, seg, t, dt, B, r1, kappa, _bases(tm)[1:], _Offsets(fam.root))
+            hit = (kmax, u, seg, t, dt, B, r1, kappa, _bases(tm)[1:], _Offsets(fam.root), (fam.root.closed, cps))
             self._grids[fam.id] = hit
             self._samples = {key: v for key, v in self._samples.items() if key[0] != fam.id}
             self._means = {key: v for key, v in self._means.items() if key[0] != fam.id}
@@ -1308,7 +1315,7 @@ class _Packer:
         :meth:`_aligned`) of every offset in ``ks`` not cached yet, all in one go: skeleton
         families are placed up to three times and the last pass tries every offset, so none is
         wasted. Every value is per sample, so each offset's arrays are what one call gives."""
-        _kmax, _u, seg, _t, _dt, (B0, B1, B2), r1, kappa, Bm, offs = self._grids[fam.id]
+        _kmax, _u, seg, _t, _dt, (B0, B1, B2), r1, kappa, Bm, offs, _root = self._grids[fam.id]
         todo = [int(k) for k in ks if (fam.id, int(k)) not in self._samples]
         if len(todo) > 1:
             ds = np.array([fam.distance(k) for k in todo])
@@ -1367,7 +1374,7 @@ class _Packer:
         hit = self._samples.get((fam.id, k))
         if hit is not None:
             return hit
-        _kmax, _u, seg, _t, _dt, (B0, B1, B2), r1, kappa, Bm, offs = self._grids[fam.id]
+        _kmax, _u, seg, _t, _dt, (B0, B1, B2), r1, kappa, Bm, offs, _root = self._grids[fam.id]
         d = fam.distance(k)
         ocp = offs.control_points(d)[seg]
         xy = np.einsum("mj,mjd->md", B0, ocp)

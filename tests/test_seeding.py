@@ -1007,3 +1007,31 @@ def test_hole_ring_roots_keep_the_root_radius_on_the_l_bracket(fixture_seeds):
         r = 1.0 / np.abs(fam.root.curvature(u)).max()
         assert r >= SeedOptions().min_radius * (1 + ROOT_RADIUS_MARGIN) * 0.999, (fam.id, r)
         assert min(_span_radii(fam)) >= SeedOptions().min_radius
+
+
+def test_packer_caches_do_not_outlive_a_reused_family_id():
+    """The field fill names a candidate by the count of families added so far, so a rejected
+    candidate's id comes back on the next, different family. The packer's caches are keyed by id:
+    a closed family placed under an open one's id must be placed as a fresh packer places it
+    (before the fix the open family's samples and means were reused: a shape mismatch on a NIST
+    FTC slice, silently wrong spans where the sample counts agreed)."""
+    from cam.seeding import _Candidate, _Packer, fit_root
+    from geometry.families import Family
+    from geometry.field import OrientationField
+
+    plate = box(0, 0, 60, 60)
+    field = OrientationField.uniform(0.0)
+    t = np.linspace(0, 2 * np.pi, 200, endpoint=False)
+    ring, _ = fit_root(np.column_stack([30 + 15 * np.cos(t), 30 + 15 * np.sin(t)]), closed=True)
+    line, _ = fit_root(np.column_stack([np.linspace(5, 55, 50), np.full(50, 30.0)]))
+    ks = [0, 1, -1]
+
+    def place(packer, root):
+        return packer.place(_Candidate(Family(root, W, tuple(ks), id="ff7"), ks, "field"))
+
+    fresh = place(_Packer(plate, SeedOptions(road_width=W), field), ring)
+    reused = _Packer(plate, SeedOptions(road_width=W), field)
+    place(reused, line)  # not committed: as a rejected candidate
+    again = place(reused, ring)
+    assert again[0] == fresh[0]
+    assert again[1] == pytest.approx(fresh[1], rel=1e-12)
