@@ -236,3 +236,40 @@ def test_mbb_fixture_baselines_align_and_fill():
         assert cov["void"] < 0.35 and cov["overlap"] < 0.1 and cov["outside"] < 0.15, name
         # Many more discrete roads than the spline planner's few per layer: the paper's point.
         assert len(strands) >= 10, name
+
+
+def test_streamlines_survive_zero_area_triangles():
+    """A 3 × 31 mm strip at 45°: Delaunay of its densified straight edges makes exactly flat triangles
+    on the boundary, which the streamline package refuses ("an area of zero", issue #18). They are
+    left out of the mesh, and the strip still gets its streamlines."""
+    from shapely import affinity
+    from shapely.geometry import box
+
+    from cam.baselines.streamlines import triangulate_polygon
+    from geometry.field import OrientationField
+
+    strip = affinity.rotate(box(0, 0, 3, 31), 45)
+    verts, tris = triangulate_polygon(strip, 0.5 * 0.9)
+    a, b, c = (verts[tris[:, k]] for k in range(3))
+    cross = (b - a)[:, 0] * (c - a)[:, 1] - (b - a)[:, 1] * (c - a)[:, 0]
+    assert (cross > 0).all()  # counter-clockwise, none flat
+    strands = plan_streamlines(strip, OrientationField.uniform(0.3), 0.9)
+    assert len(strands) >= 3  # ~3 mm wide at 0.9 mm roads: a few lines along the strip
+
+
+def test_poisson_grid_is_bounded_on_large_slices():
+    """The Poisson baseline's grid spacing grows on slices whose grid would pass ``max_nodes`` (a
+    311 × 222 mm slice ran past 5 minutes, issue #18), and stays grid_factor × w on small ones (the
+    MBB half-beam's roads do not move)."""
+    from shapely.geometry import box
+
+    from cam.baselines.poisson import PoissonOptions, grid_spacing, solve_poisson
+    from geometry.field import OrientationField
+
+    opt = PoissonOptions()
+    assert grid_spacing(box(0, 0, 60, 20), 0.9, opt) == pytest.approx(opt.grid_factor * 0.9)
+    small = PoissonOptions(max_nodes=20_000)  # the same rule on a cap that solves in well under a second
+    h = grid_spacing(box(0, 0, 1000, 1000), 0.9, small)
+    assert h > small.grid_factor * 0.9
+    sol = solve_poisson(box(0, 0, 1000, 1000), OrientationField.uniform(0.0), h)
+    assert sol.phi.size <= small.max_nodes * 1.02  # the grid as solve_poisson lays it (arange rounding)

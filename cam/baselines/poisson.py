@@ -58,17 +58,29 @@ class PoissonOptions:
         min_length_factor: contour pieces (after clipping) shorter than this × w are dropped.
         comb: orient the normals by the spanning-tree combing of the module doc; False takes
             n = (−sin θ, cos θ) with θ in [−π/2, π/2) as it comes (for comparison).
+        max_nodes: the grid spacing grows beyond grid_factor × w until the slice's bounding box
+            holds at most this many nodes: the direct sparse solve and one contour pass per level
+            grow with the node count (a 311 × 222 mm slice at 0.225 mm is 1.4 M nodes, a plan that
+            ran past 5 minutes, issue #18); trades how finely large slices' roads follow the field
+            for a bounded time (the MBB half-beam's slices stay under it, so their roads do not move).
+        max_level_factor: at most this × (bounding-box diagonal / w) contour levels: with |∇φ| ≈ 1 φ
+            spans at most about the diagonal, so more levels only come of a bad solve (cut edges) and
+            would each cost a contour pass.
     """
 
     grid_factor: float = 0.25
     min_length_factor: float = 2.0
     comb: bool = True
+    max_nodes: int = 250_000
+    max_level_factor: float = 2.0
 
     def __post_init__(self) -> None:
         if not self.grid_factor > 0:
             raise ValueError(f"grid_factor must be > 0, not {self.grid_factor}")
         if self.min_length_factor < 0:
             raise ValueError(f"min_length_factor must be >= 0, not {self.min_length_factor}")
+        if self.max_nodes < 4 or not self.max_level_factor > 0:
+            raise ValueError("max_nodes must be >= 4 and max_level_factor > 0")
 
 
 @dataclass
@@ -207,6 +219,19 @@ def solve_poisson(polygon, field, spacing: float, comb: bool = True) -> PoissonS
     return PoissonSolution(gx, gy, phi, active, field_n, residual, cut)
 
 
+def grid_spacing(polygon, road_width: float, options: PoissonOptions) -> float:
+    """The grid spacing h (mm) :func:`plan_poisson` solves on: ``grid_factor`` × w, grown until the
+    slice's grid (its bounds and a node each side, :func:`solve_poisson`) has at most ``max_nodes`` nodes."""
+    h = options.grid_factor * road_width
+    x0, y0, x1, y1 = polygon.bounds
+    for _ in range(8):  # the margin grows with h: a few fixed-point steps settle it
+        nodes = (math.floor((x1 - x0 + 2.5 * h) / h) + 1) * (math.floor((y1 - y0 + 2.5 * h) / h) + 1)
+        if nodes <= options.max_nodes:
+            return h
+        h *= math.sqrt(nodes / options.max_nodes) * 1.01
+    return h
+
+
 def plan_poisson(
     polygon,
     field,
@@ -235,7 +260,8 @@ def plan_poisson(
     if not road_width > 0:
         raise ValueError(f"road width must be > 0 mm, not {road_width}")
     opt = options or PoissonOptions()
-    h = opt.grid_factor * road_width
+    h = grid_spacing(polygon, road_width, opt)
+    x0, y0, x1, y1 = polygon.bounds
     t0 = time.perf_counter()
     sol = solve_poisson(polygon, field, h, comb=opt.comb)
     t1 = time.perf_counter()
@@ -254,7 +280,9 @@ def plan_poisson(
         lo = np.nanmin(phi[ref]) if ref.any() else np.nanmin(phi[part])
         phi[part] -= lo
         top = max(top, float(np.nanmax(np.where(ref, phi, np.nan))) if ref.any() else 0.0)
-    levels = road_width * (0.5 + np.arange(max(0, math.floor(top / road_width + 0.5))))
+    n_levels = max(0, math.floor(top / road_width + 0.5))
+    n_levels = min(n_levels, math.ceil(opt.max_level_factor * math.hypot(x1 - x0, y1 - y0) / road_width))
+    levels = road_width * (0.5 + np.arange(n_levels))
     filled = np.where(sol.active, phi, 0.0)
     lines = []
     for level in levels:

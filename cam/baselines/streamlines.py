@@ -31,6 +31,13 @@ from cam.strands import Strand
 
 __all__ = ["StreamlineOptions", "plan_streamlines", "triangulate_polygon"]
 
+#: Triangles smaller than this × size² are left out of the mesh: Delaunay makes zero-area slivers of
+#: collinear boundary nodes (a slice's straight edges densified), which the streamline package rejects
+#: ("At least one triangle of the mesh has an area of zero", issue #18; it refuses exactly zero only).
+#: 1e-12 of a lattice cell is rounding noise: larger slivers are kept, as the package takes them, so
+#: meshes that had none are unchanged.
+MIN_TRIANGLE_AREA = 1e-12
+
 
 @dataclass(frozen=True)
 class StreamlineOptions:
@@ -123,8 +130,10 @@ def triangulate_polygon(polygon, size: float, seed: int = 0) -> tuple[np.ndarray
         inside = shapely.contains_xy(loose, probes[..., 0].ravel(), probes[..., 1].ravel())
         simplices = simplices[inside.reshape(len(simplices), 4).all(axis=1)]
         a, b, cc = (pts[simplices[:, k]] for k in range(3))
-        cw = (b - a)[:, 0] * (cc - a)[:, 1] - (b - a)[:, 1] * (cc - a)[:, 0] < 0
+        cross = (b - a)[:, 0] * (cc - a)[:, 1] - (b - a)[:, 1] * (cc - a)[:, 0]
+        cw = cross < 0
         simplices[cw] = simplices[cw][:, ::-1]
+        simplices = simplices[np.abs(cross) > 2.0 * MIN_TRIANGLE_AREA * size * size]
         verts.append(pts)
         tris.append(simplices + base)
         base += len(pts)
