@@ -270,7 +270,11 @@ class OrderingReport:
             "max_reach": max((t.reach for t in self.turns), default=0.0),
             "max_outside": max((t.outside for t in self.turns if t.outside is not None), default=None),
         }
-        return d
+        # A layer of straight roads, or one without turns, has radii of inf and budgets without a limit:
+        # null in the report (JSON has no inf; writing the report failed on such a layer, issue #18).
+        from cam.outputs import finite_or_none
+
+        return finite_or_none(d)
 
 
 # ---------------------------------------------------------------------------------------------

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 import os
 import tempfile
 from contextlib import contextmanager
@@ -64,3 +65,18 @@ def write_text(path: str | os.PathLike, text: str) -> Path:
 def write_json(path: str | os.PathLike, data) -> Path:
     """Write ``data`` as indented, key-sorted JSON atomically (byte-stable)."""
     return write_text(path, json.dumps(data, indent=2, sort_keys=True, allow_nan=False) + "\n")
+
+
+def finite_or_none(data):
+    """``data`` with every non-finite float (inf, NaN) replaced by None, through dicts, lists and tuples.
+
+    JSON has no inf: a report's "smallest radius" of a layer without a turn is unbounded, and null
+    says "no value" where a made-up finite number would pass for a measurement.
+    """
+    if isinstance(data, float):
+        return data if math.isfinite(data) else None
+    if isinstance(data, dict):
+        return {k: finite_or_none(v) for k, v in data.items()}
+    if isinstance(data, (list, tuple)):
+        return [finite_or_none(v) for v in data]
+    return data

@@ -765,3 +765,19 @@ def test_sample_adaptive_is_bit_for_bit_the_plain_insert_version():
             assert np.array_equal(got[0], want[0]) and np.array_equal(got[1], want[1])
             refined += len(got[1]) > 9
     assert refined > 40
+
+
+def test_report_of_a_straight_road_is_valid_json():
+    """One straight road has no turn and no curvature: its radii are unbounded. The report says null
+    (JSON has no inf; writing a plan's report failed on such a layer, issue #18)."""
+    import json
+
+    from cam.seeding import fit_root
+    from geometry.families import Family, FamilySet
+
+    root, _ = fit_root(np.column_stack([np.linspace(0, 40, 30), np.full(30, 5.0)]))
+    fs = FamilySet([Family(root, 0.9, (0,), id="a")])
+    _strands, rep = order_layer(fs, "improved", OrderingOptions(r_min=3.0))
+    d = rep.to_dict()
+    json.dumps(d, allow_nan=False)
+    assert d["turns"]["min_radius"] is None and d["strands"] == 1
