@@ -91,8 +91,11 @@ __all__ = [
 #: against r_min = 2 mm), so the loop is ours: it raises the penalty until the constraints hold.
 ALGORITHMS = ("AUGLAG_LBFGS", "LD_MMA", "LD_CCSAQ", "LD_SLSQP", "LN_COBYLA")
 
-#: What a failed NLopt run raises: nlopt >= 2.8 has its own exception classes (not RuntimeError).
-_NLOPT_FAILURES = (RuntimeError, ValueError) + ((nlopt.exception,) if hasattr(nlopt, "exception") else ())
+#: What a failed NLopt run raises: nlopt >= 2.8 has its own exception classes (not RuntimeError), and
+#: its RoundoffLimited and ForcedStop derive from Exception only: an optimiser that stops early on
+#: roundoff (seen on a NIST FTC part under ``--alternate branches``) is a stop, its best point kept.
+_NLOPT_FAILURES = (RuntimeError, ValueError) + tuple(
+    getattr(nlopt, name) for name in ("exception", "RoundoffLimited", "ForcedStop") if hasattr(nlopt, name))
 
 _NLOPT_RESULTS = {
     1: "SUCCESS", 2: "STOPVAL_REACHED", 3: "FTOL_REACHED", 4: "XTOL_REACHED", 5: "MAXEVAL_REACHED",
@@ -1377,20 +1380,68 @@ def _similar(a, b, tol: float) -> bool:
     return shapely.symmetric_difference(a, b).area / area <= tol
 
 
-def _fit_chain(task):
-    """Worker: fit a chain of layers in order, each warm-started from the previous one's result."""
-    items, options, warm = task
+#: In a worker process of :func:`fit_layers`: the queue each finished layer is announced on (progress).
+_PROGRESS_QUEUE = None
+
+
+def _set_progress_queue(queue) -> None:
+    global _PROGRESS_QUEUE
+    _PROGRESS_QUEUE = queue
+
+
+def _fit_chain(task, on_layer=None):
+    """Worker: fit a chain of layers in order, each warm-started from the previous one's result.
+
+    Each finished layer is announced as (its index in :func:`fit_layers`' input, report): to
+    ``on_layer`` in this process, or on the worker's progress queue (a long chain of similar layers,
+    e.g. a 750-layer block, is one task and would be silent for minutes otherwise)."""
+    items, options, warm, index = task
     out = []
     prev = None
-    for fs, boundary, fld in items:
+    for i, (fs, boundary, fld) in zip(index, items):
         fitted, rep = fit_families(fs, fld, options, boundary, start=prev if warm else None)
         out.append((fitted, rep))
         prev = fitted
+        if on_layer is not None:
+            on_layer(i, rep)
+        elif _PROGRESS_QUEUE is not None:
+            _PROGRESS_QUEUE.put((i, rep))
     return out
 
 
+def _run_chains(tasks: list, jobs: int, on_layer) -> list:
+    """:func:`_fit_chain` of every task, on up to ``jobs`` processes, announcing layers as they finish."""
+    if jobs <= 1 or len(tasks) <= 1:
+        return [_fit_chain(t, on_layer) for t in tasks]
+    if on_layer is None:
+        with ProcessPoolExecutor(max_workers=int(jobs)) as ex:
+            return list(ex.map(_fit_chain, tasks))
+    import multiprocessing
+    import queue as queue_mod
+    from concurrent.futures import FIRST_COMPLETED, wait
+
+    q = multiprocessing.get_context().Queue()
+    with ProcessPoolExecutor(max_workers=int(jobs), initializer=_set_progress_queue, initargs=(q,)) as ex:
+        futures = [ex.submit(_fit_chain, t) for t in tasks]
+        pending = set(futures)
+        while pending:
+            _done, pending = wait(pending, timeout=0.2, return_when=FIRST_COMPLETED)
+            while True:
+                try:
+                    on_layer(*q.get_nowait())
+                except queue_mod.Empty:
+                    break
+        results = [f.result() for f in futures]
+    while True:  # what the last workers put after the final poll
+        try:
+            on_layer(*q.get(timeout=0.05))
+        except queue_mod.Empty:
+            break
+    return results
+
+
 def fit_layers(layers: Sequence[tuple[FamilySet, object]], field_for_layer, options: FitOptions | None = None,
-               jobs: int = 1, warm_start: bool = True, similar_tolerance: float = 0.05
+               jobs: int = 1, warm_start: bool = True, similar_tolerance: float = 0.05, on_layer=None
                ) -> list[tuple[FamilySet, FitReport]]:
     """Fit many layers: identical ones once, similar ones warm-started, chains in parallel processes.
 
@@ -1403,6 +1454,8 @@ def fit_layers(layers: Sequence[tuple[FamilySet, object]], field_for_layer, opti
         warm_start: a layer whose configuration matches the previous distinct layer of that
             configuration and whose slice differs from it by at most ``similar_tolerance`` (symmetric
             difference / area) starts from that layer's solution.
+        on_layer: called ``on_layer(index, report)`` in this process as each distinct layer's fit
+            finishes (progress; finishing order, not input order).
 
     Returns:
         ``(fitted, report)`` per layer, in input order. Reused layers get a copy with ``report.cached``.
@@ -1439,12 +1492,8 @@ def fit_layers(layers: Sequence[tuple[FamilySet, object]], field_for_layer, opti
             chains.append([i])
             chain_of[i] = len(chains) - 1
         last_of[st] = i
-    tasks = [([(layers[i][0], layers[i][1], fields[i]) for i in ch], options, warm_start) for ch in chains]
-    if jobs <= 1 or len(tasks) <= 1:
-        results = [_fit_chain(t) for t in tasks]
-    else:
-        with ProcessPoolExecutor(max_workers=int(jobs)) as ex:
-            results = list(ex.map(_fit_chain, tasks))
+    tasks = [([(layers[i][0], layers[i][1], fields[i]) for i in ch], options, warm_start, list(ch)) for ch in chains]
+    results = _run_chains(tasks, jobs, on_layer)
     done: dict[int, tuple[FamilySet, FitReport]] = {}
     for ch, res in zip(chains, results):
         for i, r in zip(ch, res):

@@ -10,7 +10,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import time
-from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -95,7 +95,10 @@ class LayerPlan:
     """One layer's result: ordered strands (empty until a planner ran), metrics, timings (s).
 
     ``strands`` is everything the layer prints, in order; ``gap_fill`` the plastic gap-fill roads
-    among them (:func:`run_gap_fill`), the rest being the planner's roads.
+    among them (:func:`run_gap_fill`), the rest being the planner's roads. ``fallbacks``: what of the
+    layer fell back and why (spline planner, :class:`_Fallback` and :func:`record_plastic_regions`), one
+    dict per event with ``reason`` (a :data:`FALLBACK_REASONS` key), ``message``, ``area_mm2`` and
+    ``bbox_mm`` of the place concerned.
     """
 
     layer: Layer
@@ -105,6 +108,7 @@ class LayerPlan:
     info: dict = field(default_factory=dict)
     timings: dict = field(default_factory=dict)
     reused_from: int | None = None
+    fallbacks: list[dict] = field(default_factory=list)
 
     @property
     def planned(self) -> list[Strand]:
@@ -161,6 +165,7 @@ class Plan:
             "layers": [
                 lp.layer.summary() | {"same_slice_as": s, "reused_from": lp.reused_from} | lp.metrics
                 | ({"planner": lp.info} if lp.info else {})
+                | {"fallbacks": [dict(e) for e in lp.fallbacks]}
                 | {"timings_s": {k: round(v, 3) for k, v in sorted(lp.timings.items())}}
                 for lp, s in zip(self.layers, self.same_as)
             ],
@@ -170,6 +175,7 @@ class Plan:
                 "dropped_slivers": sum(lp.layer.dropped_slivers for lp in self.layers),
             } | self.totals,
             "continuation": dict(self.continuation),
+            "fallbacks": fallback_summary(self),
             "stages_run": list(self.stages_run),
             "timings_s": {k: round(v, 3) for k, v in self.timings.items()},
             "warnings": list(self.warnings),
@@ -389,12 +395,44 @@ def measure(plan: Plan, process, progress=None) -> None:
         plan.totals["cuts"] = plan.continuation["cuts"]
 
 
-def _map(fn, items: list, jobs: int) -> list:
-    """``[fn(x) for x in items]``, on up to ``jobs`` local processes; order kept, so output does not depend on jobs."""
+def _map(fn, items: list, jobs: int, on_done=None) -> list:
+    """``[fn(x) for x in items]``, on up to ``jobs`` local processes; order kept, so output does not depend on jobs.
+
+    ``on_done(i, result)`` is called in this process as each item finishes (progress), in finishing order.
+    """
     if jobs > 1 and len(items) > 1:
         with ProcessPoolExecutor(max_workers=min(jobs, len(items))) as pool:
-            return list(pool.map(fn, items))
-    return [fn(x) for x in items]
+            if on_done is None:
+                return list(pool.map(fn, items))
+            futures = {pool.submit(fn, x): i for i, x in enumerate(items)}
+            out = [None] * len(items)
+            for fut in as_completed(futures):
+                i = futures[fut]
+                out[i] = fut.result()
+                on_done(i, out[i])
+            return out
+    out = []
+    for i, x in enumerate(items):
+        out.append(fn(x))
+        if on_done is not None:
+            on_done(i, out[-1])
+    return out
+
+
+def _ticker(progress, stage: str, total: int, what: str = "slices"):
+    """A progress callback counting finished items of one stage: ``tick(layer_index, text)`` prints
+    the stage, layer, how many of ``total`` are done and the stage's elapsed seconds (None: silent)."""
+    if progress is None:
+        return None
+    t0 = time.perf_counter()
+    done = [0]
+
+    def tick(layer: int, n_layers: int, text: str) -> None:
+        done[0] += 1
+        progress(f"{stage} layer {layer + 1}/{n_layers} ({done[0]}/{total} {what}, {time.perf_counter() - t0:.1f} s): "
+                 f"{text}")
+
+    return tick
 
 
 def _seed_job(args):
@@ -418,27 +456,6 @@ def _order_job(args):
     return strands, rep.to_dict(), time.perf_counter() - t0
 
 
-def _unshift_infeasible(plan: Plan, keys: list, fits: list, seeds: dict, layers: list, field, fit_opts,
-                        jobs: int) -> set:
-    """Replace, in place, phase-shifted fits that break r_min by the unshifted fit of that slice and configuration.
-
-    Moving rings by w/2 can tighten a road that the fitter then cannot bring back within r_min; such a
-    layer is printed unshifted (with a warning) rather than failing the plan. Returns the keys replaced.
-    """
-    from cam.fitting import fit_layers
-
-    bad = [j for j, ((_, _, ph), (_, rep)) in enumerate(zip(keys, fits)) if ph and not rep.constraint_satisfied]
-    missing = sorted({(keys[j][0], keys[j][1], 0) for j in bad} - set(keys))
-    refit = dict(zip(missing, fit_layers([(seeds[s][0][c], layers[s].polygon) for s, c, _ in missing],
-                                         [field.for_z(layers[s].z) for s, _, _ in missing], fit_opts, jobs=jobs)))
-    for j in bad:
-        s, c, _ = keys[j]
-        fits[j] = refit[(s, c, 0)] if (s, c, 0) in refit else fits[keys.index((s, c, 0))]
-        plan.warnings.append(f"layer {s} ({c}): the half-spacing phase shift breaks the minimum turning radius "
-                             f"after fitting; those layers are printed unshifted")
-    return {keys[j] for j in bad}
-
-
 def _shifted(family_set, phase: int, road_width: float, seed_opts, polygon):
     """The seeded set moved by the half-spacing phase (odd phase), its spans re-cut to the slice (the side
     moving out is cut back ``seed_opts.margin`` inside; the side that gained room gets one more road where
@@ -455,64 +472,255 @@ def _shifted(family_set, phase: int, road_width: float, seed_opts, polygon):
     return trim_spans_to_radius(moved, seed_opts)
 
 
-def _replace_empty_configurations(plan: Plan, seeds: dict, configs: list[str]) -> list[str]:
-    """Layers whose configuration seeded no family at all print another configuration seeded for their
-    slice instead (with a warning); the fitter needs at least one family. E.g. the ``field`` configuration
-    on a contour field can find no streamline worth a road. Raises InputError if a slice has none."""
-    out = list(configs)
-    for j, (first, name) in enumerate(zip(plan.same_as, configs)):
-        sets = seeds[first][0]
-        if sets[name].families:
-            continue
-        other = next((c for c, fs in sets.items() if fs.families), None)
-        if other is None:
-            raise InputError(plan.inputs.part.source, f"layer {j}: seeding found no family to fit in "
-                             f"configuration {name!r} (is the slice narrower than a road?)")
-        out[j] = other
-        msg = f"layer {first} ({name}): seeding found no family; printed as {other}"
-        if msg not in plan.warnings:
-            plan.warnings.append(msg)
-    return out
+#: Why a piece of a layer fell back (report ``layers[].fallbacks[].reason``), and what the one warning
+#: line per reason says (:func:`fallback_warnings`).
+FALLBACK_REASONS = {
+    "configuration_empty": "seeding found no family in the layer's configuration; printed another configuration "
+                           "of the slice",
+    "phase_unshifted": "the half-spacing phase shift broke the minimum turning radius; printed unshifted",
+    "configuration_infeasible": "the configuration's fit could not keep the minimum turning radius; printed another "
+                                "configuration of the slice",
+    "family_infeasible": "families that cannot keep the minimum turning radius printed plastic",
+    "narrow_region": "regions narrower than a road printed plastic",
+    "region_without_fiber": "regions where no fiber road was kept printed plastic",
+}
 
 
-def _replace_infeasible_fits(plan: Plan, keys: list, fits: list, configs: list[str], phases: list[int]):
-    """Layers whose fitted configuration cannot keep r_min print a configuration of their slice that does.
+def _where(geom) -> dict:
+    """Area (mm²) and bounding box ([[xmin, ymin], [xmax, ymax]] mm) of a fallback's place, for the report."""
+    if geom is None or geom.is_empty:
+        return {"area_mm2": 0.0, "bbox_mm": None}
+    x0, y0, x1, y1 = geom.bounds
+    return {"area_mm2": round(float(geom.area), 3),
+            "bbox_mm": [[round(float(x0), 3), round(float(y0), 3)], [round(float(x1), 3), round(float(y1), 3)]]}
 
-    A slice seeded in several configurations (an alternation) may have one whose families the fitter cannot
-    bring within r_min (the L bracket's ``loops`` rings did, before the fitter's guard fix); printing another one keeps
-    every road within r_min, with a warning naming the fitter's message. Only when no fitted configuration
-    of the slice keeps r_min does the plan stop with that message (InputError). Returns the keys and fits
-    left, and each layer's configuration and phase.
+
+def _family_footprint(fam, polygon, road_width: float, n_per_segment: int = 16):
+    """The slice area a family's kept roads cover (their centre lines, within their spans, widened to a road)."""
+    import numpy as np
+    import shapely
+
+    from cam.ordering import offset_pieces
+
+    S = fam.root.n_segments
+    lines = []
+    for k, pieces in offset_pieces(fam).items():
+        off = fam.offset(k)
+        for u0, u1 in pieces:
+            m = max(2, int(math.ceil((u1 - u0) * n_per_segment)) + 1)
+            u = np.linspace(u0, u1, m)
+            pts = off.evaluate(np.mod(u, S) if fam.closed else np.clip(u, 0.0, S))
+            lines.append(shapely.LineString(pts))
+    if not lines:
+        return None
+    return shapely.union_all([ln.buffer(0.5 * road_width) for ln in lines]).intersection(polygon)
+
+
+def _without_families(fs, drop: set):
+    """The set without the families ``drop`` (ids) and the knot links that reach them."""
+    from geometry.families import FamilySet
+
+    return FamilySet([f for f in fs.families if f.id not in drop],
+                     [lk for lk in fs.links if lk.a[0] not in drop and lk.b[0] not in drop], dict(fs.tags))
+
+
+class _Fallback:
+    """The one fallback rule of the spline planner (issue #18): a layer whose (slice, configuration,
+    phase) key cannot print fiber prints the next key of its slice that can, and what none can print
+    is left to plastic; the plan never fails for it.
+
+    A key is unusable when its configuration seeded no family or its fit breaks r_min. Its candidates,
+    in order: the same configuration unshifted (a phase-shifted key; the shift tightens bends); another
+    configuration of the slice, the same phase first (the alternation's stagger), then in
+    ``CONFIGURATIONS`` order; last its own fit without the families that break r_min, their area left to
+    the plastic gap fill (a configuration with no family at all leaves the whole slice to it). Every step
+    is recorded for the layers it changes (``entries``, the report's ``fallbacks``) with where and why.
     """
-    ok = {k for k, (_, rep) in zip(keys, fits) if rep.constraint_satisfied}
-    configs, phases = list(configs), list(phases)
-    for (s, c, ph), (_, rep) in zip(keys, fits):
-        if (s, c, ph) in ok:
-            continue
-        # the same phase first (the alternation's stagger), then any, in key order (deterministic)
-        alt = sorted((k for k in ok if k[0] == s), key=lambda k: (k[2] != ph, k))
-        if not alt:
-            raise InputError(plan.inputs.part.source, f"layer {s} ({c}): {rep.message}")
-        s2, c2, ph2 = alt[0]
-        plan.warnings.append(f"layer {s} ({c}{' shifted' if ph else ''}): {rep.message}; printed as {c2}"
-                             f"{' shifted' if ph2 else ''}")
-        for i in range(len(configs)):
-            if (plan.same_as[i], configs[i], phases[i]) == (s, c, ph):
-                configs[i], phases[i] = c2, ph2
-    kept = [(k, fit) for k, fit in zip(keys, fits) if k in ok]
-    return [k for k, _ in kept], [fit for _, fit in kept], configs, phases
+
+    def __init__(self, plan: Plan, configurations: tuple):
+        self.plan = plan
+        self.order = {c: i for i, c in enumerate(configurations)}
+        self.entries: list[list[dict]] = [[] for _ in plan.layers]
+
+    def alternative(self, key: tuple, usable) -> tuple | None:
+        """The usable key of ``key``'s slice that its layers print instead (None: there is none)."""
+        s, c, ph = key
+        return min((k for k in usable if k[0] == s and k != key),
+                   key=lambda k: (k[2] != ph, self.order.get(k[1], len(self.order)), k[2]), default=None)
+
+    def record(self, layers_of_key: list[int], reason: str, geom, message: str, **extra) -> None:
+        for i in layers_of_key:
+            self.entries[i].append({"reason": reason, "message": message} | _where(geom) | extra)
+
+    def layers_of(self, key: tuple, configs: list[str], phases: list[int]) -> list[int]:
+        return [i for i in range(len(configs)) if (self.plan.same_as[i], configs[i], phases[i]) == key]
+
+    def seeded(self, seeds: dict, configs: list[str], phases: list[int]) -> list[str]:
+        """Layers whose configuration seeded no family print another configuration seeded for their slice.
+        E.g. the ``field`` configuration on a contour field can find no streamline worth a road; a slice
+        with no family in any configuration keeps its key (no fiber; its regions are reported plastic)."""
+        out = list(configs)
+        keys = sorted({(self.plan.same_as[i], configs[i], phases[i]) for i in range(len(configs))})
+        for key in keys:
+            s, c, ph = key
+            if seeds[s][0][c].families:
+                continue
+            usable = [(s, c2, ph) for c2, fs in seeds[s][0].items() if fs.families]
+            alt = self.alternative(key, usable)
+            if alt is None:
+                continue
+            polygon = self.plan.layers[s].layer.polygon
+            members = self.layers_of(key, configs, phases)
+            self.record(members, "configuration_empty", polygon,
+                        f"seeding found no family in configuration {c!r}; printed as {alt[1]}",
+                        configuration=c, printed_as=alt[1])
+            for i in members:
+                out[i] = alt[1]
+        return out
+
+    def fitted(self, fits: dict, refit, configs: list[str], phases: list[int], road_width: float):
+        """Resolve every fitted key whose fit breaks r_min, in place of the plan's layers' keys.
+
+        ``fits``: key -> (fitted set, FitReport) of every key printed; ``refit(keys)``: fits (same form)
+        of unshifted keys not fitted yet. Returns ``(resolved, configs, phases)``: resolved maps every
+        key a layer prints to (fitted set, report, unshifted, dropped family ids).
+        """
+        resolved = {k: (fs, rep, False, []) for k, (fs, rep) in fits.items() if rep.constraint_satisfied}
+        usable = set(resolved)  # what a layer may print instead: feasible fits, and those unshifting rescues
+        bad = sorted(k for k, (_, rep) in fits.items() if not rep.constraint_satisfied)
+        need = sorted({(s, c, 0) for s, c, ph in bad if ph} - set(fits))
+        more = dict(zip(need, refit(need))) if need else {}
+        unshifted = {k: (fits | more)[(k[0], k[1], 0)] for k in bad if k[2]}
+        configs, phases = list(configs), list(phases)
+        # shifted keys first: one their unshifted fit rescues is usable for the keys that follow
+        for key in sorted(bad, key=lambda k: (k[2] == 0, k)):
+            s, c, ph = key
+            members = self.layers_of(key, configs, phases)
+            polygon = self.plan.layers[s].layer.polygon
+            if ph and unshifted[key][1].constraint_satisfied:
+                resolved[key] = (*unshifted[key], True, [])
+                usable.add(key)
+                self.record(members, "phase_unshifted", polygon, f"configuration {c!r}: the half-spacing phase "
+                            "shift breaks the minimum turning radius after fitting; printed unshifted",
+                            configuration=c)
+                continue
+            alt = self.alternative(key, usable)
+            if alt is not None:
+                fs0, rep0 = fits[key]
+                self.record(members, "configuration_infeasible", polygon,
+                            f"configuration {c!r}{' shifted' if ph else ''}: {rep0.message}; printed as {alt[1]}"
+                            f"{' shifted' if alt[2] else ''}", configuration=c, printed_as=alt[1])
+                for i in members:
+                    configs[i], phases[i] = alt[1], alt[2]
+                continue
+            fs0, rep0 = unshifted[key] if ph else fits[key]
+            drop = [fr for fr in rep0.families if not fr.feasible]
+            for fr in drop:
+                reach = "" if fr.reachable_radius is None else \
+                    f", {fr.reachable_radius:.3g} mm reachable alone (shared knots free)"
+                self.record(members, "family_infeasible", _family_footprint(fs0.family(fr.id), polygon, road_width),
+                            f"configuration {c!r}: family {fr.id!r} cannot keep a turning radius of {rep0.r_min:g} mm "
+                            f"(tightest {fr.min_radius_after:.3g} mm after fitting{reach}); printed plastic",
+                            configuration=c, family=fr.id)
+            resolved[key] = (_without_families(fs0, {fr.id for fr in drop}), rep0, bool(ph), [fr.id for fr in drop])
+        return resolved, configs, phases
+
+
+def record_plastic_regions(plan: Plan, process) -> None:
+    """Add a fallback entry to each layer for every slice region that prints no fiber road (spline planner,
+    fiber on): narrower than a road (nothing a road's width fits in), or no fiber road kept there (a dropped
+    family, a configuration without family, fiber too short to print). Run after the short-strand policy,
+    so it counts the roads that are printed fiber; the gap fill prints those regions plastic."""
+    import shapely
+
+    from cam.strands import FIBER
+
+    if not process.fiber.enabled:
+        return
+    w = process.process.road_width
+    memo: dict = {}
+    for lp, first in zip(plan.layers, plan.same_as):
+        fiber = [s.path() for s in lp.strands if s.kind == FIBER and len(s.points) > 1]
+        planned = [s.path() for s in lp.planned if len(s.points) > 1]
+        key = (first, tuple((s.kind, round(s.length, 6)) for s in lp.planned))
+        if key not in memo:
+            lines = shapely.MultiLineString(fiber) if fiber else None
+            roads = shapely.MultiLineString(planned) if planned else None
+            out = []
+            for region in lp.layer.regions:
+                if lines is not None and lines.intersects(region):
+                    continue
+                # a road's centre line needs w/2 each side: nothing of the region is that far inside
+                narrow = region.buffer(-0.5 * w).is_empty
+                if narrow:
+                    why = "region narrower than a road"
+                elif roads is not None and roads.intersects(region):
+                    why = (f"the region's fiber roads are shorter than the shortest fiber run "
+                           f"({process.fiber.shortest_strand:g} mm)")
+                else:
+                    why = "no fiber road kept in the region"
+                out.append({"reason": "narrow_region" if narrow else "region_without_fiber",
+                            "message": why + "; printed plastic"} | _where(region))
+            memo[key] = out
+        lp.fallbacks.extend(dict(e) for e in memo[key])
+
+
+def _ranges(indices: list[int]) -> str:
+    """``[3, 4, 5, 9]`` -> ``"3–5, 9"``."""
+    out, start, prev = [], None, None
+    for i in sorted(set(indices)):
+        if start is None:
+            start = prev = i
+        elif i == prev + 1:
+            prev = i
+        else:
+            out.append(f"{start}–{prev}" if prev > start else f"{start}")
+            start = prev = i
+    if start is not None:
+        out.append(f"{start}–{prev}" if prev > start else f"{start}")
+    return ", ".join(out)
+
+
+def fallback_warnings(plan: Plan) -> list[str]:
+    """One warning line per fallback reason over the whole plan: how many layers, what, which layers."""
+    by_reason: dict[str, list[int]] = {}
+    for lp in plan.layers:
+        for e in lp.fallbacks:
+            by_reason.setdefault(e["reason"], []).append(lp.layer.index)
+    lines = []
+    for reason in FALLBACK_REASONS:
+        if reason in by_reason:
+            layers = sorted(set(by_reason[reason]))
+            lines.append(f"{len(layers)} layer{'s' if len(layers) != 1 else ''}: {FALLBACK_REASONS[reason]} "
+                         f"(layer{'s' if len(layers) != 1 else ''} {_ranges(layers)})")
+    return lines
+
+
+def fallback_summary(plan: Plan) -> dict:
+    """Per reason: the layers it fired on and the area (mm², summed over layers) it concerns (report)."""
+    out: dict[str, dict] = {}
+    for lp in plan.layers:
+        for e in lp.fallbacks:
+            d = out.setdefault(e["reason"], {"layers": [], "area_mm2": 0.0})
+            if lp.layer.index not in d["layers"]:
+                d["layers"].append(lp.layer.index)
+            d["area_mm2"] += e["area_mm2"]
+    for d in out.values():
+        d["area_mm2"] = round(d["area_mm2"], 3)
+    return out
 
 
 def run_splines(plan: Plan, process, options: PlanOptions, progress=None) -> None:
     """Seed, fit and order every layer in place (the spline planner), then link layers.
 
     Distinct slices are seeded once; each (slice, configuration, phase) triple is
-    fitted and ordered once and reused by every layer that has it.
+    fitted and ordered once and reused by every layer that has it. Where fiber cannot be laid the
+    layer falls back (:class:`_Fallback`), recorded in ``LayerPlan.fallbacks``.
     """
     from cam.alternation import GOLDEN_FRACTION, PHASE_FRACTION, layer_configurations, layer_phase
     from cam.fitting import FitOptions, fit_layers
     from cam.ordering import link_layers, rotate_starts
-    from cam.seeding import CONFIGURATIONS, SeedOptions
+    from cam.seeding import CONFIGURATIONS, NARROW_PART, SeedOptions
     from cam.strands import FIBER, PLASTIC
 
     if plan.inputs.field is None:
@@ -524,6 +732,7 @@ def run_splines(plan: Plan, process, options: PlanOptions, progress=None) -> Non
     n = len(layers)
     configs = layer_configurations(n, options.alternate, CONFIGURATIONS)
     phases = [layer_phase(i, options.phase_shift) for i in range(n)]
+    fallback = _Fallback(plan, CONFIGURATIONS)
 
     # Seed each distinct slice once.
     t0 = time.perf_counter()
@@ -532,72 +741,83 @@ def run_splines(plan: Plan, process, options: PlanOptions, progress=None) -> Non
     # each slice only in the configurations its layers print
     needed = {i: tuple(c for c in CONFIGURATIONS if any(plan.same_as[j] == i and configs[j] == c for j in range(n)))
               for i in distinct}
+    tick = _ticker(progress, "seed", len(distinct))
+    on_seed = None if tick is None else (lambda j, res: tick(distinct[j], n, ", ".join(
+        f"{k} {len(v.families)} families" for k, v in res[0].items())))
     seeds = dict(zip(distinct, _map(_seed_job, [(layers[i].polygon, field.for_z(layers[i].z), seed_opts, needed[i])
-                                                for i in distinct], options.jobs)))
+                                                for i in distinct], options.jobs, on_seed)))
     plan.timings["seed"] = time.perf_counter() - t0
-    configs = _replace_empty_configurations(plan, seeds, configs)
+    configs = fallback.seeded(seeds, configs, phases)
     for i in distinct:
         for msg in seeds[i][1]:
-            plan.warnings.append(f"layer {i}: {msg}")
-        if progress is not None:
-            progress(f"seed layer {i + 1}/{n}: " + ", ".join(f"{k} {len(v.families)} families"
-                                                            for k, v in seeds[i][0].items()))
+            if NARROW_PART not in msg:  # those parts are fallbacks, warned once for the plan (record_plastic_regions)
+                plan.warnings.append(f"layer {i}: {msg}")
     plan.stages_run.append("seed")
 
     # Fit each (slice, configuration, phase) once; fit_layers reuses identical keys, warm-starts similar ones.
-    # A shifted layer (phase 1) fits the seeded set with its offsets moved by w/2.
+    # A shifted layer (phase 1) fits the seeded set with its offsets moved by w/2. A key whose configuration
+    # seeded no family (no configuration of its slice did) has nothing to fit: no fiber.
     t0 = time.perf_counter()
-    keys = sorted({(plan.same_as[i], configs[i], phases[i]) for i in range(n)})
-    fit_opts = FitOptions(min_radius=r_min if process.fiber.enabled else 0.0)
-    # A shifted fit that breaks r_min is replaced by the unshifted one, so it needs no reachable-radius
-    # search (which costs seconds per family on these layers): fit the two kinds separately.
-    fits = [None] * len(keys)
-    for shifted in (False, True):
-        idx = [j for j, k in enumerate(keys) if bool(k[2]) == shifted]
-        if not idx:
-            continue
-        opts = dataclasses.replace(fit_opts, reachable_radius=False) if shifted else fit_opts
-        got = fit_layers([(_shifted(seeds[keys[j][0]][0][keys[j][1]], keys[j][2], w, seed_opts,
-                                    layers[keys[j][0]].polygon),
-                           layers[keys[j][0]].polygon) for j in idx],
-                         [field.for_z(layers[keys[j][0]].z) for j in idx], opts, jobs=options.jobs)
-        for j, res in zip(idx, got):
-            fits[j] = res
-    unshifted = _unshift_infeasible(plan, keys, fits, seeds, layers, field, fit_opts, options.jobs)
+    all_keys = sorted({(plan.same_as[i], configs[i], phases[i]) for i in range(n)})
+    keys = [k for k in all_keys if seeds[k[0]][0][k[1]].families]
+    # No reachable-radius search: a family that breaks r_min prints plastic whatever radius it could reach
+    # alone, and the search (a second optimisation per such family) took from seconds to over a minute each
+    # (most of the 8.5 minutes a 750-layer block spent before failing, issue #18); `fiberslice fit` keeps it.
+    fit_opts = FitOptions(min_radius=r_min if process.fiber.enabled else 0.0, reachable_radius=False)
+    tick = _ticker(progress, "fit", len(keys), "fits")
+
+    def fit(idx: list[tuple], opts):
+        """fit_layers of the keys ``idx``, announcing each fit as it finishes."""
+        announce = None if tick is None else (lambda j, rep: tick(idx[j][0], n, (
+            f"{idx[j][1]}{' shifted' if idx[j][2] else ''}: f {rep.f_before:.4f} -> {rep.f_after:.4f}, "
+            f"{rep.iterations} evaluations, {rep.seconds:.2f} s" + ("" if rep.constraint_satisfied else
+                                                                    ", breaks r_min"))))
+        return fit_layers([(_shifted(seeds[s][0][c], ph, w, seed_opts, layers[s].polygon), layers[s].polygon)
+                           for s, c, ph in idx], [field.for_z(layers[s].z) for s, _, _ in idx], opts,
+                          jobs=options.jobs, on_layer=announce)
+
+    fits = {}
+    for shifted in (False, True):  # unshifted first: the order fit_layers' warm-start chains were built in
+        idx = [k for k in keys if bool(k[2]) == shifted]
+        if idx:
+            fits.update(zip(idx, fit(idx, fit_opts)))
+    resolved, configs, phases = fallback.fitted(fits, lambda more: fit(more, fit_opts), configs, phases, w)
     plan.timings["fit"] = time.perf_counter() - t0
-    keys, fits, configs, phases = _replace_infeasible_fits(plan, keys, fits, configs, phases)
-    if progress is not None:
-        for (s, c, ph), (_, rep) in zip(keys, fits):
-            progress(f"fit layer {s + 1}/{n} {c}{' shifted' if ph else ''}: f {rep.f_before:.4f} -> "
-                     f"{rep.f_after:.4f}, {rep.iterations} evaluations, {rep.seconds:.2f} s")
     plan.stages_run.append("fit")
 
-    # Order each fitted set once.
+    # Order each fitted set once (a key with no family: no strands).
     t0 = time.perf_counter()
     kind = FIBER if process.fiber.enabled else PLASTIC
-    ordered = _map(_order_job, [(fitted, layers[s].polygon, r_min, options.ordering, kind, options.turn_policy,
-                                 field.for_z(layers[s].z), options.alignment_budget)
-                                for (s, _, _), (fitted, _) in zip(keys, fits)], options.jobs)
+    used = sorted({(plan.same_as[i], configs[i], phases[i]) for i in range(n)})
+    to_order = [k for k in used if k in resolved and resolved[k][0].families]
+    tick = _ticker(progress, "order", len(to_order), "sets")
+    on_order = None if tick is None else (lambda j, res: tick(to_order[j][0], n, f"{to_order[j][1]}: "
+                                                                                   f"{len(res[0])} strand(s)"))
+    ordered = _map(_order_job, [(resolved[k][0], layers[k[0]].polygon, r_min, options.ordering, kind,
+                                 options.turn_policy, field.for_z(layers[k[0]].z), options.alignment_budget)
+                                for k in to_order], options.jobs, on_order)
     plan.timings["order"] = time.perf_counter() - t0
     plan.stages_run.append("order")
-    by_key = {k: (fit, order) for k, fit, order in zip(keys, fits, ordered)}
+    by_key = dict(zip(to_order, ordered))
 
     strand_layers = []
     for i, lp in enumerate(plan.layers):
         key = (plan.same_as[i], configs[i], phases[i])
-        (fitted, fit_rep), (strands, order_rep, order_s) = by_key[key]
+        fitted, fit_rep, unshifted, dropped = resolved.get(key, (None, None, False, []))
+        strands, order_rep, order_s = by_key.get(key, ([], {}, 0.0))
         first_use = next(j for j in range(n) if (plan.same_as[j], configs[j], phases[j]) == key)
         if options.rotate_seams:
             strands = rotate_starts(strands, i, GOLDEN_FRACTION)
         strand_layers.append(strands)
         lp.reused_from = None if first_use == i else first_use
+        fit_info = None if fit_rep is None else {k: v for k, v in fit_rep.to_dict().items() if k != "families"}
+        if fit_info is not None and dropped:
+            fit_info["dropped_families"] = list(dropped)
         lp.info = {"name": "splines", "configuration": configs[i],
-                   "phase_shift": 0.0 if key in unshifted else phases[i] * PHASE_FRACTION,
-                   "fit": {k: v for k, v in fit_rep.to_dict().items() if k != "families"},
-                   "order": order_rep}
-        lp.timings = {} if first_use != i else {"fit": fit_rep.seconds, "order": order_s}
-        if progress is not None and first_use == i:
-            progress(f"order layer {i + 1}/{n} {configs[i]}: {len(strands)} strand(s)")
+                   "phase_shift": 0.0 if unshifted else phases[i] * PHASE_FRACTION,
+                   "fit": fit_info, "order": order_rep}
+        lp.timings = {} if first_use != i else {"fit": 0.0 if fit_rep is None else fit_rep.seconds, "order": order_s}
+        lp.fallbacks = [dict(e) for e in fallback.entries[i]]
     allow = process.machine.allow_layer_continuation and process.fiber.enabled
     linked, cont = link_layers(strand_layers, r_min, [l.height for l in layers], enabled=allow)
     for lp, strands in zip(plan.layers, linked):
@@ -700,6 +920,9 @@ def plan(inputs: Inputs, slice_options: SliceOptions, process, options: PlanOpti
     else:
         run_baseline(result, process, options, progress)
     apply_short_strand_policy(result, process)
+    if options.planner == "splines":
+        record_plastic_regions(result, process)
+        result.warnings.extend(fallback_warnings(result))
     run_gap_fill(result, process, options.jobs, progress)
     measure(result, process, progress)
     return result

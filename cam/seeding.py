@@ -121,6 +121,9 @@ __all__ = [
 
 #: Names of the configurations :func:`seed_layer` produces, in order.
 CONFIGURATIONS = ("branches", "loops", "field")
+#: The words of the warning for a slice part narrower than one road (no family): the plan reports those
+#: parts as fallbacks (cam.pipeline.record_plastic_regions) and leaves the per-layer warning out.
+NARROW_PART = "is narrower than one road"
 
 #: Roots keep a radius of curvature of at least r_min·(1 + this): the fitter asks for
 #: r_min·(1 + its radius_margin) on every offset and needs some room to move the root.
@@ -3312,7 +3315,7 @@ def seed_layer(polygon, field=None, options: SeedOptions | None = None, quality:
         r_max = max((float(b.radius.max()) for b in ma.branches), default=0.0)
         if r_max < w / 2:
             c = part.representative_point()
-            warnings.append(f"part {pi} at ({c.x:.1f}, {c.y:.1f}) mm is narrower than one road "
+            warnings.append(f"part {pi} at ({c.x:.1f}, {c.y:.1f}) mm {NARROW_PART} "
                             f"({2 * r_max:.2f} mm < w = {w:g} mm): no family")
             continue
         lengths = np.concatenate([np.diff(_cum(b.points)) for b in ma.branches if len(b.points) > 1])

@@ -282,21 +282,46 @@ def test_planning_without_a_field_names_the_contour_option():
 
 def test_a_configuration_that_cannot_keep_r_min_is_replaced_by_one_of_its_slice_that_can():
     """A configuration whose fit cannot keep r_min (the L bracket's loops rings, before the fitter dropped the
-    guard nodes on cut road) hands its layers to the slice's other configuration (warned); only a slice with
-    no feasible configuration stops the plan."""
+    guard nodes on cut road) hands its layers to the slice's other configuration (recorded as a fallback);
+    a slice with no feasible configuration prints its fit without the families that break r_min, never
+    stops the plan (issue #18)."""
     from types import SimpleNamespace
 
-    from cam.pipeline import _replace_infeasible_fits
+    import numpy as np
+    from shapely.geometry import box
 
-    def rep(ok, msg=""):
-        return None, SimpleNamespace(constraint_satisfied=ok, message=msg)
+    from cam.fitting import FamilyFitReport
+    from cam.pipeline import _Fallback
+    from cam.seeding import fit_root
+    from geometry.families import Family, FamilySet
 
-    plan_ = SimpleNamespace(same_as=[0, 0, 0, 0], warnings=[], inputs=SimpleNamespace(part=SimpleNamespace(source="p.stl")))
-    keys = [(0, "field", 1), (0, "loops", 0)]
-    fits = [rep(True), rep(False, "family 'a' cannot keep a turning radius of 3 mm")]
-    k2, f2, configs, phases = _replace_infeasible_fits(plan_, keys, fits, ["loops", "field", "loops", "field"], [0, 1, 0, 1])
-    assert k2 == [(0, "field", 1)] and f2 == [fits[0]]
+    slice_ = SimpleNamespace(layer=SimpleNamespace(polygon=box(0, 0, 40, 10), index=0))
+    plan_ = SimpleNamespace(same_as=[0, 0, 0, 0], layers=[slice_] * 4)
+    root, _ = fit_root(np.column_stack([np.linspace(2, 38, 20), np.full(20, 5.0)]))
+    fs = FamilySet([Family(root, 0.9, (-1, 0, 1), id="a"), Family(root.copy(), 0.9, (0,), id="b")])
+
+    def rep(ok):
+        fams = [FamilyFitReport("a", 0.9, 0.9, 5.0, 5.0 if ok else 1.0, 0, ok, None if ok else 2.0),
+                FamilyFitReport("b", 0.9, 0.9, 5.0, 5.0, 0, True)]
+        return SimpleNamespace(constraint_satisfied=ok, message="" if ok else "family 'a' cannot keep a turning "
+                               "radius of 3 mm", families=fams, r_min=3.0)
+
+    fits = {(0, "field", 1): (fs, rep(True)), (0, "loops", 0): (fs, rep(False))}
+    fb = _Fallback(plan_, ("branches", "loops", "field"))
+    resolved, configs, phases = fb.fitted(fits, lambda keys: [], ["loops", "field", "loops", "field"], [0, 1, 0, 1], 0.9)
     assert configs == ["field"] * 4 and phases == [1, 1, 1, 1]
-    assert len(plan_.warnings) == 1 and "cannot keep" in plan_.warnings[0] and "printed as field shifted" in plan_.warnings[0]
-    with pytest.raises(InputError, match="layer 0 \\(loops\\): family 'a'"):
-        _replace_infeasible_fits(plan_, [(0, "loops", 0)], [fits[1]], ["loops"] * 4, [0] * 4)
+    for i in (0, 2):
+        (e,) = fb.entries[i]
+        assert e["reason"] == "configuration_infeasible" and "printed as field shifted" in e["message"]
+        assert e["area_mm2"] == pytest.approx(400.0)
+    assert fb.entries[1] == [] and fb.entries[3] == []
+    # no feasible configuration on the slice: family 'a' is dropped, 'b' printed
+    fb = _Fallback(plan_, ("branches", "loops", "field"))
+    resolved, configs, phases = fb.fitted({(0, "loops", 0): (fs, rep(False))}, lambda keys: [], ["loops"] * 4,
+                                          [0] * 4, 0.9)
+    kept, _rep, unshifted, dropped = resolved[(0, "loops", 0)]
+    assert [f.id for f in kept.families] == ["b"] and dropped == ["a"] and not unshifted
+    (e,) = fb.entries[0]
+    assert e["reason"] == "family_infeasible" and e["family"] == "a" and "2 mm reachable" in e["message"]
+    # its roads: 36 mm long, three 0.9 mm offsets (the end caps of their buffers add a little)
+    assert 3 * 36 * 0.9 <= e["area_mm2"] <= 3 * 37 * 0.9
