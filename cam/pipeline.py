@@ -310,17 +310,17 @@ def run_baseline(plan: Plan, process, options: PlanOptions, progress=None) -> No
     field = plan.inputs.field
     distinct = sorted(set(plan.same_as))
     t0 = time.perf_counter()
+    tick = _ticker(progress, options.planner, len(distinct))
+    on_done = None if tick is None else (lambda j, res: tick(distinct[j], len(plan.layers), f"{len(res[0])} strand(s)"))
     results = dict(zip(distinct, _map(_layer_job, [(options.planner, plan.layers[i].layer.polygon,
                                                     field.for_z(plan.layers[i].layer.z), road_width)
-                                                   for i in distinct], options.jobs)))
+                                                   for i in distinct], options.jobs, on_done)))
     plan.timings[options.planner] = time.perf_counter() - t0
     for lp, first in zip(plan.layers, plan.same_as):
         strands, info, timings = results[first]
         lp.strands, lp.info = list(strands), dict(info)
         lp.timings = dict(timings) if first == lp.layer.index else {}
         lp.reused_from = None if first == lp.layer.index else first
-        if progress is not None and first == lp.layer.index:
-            progress(f"{options.planner} layer {lp.layer.index + 1}/{len(plan.layers)}: {len(strands)} strand(s)")
     plan.stages_run.append(options.planner)
 
 
@@ -348,6 +348,7 @@ def measure(plan: Plan, process, progress=None) -> None:
     road_width = process.process.road_width
     field = plan.inputs.field
     t0 = time.perf_counter()
+    tick = _ticker(progress, "metrics", len(plan.layers), "layers")
     below = None
     covs: dict[tuple, tuple] = {}  # identical slice and strands: identical coverage
     memo: dict = {}  # per strand and per pair of voids, for the layers that reuse another's roads
@@ -382,9 +383,9 @@ def measure(plan: Plan, process, progress=None) -> None:
               "travel_mm": _json_number(stats["travel_length"], 3)}
         lp.metrics = m
         below = (planned, cov_planned["void_geometry"], cov["void_geometry"])
-        if progress is not None:
-            progress(f"metrics layer {lp.layer.index + 1}/{len(plan.layers)}: f={m['alignment']} "
-                     f"strands={m['strands']} void={m['void']} (planned {m['void_planned']}) overlap={m['overlap']}")
+        if tick is not None:
+            tick(lp.layer.index, len(plan.layers), f"f={m['alignment']} strands={m['strands']} void={m['void']} "
+                 f"(planned {m['void_planned']}) overlap={m['overlap']}")
     plan.timings["metrics"] = time.perf_counter() - t0
     plan.totals = total_metrics([lp.metrics for lp in plan.layers])
     if plan.continuation:
@@ -892,8 +893,11 @@ def run_gap_fill(plan: Plan, process, jobs: int = 1, progress=None) -> None:
     keys = [_share_key(lp, first) for lp, first in zip(plan.layers, plan.same_as)]
     distinct = sorted(set(keys))
     where = {k: keys.index(k) for k in distinct}
+    tick = _ticker(progress, "gap fill", len(distinct), "layers")
+    on_done = None if tick is None else (lambda j, res: tick(where[distinct[j]], len(plan.layers), (
+        f"{len(res[0])} plastic road(s), {sum(s.length for s in res[0]):.0f} mm")))
     results = dict(zip(distinct, _map(_gap_fill_job, [(plan.layers[where[k]].layer.polygon, plan.layers[where[k]].strands,
-                                                       opts) for k in distinct], jobs)))
+                                                       opts) for k in distinct], jobs, on_done)))
     plan.timings["gap_fill"] = time.perf_counter() - t0
     for i, (lp, key) in enumerate(zip(plan.layers, keys)):
         fill, seconds = results[key]
@@ -903,9 +907,6 @@ def run_gap_fill(plan: Plan, process, jobs: int = 1, progress=None) -> None:
         lp.info["gap_fill"] = {"roads": len(fill), "length_mm": round(sum(s.length for s in fill), 3)}
         if where[key] == i:
             lp.timings["gap_fill"] = seconds
-            if progress is not None:
-                progress(f"gap fill layer {i + 1}/{len(plan.layers)}: {len(fill)} plastic road(s), "
-                         f"{sum(s.length for s in fill):.0f} mm")
     plan.stages_run.append("gap_fill")
 
 

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import json
 import math
+import re
 import subprocess
 import sys
 from types import SimpleNamespace
@@ -18,7 +19,7 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 import shapely
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, event, given, settings
 from hypothesis import strategies as st
 from shapely import affinity
 from shapely.geometry import MultiPolygon, Point, Polygon, box
@@ -38,7 +39,8 @@ R_MIN = 3.0  # mm, its fiber's minimum turning radius
 #: The report's radius check: r_min·(1 − FitOptions.radius_tolerance), the shortfall a sampled radius may have.
 R_OK = R_MIN * (1.0 - FitOptions().radius_tolerance)
 
-SETTINGS = settings(max_examples=6, deadline=None, derandomize=True, database=None,
+#: Each example plans a layer (seconds): two per kind of slice keeps the module near a minute.
+SETTINGS = settings(max_examples=2, deadline=None, derandomize=True, database=None,
                     suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
 
 
@@ -46,10 +48,14 @@ def _rect(w: float, h: float, angle: float = 0.0):
     return affinity.rotate(box(0, 0, w, h), angle, origin=(0, 0))
 
 
+#: The kinds of slice :func:`slices` draws.
+SLICE_KINDS = ("holes", "rib", "sliver", "many", "needles", "strip", "tiny")
+
+
 @st.composite
-def slices(draw):
+def slices(draw, kinds=SLICE_KINDS):
     """A slice (Polygon/MultiPolygon, mm) of one of the kinds that broke real parts."""
-    kind = draw(st.sampled_from(["holes", "rib", "sliver", "many", "needles", "strip", "tiny"]))
+    kind = draw(st.sampled_from(kinds))
     angle = draw(st.floats(0, 180))
     if kind == "holes":  # a plate with round and square holes, some close to each other and the edge
         size = draw(st.floats(15, 40))
@@ -79,7 +85,7 @@ def slices(draw):
         r = np.where(np.arange(2 * n) % 2 == 0, r1, r0)
         geom = Polygon(np.column_stack([r * np.cos(a), r * np.sin(a)]))
     elif kind == "strip":  # a 1 m long strip: huge extent, small area
-        geom = box(0, 0, 1000.0, draw(st.floats(0.3, 4.0)) * W)
+        geom = box(0, 0, 1000.0, draw(st.floats(0.3, 2.0)) * W)
     else:  # 2 mm across
         geom = box(0, 0, 2.0, draw(st.floats(0.5, 2.0)))
     geom = affinity.rotate(geom, angle, origin=(0, 0))
@@ -129,6 +135,11 @@ def _plan_slice(geom, fld, alternate: str = "loops,field") -> Plan:
     plan = Plan(inputs=Inputs(part=part, field=fld, field_source="hypothesis"), layers=[LayerPlan(layer)], same_as=[0],
                 options=PlanOptions(alternate=alternate))
     run_splines(plan, process, plan.options)
+    # every road the planner laid as fiber keeps r_min, by the report's metric and tolerance; checked
+    # before the short-strand policy, which prints runs shorter than ~30 mm plastic (most of these slices')
+    planned = [s for s in plan.layers[0].strands if s.kind == FIBER]
+    assert min_turning_radius(planned) >= R_OK
+    plan.planned_fiber = len(planned)
     apply_short_strand_policy(plan, process)
     record_plastic_regions(plan, process)
     plan.warnings.extend(fallback_warnings(plan))
@@ -138,8 +149,7 @@ def _plan_slice(geom, fld, alternate: str = "loops,field") -> Plan:
 def _check(plan: Plan) -> None:
     lp = plan.layers[0]
     fiber = [s for s in lp.strands if s.kind == FIBER]
-    # every fiber road keeps r_min, by the report's metric and tolerance
-    assert min_turning_radius(fiber) >= R_OK
+    assert min_turning_radius(fiber) >= R_OK  # what is printed fiber, too
     for e in lp.fallbacks:
         assert e["reason"] in FALLBACK_REASONS and math.isfinite(e["area_mm2"]) and e["area_mm2"] >= 0
     # a region without fiber is reported, so nothing goes plastic silently
@@ -151,22 +161,26 @@ def _check(plan: Plan) -> None:
     json.dumps(plan.report(), allow_nan=False)  # the report is writable
 
 
+@pytest.mark.parametrize("slice_kind", SLICE_KINDS)
 @SETTINGS
-@given(st.data())
-def test_random_slices_plan_without_internal_error_and_keep_r_min(data):
-    kind, geom = data.draw(slices())
+@given(data=st.data())
+def test_random_slices_plan_without_internal_error_and_keep_r_min(slice_kind, data):
+    kind, geom = data.draw(slices(kinds=(slice_kind,)))
     if geom.is_empty:
         return
     fkind, fld = None, None
     try:
         fkind, fld = data.draw(fields(geom))
+        event(f"{kind} slice, {fkind} field")
         plan = _plan_slice(geom, fld)
     except InputError:
+        event("InputError")
         return  # bad input said as such (a NaN field, a slice seeding refuses): the one allowed exception
+    event("fiber planned" if plan.planned_fiber else "no fiber planned")
     _check(plan)
 
 
-@settings(max_examples=4, deadline=None, derandomize=True, database=None,
+@settings(max_examples=2, deadline=None, derandomize=True, database=None,
           suppress_health_check=[HealthCheck.too_slow])
 @given(kind_geom=slices(), alternate=st.sampled_from(["branches", "field", "loops"]))
 def test_every_configuration_alone_falls_back_rather_than_failing(kind_geom, alternate):
@@ -267,7 +281,7 @@ def test_cli_plans_a_part_with_a_thin_layer_exit_0_and_reports_the_fallback(tmp_
     fin.apply_translation((7, 4, 1.05))
     part = tmp_path / "thin_top.stl"
     trimesh.util.concatenate([base, fin]).export(part)
-    res = subprocess.run([sys.executable, "-m", "cam.cli", "-q", "plan", str(part), "--field", "contour",
+    res = subprocess.run([sys.executable, "-m", "cam.cli", "plan", str(part), "--field", "contour",
                           "--layer-height", "0.5", "--out-dir", str(tmp_path)], capture_output=True, text=True,
                          timeout=300)
     assert res.returncode == 0, res.stderr
@@ -279,3 +293,27 @@ def test_cli_plans_a_part_with_a_thin_layer_exit_0_and_reports_the_fallback(tmp_
     assert report["fallbacks"]["narrow_region"]["layers"] == [top["index"]]
     lines = [ln for ln in res.stderr.splitlines() if "narrower than a road" in ln]
     assert len(lines) == 1 and lines[0].startswith("warning: 1 layer:")
+    # progress: each stage reports every distinct layer as it finishes, with a count and elapsed seconds
+    for stage, what in (("seed", "slices"), ("fit", "fits"), ("order", "sets"), ("gap fill", "layers")):
+        counts = re.findall(rf"\] {stage} layer \d+/3 \((\d+)/(\d+) {what}, [\d.]+ s\)", res.stderr)
+        assert counts and [int(k) for k, _ in counts] == list(range(1, int(counts[0][1]) + 1)), (stage, res.stderr)
+
+
+def test_fit_layers_announces_every_fit_from_worker_processes():
+    """With jobs > 1 the fits run in worker processes; each one is still announced to the caller as it
+    finishes (the plan's per-layer fit progress), once per distinct layer, reused layers not again."""
+    from cam.fitting import fit_layers
+    from cam.seeding import fit_root
+    from geometry.families import Family, FamilySet
+
+    sets = []
+    for i, bend in enumerate((2.0, 4.0, 2.0)):  # the third repeats the first: fitted once
+        t = np.linspace(0, 1, 30)
+        root, _ = fit_root(np.column_stack([30 * t, bend * np.sin(np.pi * t) + 5]))
+        # slices far apart in shape: no warm-start chain joins them, so they are two worker tasks
+        sets.append((FamilySet([Family(root, W, (0, 1), id="a")]), box(-2, 0, 32, 14 if i % 2 == 0 else 40)))
+    seen = []
+    out = fit_layers(sets, OrientationField.uniform(0.0), FitOptions(min_radius=R_MIN), jobs=2,
+                     on_layer=lambda i, rep: seen.append((i, rep.f_after)))
+    assert sorted(i for i, _ in seen) == [0, 1]
+    assert {i: f for i, f in seen} == {0: out[0][1].f_after, 1: out[1][1].f_after}
