@@ -421,18 +421,20 @@ def _map(fn, items: list, jobs: int, on_done=None) -> list:
 
 
 def _ticker(progress, stage: str, total: int, what: str = "slices"):
-    """A progress callback counting finished items of one stage: ``tick(layer_index, text)`` prints
-    the stage, layer, how many of ``total`` are done and the stage's elapsed seconds (None: silent)."""
+    """A progress callback counting finished items of one stage: ``tick(layer_index, n_layers, text)``
+    prints the stage, layer, how many of ``total`` are done and the stage's elapsed seconds (None when
+    ``progress`` is None: silent). ``tick.more(k)`` adds k items to the total (the fallback's refits)."""
     if progress is None:
         return None
     t0 = time.perf_counter()
-    done = [0]
+    done, tot = [0], [total]
 
     def tick(layer: int, n_layers: int, text: str) -> None:
         done[0] += 1
-        progress(f"{stage} layer {layer + 1}/{n_layers} ({done[0]}/{total} {what}, {time.perf_counter() - t0:.1f} s): "
-                 f"{text}")
+        progress(f"{stage} layer {layer + 1}/{n_layers} ({done[0]}/{tot[0]} {what}, "
+                 f"{time.perf_counter() - t0:.1f} s): {text}")
 
+    tick.more = lambda k: tot.__setitem__(0, tot[0] + k)
     return tick
 
 
@@ -782,7 +784,12 @@ def run_splines(plan: Plan, process, options: PlanOptions, progress=None) -> Non
         idx = [k for k in keys if bool(k[2]) == shifted]
         if idx:
             fits.update(zip(idx, fit(idx, fit_opts)))
-    resolved, configs, phases = fallback.fitted(fits, lambda more: fit(more, fit_opts), configs, phases, w)
+    def refit(more: list[tuple]):
+        if tick is not None:
+            tick.more(len(more))
+        return fit(more, fit_opts)
+
+    resolved, configs, phases = fallback.fitted(fits, refit, configs, phases, w)
     plan.timings["fit"] = time.perf_counter() - t0
     plan.stages_run.append("fit")
 
