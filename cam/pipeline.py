@@ -684,6 +684,25 @@ def _ranges(indices: list[int]) -> str:
     return ", ".join(out)
 
 
+def _grouped_warnings(items: list[tuple[int, str]]) -> list[str]:
+    """Per-layer warnings ``(layer, message)`` as one line per kind: messages that differ only in their
+    numbers are one kind (a tall part's slices each warn that their boundary was simplified); a kind seen
+    on one layer keeps its ``layer i: message`` line."""
+    import re
+
+    kinds: dict[str, list[tuple[int, str]]] = {}
+    for i, msg in items:
+        kinds.setdefault(re.sub(r"\d+(\.\d+)?", "#", msg), []).append((i, msg))
+    out = []
+    for group in kinds.values():
+        layers = sorted({i for i, _ in group})
+        if len(layers) == 1:
+            out.extend(f"layer {i}: {msg}" for i, msg in group)
+        else:
+            out.append(f"{len(layers)} layers: {group[0][1]} (layer {group[0][0]}; likewise on layers {_ranges(layers)})")
+    return out
+
+
 def fallback_warnings(plan: Plan) -> list[str]:
     """One warning line per fallback reason over the whole plan: how many layers, what, which layers."""
     by_reason: dict[str, list[int]] = {}
@@ -751,10 +770,9 @@ def run_splines(plan: Plan, process, options: PlanOptions, progress=None) -> Non
                                                 for i in distinct], options.jobs, on_seed)))
     plan.timings["seed"] = time.perf_counter() - t0
     configs = fallback.seeded(seeds, configs, phases)
-    for i in distinct:
-        for msg in seeds[i][1]:
-            if NARROW_PART not in msg:  # those parts are fallbacks, warned once for the plan (record_plastic_regions)
-                plan.warnings.append(f"layer {i}: {msg}")
+    plan.warnings.extend(_grouped_warnings([(i, msg) for i in distinct for msg in seeds[i][1]
+                                            # those parts are fallbacks, warned once (record_plastic_regions)
+                                            if NARROW_PART not in msg]))
     plan.stages_run.append("seed")
 
     # Fit each (slice, configuration, phase) once; fit_layers reuses identical keys, warm-starts similar ones.

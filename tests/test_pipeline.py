@@ -325,3 +325,16 @@ def test_a_configuration_that_cannot_keep_r_min_is_replaced_by_one_of_its_slice_
     assert e["reason"] == "family_infeasible" and e["family"] == "a" and "2 mm reachable" in e["message"]
     # its roads: 36 mm long, three 0.9 mm offsets (the end caps of their buffers add a little)
     assert 3 * 36 * 0.9 <= e["area_mm2"] <= 3 * 37 * 0.9
+
+
+def test_per_layer_warnings_are_one_line_per_kind():
+    """A tall part's slices each warn alike (boundary simplified, with their own numbers): one line for
+    them all, naming the layers; a kind seen on one layer keeps its own line (issue #18)."""
+    from cam.pipeline import _grouped_warnings, _ranges
+
+    assert _ranges([9, 3, 4, 5, 7]) == "3–5, 7, 9"
+    lines = _grouped_warnings([(i, f"boundary with {5000 + i} vertices simplified (tolerance 0.113 mm) to {150 + i}")
+                               for i in (6, 7, 8, 12)] + [(3, "something else")])
+    assert len(lines) == 2
+    assert lines[0].startswith("4 layers: boundary with 5006 vertices") and "layers 6–8, 12" in lines[0]
+    assert lines[1] == "layer 3: something else"
