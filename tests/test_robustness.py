@@ -39,8 +39,9 @@ R_MIN = 3.0  # mm, its fiber's minimum turning radius
 #: The report's radius check: r_min·(1 − FitOptions.radius_tolerance), the shortfall a sampled radius may have.
 R_OK = R_MIN * (1.0 - FitOptions().radius_tolerance)
 
-#: Each example plans a layer (seconds): two per kind of slice keeps the module near a minute.
-SETTINGS = settings(max_examples=2, deadline=None, derandomize=True, database=None,
+#: Each example plans a layer (up to seconds): three per kind of slice keep the module at ~20 s on an idle
+#: 2-core machine (the budget is 60 s; several times 20 s when the cores are shared with other jobs).
+SETTINGS = settings(max_examples=3, deadline=None, derandomize=True, database=None,
                     suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
 
 
@@ -180,7 +181,7 @@ def test_random_slices_plan_without_internal_error_and_keep_r_min(slice_kind, da
     _check(plan)
 
 
-@settings(max_examples=2, deadline=None, derandomize=True, database=None,
+@settings(max_examples=3, deadline=None, derandomize=True, database=None,
           suppress_health_check=[HealthCheck.too_slow])
 @given(kind_geom=slices(), alternate=st.sampled_from(["branches", "field", "loops"]))
 def test_every_configuration_alone_falls_back_rather_than_failing(kind_geom, alternate):
