@@ -36,6 +36,18 @@ PLACEMENTS = ("center", "offset")
 FLAVORS = ("marlin", "klipper", "reprap")
 CROSS_SECTIONS = ("rectangle", "stadium")
 SHORT_STRAND_POLICIES = ("drop", "plastic")
+TOOL_ROLES = ("plastic", "fiber")
+TOOL_ORDERS = ("alternate", "plastic_first", "fiber_first")
+# Emitted at every change of tool in a two-tool profile (machine.tools): the idle tool to its standby
+# temperature, select the next, wait for it to reach its print temperature. Placeholders as documented in
+# Machine.tool_change_gcode; the writer adds G92 E0 after it in absolute E mode.
+DEFAULT_TOOL_CHANGE_GCODE = (
+    "M104 T{previous_tool} S{standby_temperature}\n"
+    "T{tool}\n"
+    "M109 T{tool} S{temperature}"
+)
+#: Placeholders only a tool-change template has (besides every key of Process.template_values).
+TOOL_CHANGE_PLACEHOLDERS = ("tool", "previous_tool", "temperature", "standby_temperature", "x", "y", "z")
 
 # Start/end templates used when a profile leaves machine.start_gcode / end_gcode empty. They only
 # heat, home and park: the E mode (M82/M83) is emitted by the G-code writer, never by a template.
@@ -75,6 +87,20 @@ def _p(default: Any, unit: str, doc: str, *, gt: float | None = None, ge: float 
 
 
 @dataclass(frozen=True)
+class Tool:
+    """One tool (print head) of a multi-tool machine: ``[[machine.tools]]`` in TOML, T0 first."""
+
+    role: str = _p("plastic", "", "what the tool prints: plastic (every matrix-only road) or fiber (the fiber "
+                   "strands)", choices=TOOL_ROLES)
+    offset: tuple[float, float] = _p((0.0, 0.0), "mm", "where this tool's nozzle sits relative to T0's (Marlin "
+                                     "M218 sign); the writer commands X - offset_x, Y - offset_y so the nozzle lands "
+                                     "on the part, so the firmware's own tool offsets must be zero")
+    temperature: float = _p(240.0, "°C", "print temperature, set and waited for before the tool's first road",
+                            ge=0, le=500)
+    standby_temperature: float = _p(175.0, "°C", "temperature while another tool prints", ge=0, le=500)
+
+
+@dataclass(frozen=True)
 class Machine:
     """The printer: firmware flavor, bed, placement and start/end G-code (lengths in mm)."""
 
@@ -94,6 +120,14 @@ class Machine:
     end_gcode: str = _p("", "", "template emitted after the last layer; empty = the flavor's default")
     allow_layer_continuation: bool = _p(True, "", "a fiber strand may carry on into the next layer (Z step while "
                                         "extruding, no cut) when the plan asks for it")
+    tools: tuple[Tool, ...] = _p((), "", "[[machine.tools]] tables, T0 first: none = one head prints every road; two = "
+                                 "one plastic and one fiber tool (keys machine.tools[].*)")
+    tool_change_gcode: str = _p(DEFAULT_TOOL_CHANGE_GCODE, "", "template emitted at each change of tool (two "
+                                "tools only); {tool} {previous_tool} {temperature} (the next tool's) "
+                                "{standby_temperature} (the previous tool's) {x} {y} {z} (the position, G-code "
+                                "coordinates) besides the usual placeholders; must select T{tool}")
+    tool_order: str = _p("alternate", "", "order of each layer's roads by tool (two tools only): alternate = start "
+                         "with the tool the previous layer ended with; plastic_first; fiber_first", choices=TOOL_ORDERS)
 
     def start_template(self) -> str:
         """The start G-code template, the flavor's default when none is set."""
@@ -102,6 +136,26 @@ class Machine:
     def end_template(self) -> str:
         """The end G-code template, the flavor's default when none is set."""
         return self.end_gcode or DEFAULT_END_GCODE[self.flavor]
+
+    def tool_for(self, kind: str) -> int | None:
+        """Index of the tool printing roads of ``kind`` (``"fiber"``/``"plastic"``); None with one head."""
+        for i, t in enumerate(self.tools):
+            if t.role == kind:
+                return i
+        return None
+
+    def tool_offset(self, kind: str) -> tuple[float, float]:
+        """XY offset, mm, of the tool printing ``kind`` relative to T0 ((0, 0) with one head)."""
+        i = self.tool_for(kind)
+        return (0.0, 0.0) if i is None else self.tools[i].offset
+
+    def reachable(self) -> tuple[tuple[float, float], tuple[float, float]]:
+        """(lo, hi) nozzle XY, mm, every tool can reach: the bed is commanded in [0, bed_size], and a
+        tool whose nozzle sits at offset o reaches [o, bed_size + o]; with one head, [0, bed_size]."""
+        offs = [t.offset for t in self.tools] or [(0.0, 0.0)]
+        lo = tuple(max(o[k] for o in offs) for k in range(2))
+        hi = tuple(self.bed_size[k] + min(o[k] for o in offs) for k in range(2))
+        return lo, hi
 
 
 @dataclass(frozen=True)
@@ -211,6 +265,8 @@ class Process:
                 v = getattr(sec, f.name)
                 d[f.name] = list(v) if isinstance(v, tuple) else v
             out[name] = d
+        out["machine"]["tools"] = [{f.name: (list(v) if isinstance(v := getattr(t, f.name), tuple) else v)
+                                    for f in dataclasses.fields(t)} for t in self.machine.tools]
         out["machine"]["start_gcode"] = self.machine.start_template()
         out["machine"]["end_gcode"] = self.machine.end_template()
         return out
@@ -236,9 +292,9 @@ class Process:
         vals["offset_x"], vals["offset_y"], vals["offset_z"] = self.machine.placement_offset
         return {k: (int(v) if isinstance(v, float) and v.is_integer() else v) for k, v in vals.items()}
 
-    def render(self, template: str) -> str:
-        """Fill a G-code template's ``{placeholders}`` from :meth:`template_values`."""
-        return template.format(**self.template_values())
+    def render(self, template: str, **extra: Any) -> str:
+        """Fill a G-code template's ``{placeholders}`` from :meth:`template_values` and ``extra``."""
+        return template.format(**(self.template_values() | extra))
 
     def road_area(self, height: float) -> float:
         """Cross-section area (mm²) of a road of ``process.road_width`` and the given height (mm)."""
@@ -320,12 +376,28 @@ def validate(proc: Process, path: str | os.PathLike | None = None) -> None:
             if getattr(p, key) > p.road_width:
                 raise InputError(path, f"process.{key} ({getattr(p, key):g} mm) exceeds process.road_width "
                                        f"({p.road_width:g} mm), which a stadium cross-section cannot have")
-    templates = {"machine.start_gcode": proc.machine.start_template(),
-                 "machine.end_gcode": proc.machine.end_template(),
-                 "fiber.cut_gcode": proc.fiber.cut_gcode}
-    for key, tpl in templates.items():
+    mach = proc.machine
+    for i, tool in enumerate(mach.tools):
+        _check_range(f"machine.tools[{i}]", tool, path)
+    if mach.tools:
+        roles = [t.role for t in mach.tools]
+        if sorted(roles) != sorted(TOOL_ROLES):
+            raise InputError(path, f"machine.tools must be two tools, one plastic and one fiber, not "
+                                   f"{len(roles)} ({', '.join(roles) or 'none'})")
+        lo, hi = mach.reachable()
+        if hi[0] <= lo[0] or hi[1] <= lo[1]:
+            raise InputError(path, "machine.tools offsets leave no bed area both tools reach "
+                                   f"(machine.bed_size {mach.bed_size[0]:g} x {mach.bed_size[1]:g} mm)")
+        if not re.search(r"^\s*T\{tool\}", mach.tool_change_gcode, re.MULTILINE):
+            raise InputError(path, "machine.tool_change_gcode must select the tool with a line T{tool}")
+    dummy_tool = {k: 0 for k in TOOL_CHANGE_PLACEHOLDERS}
+    templates = {"machine.start_gcode": (proc.machine.start_template(), {}),
+                 "machine.end_gcode": (proc.machine.end_template(), {}),
+                 "machine.tool_change_gcode": (mach.tool_change_gcode, dummy_tool),
+                 "fiber.cut_gcode": (proc.fiber.cut_gcode, {})}
+    for key, (tpl, extra) in templates.items():
         try:
-            proc.render(tpl)
+            proc.render(tpl, **extra)
         except KeyError as err:
             raise InputError(path, f"unknown placeholder {{{err.args[0]}}} in {key}") from None
         except (ValueError, IndexError) as err:
@@ -353,9 +425,28 @@ def process_from_dict(data: dict[str, Any], path: str | os.PathLike | None = Non
         for key, value in values.items():
             if key not in fields:
                 raise InputError(path, f"unknown key {sec_name}.{key}")
+            if (sec_name, key) == ("machine", "tools"):
+                changes[key] = _coerce_tools(value, path)
+                continue
             changes[key] = _coerce(value, getattr(sec, key), f"{sec_name}.{key}", path)
         sections[sec_name] = dataclasses.replace(sec, **changes)
     return _build({name: sections.get(name, getattr(base, name)) for name in SECTIONS}, path)
+
+
+def _coerce_tools(value: Any, path: str | os.PathLike | None) -> tuple[Tool, ...]:
+    """``[[machine.tools]]`` (a list of tables) as Tools, each key checked as any other parameter."""
+    if not isinstance(value, list) or not all(isinstance(v, dict) for v in value):
+        raise InputError(path, f"machine.tools must be [[machine.tools]] tables, not {value!r}")
+    fields = [f.name for f in dataclasses.fields(Tool)]
+    tools = []
+    for i, table in enumerate(value):
+        base, changes = Tool(), {}
+        for key, v in table.items():
+            if key not in fields:
+                raise InputError(path, f"unknown key machine.tools[{i}].{key} (expected one of: {', '.join(fields)})")
+            changes[key] = _coerce(v, getattr(base, key), f"machine.tools[{i}].{key}", path)
+        tools.append(dataclasses.replace(base, **changes))
+    return tuple(tools)
 
 
 def _build(sections: dict[str, Any], path: str | os.PathLike | None) -> Process:
@@ -414,4 +505,24 @@ def parameter_table() -> list[tuple[str, str, str, str]]:
             else:
                 text = repr(default).replace("\\n", "\\n")
             rows.append((f"{sec_name}.{f.name}", text, f.metadata["unit"], f.metadata["doc"]))
+            if (sec_name, f.name) == ("machine", "tools"):
+                rows.extend((f"machine.tools[].{k}", d, u, m) for k, d, u, m in _rows(Tool))
     return rows
+
+
+def _rows(cls: type) -> list[tuple[str, str, str, str]]:
+    out = []
+    for f in dataclasses.fields(cls):
+        default = f.default if f.default is not dataclasses.MISSING else f.default_factory()
+        out.append((f.name, _default_text(default), f.metadata["unit"], f.metadata["doc"]))
+    return out
+
+
+def _default_text(default: Any) -> str:
+    if isinstance(default, tuple):
+        return "[" + ", ".join(f"{v:g}" for v in default) + "]"
+    if isinstance(default, bool):
+        return "true" if default else "false"
+    if isinstance(default, float):
+        return f"{default:g}"
+    return repr(default).replace("\\n", "\\n")

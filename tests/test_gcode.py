@@ -238,6 +238,10 @@ def test_header_lists_every_parameter_and_the_summary():
     header = text.split(";END_HEADER")[0]
     for sec, vals in proc.to_dict().items():
         for key in vals:
+            # the tool keys only with tools: they do nothing with one head (single-head output unchanged)
+            if sec == "machine" and key in ("tools", "tool_change_gcode", "tool_order"):
+                assert f"; {sec}.{key} = " not in header
+                continue
             assert f"; {sec}.{key} = " in header
     assert "; summary.alignment = 0.93" in header
     assert "; summary.per_layer.cuts = [1, 2]" in header

@@ -14,6 +14,7 @@ from cam.process import (
     Material,
     Process,
     ProcessSettings,
+    Tool,
     load_process,
     parameter_table,
     profile_names,
@@ -141,7 +142,8 @@ def test_to_dict_has_every_parameter_and_template_values():
     assert d["machine"]["bed_size"] == [220.0, 220.0]
     # integral temperatures render without a decimal point
     assert "M104 S230" in p.render(p.machine.start_template()).splitlines()
-    assert len(parameter_table()) == sum(len(dataclasses.fields(c)) for c in SECTIONS.values())
+    assert len(parameter_table()) == (sum(len(dataclasses.fields(c)) for c in SECTIONS.values())
+                                      + len(dataclasses.fields(Tool)))  # machine.tools[].*
 
 
 def test_road_area_formulas():
