@@ -31,6 +31,11 @@ def _add_part_options(p: argparse.ArgumentParser, layers: bool = True) -> None:
         p.add_argument("--field", metavar="F", help="orientation field: .npz grid or .csv points (x,y,theta or x,y,sxx,syy,sxy "
                        "[,z]), or the word contour: contour-parallel fiber, built from each slice (a file named "
                        "contour: give ./contour)")
+        p.add_argument("--rotate", metavar="X,Y,Z", help="turn the part before slicing: X degrees about x, then Y about "
+                       "y, then Z about z (about its bounding-box centre), then rest it on z = 0; a TOO part: Z only, "
+                       "multiples of 90")
+        p.add_argument("--orient", choices=("flat",), help="flat: turn the part so its largest planar face lies on "
+                       "the bed (before --rotate)")
         p.add_argument("--layer-height", type=float, metavar="H", help="layer height, mm (default from the process profile)")
         p.add_argument("--first-layer-height", type=float, metavar="H", help="first layer height, mm (default: the layer height)")
         p.add_argument("--sliver-area", type=float, default=0.05, metavar="A",
@@ -172,6 +177,13 @@ def _slice_options(args, process=None):
     return opts
 
 
+def _turn(args) -> dict:
+    """``--rotate`` and ``--orient`` as load_inputs keywords (a malformed --rotate: InputError)."""
+    from geometry.placement import parse_rotate
+
+    return {"rotate": parse_rotate(getattr(args, "rotate", None)), "orient": getattr(args, "orient", None)}
+
+
 def _progress(args):
     from cam.progress import Progress
 
@@ -187,7 +199,7 @@ def cmd_slice(args) -> int:
     progress = _progress(args)
     if args.output and Path(args.output).suffix.lower() not in PICTURE_SUFFIXES:
         raise InputError(args.output, f"drawing must be one of {', '.join(PICTURE_SUFFIXES)}")
-    inputs = load_inputs(args.part, args.field, args.too_threshold)
+    inputs = load_inputs(args.part, args.field, args.too_threshold, **_turn(args))
     plan = run_slicing(inputs, _slice_options(args), progress)
     layers = [lp.layer for lp in plan.layers]
     print(f"{'layer':>5} {'z mm':>9} {'area mm2':>11} {'regions':>7} {'holes':>5}")
@@ -242,7 +254,7 @@ def cmd_seed(args) -> int:
     if args.preview:
         check_output(args.preview, sources)
     process = _load_process(args)
-    inputs = load_inputs(args.part, args.field, args.too_threshold)
+    inputs = load_inputs(args.part, args.field, args.too_threshold, **_turn(args))
     plan = run_slicing(inputs, _slice_options(args, process), None, process.fiber.min_turning_radius)
     k = len(plan.layers) // 2 if args.layer is None else args.layer
     if not 0 <= k < len(plan.layers):
@@ -287,7 +299,7 @@ def cmd_fit(args) -> int:
         from cam.pipeline import load_inputs
         from geometry.slicing import section_polygon
 
-        inputs = load_inputs(args.part, args.field, args.too_threshold)
+        inputs = load_inputs(args.part, args.field, args.too_threshold, **_turn(args))
         field = inputs.field
         boundary = section_polygon(inputs.part, z if z is not None else inputs.part.height / 2)
         if inputs.field_source == CONTOUR_FIELD:
@@ -345,7 +357,7 @@ def cmd_plan(args) -> int:
                           ordering=args.ordering, turn_policy=args.turn_policy,
                           alignment_budget=args.alignment_budget)
     process = _load_process(args)
-    inputs = load_inputs(args.part, args.field, args.too_threshold)
+    inputs = load_inputs(args.part, args.field, args.too_threshold, **_turn(args))
     stem = Path(args.part).stem
     out_dir = Path(args.out_dir)
     sources = [args.part, args.field, args.config]
@@ -426,7 +438,7 @@ def cmd_compare(args) -> int:
         raise InputError(None, f"--planners: unknown planner(s) {', '.join(unknown) or '(none)'}; "
                          f"choose from {', '.join(PLANNERS)}")
     process = _load_process(args)
-    inputs = load_inputs(args.part, args.field, args.too_threshold)
+    inputs = load_inputs(args.part, args.field, args.too_threshold, **_turn(args))
     stem = Path(args.part).stem
     out_dir = Path(args.out_dir)
     sources = [args.part, args.field, args.config]
@@ -463,7 +475,7 @@ def cmd_study(args) -> int:
         from geometry.errors import InputError
 
         raise InputError(None, f"--jobs must be at least 1, got {args.jobs}")
-    inputs = load_inputs(args.part, args.field, args.too_threshold)
+    inputs = load_inputs(args.part, args.field, args.too_threshold, **_turn(args))
     paths = output_paths(args.out_dir, Path(args.part).stem, [args.part, args.field, args.config])
     rows = run_study(args.part, args.field, variants, args.jobs, progress, inputs=inputs)
     write_outputs(rows, paths, args.part, args.field)

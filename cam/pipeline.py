@@ -176,8 +176,10 @@ class Plan:
         }
 
 
-def load_inputs(part_path: str, field_path: str | None = None, too_threshold: float = 0.5) -> Inputs:
-    """Load the part and its field; a TOO part brings its own field unless one is given.
+def load_inputs(part_path: str, field_path: str | None = None, too_threshold: float = 0.5,
+                rotate: tuple[float, float, float] | None = None, orient: str | None = None) -> Inputs:
+    """Load the part, turn it (``orient`` then ``rotate`` degrees X, Y, Z: :func:`geometry.placement.orient_part`)
+    and load its field; a TOO part brings its own field unless one is given.
 
     ``field_path`` is a field file (.npz/.csv), or the keyword ``"contour"`` (:data:`CONTOUR_FIELD`):
     contour-parallel fiber, the field built from each slice by :func:`run_slicing` (so ``field`` stays
@@ -189,6 +191,10 @@ def load_inputs(part_path: str, field_path: str | None = None, too_threshold: fl
             overlap the part.
     """
     part = load_part(part_path, too_threshold=too_threshold)
+    if rotate is not None or orient is not None:
+        from geometry.placement import orient_part
+
+        part = orient_part(part, rotate, orient)
     fld, source = None, None
     if field_path is not None and str(field_path) == CONTOUR_FIELD:
         source = CONTOUR_FIELD
@@ -713,14 +719,18 @@ def check_bed(part: Part, process) -> None:
     bx, by = (float(v) for v in mach.bed_size)
     off = np.asarray(mach.placement_offset, dtype=float)
     tol = 1e-6
-    if size[0] > bx + tol or size[1] > by + tol:
+    rlo, rhi = (np.asarray(v, dtype=float) for v in mach.reachable())
+    rx, ry = rhi - rlo  # the bed less the spread of the tool offsets: where every tool reaches
+    if size[0] > rx + tol or size[1] > ry + tol:
+        reach = f", {rx:g} × {ry:g} mm of it reached by every tool (machine.tools offsets)" if mach.tools else ""
         raise InputError(part.source, f"part is {size[0]:.1f} × {size[1]:.1f} mm, bed is {bx:g} × {by:g} mm "
-                         "(machine.bed_size)")
+                         f"(machine.bed_size){reach}")
     if mach.placement == "offset":
         lo, hi = b[0, :2] + off[:2], b[1, :2] + off[:2]
-        if lo.min() < -tol or hi[0] > bx + tol or hi[1] > by + tol:
+        if (lo < rlo - tol).any() or (hi > rhi + tol).any():
             raise InputError(part.source, f"part spans x {lo[0]:.1f}..{hi[0]:.1f}, y {lo[1]:.1f}..{hi[1]:.1f} mm "
-                             f"after machine.placement_offset, bed is 0..{bx:g} × 0..{by:g} mm")
+                             f"after machine.placement_offset, bed is {rlo[0]:g}..{rhi[0]:g} × {rlo[1]:g}..{rhi[1]:g} mm"
+                             + (" (where every tool reaches)" if mach.tools else ""))
     if size[2] + off[2] > mach.max_height + tol:
         raise InputError(part.source, f"part is {size[2]:.1f} mm tall (plus placement z {off[2]:g} mm), "
                          f"machine.max_height is {mach.max_height:g} mm")
