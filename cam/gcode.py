@@ -62,8 +62,13 @@ ARC_ROUNDING = 0.0015   # mm
 _FLAVOR_NAMES = {"marlin": "Marlin", "klipper": "Klipper", "reprap": "RepRapFirmware"}
 #: ``;TYPE:`` name per printed role, from PrusaSlicer's role vocabulary (its G-code viewer drops names it
 #: does not know, Cura's shows any): fiber roads fill the slice solid, plastic roads printed in the
-#: planner's place (short fiber strands, fiber off) are infill, gap fill is gap fill.
-GCODE_TYPES = {"fiber": "Solid infill", "plastic": "Internal infill", "gap_fill": "Gap fill"}
+#: planner's place (short fiber strands, fiber off, layers without fiber) are infill, gap fill is gap fill;
+#: walls are perimeters and plastic floors/roofs bottom/top solid infill, so fiber keeps "Solid infill"
+#: to itself (a custom name such as "Fiber" would vanish from PrusaSlicer's viewer). Keyed by
+#: ``Strand.printed_role``; "plastic" is the old key of infill, kept for callers that used it.
+GCODE_TYPES = {"fiber": "Solid infill", "plastic": "Internal infill", "infill": "Internal infill",
+               "gap_fill": "Gap fill", "external_perimeter": "External perimeter", "perimeter": "Perimeter",
+               "floor": "Bottom solid infill", "roof": "Top solid infill"}
 
 
 @dataclass
@@ -579,7 +584,9 @@ def build_gcode(layers: Sequence[LayerToolpath], process: Process, summary: dict
                     w.emit(process.render(fib.cut_gcode).strip("\n"))
                     w.feed = None  # the cut sequence may have changed the feed rate
                     ls.cuts += 1
-                length = _emit_path(w, piece, pp.arcs, pp.chord_tolerance, speed)
+                length = _emit_path(w, piece, pp.arcs, pp.chord_tolerance,
+                                    pp.outer_wall_speed if it.strand.role == "external_perimeter" and layer.index > 0
+                                    else speed)
                 ls.extruded_length += length
                 stats.road_volume += length * area
             ls.strands += 1
@@ -631,11 +638,12 @@ def write_gcode_file(path: str | os.PathLike, text: str) -> None:
 
 
 def gcode_type(strand: Strand, kind: str) -> str:
-    """The ``;TYPE:`` name of a strand printed as ``kind`` (:data:`GCODE_TYPES`); gap fill is the
-    plastic whose ``source`` says so (:mod:`cam.gapfill`)."""
+    """The ``;TYPE:`` name of a strand printed as ``kind`` (:data:`GCODE_TYPES`, by the strand's
+    ``printed_role``; a fiber strand printed plastic is infill)."""
     if kind == FIBER:
         return GCODE_TYPES["fiber"]
-    return GCODE_TYPES["gap_fill"] if strand.source.startswith("gap fill") else GCODE_TYPES["plastic"]
+    role = strand.printed_role
+    return GCODE_TYPES["infill" if role == FIBER else role]
 
 
 def _continues_road(it: _Item, nxt: _Item | None) -> bool:

@@ -95,7 +95,8 @@ class LayerPlan:
     """One layer's result: ordered strands (empty until a planner ran), metrics, timings (s).
 
     ``strands`` is everything the layer prints, in order; ``gap_fill`` the plastic gap-fill roads
-    among them (:func:`run_gap_fill`), the rest being the planner's roads. ``fallbacks``: what of the
+    among them (:func:`run_gap_fill`), ``walls`` the plastic walls (:mod:`cam.regions`), the rest being
+    the planner's roads. ``fallbacks``: what of the
     layer fell back and why (spline planner, :class:`_Fallback` and :func:`record_plastic_regions`), one
     dict per event with ``reason`` (a :data:`FALLBACK_REASONS` key), ``message``, ``area_mm2`` and
     ``bbox_mm`` of the place concerned.
@@ -104,6 +105,7 @@ class LayerPlan:
     layer: Layer
     strands: list[Strand] = field(default_factory=list)
     gap_fill: list[Strand] = field(default_factory=list)
+    walls: list[Strand] = field(default_factory=list)
     metrics: dict = field(default_factory=dict)
     info: dict = field(default_factory=dict)
     timings: dict = field(default_factory=dict)
@@ -112,8 +114,8 @@ class LayerPlan:
 
     @property
     def planned(self) -> list[Strand]:
-        """The planner's roads, in printing order: :attr:`strands` without the gap fill."""
-        fill = {id(s) for s in self.gap_fill}
+        """The planner's roads, in printing order: :attr:`strands` without the gap fill and the walls."""
+        fill = {id(s) for s in self.gap_fill} | {id(s) for s in self.walls}
         return [s for s in self.strands if id(s) not in fill] if fill else list(self.strands)
 
 
@@ -337,7 +339,7 @@ def _share_key(lp: LayerPlan, first: int) -> tuple:
     (``first``), the same planned set (``reused_from``) and the same roads kept and kinds given by the
     short-strand policy (under ``drop`` a continuation chain can make two such layers differ)."""
     return (first, lp.reused_from if lp.reused_from is not None else lp.layer.index,
-            tuple((s.kind, round(s.length, 6)) for s in lp.planned), len(lp.gap_fill))
+            tuple((s.kind, round(s.length, 6)) for s in lp.planned), len(lp.gap_fill), len(lp.walls))
 
 
 def measure(plan: Plan, process, progress=None) -> None:
@@ -346,10 +348,12 @@ def measure(plan: Plan, process, progress=None) -> None:
     Alignment, turning radius, strand counts, stacked seams and stacked gaps are those of the
     planner's roads: gap fill is plastic, and a gap it fills is still a gap in the reinforcement.
     ``covered``, ``void``, ``overlap``, ``outside``, ``extruded_mm`` and ``travel_mm`` count every
-    road the layer prints; ``void_planned`` is the void of the planner's roads alone and
+    road the layer prints; ``void_planned`` is the void of the planner's roads and the walls (all but
+    the gap fill), ``length_by_role_mm`` and ``fiber_share`` are :func:`cam.regions.role_metrics`, and
     ``gap_fill_roads`` / ``gap_fill_mm`` what gap fill added. ``stacked_gaps_printed`` is the
     stacking of what stays empty once the gap fill is printed (through-thickness porosity).
     """
+    from cam.regions import role_metrics, role_totals
     from cam.metrics import (ALIGNMENT_SPACING, _alignment_samples, _json_number, _stacked_gaps, coverages,
                              fiber_roads, layer_metrics, stacked_seams, strand_stats, total_metrics)
 
@@ -365,7 +369,8 @@ def measure(plan: Plan, process, progress=None) -> None:
         planned = lp.planned
         if key not in covs:
             # the gap fill is laid on top of the planned roads: their roads are built once for both
-            sets = coverages([planned, lp.strands] if lp.gap_fill else [planned], lp.layer.polygon, road_width)
+            laid = planned + lp.walls  # everything but the gap fill
+            sets = coverages([laid, lp.strands] if lp.gap_fill else [laid], lp.layer.polygon, road_width)
             covs[key] = (sets[0], sets[-1])
         cov_planned, cov = covs[key]
         fz = field.for_z(lp.layer.z)
@@ -389,13 +394,15 @@ def measure(plan: Plan, process, progress=None) -> None:
               "gap_fill_mm": _json_number(strand_stats(lp.gap_fill, memo)["extruded_length"], 3),
               "extruded_mm": _json_number(stats["extruded_length"], 3),
               "travel_mm": _json_number(stats["travel_length"], 3)}
+        m |= role_metrics(lp, road_width)
         lp.metrics = m
         below = (planned, cov_planned["void_geometry"], cov["void_geometry"])
         if tick is not None:
             tick(lp.layer.index, len(plan.layers), f"f={m['alignment']} strands={m['strands']} void={m['void']} "
                  f"(planned {m['void_planned']}) overlap={m['overlap']}")
     plan.timings["metrics"] = time.perf_counter() - t0
-    plan.totals = total_metrics([lp.metrics for lp in plan.layers])
+    plan.totals = total_metrics([lp.metrics for lp in plan.layers]) | role_totals([lp.metrics for lp in plan.layers],
+                                                                                  road_width)
     if plan.continuation:
         # link_layers counted cuts before short fiber strands went plastic: count what is printed
         plan.continuation["cuts_per_layer"] = [lp.metrics["cuts"] for lp in plan.layers]
@@ -979,10 +986,14 @@ def plan(inputs: Inputs, slice_options: SliceOptions, process, options: PlanOpti
     check_bed(inputs.part, process)
     result = run_slicing(inputs, slice_options, progress, process.fiber.min_turning_radius)
     result.options = options
+    from cam.regions import finish_layers, split_layers
+
+    slices = split_layers(result, process)  # plan in each slice's fiber region, inside its walls
     if options.planner == "splines":
         run_splines(result, process, options, progress)
     else:
         run_baseline(result, process, options, progress)
+    finish_layers(result, process, slices)
     apply_short_strand_policy(result, process)
     if options.planner == "splines":
         record_plastic_regions(result, process)

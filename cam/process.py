@@ -140,6 +140,11 @@ class ProcessSettings:
                                    "down to half of it, thinner ones are left", gt=0, le=1)
     gap_fill_max_width: float = _p(1.5, "× road_width", "widest gap-fill road; voids twice the road width across get "
                                    "contour loops of road width", ge=1, le=2)
+    walls: int = _p(0, "", "plastic perimeters around every region of a slice, at (k + 1/2) road widths inside its "
+                    "outline and holes; the planner lays its roads in the slice inset by walls road widths; 0 = none",
+                    ge=0, le=50)
+    outer_wall_speed: float = _p(6.0, "mm/s", "speed of the outer wall (external perimeter) above the first layer",
+                                 gt=0)
     arcs: bool = _p(False, "", "emit G2/G3 arcs fitted within chord_tolerance instead of only G1 polylines")
     chord_tolerance: float = _p(0.01, "mm", "maximum distance between the emitted path (as rounded to 0.001 mm) "
                                 "and the planned polyline", ge=0.002, le=1)
@@ -159,6 +164,10 @@ class Fiber:
                                   "short_strand_policy", ge=0)
     short_strand_policy: str = _p("plastic", "", "short fiber strands: drop (not printed) or plastic (printed "
                                   "without fiber cut, reported)", choices=SHORT_STRAND_POLICIES)
+    walls: bool = _p(False, "", "fiber replaces the inner plastic walls: the planner's region reaches the outer wall "
+                     "(inset one road width), so contour-parallel fiber runs beside it")
+    layers: str = _p("all", "", "layers that get fiber: all, a list of 1-based layer ranges (\"3-20,30-40\"), or "
+                     "\"every K\" (layers 1, 1+K, 1+2K, ...); the others print the planner's roads in plastic")
 
     @property
     def shortest_strand(self) -> float:
@@ -271,6 +280,10 @@ def _coerce(value: Any, default: Any, key: str, path: str | os.PathLike | None) 
         if not isinstance(value, bool):
             raise bad("true or false")
         return value
+    if isinstance(default, int):
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise bad("a whole number")
+        return value
     if isinstance(default, float):
         if isinstance(value, bool) or not isinstance(value, (int, float)):
             raise bad("a number")
@@ -297,7 +310,7 @@ def _check_range(sec_name: str, sec: Any, path: str | os.PathLike | None) -> Non
         key = f"{sec_name}.{f.name}"
         if m.get("choices") is not None and v not in m["choices"]:
             raise InputError(path, f"{key} must be one of {', '.join(m['choices'])}, not {v!r}")
-        vals = v if isinstance(v, tuple) else (v,) if isinstance(v, float) else ()
+        vals = v if isinstance(v, tuple) else (v,) if isinstance(v, (float, int)) and not isinstance(v, bool) else ()
         for x in vals:
             if m.get("gt") is not None and not x > m["gt"]:
                 raise InputError(path, f"{key} must be > {m['gt']:g}, not {x:g}")
@@ -320,6 +333,9 @@ def validate(proc: Process, path: str | os.PathLike | None = None) -> None:
             if getattr(p, key) > p.road_width:
                 raise InputError(path, f"process.{key} ({getattr(p, key):g} mm) exceeds process.road_width "
                                        f"({p.road_width:g} mm), which a stadium cross-section cannot have")
+    from cam.regions import parse_fiber_layers
+
+    parse_fiber_layers(proc.fiber.layers, path)  # raises the one-line error of a malformed list
     templates = {"machine.start_gcode": proc.machine.start_template(),
                  "machine.end_gcode": proc.machine.end_template(),
                  "fiber.cut_gcode": proc.fiber.cut_gcode}

@@ -10,6 +10,10 @@ import numpy as np
 FIBER = "fiber"
 PLASTIC = "plastic"
 
+#: What a road is for (``Strand.role``): fiber, the plastic walls (outer first), gap fill, plastic infill
+#: printed in the planner's place (short fiber strands, layers without fiber), and solid floors/roofs.
+ROLES = ("fiber", "external_perimeter", "perimeter", "gap_fill", "infill", "floor", "roof")
+
 
 @dataclass
 class Strand:
@@ -30,6 +34,8 @@ class Strand:
         width: road width of this strand, mm (> 0); None means the process road
             width. Gap fill (:mod:`cam.gapfill`) sets it on its variable-width
             plastic roads; metrics and G-code honour it.
+        role: what the road is for (:data:`ROLES`); None: derived from ``kind`` and ``source``
+            (:attr:`printed_role`), so planners and old code paths need not set it.
     """
 
     points: np.ndarray
@@ -39,6 +45,7 @@ class Strand:
     source: str = ""
     continues_to_next_layer: bool = False
     width: float | None = None
+    role: str | None = None
 
     def __post_init__(self) -> None:
         self.points = np.asarray(self.points, dtype=float).reshape(-1, 2)
@@ -49,6 +56,19 @@ class Strand:
             if not (width > 0 and math.isfinite(width)):
                 raise ValueError(f"strand width must be > 0 mm, not {self.width!r}")
             self.width = width
+        if self.role is not None and self.role not in ROLES:
+            raise ValueError(f"strand role must be one of {', '.join(ROLES)}, not {self.role!r}")
+
+    @property
+    def printed_role(self) -> str:
+        """:attr:`role`, or derived when None: fiber for a fiber strand, gap fill for plastic whose
+        ``source`` starts with "gap fill" (:mod:`cam.gapfill`), infill for other plastic. A fiber role on
+        a strand printed plastic (short strand, layer without fiber) reads infill."""
+        if self.role is not None and not (self.role == FIBER and self.kind == PLASTIC):
+            return self.role
+        if self.kind == FIBER:
+            return FIBER
+        return "gap_fill" if self.source.startswith("gap fill") else "infill"
 
     def road_width(self, default: float) -> float:
         """This strand's road width in mm: :attr:`width`, or ``default`` (the process road width, mm)."""

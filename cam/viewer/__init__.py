@@ -45,6 +45,8 @@ SCALE = 200
 #: start vertex of a closed path, fiber cut position (0.01 mm of arc length from the start, -1: none)
 ROAD_FIELDS = ("path", "role", "width_um", "source", "length", "alignment", "min_radius", "flags", "start", "cut")
 FIBER_ROLE, GAP_FILL_ROLE, PLASTIC_ROLE = "Fiber", "Gap fill", "Plastic"
+#: the page's role names after the first three, by ``Strand.printed_role`` (walls, floors, roofs: cam.regions)
+STRUCTURE_ROLES = {"external_perimeter": "Outer wall", "perimeter": "Wall", "floor": "Floor", "roof": "Roof"}
 #: simplification of the drawn polylines, mm: invisible at any zoom the page offers (≤ 1/4 of a pixel at 200 px/mm)
 DRAW_TOLERANCE = 0.002
 OUTLINE_TOLERANCE = 0.01
@@ -205,7 +207,8 @@ def view_from_plan(plan, process, progress=None) -> dict:
     table = PathTable(origin)
     w = process.process.road_width
     dead = process.fiber.dead_length
-    roles = [FIBER_ROLE, GAP_FILL_ROLE, PLASTIC_ROLE]
+    roles = [FIBER_ROLE, GAP_FILL_ROLE, PLASTIC_ROLE] + [r for k, r in STRUCTURE_ROLES.items()
+                                                         if any(s.printed_role == k for lp in layers for s in lp.strands)]
     sources: dict[str, int] = {}
     outlines, outline_of = [], {}
     fields, field_ids, field_of = [], {}, {}
@@ -242,7 +245,8 @@ def view_from_plan(plan, process, progress=None) -> dict:
         # layers that reuse a plan print the same polylines, in Strand objects that are often new
         # (dataclasses.replace keeps the points array): key on the array and what the record reads
         def skey(s):
-            return (id(s.points), s.kind, s.closed, s.continues_to_next_layer, s.width, s.source, id(s) in fill, fkey)
+            return (id(s.points), s.kind, s.closed, s.continues_to_next_layer, s.width, s.source, id(s) in fill, fkey,
+                    s.role)
 
         todo = [s for s in lp.strands if id(s) not in fill and skey(s) not in memo]
         per_align = {}
@@ -253,7 +257,8 @@ def view_from_plan(plan, process, progress=None) -> dict:
             got = memo.get(skey(s))  # the plan holds every array, so ids stay unique while this runs
             if got is None:
                 got = memo[skey(s)] = _road_record(s, id(s) in fill, per_align.get(id(s)), fz, table,
-                                                         sources, memo, w, dead, simplify_polyline, turning_radii)
+                                                         sources, memo, w, dead, simplify_polyline, turning_radii,
+                                                         roles)
             if got:
                 recs += got
         rs_key = tuple(recs)
@@ -272,7 +277,7 @@ def view_from_plan(plan, process, progress=None) -> dict:
 
 
 def _road_record(s, gap_fill: bool, align_f, fz, table: PathTable, sources: dict, memo: dict, w: float, dead: float,
-                 simplify_polyline, turning_radii) -> list[int]:
+                 simplify_polyline, turning_radii, roles=None) -> list[int]:
     """One road's :data:`ROAD_FIELDS` integers (its polyline added to ``table``); [] for an empty strand."""
     from cam.strands import FIBER
 
@@ -300,6 +305,8 @@ def _road_record(s, gap_fill: bool, align_f, fz, table: PathTable, sources: dict
         r = turning_radii(s.points, s.closed)
         memo[rkey] = float(r.min()) if len(r) else math.inf
     role = 0 if fiber else (1 if gap_fill else 2)
+    if not fiber and not gap_fill and s.printed_role in STRUCTURE_ROLES and roles is not None:
+        role = roles.index(STRUCTURE_ROLES[s.printed_role])
     src = sources.setdefault(s.source or "", len(sources))
     length = s.length
     cut = _q(max(0.0, length - dead), 0.01) if fiber and not s.continues_to_next_layer else -1
@@ -332,7 +339,9 @@ _WORD = re.compile(r"([A-Za-z])\s*([-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?)")
 #: ``;TYPE:`` names that carry fiber
 FIBER_TYPES = (FIBER_ROLE,)
 #: in a fiberslice G-code (its first line says so), the roles behind the viewers' names (cam.gcode.GCODE_TYPES)
-OUR_TYPES = {"Solid infill": FIBER_ROLE, "Internal infill": PLASTIC_ROLE, "Gap fill": GAP_FILL_ROLE}
+OUR_TYPES = {"Solid infill": FIBER_ROLE, "Internal infill": PLASTIC_ROLE, "Gap fill": GAP_FILL_ROLE,
+             "External perimeter": "Outer wall", "Perimeter": "Wall", "Bottom solid infill": "Floor",
+             "Top solid infill": "Roof"}
 
 
 def _arc_points(p0, p1, centre, ccw: bool, step: float = 0.2) -> np.ndarray:

@@ -1,0 +1,216 @@
+"""A layer's print-job structure: plastic walls around the slice, the region the planner lays fiber in,
+and which layers get fiber (issue #20).
+
+Per slice (lengths mm, areas mm², w = ``process.road_width``):
+
+* **walls** — ``process.walls`` closed plastic rings at (k + ½)·w inside the slice's outline and
+  around its holes (k = 0 is the outer wall, role ``external_perimeter``; the others ``perimeter``).
+  Each ring is the boundary of the slice buffered by −(k + ½)·w with round joins, so neighbouring
+  rings are w apart and every ring's road lies inside the slice.
+* **fiber region** — the slice buffered by −walls·w: the planner seeds, fits and orders in it.
+  With ``fiber.walls = true`` the fiber replaces the inner walls: only the outer wall is printed and
+  the fiber region is the slice inset by one w, so contour-parallel fiber runs beside the outer wall.
+
+``fiber.layers`` selects the layers that print fiber (:func:`parse_fiber_layers`); the others print
+the same planner's roads, along the field, in plastic (role ``infill``).
+"""
+
+from __future__ import annotations
+
+import os
+import re
+from dataclasses import dataclass, field
+
+from cam.strands import PLASTIC, Strand
+from geometry.errors import InputError
+
+#: Fiber-region pieces smaller than this many w² are left to the gap fill (no road fits them).
+MIN_REGION_AREA = 1.0
+_RANGE = re.compile(r"^\s*(\d+)\s*(?:-\s*(\d+)\s*)?$")
+_EVERY = re.compile(r"^\s*every\s+(\d+)\s*$", re.IGNORECASE)
+
+
+def parse_fiber_layers(spec: str, path: str | os.PathLike | None = None):
+    """``fiber.layers`` as a rule: None (``"all"``), ``("every", K)``, or a sorted tuple of 1-based
+    inclusive ``(first, last)`` ranges.
+
+    Raises:
+        InputError: a malformed list (one line naming ``path``).
+    """
+    text = spec.strip()
+    if text.lower() == "all":
+        return None
+    m = _EVERY.match(text)
+    if m:
+        k = int(m.group(1))
+        if k < 1:
+            raise InputError(path, f"fiber.layers: 'every K' needs K >= 1, not {k}")
+        return ("every", k)
+    ranges = []
+    for part in text.split(","):
+        m = _RANGE.match(part)
+        if not m:
+            raise InputError(path, f"fiber.layers must be all, 'every K' or 1-based ranges like \"3-20,30-40\", "
+                                   f"not {spec!r}")
+        a, b = int(m.group(1)), int(m.group(2) or m.group(1))
+        if a < 1 or b < a:
+            raise InputError(path, f"fiber.layers: range {part.strip()!r} must have 1 <= first <= last")
+        ranges.append((a, b))
+    return tuple(sorted(ranges))
+
+
+def fiber_layer_mask(spec: str, n: int) -> list[bool]:
+    """For each of ``n`` layers (0-based index i = layer i + 1), whether ``fiber.layers`` gives it fiber."""
+    rule = parse_fiber_layers(spec)
+    if rule is None:
+        return [True] * n
+    if rule[0] == "every":
+        return [i % rule[1] == 0 for i in range(n)]
+    return [any(a <= i + 1 <= b for a, b in rule) for i in range(n)]
+
+
+@dataclass
+class LayerRegions:
+    """One slice split for printing.
+
+    Attributes:
+        walls: the plastic wall rings, printing order (inner first, the outer wall last, as
+            PrusaSlicer prints perimeters by default).
+        fiber_region: where the planner lays its roads (Polygon/MultiPolygon, maybe empty).
+        fiber_area: its area, mm² (the denominator of the fiber share).
+    """
+
+    walls: list[Strand] = field(default_factory=list)
+    fiber_region: object = None
+    fiber_area: float = 0.0
+
+
+def _rings(geom) -> list:
+    """Exterior and interior rings of every polygon of ``geom``, as (M, 2) arrays without the repeated end."""
+    import numpy as np
+
+    from geometry.slicing import iter_polygons
+
+    out = []
+    for poly in iter_polygons(geom):
+        for ring in [poly.exterior, *poly.interiors]:
+            pts = np.asarray(ring.coords)[:-1, :2]
+            if len(pts) >= 3:
+                out.append(pts)
+    return out
+
+
+def wall_strands(polygon, walls: int, road_width: float) -> list[Strand]:
+    """``walls`` closed plastic rings at (k + ½)·``road_width`` inside ``polygon`` (mm), inner first.
+
+    A ring that does not fit (the slice is narrower than 2(k + ½)·w there) is left out; the gap fill
+    prints what stays.
+    """
+    out: list[list[Strand]] = []
+    for k in range(walls):
+        inset = polygon.buffer(-(k + 0.5) * road_width)
+        if inset.is_empty:
+            break
+        role = "external_perimeter" if k == 0 else "perimeter"
+        out.append([Strand(p, kind=PLASTIC, closed=True, source=f"wall {k + 1}", role=role) for p in _rings(inset)])
+    return [s for ring in reversed(out) for s in ring]
+
+
+def layer_regions(polygon, walls: int, road_width: float, fiber_walls: bool = False) -> LayerRegions:
+    """Split one slice (mm) into its wall rings and the region the planner lays fiber in.
+
+    ``fiber_walls``: the fiber replaces the inner walls (``fiber.walls``): at most the outer wall is
+    printed and the fiber region is the slice inset by one road width.
+    """
+    from shapely.geometry import MultiPolygon
+
+    from geometry.slicing import iter_polygons
+
+    if polygon.is_empty or walls <= 0:
+        return LayerRegions([], polygon, float(polygon.area))
+    printed = 1 if fiber_walls else walls
+    inner = polygon.buffer(-printed * road_width)
+    keep = [p for p in iter_polygons(inner) if p.area >= MIN_REGION_AREA * road_width ** 2]
+    region = keep[0] if len(keep) == 1 else MultiPolygon(keep)
+    return LayerRegions(wall_strands(polygon, printed, road_width), region, float(region.area))
+
+
+def split_layers(plan, process) -> list:
+    """Before planning: give each layer of ``plan`` (a :class:`cam.pipeline.Plan`) its walls and plan in its
+    fiber region, in place. Each ``LayerPlan.layer`` is replaced by a copy whose polygon is the fiber region
+    (identical slices share one split); returns (original layer, its LayerRegions) per layer for
+    :func:`finish_layers`."""
+    import dataclasses
+
+    pp = process.process
+    w = pp.road_width
+    split: dict[int, LayerRegions] = {}
+    saved = []
+    for lp, first in zip(plan.layers, plan.same_as):
+        if first not in split:  # the first layer of a slice comes first: its own layer is not replaced yet
+            src = saved[first] if first < len(saved) else lp.layer
+            split[first] = layer_regions(src.polygon, pp.walls, w, process.fiber.walls)
+        reg = split[first]
+        saved.append(lp.layer)
+        lp.walls = list(reg.walls)
+        lp.layer = dataclasses.replace(lp.layer, polygon=reg.fiber_region)
+    return [(layer, split[first]) for layer, first in zip(saved, plan.same_as)]
+
+
+def finish_layers(plan, process, saved: list) -> None:
+    """After planning: restore each layer's slice, print the planner's roads plastic on the layers
+    ``fiber.layers`` leaves without fiber (role infill, no layer continuation into or out of them), and
+    put the walls in each layer's printing order: first, or right after the strand carried on from the
+    layer below (it must stay first)."""
+    import dataclasses
+
+    from cam.strands import FIBER
+
+    mask = fiber_layer_mask(process.fiber.layers, len(plan.layers))
+    for lp, (layer, reg), fiber in zip(plan.layers, saved, mask):
+        lp.layer = layer
+        lp.info["regions"] = {"walls": len(reg.walls), "fiber_region_mm2": round(reg.fiber_area, 3)}
+        if not fiber:
+            lp.strands = [dataclasses.replace(s, kind=PLASTIC, role="infill", continues_to_next_layer=False)
+                          if s.kind == FIBER else s for s in lp.strands]
+        lp.info["fiber_layer"] = fiber
+    for i, lp in enumerate(plan.layers):
+        if i + 1 < len(plan.layers) and not mask[i + 1] and lp.strands and lp.strands[-1].continues_to_next_layer:
+            lp.strands[-1] = dataclasses.replace(lp.strands[-1], continues_to_next_layer=False)
+    carried = False
+    for lp in plan.layers:
+        head = lp.strands[:1] if carried and lp.strands else []
+        lp.strands = head + list(lp.walls) + lp.strands[len(head):]
+        carried = bool(lp.strands) and lp.strands[-1].continues_to_next_layer
+    if plan.continuation:
+        plan.continuation["continuations"] = sum(1 for lp in plan.layers[:-1]
+                                                 if lp.strands and lp.strands[-1].continues_to_next_layer)
+
+
+def role_metrics(lp, road_width: float) -> dict:
+    """A layer's printed length by role (``length_by_role_mm``, mm, every role of :data:`cam.strands.ROLES`,
+    summing to the layer's extruded length), its fiber length (``fiber_mm``) and ``fiber_share`` = fiber
+    road length × ``road_width`` / area of the region fiber may occupy (the slice less its walls; None when
+    that is empty)."""
+    from cam.strands import ROLES
+
+    by_role = dict.fromkeys(ROLES, 0.0)
+    for s in lp.strands:
+        by_role[s.printed_role] += s.length
+    area = (lp.info.get("regions") or {}).get("fiber_region_mm2", lp.layer.polygon.area)
+    fiber = by_role["fiber"]
+    return {"length_by_role_mm": {k: round(v, 3) for k, v in by_role.items()},
+            "fiber_region_mm2": round(float(area), 3),
+            "fiber_share": round(fiber * road_width / area, 5) if area > 0 else None}
+
+
+def role_totals(layers: list[dict], road_width: float) -> dict:
+    """Whole-part :func:`role_metrics`: lengths summed, the fiber share over the summed fiber regions."""
+    by_role: dict[str, float] = {}
+    for d in layers:
+        for k, v in (d.get("length_by_role_mm") or {}).items():
+            by_role[k] = by_role.get(k, 0.0) + v
+    area = sum(d.get("fiber_region_mm2") or 0.0 for d in layers)
+    fiber = by_role.get("fiber", 0.0)
+    return {"length_by_role_mm": {k: round(v, 3) for k, v in by_role.items()},
+            "fiber_share": round(fiber * road_width / area, 5) if area > 0 else None}
