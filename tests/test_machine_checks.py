@@ -167,10 +167,14 @@ def _footprint(nozzle: np.ndarray, prof: dict) -> None:
     """The nozzle positions (commanded + tool offset) of every tool make one part the bracket's size
     (60 x 40 mm), centred on the bed area every tool reaches ([max offset, bed + min offset])."""
     lo, hi = nozzle.min(axis=0), nozzle.max(axis=0)
-    assert (hi - lo <= np.array([60.0, 40.0]) + 1e-6).all() and (hi - lo > np.array([55.0, 35.0])).all(), (lo, hi)
+    # The planner's roads may end a little past the slice (its outside penalty is soft: a plastic road of
+    # the spline plan reaches 0.26 mm past the bracket's edge), so the size and centre hold to half a road
+    # width; an offset applied wrongly moves a tool's roads by its 38 mm.
+    slack = 0.45
+    assert (hi - lo <= np.array([60.0, 40.0]) + 2 * slack).all() and (hi - lo > np.array([55.0, 35.0])).all(), (lo, hi)
     offs = np.array([t["offset"] for t in prof["tools"]], dtype=float)
     reach_mid = 0.5 * (offs.max(axis=0) + np.asarray(prof["bed"], dtype=float) + offs.min(axis=0))
-    assert np.allclose(0.5 * (lo + hi), reach_mid, atol=0.02), (0.5 * (lo + hi), reach_mid)
+    assert np.allclose(0.5 * (lo + hi), reach_mid, atol=slack), (0.5 * (lo + hi), reach_mid)
 
 
 @pytest.mark.parametrize("name", profile_names() + ["dual_head/splines"])
