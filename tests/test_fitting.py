@@ -10,8 +10,10 @@ import numpy as np
 import pytest
 import shapely
 
-from cam.fitting import (FitOptions, InfeasibleFit, _back_off, _Problem, alignment_eq5, family_spans, fit_cache_key,
-                         fit_families, fit_family_file, fit_layers, offset_min_radii)
+from cam.fitting import (FitOptions, InfeasibleFit, alignment_eq5, family_spans, fit_cache_key, fit_families,
+                         fit_family_file, fit_layers, offset_min_radii)
+from cam.fitting.problem import _Problem
+from cam.fitting.solvers import _back_off
 from geometry.bezier import Spline
 from geometry.families import Family, FamilySet, KnotLink
 from geometry.family_file import read_families, write_families

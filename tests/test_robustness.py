@@ -218,7 +218,7 @@ def test_a_region_narrower_than_a_road_is_reported_plastic_and_the_rest_gets_fib
 def test_an_infeasible_family_is_dropped_not_fatal(monkeypatch):
     """Fits that cannot keep r_min on every configuration of the slice: the offending families are dropped
     (plastic, reported with their place) and the plan goes on; before, InputError ended it (exit 2)."""
-    import cam.fitting as fitting
+    import cam.fitting.layers as fitting  # fit_layers looks fit_families up here
 
     real = fitting.fit_families
 
@@ -245,7 +245,7 @@ def test_nlopt_roundoff_is_a_stop_not_an_error(monkeypatch):
     (issue #18, ``--alternate branches``). A run that stops on it keeps its best point."""
     import nlopt
 
-    import cam.fitting as fitting
+    import cam.fitting.solvers as fitting  # fit_families and the nlopt it runs
     from cam.seeding import fit_root
     from geometry.families import Family, FamilySet
 

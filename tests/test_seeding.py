@@ -122,7 +122,7 @@ def test_strip_three_roads_wide_stays_centred():
 
 
 def test_strip_model_of_road_phases():
-    from cam.seeding import _strip_cover
+    from cam.seeding.phase import _strip_cover
 
     m = 0.1 * W
     r = np.array([2 * W, 1.5 * W, 3.0 * W, 0.4 * W])
@@ -143,7 +143,7 @@ def test_strip_model_of_road_phases():
 
 
 def test_phase_profile_per_member_is_continuous():
-    from cam.seeding import _phase_profile
+    from cam.seeding.phase import _phase_profile
 
     opts = SeedOptions(road_width=W)
     x1 = np.arange(0.0, 30.0, W / 2)
@@ -538,7 +538,8 @@ def test_void_fill_covers_more_within_the_piece_and_alignment_budget(fixture_see
 
 
 def test_road_directions_follow_the_nearest_kept_road():
-    from cam.seeding import _Packer, _RoadDirections, _Samples
+    from cam.seeding.packer import _Packer, _Samples
+    from cam.seeding.voidfill import _RoadDirections
 
     packer = _Packer(box(0, 0, 40, 40), SeedOptions(road_width=W), None)
     t = np.linspace(0, 1, 120)
@@ -566,7 +567,7 @@ def test_two_round_packing_trades_slivers_for_long_roads(fixture_seeds):
 def test_placing_again_grows_kept_pieces_instead_of_adding_new_ones():
     """A family placed again with its earlier spans (``prior``) grows them into free room: the
     offset stays one piece, and only the new road is returned for committing."""
-    from cam.seeding import _Candidate, _Packer
+    from cam.seeding.packer import _Candidate, _Packer
     from geometry.bezier import Spline
     from geometry.families import Family
 
@@ -706,7 +707,8 @@ def test_speed_helpers_match_their_reference_computations_bit_for_bit():
     change the seed by even float noise)."""
     from scipy.spatial import cKDTree
 
-    from cam.seeding import _offset_points, _TreeStack
+    from cam.seeding.offsets import _offset_points
+    from cam.seeding.packer import _TreeStack
     from geometry.families import offset_spline
 
     rng = np.random.default_rng(7)
@@ -734,9 +736,9 @@ def test_more_speed_helpers_match_the_library_bit_for_bit():
     """The seeder's batched splits, fused Bernstein bases, row norms, cached offsets and their
     evaluation reproduce geometry.bezier / geometry.families exactly (family files must stay
     byte-identical)."""
-    from cam.seeding import (_bases, _curvature_cp, _evaluate_cp, _fit_segment, _fit_segment_batch,
-                             _gradient, _Offsets, _resample, _rowdot, _rownorm, _split_halves,
-                             _tangents)
+    from cam.seeding.offsets import _Offsets, _curvature_cp, _evaluate_cp, _split_halves
+    from cam.seeding.packer import _gradient
+    from cam.seeding.roots import _bases, _fit_segment, _fit_segment_batch, _resample, _rowdot, _rownorm, _tangents
     from geometry.bezier import bernstein
     from geometry.families import offset_spline, split_segments
 
@@ -787,7 +789,7 @@ def test_more_speed_helpers_match_the_library_bit_for_bit():
 def _limit_curvature_reference(q, closed, radius, max_iter=300):
     """The curvature limiter as first written (whole (M, 2) arrays each pass): the seeder's
     column form must give the same samples bit for bit."""
-    from cam.seeding import _dilate, _window_index
+    from cam.seeding.roots import _dilate, _window_index
 
     q = np.array(q, dtype=float)
     n = len(q)
@@ -822,7 +824,7 @@ def _limit_curvature_reference(q, closed, radius, max_iter=300):
 
 
 def test_curvature_limiter_matches_its_reference_bit_for_bit():
-    from cam.seeding import _limit_curvature, _resample
+    from cam.seeding.roots import _limit_curvature, _resample
 
     square = np.array([[0.0, 0.0], [20.0, 0.0], [20.0, 12.0], [0.0, 12.0]])
     zigzag = np.column_stack([np.linspace(0.0, 40.0, 9), [0.0, 4.0] * 4 + [0.0]])
@@ -836,7 +838,8 @@ def test_curvature_limiter_matches_its_reference_bit_for_bit():
 def test_field_fill_reuses_streamlines_exactly():
     """A streamline traced before and cut where roads committed since come too close is the
     streamline traced again from scratch, point for point."""
-    from cam.seeding import _Packer, _Samples, _streamlines, _traced_lines
+    from cam.seeding.fieldfill import _streamlines, _traced_lines
+    from cam.seeding.packer import _Packer, _Samples
     from geometry.field import OrientationField
 
     plate = box(0, 0, 60, 20)
@@ -916,7 +919,7 @@ def _tangential_field(half: float = 25.0, step: float = 0.5):
 
 
 def test_orbit_return_finds_one_turn_of_a_closed_streamline():
-    from cam.seeding import _orbit_return
+    from cam.seeding.fieldfill import _orbit_return
 
     t = np.arange(0.0, 2.5 * 2 * math.pi, 0.09)  # 2.5 turns of r = 10 at 0.9 mm steps
     circle = np.c_[10 * np.cos(t), 10 * np.sin(t)]
@@ -938,7 +941,7 @@ def test_orbit_return_finds_one_turn_of_a_closed_streamline():
 def test_self_clear_keeps_a_winding_streamline_off_itself():
     from scipy.spatial import cKDTree
 
-    from cam.seeding import _self_clear
+    from cam.seeding.fieldfill import _self_clear
 
     t = np.arange(-3 * math.pi, 3 * math.pi, 0.05)
     spiral = np.c_[(10 + 0.08 * t) * np.cos(t), (10 + 0.08 * t) * np.sin(t)]  # turns 0.5 mm apart
@@ -977,7 +980,8 @@ def test_field_fill_seeds_closed_rings_on_a_closed_orbit_field():
 
 def test_traced_orbits_reused_from_the_cache_equal_a_fresh_trace():
     """Closed orbits cut by a road committed since come back open, exactly as traced afresh."""
-    from cam.seeding import _Packer, _Samples, _traced_lines
+    from cam.seeding.fieldfill import _traced_lines
+    from cam.seeding.packer import _Packer, _Samples
 
     ring = Point(0, 0).buffer(20, 256).difference(Point(0, 0).buffer(6, 256))
     field = _tangential_field()
@@ -1015,7 +1019,8 @@ def test_packer_caches_do_not_outlive_a_reused_family_id():
     a closed family placed under an open one's id must be placed as a fresh packer places it
     (before the fix the open family's samples and means were reused: a shape mismatch on a NIST
     FTC slice, silently wrong spans where the sample counts agreed)."""
-    from cam.seeding import _Candidate, _Packer, fit_root
+    from cam.seeding import fit_root
+    from cam.seeding.packer import _Candidate, _Packer
     from geometry.families import Family
     from geometry.field import OrientationField
 
