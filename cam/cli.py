@@ -47,6 +47,12 @@ def _add_process_options(p: argparse.ArgumentParser, jobs: bool = True) -> None:
         p.add_argument("--jobs", type=int, default=1, metavar="N", help="local worker processes (default 1)")
 
 
+def _add_scheduler_option(p: argparse.ArgumentParser, what: str) -> None:
+    p.add_argument("--scheduler", metavar="ADDRESS",
+                   help=f"Dask scheduler, e.g. tcp://host:8786: run the {what} on its workers instead of --jobs "
+                        "local processes (needs pip install \"fiberslice[dask]\")")
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="fiberslice",
@@ -93,6 +99,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("plan", help="plan toolpaths from part and field; writes G-code, report and preview")
     _add_part_options(p)
     _add_process_options(p)
+    _add_scheduler_option(p, "per-slice work")
     p.add_argument("--planner", choices=PLANNERS, default="splines",
                    help="toolpath planner: splines (default) or a baseline (streamlines, poisson, concentric)")
     p.add_argument("--alternate", default=DEFAULT_PATTERN, metavar="PATTERN",
@@ -128,6 +135,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("study", help="layer-alternation study: plan variants (patterns x parameters), table and figure")
     _add_part_options(p)
     _add_process_options(p)
+    _add_scheduler_option(p, "variants")
     p.add_argument("--alternate", default="A,AB", metavar="LIST",
                    help="comma-separated alternation patterns to compare, e.g. A,AB,ABC (names joined by +, "
                         "e.g. loops+branches); default A,AB")
@@ -332,7 +340,7 @@ def cmd_plan(args) -> int:
     from geometry.errors import InputError
 
     progress = _progress(args)
-    options = PlanOptions(planner=args.planner, jobs=args.jobs, alternate=args.alternate,
+    options = PlanOptions(planner=args.planner, jobs=args.jobs, scheduler=args.scheduler, alternate=args.alternate,
                           rotate_seams=not args.no_rotate_seams, phase_shift=args.phase_shift,
                           ordering=args.ordering, turn_policy=args.turn_policy,
                           alignment_budget=args.alignment_budget)
@@ -344,6 +352,7 @@ def cmd_plan(args) -> int:
     gcode_path = check_output(args.output or out_dir / f"{stem}.gcode", sources)
     report_path = check_output(args.report or out_dir / f"{stem}.report.json", sources)
     preview_path = check_output(args.preview or out_dir / f"{stem}.preview.png", sources)
+    _connect(args)
     result = plan(inputs, _slice_options(args, process), process, options, progress)
     if not 0 <= args.preview_layer < len(result.layers):
         raise InputError(None, f"--preview-layer {args.preview_layer} is outside 0..{len(result.layers) - 1}")
@@ -378,6 +387,14 @@ def cmd_plan(args) -> int:
           + (f" ({t.get('void_planned')} before {t.get('gap_fill_roads')} gap-fill roads)" if t.get("gap_fill_roads") else "")
           + f", overlap {t.get('overlap')}, outside {t.get('outside')}, min radius {t.get('min_turning_radius_mm')} mm")
     return 0
+
+
+def _connect(args) -> None:
+    """Reach ``--scheduler`` now, before any work or output: a wrong address fails in a few seconds."""
+    if args.scheduler:
+        from cam.executors import check_scheduler
+
+        check_scheduler(args.scheduler)
 
 
 def cmd_compare(args) -> int:
@@ -426,13 +443,13 @@ def cmd_study(args) -> int:
                        phase_shift=args.phase_shift, ordering=args.ordering, turn_policy=args.turn_policy,
                        alignment_budget=args.alignment_budget)
     variants = build_variants(args.alternate, args.vary, process, base, _slice_options(args, process))
-    if args.jobs < 1:
-        from geometry.errors import InputError
+    from cam.executors import Workers
 
-        raise InputError(None, f"--jobs must be at least 1, got {args.jobs}")
+    Workers(args.jobs, args.scheduler)  # checks --jobs (at least 1; not with --scheduler)
     inputs = load_inputs(args.part, args.field, args.too_threshold)
     paths = output_paths(args.out_dir, Path(args.part).stem, [args.part, args.field, args.config])
-    rows = run_study(args.part, args.field, variants, args.jobs, progress, inputs=inputs)
+    _connect(args)
+    rows = run_study(args.part, args.field, variants, args.jobs, progress, inputs=inputs, scheduler=args.scheduler)
     write_outputs(rows, paths, args.part, args.field)
     print(table_markdown(rows), end="")
     for r in rows:

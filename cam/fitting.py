@@ -55,7 +55,6 @@ import math
 import os
 import time
 from collections.abc import Sequence
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 
 import nlopt
@@ -1448,7 +1447,7 @@ def fit_layers(layers: Sequence[tuple[FamilySet, object]], field_for_layer, opti
         field_for_layer: one OrientationField for all layers, a sequence with one per layer, or a
             callable ``index -> field`` (called here, in the parent process).
         options: FitOptions.
-        jobs: worker processes (1: in this process).
+        jobs: worker processes (1: in this process), or a :class:`cam.executors.Workers` (e.g. a Dask cluster).
         warm_start: a layer whose configuration matches the previous distinct layer of that
             configuration and whose slice differs from it by at most ``similar_tolerance`` (symmetric
             difference / area) starts from that layer's solution.
@@ -1489,11 +1488,9 @@ def fit_layers(layers: Sequence[tuple[FamilySet, object]], field_for_layer, opti
             chain_of[i] = len(chains) - 1
         last_of[st] = i
     tasks = [([(layers[i][0], layers[i][1], fields[i]) for i in ch], options, warm_start) for ch in chains]
-    if jobs <= 1 or len(tasks) <= 1:
-        results = [_fit_chain(t) for t in tasks]
-    else:
-        with ProcessPoolExecutor(max_workers=int(jobs)) as ex:
-            results = list(ex.map(_fit_chain, tasks))
+    from cam.executors import map_ordered
+
+    results = map_ordered(_fit_chain, tasks, jobs)
     done: dict[int, tuple[FamilySet, FitReport]] = {}
     for ch, res in zip(chains, results):
         for i, r in zip(ch, res):

@@ -10,7 +10,6 @@ from __future__ import annotations
 import dataclasses
 import math
 import time
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -57,6 +56,8 @@ class PlanOptions:
             ``"poisson"`` (the paper's baselines).
         jobs: local worker processes for the per-layer work (results do not
             depend on it).
+        scheduler: a Dask scheduler address (``tcp://host:8786``): the per-slice work runs on its
+            workers instead (:mod:`cam.executors`; results do not depend on it either).
         alternate: seeding configuration per layer (see
             :func:`cam.alternation.layer_configurations`); splines only.
         rotate_seams: stagger closed strands' starts between layers.
@@ -72,6 +73,7 @@ class PlanOptions:
 
     planner: str = "splines"
     jobs: int = 1
+    scheduler: str | None = None
     alternate: str = DEFAULT_PATTERN
     rotate_seams: bool = True
     ordering: str = "improved"
@@ -84,6 +86,14 @@ class PlanOptions:
             raise InputError(None, f"unknown planner {self.planner!r}; expected one of {', '.join(PLANNERS)}")
         if self.jobs < 1:
             raise InputError(None, f"--jobs must be at least 1, got {self.jobs}")
+        self.workers  # noqa: B018 - checks --jobs with --scheduler
+
+    @property
+    def workers(self):
+        """Where the per-slice jobs run (:class:`cam.executors.Workers`)."""
+        from cam.executors import Workers
+
+        return Workers(self.jobs, self.scheduler)
         if self.turn_policy not in TURN_POLICIES:
             raise InputError(None, f"unknown turn policy {self.turn_policy!r}; expected one of {', '.join(TURN_POLICIES)}")
         if self.alignment_budget is not None and not (0.0 <= self.alignment_budget <= 1.0):
@@ -314,7 +324,7 @@ def run_baseline(plan: Plan, process, options: PlanOptions, progress=None) -> No
     r_min = process.fiber.min_turning_radius if process.fiber.enabled else 0.0
     results = dict(zip(distinct, _map(_layer_job, [(options.planner, plan.layers[i].layer.polygon,
                                                     field.for_z(plan.layers[i].layer.z), road_width, r_min)
-                                                   for i in distinct], options.jobs)))
+                                                   for i in distinct], options.workers)))
     plan.timings[options.planner] = time.perf_counter() - t0
     for lp, first in zip(plan.layers, plan.same_as):
         strands, info, timings = results[first]
@@ -397,12 +407,13 @@ def measure(plan: Plan, process, progress=None) -> None:
         plan.totals["cuts"] = plan.continuation["cuts"]
 
 
-def _map(fn, items: list, jobs: int) -> list:
-    """``[fn(x) for x in items]``, on up to ``jobs`` local processes; order kept, so output does not depend on jobs."""
-    if jobs > 1 and len(items) > 1:
-        with ProcessPoolExecutor(max_workers=min(jobs, len(items))) as pool:
-            return list(pool.map(fn, items))
-    return [fn(x) for x in items]
+def _map(fn, items: list, jobs) -> list:
+    """``[fn(x) for x in items]`` on ``jobs``: an int (up to that many local processes) or a
+    :class:`cam.executors.Workers` (local processes or a Dask cluster); order kept, so output does not
+    depend on where it ran."""
+    from cam.executors import map_ordered
+
+    return map_ordered(fn, items, jobs)
 
 
 def _seed_job(args):
@@ -427,7 +438,7 @@ def _order_job(args):
 
 
 def _unshift_infeasible(plan: Plan, keys: list, fits: list, seeds: dict, layers: list, field, fit_opts,
-                        jobs: int) -> set:
+                        jobs) -> set:
     """Replace, in place, phase-shifted fits that break r_min by the unshifted fit of that slice and configuration.
 
     Moving rings by w/2 can tighten a road that the fitter then cannot bring back within r_min; such a
@@ -541,7 +552,7 @@ def run_splines(plan: Plan, process, options: PlanOptions, progress=None) -> Non
     needed = {i: tuple(c for c in CONFIGURATIONS if any(plan.same_as[j] == i and configs[j] == c for j in range(n)))
               for i in distinct}
     seeds = dict(zip(distinct, _map(_seed_job, [(layers[i].polygon, field.for_z(layers[i].z), seed_opts, needed[i])
-                                                for i in distinct], options.jobs)))
+                                                for i in distinct], options.workers)))
     plan.timings["seed"] = time.perf_counter() - t0
     configs = _replace_empty_configurations(plan, seeds, configs)
     for i in distinct:
@@ -568,10 +579,10 @@ def run_splines(plan: Plan, process, options: PlanOptions, progress=None) -> Non
         got = fit_layers([(_shifted(seeds[keys[j][0]][0][keys[j][1]], keys[j][2], w, seed_opts,
                                     layers[keys[j][0]].polygon),
                            layers[keys[j][0]].polygon) for j in idx],
-                         [field.for_z(layers[keys[j][0]].z) for j in idx], opts, jobs=options.jobs)
+                         [field.for_z(layers[keys[j][0]].z) for j in idx], opts, jobs=options.workers)
         for j, res in zip(idx, got):
             fits[j] = res
-    unshifted = _unshift_infeasible(plan, keys, fits, seeds, layers, field, fit_opts, options.jobs)
+    unshifted = _unshift_infeasible(plan, keys, fits, seeds, layers, field, fit_opts, options.workers)
     plan.timings["fit"] = time.perf_counter() - t0
     keys, fits, configs, phases = _replace_infeasible_fits(plan, keys, fits, configs, phases)
     if progress is not None:
@@ -585,7 +596,7 @@ def run_splines(plan: Plan, process, options: PlanOptions, progress=None) -> Non
     kind = FIBER if process.fiber.enabled else PLASTIC
     ordered = _map(_order_job, [(fitted, layers[s].polygon, r_min, options.ordering, kind, options.turn_policy,
                                  field.for_z(layers[s].z), options.alignment_budget)
-                                for (s, _, _), (fitted, _) in zip(keys, fits)], options.jobs)
+                                for (s, _, _), (fitted, _) in zip(keys, fits)], options.workers)
     plan.timings["order"] = time.perf_counter() - t0
     plan.stages_run.append("order")
     by_key = {k: (fit, order) for k, fit, order in zip(keys, fits, ordered)}
@@ -660,7 +671,7 @@ def _gap_fill_job(args):
     return fill_gaps(polygon, strands, opts, start=start), time.perf_counter() - t0
 
 
-def run_gap_fill(plan: Plan, process, jobs: int = 1, progress=None) -> None:
+def run_gap_fill(plan: Plan, process, jobs=1, progress=None) -> None:
     """Add plastic roads in the voids the planned roads leave (:func:`cam.gapfill.fill_gaps`), in place.
 
     Runs when ``process.gap_fill`` is on, for every planner, so the planners are compared on the
@@ -738,7 +749,7 @@ def plan(inputs: Inputs, slice_options: SliceOptions, process, options: PlanOpti
     else:
         run_baseline(result, process, options, progress)
     apply_short_strand_policy(result, process)
-    run_gap_fill(result, process, options.jobs, progress)
+    run_gap_fill(result, process, options.workers, progress)
     measure(result, process, progress)
     return result
 

@@ -2,7 +2,8 @@
 
 A *variant* is one alternation pattern (``--alternate A,AB,…``) combined with one value of each
 varied parameter (``--vary road-width=0.8,0.9 --vary min-radius=2,3``): the study runs the cross
-product, each variant a full :func:`cam.pipeline.plan`, on local processes, and tabulates what the
+product, each variant a full :func:`cam.pipeline.plan`, on local processes or a Dask cluster
+(:mod:`cam.executors`), and tabulates what the
 alternation stage is for — stacked seams and stacked gaps between consecutive layers — next to
 alignment, strands per layer, voids and planning time, plus each variant's cut in stacked seams
 and gaps against the ``A`` variant with the same parameters.
@@ -19,7 +20,6 @@ import itertools
 import json
 import math
 import time
-from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -259,6 +259,11 @@ def build_variants(alternates, vary=(), process=None, base_options: PlanOptions 
 # ----------------------------------------------------------------------------- running
 
 
+def _run_variant_on(inputs, args):
+    """Worker entry point on a pool or a Dask cluster: ``inputs`` is sent once, ``args`` per variant."""
+    return _run_variant((inputs, *args))
+
+
 def _run_variant(args):
     """Worker entry point (top level so process pools can pickle it): one plan, its summary row."""
     from cam.pipeline import plan
@@ -312,18 +317,20 @@ def _cuts_against_a(rows: list[dict]) -> None:
 
 
 def run_study(part_path, field_path, variants: list[Variant], jobs: int = 1, progress=None,
-              too_threshold: float = 0.5, inputs=None) -> list[dict]:
+              too_threshold: float = 0.5, inputs=None, scheduler: str | None = None) -> list[dict]:
     """Plan the part once per variant and summarise each run as a row.
 
     Variants run on up to ``jobs`` local processes (each plan then uses ``jobs // variants`` workers
-    of its own, at least one); rows come back in variant order and their figures do not depend on
-    ``jobs`` (planning times aside). A variant whose plan fails on its inputs (e.g. a fit that
+    of its own, at least one), or, given ``scheduler``, one task per variant on that Dask cluster
+    (each plan in one process there); rows come back in variant order and their figures do not
+    depend on ``jobs`` or ``scheduler`` (planning times aside). A variant whose plan fails on its inputs (e.g. a fit that
     cannot keep r_min) gets a ``note`` instead of numbers; the others still run.
 
     Args:
         part_path, field_path: as for ``fiberslice plan`` (a TOO .npz brings its field).
         variants: from :func:`build_variants`.
         jobs: local worker processes (≥ 1).
+        scheduler: a Dask scheduler address (``tcp://host:8786``), or None: run locally.
         progress: callable taking one line per event, or None.
         too_threshold: density iso-level of a TOO outline.
         inputs: already loaded :class:`cam.pipeline.Inputs` (skips loading).
@@ -336,12 +343,14 @@ def run_study(part_path, field_path, variants: list[Variant], jobs: int = 1, pro
         ``per_layer``, ``warnings`` and ``note``.
 
     Raises:
-        InputError: bad inputs, bad ``jobs``, or every variant failed.
+        InputError: bad inputs, bad ``jobs``, an unreachable scheduler, or every variant failed.
     """
+    from cam.executors import Workers
     from cam.pipeline import CONTOUR_FIELD, NO_FIELD_MESSAGE, load_inputs
 
     if jobs < 1:
         raise InputError(None, f"--jobs must be at least 1, got {jobs}")
+    Workers(jobs, scheduler)  # not both
     if not variants:
         raise InputError(None, "a study needs at least one variant")
     inputs = inputs if inputs is not None else load_inputs(str(part_path), field_path, too_threshold)
@@ -349,10 +358,10 @@ def run_study(part_path, field_path, variants: list[Variant], jobs: int = 1, pro
     if inputs.field is None and inputs.field_source != CONTOUR_FIELD:
         raise InputError(part_path, NO_FIELD_MESSAGE)
     n = len(variants)
-    workers = min(jobs, n)
+    workers = Workers(min(jobs, n), scheduler)
     inner = max(1, jobs // n)
     if progress is not None:
-        progress(f"study: {n} variant(s) on {workers} process(es)")
+        progress(f"study: {n} variant(s) on {workers.describe()}")
     results: list = [None] * n
     t_start = time.perf_counter()
 
@@ -367,13 +376,11 @@ def run_study(part_path, field_path, variants: list[Variant], jobs: int = 1, pro
                      f"seams={res['stacked_seams']} gaps={res['stacked_gaps']} ({res['seconds']:.1f} s, "
                      f"{time.perf_counter() - t_start:.0f} s in all)")
 
-    if workers > 1:
-        with ProcessPoolExecutor(max_workers=workers) as pool:
-            futures = {pool.submit(_run_variant, (inputs, v, inner, None)): i for i, v in enumerate(variants)}
-            for fut in as_completed(futures):
-                i = futures[fut]
-                results[i] = fut.result()
-                report(i, results[i])
+    if workers.kind != "serial":
+        # as each variant finishes, in any order: a progress line with the count done
+        for i, res in workers.as_completed(_run_variant_on, [(v, inner, None) for v in variants], inputs):
+            results[i] = res
+            report(i, res)
     else:
         for i, v in enumerate(variants):
             inner_progress = None if progress is None else (lambda msg, name=v.name: progress(f"{name}: {msg}"))

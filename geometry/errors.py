@@ -17,3 +17,7 @@ class InputError(Exception):
         self.path = None if path is None else os.fspath(path)
         self.reason = " ".join(str(reason).split())  # one line, always
         super().__init__(self.reason if self.path is None else f"{self.path}: {self.reason}")
+
+    def __reduce__(self):
+        # raised in a worker process (--jobs, --scheduler), it must unpickle in the caller as itself
+        return type(self), (self.path, self.reason)
