@@ -7,8 +7,11 @@ as results arrive (for progress lines). ``fn`` must be a module-level function o
 imports fiberslice itself. The items travel as plain data (shapely polygons, orientation fields,
 option dataclasses), pickled; nothing live (clients, pools, caches) goes with them.
 
-The results do not depend on where they ran: every job is a pure function of its item, and results
-are put back in input order.
+The results do not depend on where they ran: every job is a pure function of its item, results are
+put back in input order, and every job runs with BLAS limited to one thread (threadpoolctl). The last
+matters: OpenBLAS splits its sums by thread count, so the fits of a plan came out differently (in the
+4th decimal of f, and in cuts) on a machine with another core count, and on Dask workers, whose nanny
+sets ``OMP_NUM_THREADS=1``; one thread everywhere makes them agree, on any machine.
 
 Dask (``distributed``) is an optional dependency (``pip install "fiberslice[dask]"``), imported only
 when a scheduler address is given, so the CLI's start-up does not pay for it. A worker that dies in
@@ -92,7 +95,7 @@ class Workers:
         call = fn if common is _NO_COMMON else _Bound(fn, common)
         if self.jobs > 1 and len(items) > 1:
             with ProcessPoolExecutor(max_workers=min(self.jobs, len(items))) as pool:
-                futures = {pool.submit(call, x): i for i, x in enumerate(items)}
+                futures = {pool.submit(_run, call, x): i for i, x in enumerate(items)}
                 try:
                     for fut in as_completed(futures):
                         yield futures[fut], fut.result()
@@ -102,7 +105,7 @@ class Workers:
                     raise
             return
         for i, x in enumerate(items):
-            yield i, call(x)
+            yield i, _run(call, x)
 
 
 @dataclass(frozen=True)
@@ -116,8 +119,16 @@ class _Bound:
         return self.fn(self.common, x)
 
 
-def _call_with(fn, common, x):
-    return fn(common, x)
+def _run(fn, x):
+    """``fn(x)`` with BLAS on one thread, wherever it runs (see the module docstring)."""
+    from threadpoolctl import threadpool_limits
+
+    with threadpool_limits(limits=1, user_api="blas"):
+        return fn(x)
+
+
+def _run_with(fn, common, x):
+    return _run(_Bound(fn, common), x)
 
 
 def as_workers(jobs) -> Workers:
@@ -184,10 +195,10 @@ def _dask_as_completed(c, fn, items: list, common) -> Iterator[tuple[int, object
     if not items:
         return
     if common is _NO_COMMON:
-        futures = c.map(fn, items, pure=False)
+        futures = c.map(_run, [fn] * len(items), items, pure=False)
     else:
         shared = c.scatter(common, broadcast=False, hash=False)
-        futures = c.map(_call_with, [fn] * len(items), [shared] * len(items), items, pure=False)
+        futures = c.map(_run_with, [fn] * len(items), [shared] * len(items), items, pure=False)
     index = {f.key: i for i, f in enumerate(futures)}
     try:
         for fut in distributed.as_completed(futures, loop=c.loop):

@@ -345,7 +345,7 @@ def run_study(part_path, field_path, variants: list[Variant], jobs: int = 1, pro
     Raises:
         InputError: bad inputs, bad ``jobs``, an unreachable scheduler, or every variant failed.
     """
-    from cam.executors import Workers
+    from cam.executors import Workers, _run
     from cam.pipeline import CONTOUR_FIELD, NO_FIELD_MESSAGE, load_inputs
 
     if jobs < 1:
@@ -384,7 +384,7 @@ def run_study(part_path, field_path, variants: list[Variant], jobs: int = 1, pro
     else:
         for i, v in enumerate(variants):
             inner_progress = None if progress is None else (lambda msg, name=v.name: progress(f"{name}: {msg}"))
-            results[i] = _run_variant((inputs, v, inner, inner_progress))
+            results[i] = _run(_run_variant, (inputs, v, inner, inner_progress))  # BLAS on one thread, as on workers
             report(i, results[i])
     rows = []
     for v, res in zip(variants, results):

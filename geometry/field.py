@@ -441,8 +441,15 @@ class OrientationField:
         return (*out, *slopes)
 
     def __getstate__(self) -> dict:
-        # The small-batch copies are rebuilt on demand: a pickled field (worker processes) stays as small as the grid.
-        return {**self.__dict__, "_small": None}
+        # The flat and small-batch copies are rebuilt on unpickling / on demand: a pickled field (worker
+        # processes, a Dask cluster) stays as small as the grid (half the size with the flat copies).
+        return {**self.__dict__, "_small": None, "_cflat": None, "_sflat": None}
+
+    def __setstate__(self, state: dict) -> None:
+        self.__dict__.update(state)
+        if self._cflat is None:
+            self._cflat = np.ascontiguousarray(self._values[..., 0]).ravel()
+            self._sflat = np.ascontiguousarray(self._values[..., 1]).ravel()
 
     def _doubled_small(self, p: np.ndarray, shape: tuple) -> tuple[np.ndarray, np.ndarray]:
         """:meth:`doubled` (without gradient) of a few points (M, 2) in plain floats, bit for bit."""

@@ -176,3 +176,40 @@ def test_the_cli_does_not_import_dask_unless_asked():
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True,
                          cwd=Path(__file__).resolve().parents[1])
     assert out.stdout.strip() == "False"
+
+
+def test_a_field_pickles_as_its_grid_and_evaluates_the_same_after():
+    import pickle
+
+    from cam.pipeline import load_inputs
+    from tests.conftest import ROOT
+
+    field = load_inputs(str(ROOT / "fixtures" / "mbb" / "too.npz")).field
+    xy = np.random.default_rng(0).uniform((0, 0), (120, 40), (500, 2))
+    field.doubled(xy[:3])  # builds the small-batch copies, which must not travel
+    data = pickle.dumps(field)
+    assert len(data) < field._values.nbytes * 1.2
+    back = pickle.loads(data)
+    for a, b in zip(field.doubled(xy, grad=True), back.doubled(xy, grad=True)):
+        assert np.array_equal(a, b)
+    assert np.array_equal(field.doubled(xy[:3])[0], back.doubled(xy[:3])[0])
+
+
+def _blas_threads(_):
+    from threadpoolctl import threadpool_info
+
+    return max((i["num_threads"] for i in threadpool_info() if i["user_api"] == "blas"), default=1)
+
+
+def test_every_job_runs_with_blas_on_one_thread_wherever_it_runs(cluster):
+    """OpenBLAS sums differently on 1 and 2 threads, and the fits follow: Dask's workers get
+    OMP_NUM_THREADS=1, so every job is pinned to one thread, locally too (24-variant MBB study: 16 variants
+    differed before)."""
+    import cloudpickle
+
+    cloudpickle.register_pickle_by_value(sys.modules[__name__])
+    try:
+        for workers in (Workers(), Workers(2), Workers(scheduler=cluster)):
+            assert workers.map(_blas_threads, range(3)) == [1, 1, 1], workers
+    finally:
+        cloudpickle.unregister_pickle_by_value(sys.modules[__name__])
