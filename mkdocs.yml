@@ -32,6 +32,7 @@ nav:
       - Input files: formats.md
       - Process parameters: process-parameters.md
       - G-code conventions: gcode.md
+      - Several machines: distributed.md
   - Method: method.md
   - Stages:
       - Medial axis: stages/medial-axis.md
