@@ -87,6 +87,10 @@ class PlanOptions:
         if self.jobs < 1:
             raise InputError(None, f"--jobs must be at least 1, got {self.jobs}")
         self.workers  # noqa: B018 - checks --jobs with --scheduler
+        if self.turn_policy not in TURN_POLICIES:
+            raise InputError(None, f"unknown turn policy {self.turn_policy!r}; expected one of {', '.join(TURN_POLICIES)}")
+        if self.alignment_budget is not None and not (0.0 <= self.alignment_budget <= 1.0):
+            raise InputError(None, f"--alignment-budget must be in [0, 1] or none, got {self.alignment_budget}")
 
     @property
     def workers(self):
@@ -94,10 +98,6 @@ class PlanOptions:
         from cam.executors import Workers
 
         return Workers(self.jobs, self.scheduler)
-        if self.turn_policy not in TURN_POLICIES:
-            raise InputError(None, f"unknown turn policy {self.turn_policy!r}; expected one of {', '.join(TURN_POLICIES)}")
-        if self.alignment_budget is not None and not (0.0 <= self.alignment_budget <= 1.0):
-            raise InputError(None, f"--alignment-budget must be in [0, 1] or none, got {self.alignment_budget}")
 
 
 @dataclass
