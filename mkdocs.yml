@@ -33,6 +33,7 @@ nav:
       - Process parameters: process-parameters.md
       - G-code conventions: gcode.md
       - Toolpath report: viewer.md
+      - Several machines: distributed.md
   - Method: method.md
   - Stages:
       - Medial axis: stages/medial-axis.md

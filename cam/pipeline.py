@@ -10,7 +10,6 @@ from __future__ import annotations
 import dataclasses
 import math
 import time
-from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -57,6 +56,8 @@ class PlanOptions:
             ``"poisson"`` (the paper's baselines).
         jobs: local worker processes for the per-layer work (results do not
             depend on it).
+        scheduler: a Dask scheduler address (``tcp://host:8786``): the per-slice work runs on its
+            workers instead (:mod:`cam.executors`; results do not depend on it either).
         alternate: seeding configuration per layer (see
             :func:`cam.alternation.layer_configurations`); splines only.
         rotate_seams: stagger closed strands' starts between layers.
@@ -72,6 +73,7 @@ class PlanOptions:
 
     planner: str = "splines"
     jobs: int = 1
+    scheduler: str | None = None
     alternate: str = DEFAULT_PATTERN
     rotate_seams: bool = True
     ordering: str = "improved"
@@ -84,10 +86,18 @@ class PlanOptions:
             raise InputError(None, f"unknown planner {self.planner!r}; expected one of {', '.join(PLANNERS)}")
         if self.jobs < 1:
             raise InputError(None, f"--jobs must be at least 1, got {self.jobs}")
+        self.workers  # noqa: B018 - checks --jobs with --scheduler
         if self.turn_policy not in TURN_POLICIES:
             raise InputError(None, f"unknown turn policy {self.turn_policy!r}; expected one of {', '.join(TURN_POLICIES)}")
         if self.alignment_budget is not None and not (0.0 <= self.alignment_budget <= 1.0):
             raise InputError(None, f"--alignment-budget must be in [0, 1] or none, got {self.alignment_budget}")
+
+    @property
+    def workers(self):
+        """Where the per-slice jobs run (:class:`cam.executors.Workers`)."""
+        from cam.executors import Workers
+
+        return Workers(self.jobs, self.scheduler)
 
 
 @dataclass
@@ -330,7 +340,7 @@ def run_baseline(plan: Plan, process, options: PlanOptions, progress=None) -> No
     on_done = None if tick is None else (lambda j, res: tick(distinct[j], len(plan.layers), f"{len(res[0])} strand(s)"))
     results = dict(zip(distinct, _map(_layer_job, [(options.planner, plan.layers[i].layer.polygon,
                                                     field.for_z(plan.layers[i].layer.z), road_width, r_min)
-                                                   for i in distinct], options.jobs, on_done)))
+                                                   for i in distinct], options.workers, on_done)))
     plan.timings[options.planner] = time.perf_counter() - t0
     for lp, first in zip(plan.layers, plan.same_as):
         strands, info, timings = results[first]
@@ -417,27 +427,18 @@ def measure(plan: Plan, process, progress=None) -> None:
         plan.totals["cuts"] = plan.continuation["cuts"]
 
 
-def _map(fn, items: list, jobs: int, on_done=None) -> list:
-    """``[fn(x) for x in items]``, on up to ``jobs`` local processes; order kept, so output does not depend on jobs.
+def _map(fn, items: list, jobs, on_done=None) -> list:
+    """``[fn(x) for x in items]`` on ``jobs``: an int (up to that many local processes) or a
+    :class:`cam.executors.Workers` (local processes or a Dask cluster); order kept, so output does not
+    depend on where it ran. ``on_done(i, result)`` is called in this process as each item finishes
+    (progress)."""
+    from cam.executors import as_workers
 
-    ``on_done(i, result)`` is called in this process as each item finishes (progress), in finishing order.
-    """
-    if jobs > 1 and len(items) > 1:
-        with ProcessPoolExecutor(max_workers=min(jobs, len(items))) as pool:
-            if on_done is None:
-                return list(pool.map(fn, items))
-            futures = {pool.submit(fn, x): i for i, x in enumerate(items)}
-            out = [None] * len(items)
-            for fut in as_completed(futures):
-                i = futures[fut]
-                out[i] = fut.result()
-                on_done(i, out[i])
-            return out
-    out = []
-    for i, x in enumerate(items):
-        out.append(fn(x))
+    out: list = [None] * len(items)
+    for i, res in as_workers(jobs).as_completed(fn, items):
+        out[i] = res
         if on_done is not None:
-            on_done(i, out[-1])
+            on_done(i, res)
     return out
 
 
@@ -788,7 +789,7 @@ def run_splines(plan: Plan, process, options: PlanOptions, progress=None) -> Non
     on_seed = None if tick is None else (lambda j, res: tick(distinct[j], n, ", ".join(
         f"{k} {len(v.families)} families" for k, v in res[0].items())))
     seeds = dict(zip(distinct, _map(_seed_job, [(layers[i].polygon, field.for_z(layers[i].z), seed_opts, needed[i])
-                                                for i in distinct], options.jobs, on_seed)))
+                                                for i in distinct], options.workers, on_seed)))
     plan.timings["seed"] = time.perf_counter() - t0
     configs = fallback.seeded(seeds, configs, phases)
     plan.warnings.extend(_grouped_warnings([(i, msg) for i in distinct for msg in seeds[i][1]
@@ -816,7 +817,7 @@ def run_splines(plan: Plan, process, options: PlanOptions, progress=None) -> Non
                                                                     ", breaks r_min"))))
         return fit_layers([(_shifted(seeds[s][0][c], ph, w, seed_opts, layers[s].polygon), layers[s].polygon)
                            for s, c, ph in idx], [field.for_z(layers[s].z) for s, _, _ in idx], opts,
-                          jobs=options.jobs, on_layer=announce)
+                          jobs=options.workers, on_layer=announce)
 
     fits = {}
     for shifted in (False, True):  # unshifted first: the order fit_layers' warm-start chains were built in
@@ -842,7 +843,7 @@ def run_splines(plan: Plan, process, options: PlanOptions, progress=None) -> Non
                                                                                    f"{len(res[0])} strand(s)"))
     ordered = _map(_order_job, [(resolved[k][0], layers[k[0]].polygon, r_min, options.ordering, kind,
                                  options.turn_policy, field.for_z(layers[k[0]].z), options.alignment_budget)
-                                for k in to_order], options.jobs, on_order)
+                                for k in to_order], options.workers, on_order)
     plan.timings["order"] = time.perf_counter() - t0
     plan.stages_run.append("order")
     by_key = dict(zip(to_order, ordered))
@@ -919,7 +920,7 @@ def _gap_fill_job(args):
     return fill_gaps(polygon, strands, opts, start=start), time.perf_counter() - t0
 
 
-def run_gap_fill(plan: Plan, process, jobs: int = 1, progress=None) -> None:
+def run_gap_fill(plan: Plan, process, jobs=1, progress=None) -> None:
     """Add plastic roads in the voids the planned roads leave (:func:`cam.gapfill.fill_gaps`), in place.
 
     Runs when ``process.gap_fill`` is on, for every planner, so the planners are compared on the
@@ -1008,7 +1009,7 @@ def plan(inputs: Inputs, slice_options: SliceOptions, process, options: PlanOpti
     if options.planner == "splines":
         record_plastic_regions(result, process)
         result.warnings.extend(fallback_warnings(result))
-    run_gap_fill(result, process, options.jobs, progress)
+    run_gap_fill(result, process, options.workers, progress)
     measure(result, process, progress)
     return result
 

@@ -103,20 +103,34 @@ def _fit_chain(task, on_layer=None):
     return out
 
 
-def _run_chains(tasks: list, jobs: int, on_layer) -> list:
-    """:func:`_fit_chain` of every task, on up to ``jobs`` processes, announcing layers as they finish."""
-    if jobs <= 1 or len(tasks) <= 1:
-        return [_fit_chain(t, on_layer) for t in tasks]
-    if on_layer is None:
-        with ProcessPoolExecutor(max_workers=int(jobs)) as ex:
-            return list(ex.map(_fit_chain, tasks))
+def _run_chains(tasks: list, jobs, on_layer) -> list:
+    """:func:`_fit_chain` of every task on ``jobs`` (an int: local processes, or a
+    :class:`cam.executors.Workers`, e.g. a Dask cluster), announcing layers as they finish.
+
+    Every chain runs with BLAS on one thread, as every job of :mod:`cam.executors` does, so a fit does not
+    depend on where it ran. Local processes announce each layer through a queue; a Dask cluster
+    announces a chain's layers when the chain comes back."""
+    from cam.executors import as_workers, one_blas_thread
+
+    workers = as_workers(jobs)
+    if workers.scheduler is None and (workers.jobs <= 1 or len(tasks) <= 1):
+        with one_blas_thread():
+            return [_fit_chain(t, on_layer) for t in tasks]
+    if workers.scheduler is not None or on_layer is None:
+        results: list = [None] * len(tasks)
+        for i, res in workers.as_completed(_fit_chain, tasks):
+            results[i] = res
+            if on_layer is not None:
+                for index, (_, rep) in zip(tasks[i][3], res):
+                    on_layer(index, rep)
+        return results
     import multiprocessing
     import queue as queue_mod
     from concurrent.futures import FIRST_COMPLETED, wait
 
     q = multiprocessing.get_context().Queue()
-    with ProcessPoolExecutor(max_workers=int(jobs), initializer=_set_progress_queue, initargs=(q,)) as ex:
-        futures = [ex.submit(_fit_chain, t) for t in tasks]
+    with ProcessPoolExecutor(max_workers=int(workers.jobs), initializer=_set_progress_queue, initargs=(q,)) as ex:
+        futures = [ex.submit(_fit_chain_one_thread, t) for t in tasks]
         pending = set(futures)
         while pending:
             _done, pending = wait(pending, timeout=0.2, return_when=FIRST_COMPLETED)
@@ -134,6 +148,13 @@ def _run_chains(tasks: list, jobs: int, on_layer) -> list:
     return results
 
 
+def _fit_chain_one_thread(task):
+    from cam.executors import one_blas_thread
+
+    with one_blas_thread():
+        return _fit_chain(task)
+
+
 def fit_layers(layers: Sequence[tuple[FamilySet, object]], field_for_layer, options: FitOptions | None = None,
                jobs: int = 1, warm_start: bool = True, similar_tolerance: float = 0.05, on_layer=None
                ) -> list[tuple[FamilySet, FitReport]]:
@@ -144,7 +165,7 @@ def fit_layers(layers: Sequence[tuple[FamilySet, object]], field_for_layer, opti
         field_for_layer: one OrientationField for all layers, a sequence with one per layer, or a
             callable ``index -> field`` (called here, in the parent process).
         options: FitOptions.
-        jobs: worker processes (1: in this process).
+        jobs: worker processes (1: in this process), or a :class:`cam.executors.Workers` (e.g. a Dask cluster).
         warm_start: a layer whose configuration matches the previous distinct layer of that
             configuration and whose slice differs from it by at most ``similar_tolerance`` (symmetric
             difference / area) starts from that layer's solution.
