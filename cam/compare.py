@@ -53,7 +53,8 @@ def fiber_within_radius(strands: list[Strand], r_min: float, min_length: float) 
     Returns:
         (fiber strands, their length in mm).
     """
-    from cam.metrics import _clean_path, turning_radii
+    from cam.metrics import turning_radii
+    from cam.metrics.paths import _clean_path
     from cam.ordering import RADIUS_SLACK
 
     count, total = 0, 0.0

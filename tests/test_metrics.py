@@ -25,6 +25,9 @@ from cam.metrics import (
     total_metrics,
     turning_radii,
 )
+from cam.metrics.footprints import _coverage_path, _overlap_area, _pieces, _road_parts
+from cam.metrics.paths import _arc_length, _clean_path
+from cam.metrics.radii import _circum_radius, _open_turning_radii
 from cam.strands import PLASTIC, Strand
 
 W = 0.9  # road width, mm
@@ -455,7 +458,7 @@ def _reference_road_parts(strands, road_width, cap):
     pieces, joins = [], []
     for s in strands:
         half = s.road_width(road_width) / 2
-        path = metrics._coverage_path(s, 2 * half)
+        path = _coverage_path(s, 2 * half)
         if len(path) == 1 and cap == "round":
             joins.append(shapely.Point(path[0]).buffer(half))
         if len(path) < 2:
@@ -499,18 +502,18 @@ def random_strands(rng: np.random.Generator, n: int) -> list[Strand]:
 def _reference_turning_radii(points, closed=False, window=metrics.RADIUS_WINDOW):
     """turning_radii as it was written before it ran through the batched code, step for step."""
     h = window / 2
-    path = metrics._clean_path(points, closed)
+    path = _clean_path(points, closed)
     if closed and len(path) > 3:
         core = path[:-1]
         n = len(core)
         ext = np.vstack([core, core, core, core[:1]])
-        s = metrics._arc_length(ext)
+        s = _arc_length(ext)
         centres = np.arange(n, 2 * n)
     else:
         n = len(path)
         if n < 3:
             return np.full(n, np.inf)
-        ext, s, centres = path, metrics._arc_length(path), np.arange(n)
+        ext, s, centres = path, _arc_length(path), np.arange(n)
     sc = s[centres]
     seg_len = np.diff(s)
 
@@ -527,7 +530,7 @@ def _reference_turning_radii(points, closed=False, window=metrics.RADIUS_WINDOW)
         interp = ext[seg] + (ext[seg + 1] - ext[seg]) * frac[:, None]
         return np.where(snap[:, None], ext[v], interp)
 
-    return metrics._circum_radius(neighbour(sc - h, -1), ext[centres], neighbour(sc + h, +1))
+    return _circum_radius(neighbour(sc - h, -1), ext[centres], neighbour(sc + h, +1))
 
 
 @pytest.mark.parametrize("seed", range(4))
@@ -551,11 +554,11 @@ def test_turning_radii_are_the_reference_floats_open_and_closed(seed):
 @pytest.mark.parametrize("seed", range(4))
 def test_batched_turning_radii_are_the_per_polyline_floats(seed):
     rng = np.random.default_rng(seed)
-    paths = [metrics._coverage_path(s, W) for s in random_strands(rng, 60)]
+    paths = [_coverage_path(s, W) for s in random_strands(rng, 60)]
     paths = [p for p in paths if len(p) >= 3]
     h = rng.uniform(0.1, 1.0, len(paths))
     counts = np.array([len(p) for p in paths])
-    got = metrics._open_turning_radii(np.concatenate(paths), np.r_[0, np.cumsum(counts)[:-1]], counts, h)
+    got = _open_turning_radii(np.concatenate(paths), np.r_[0, np.cumsum(counts)[:-1]], counts, h)
     want = np.concatenate([turning_radii(p, window=2 * hk) for p, hk in zip(paths, h)])
     assert np.array_equal(got, want)
     assert np.isfinite(want).any() and np.isinf(want).any()  # curved and straight stretches both met
@@ -565,17 +568,17 @@ def test_batched_turning_radii_are_the_per_polyline_floats(seed):
 def test_batched_road_parts_are_the_per_strand_ones(seed):
     strands = random_strands(np.random.default_rng(seed), 40)
     for cap in ("flat", "round"):
-        got, want = metrics._road_parts(strands, W, cap), _reference_road_parts(strands, W, cap)
+        got, want = _road_parts(strands, W, cap), _reference_road_parts(strands, W, cap)
         for g, r in zip(got, want):
             assert len(g) == len(r)
             assert all(shapely.equals_exact(a, b, tolerance=0.0) for a, b in zip(g, r))
-    cut = [len(_reference_pieces(metrics._coverage_path(s, s.road_width(W)), s.road_width(W) / 2))
+    cut = [len(_reference_pieces(_coverage_path(s, s.road_width(W)), s.road_width(W) / 2))
            for s in strands if len(s.points) > 2]
     assert max(cut) > 3  # the walks are cut (sharp, tight and smooth cuts), not taken whole
     # one path alone is cut as in the batch
     s = strands[1]
-    path = metrics._coverage_path(s, s.road_width(W))
-    for a, b in zip(metrics._pieces(path, s.road_width(W) / 2), _reference_pieces(path, s.road_width(W) / 2)):
+    path = _coverage_path(s, s.road_width(W))
+    for a, b in zip(_pieces(path, s.road_width(W) / 2), _reference_pieces(path, s.road_width(W) / 2)):
         assert np.array_equal(a, b)
 
 
@@ -583,13 +586,13 @@ def test_overlap_area_is_the_union_of_pairwise_intersections_in_the_slice():
     rng = np.random.default_rng(7)
     strands = random_strands(rng, 10)
     box = shapely.box(-6, -6, 4, 4)  # cuts through many roads
-    pieces, _ = metrics._road_parts(strands, W, "flat")
+    pieces, _ = _road_parts(strands, W, "flat")
     arr = np.array(pieces, dtype=object)
     i, j = shapely.STRtree(arr).query(arr)  # every pair whose boxes meet (the others share nothing)
     i, j = i[i < j], j[i < j]
     inter = shapely.intersection(arr[i], arr[j])
     want = shapely.intersection(shapely.union_all(inter[shapely.area(inter) > 0]), box).area
-    got = metrics._overlap_area(pieces, box)
+    got = _overlap_area(pieces, box)
     assert want > 1.0 and got == pytest.approx(want, rel=1e-10)
     assert coverage(strands, box, W)["overlap"] * box.area == pytest.approx(want, rel=1e-10)
 

@@ -25,6 +25,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))  # runnable from a checkout without `pip install -e .`
 
 import cam.metrics as metrics  # noqa: E402
+from cam.metrics import align, counts, footprints, paths, radii, report, stacking  # noqa: E402
 import cam.pipeline as pipeline  # noqa: E402
 from cam import cli  # noqa: E402
 
@@ -33,7 +34,9 @@ FIXTURES = {
     "mbb": ["fixtures/mbb/too.npz"],
     "plate": ["fixtures/parts/plate_hole.step", "--field", "contour"],
 }
-#: The metric functions timed one by one (module attributes of cam.metrics, looked up at call time).
+#: Where the metric functions are looked up: the package's face (cam.pipeline imports from it) and its modules.
+MODULES = (metrics, paths, align, radii, footprints, counts, stacking, report)
+#: The metric functions timed one by one (module attributes of cam.metrics and its modules, looked up at call time).
 FUNCTIONS = ("coverages", "_road_parts", "_split", "_overlap_area", "layer_metrics", "_alignment_samples",
              "_min_turning_radius", "strand_stats", "stacked_seams", "stacked_gaps", "total_metrics")
 
@@ -63,7 +66,8 @@ def planned(argv: list[str]):
 def per_function(plan, process) -> dict[str, list[float]]:
     """Seconds of every call of each of FUNCTIONS during one ``measure``."""
     spent: dict[str, list[float]] = {name: [] for name in FUNCTIONS}
-    real = {name: getattr(metrics, name) for name in FUNCTIONS}
+    real = {name: next(getattr(m, name) for m in MODULES if hasattr(m, name)) for name in FUNCTIONS}
+    bound = {name: [m for m in MODULES if getattr(m, name, None) is fn] for name, fn in real.items()}
 
     def timed(name, fn):
         @functools.wraps(fn)
@@ -76,12 +80,14 @@ def per_function(plan, process) -> dict[str, list[float]]:
         return run
 
     for name, fn in real.items():
-        setattr(metrics, name, timed(name, fn))
+        for m in bound[name]:
+            setattr(m, name, timed(name, fn))
     try:
         pipeline.measure(plan, process)
     finally:
         for name, fn in real.items():
-            setattr(metrics, name, fn)
+            for m in bound[name]:
+                setattr(m, name, fn)
     return spent
 
 
