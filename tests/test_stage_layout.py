@@ -1,4 +1,4 @@
-"""The seeding, fitting and metrics stages' layout (issue 22): their modules import one way, never the CLI or the pipeline,
+"""The seeding, fitting, metrics and G-code stages' layout (issue 22): their modules import one way, never the CLI or the pipeline,
 and each package's ``__init__`` is its public face (small, re-exporting only)."""
 
 from __future__ import annotations
@@ -16,6 +16,7 @@ ORDERS = {
                 "voidfill", "quality", "spans", "configurations", "layer", "files"),
     "fitting": ("options", "reports", "measures", "problem", "solvers", "files", "layers"),
     "metrics": ("paths", "align", "radii", "footprints", "counts", "stacking", "report"),
+    "gcode": ("program", "polylines", "arcs", "roles", "bed", "writer", "build"),
 }
 #: No module of the stages grows past this many lines (issue 22; the largest, cam/seeding/roots.py, has ~530).
 MAX_LINES = 600
