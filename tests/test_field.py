@@ -475,7 +475,7 @@ def test_contour_field_is_deterministic_and_respects_spacing_and_cap():
 def test_small_batches_interpolate_bit_for_bit_like_large_ones(uniform):
     """doubled() takes a plain-float path for a few points (the seeder's streamline steps); it must give the
     very bits of the array path, on grid lines and beyond the grid (clamped) included."""
-    from geometry.field import SMALL_BATCH
+    from geometry.field.grid import SMALL_BATCH
 
     rng = np.random.default_rng(7)
     x = np.linspace(0.0, 12.0, 13) if uniform else np.sort(rng.uniform(0.0, 12.0, 13))
