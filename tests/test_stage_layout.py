@@ -20,6 +20,7 @@ ORDERS = {
     "metrics": ("paths", "align", "radii", "footprints", "counts", "stacking", "report"),
     "gcode": ("program", "polylines", "arcs", "roles", "bed", "writer", "build"),
     "geometry.field": ("angles", "grid", "orientation", "contour", "files"),
+    "geometry.families": ("offsets", "family", "links", "sets"),
 }
 #: No module of the stages grows past this many lines (issue 22; the largest, cam/seeding/roots.py, has ~530).
 MAX_LINES = 600

@@ -13,7 +13,8 @@ import numpy as np
 
 from cam.seeding.roots import _bases, _rownorm
 from geometry.bezier import Spline, bernstein, curvature_from_derivatives
-from geometry.families import Family, _polygon_turns
+from geometry.families import Family
+from geometry.families.offsets import _polygon_turns
 
 
 def _basis_columns(t: np.ndarray, derivs: int = 3) -> list[tuple[np.ndarray, ...]]:
