@@ -21,6 +21,7 @@ ORDERS = {
     "gcode": ("program", "polylines", "arcs", "roles", "bed", "writer", "build"),
     "geometry.field": ("angles", "grid", "orientation", "contour", "files"),
     "geometry.families": ("offsets", "family", "links", "sets"),
+    "geometry.medial_axis": ("model", "chains", "pruning", "voronoi", "assembly", "build", "plot"),
 }
 #: No module of the stages grows past this many lines (issue 22; the largest, cam/seeding/roots.py, has ~530).
 MAX_LINES = 600
