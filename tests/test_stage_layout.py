@@ -1,5 +1,5 @@
-"""The layout of the packages split by issue 22 (the seeding, fitting, metrics and G-code stages, and the geometry
-packages): their modules import one way, never the CLI or the pipeline (geometry never imports cam), and each
+"""The layout of the packages split by issue 22 (the seeding, fitting, metrics, G-code and gap-fill stages, and the
+geometry packages): their modules import one way, never the CLI or the pipeline (geometry never imports cam), and each
 package's ``__init__`` is its public face (small, re-exporting only)."""
 
 from __future__ import annotations
@@ -19,6 +19,7 @@ ORDERS = {
     "fitting": ("options", "reports", "measures", "problem", "solvers", "files", "layers"),
     "metrics": ("paths", "align", "radii", "footprints", "counts", "stacking", "report"),
     "gcode": ("program", "polylines", "arcs", "roles", "bed", "writer", "build"),
+    "gapfill": ("options", "voids", "skeleton", "pieces", "fill"),
     "geometry.field": ("angles", "grid", "orientation", "contour", "files"),
     "geometry.families": ("offsets", "family", "links", "sets"),
     "geometry.medial_axis": ("model", "chains", "pruning", "voronoi", "assembly", "build", "plot"),
