@@ -205,16 +205,22 @@ def test_empty_and_bad_input():
 
 
 def test_geometry_module_does_not_import_matplotlib_at_import_time():
+    """No module of the package imports matplotlib at the top (only plot_medial_axis does, when called)."""
     import ast
-    import inspect
+    import pkgutil
+    from pathlib import Path
 
-    import geometry.medial_axis as module
+    import geometry.medial_axis as package
 
-    tree = ast.parse(inspect.getsource(module))
-    top_level = [n for n in tree.body if isinstance(n, (ast.Import, ast.ImportFrom))]
-    names = [a.name for n in top_level for a in n.names] + [n.module or "" for n in top_level
-                                                          if isinstance(n, ast.ImportFrom)]
-    assert names and not any(name.split(".")[0] == "matplotlib" for name in names)
+    checked = 0
+    for info in pkgutil.iter_modules(package.__path__):
+        tree = ast.parse((Path(package.__path__[0]) / f"{info.name}.py").read_text(encoding="utf-8"))
+        top_level = [n for n in tree.body if isinstance(n, (ast.Import, ast.ImportFrom))]
+        names = [a.name for n in top_level for a in n.names] + [n.module or "" for n in top_level
+                                                              if isinstance(n, ast.ImportFrom)]
+        assert not any(name.split(".")[0] == "matplotlib" for name in names), info.name
+        checked += 1
+    assert checked >= 5
 
 
 def test_plot_helper_draws(tmp_path):
