@@ -41,17 +41,8 @@ def cluster():
 
 
 @pytest.fixture(scope="module")
-def plate(tmp_path_factory):
-    """A 24 × 12 × 0.9 mm plate with a 3 mm hole (STL) and a uniform field along x (CSV)."""
-    import trimesh
-    from shapely.geometry import Point, Polygon
-
-    d = tmp_path_factory.mktemp("plate")
-    hole = list(Point(12, 6).buffer(3, 16).exterior.coords)[::-1]
-    trimesh.creation.extrude_polygon(Polygon([(0, 0), (24, 0), (24, 12), (0, 12)], [hole]), 0.9).export(d / "plate.stl")
-    x, y = np.meshgrid(np.arange(-2.0, 27.0, 2.0), np.arange(-2.0, 15.0, 2.0))
-    (d / "field.csv").write_text("x,y,theta\n" + "".join(f"{a},{b},0\n" for a, b in zip(x.ravel(), y.ravel())))
-    return d / "plate.stl", d / "field.csv"
+def plate(uniform_plate):
+    return uniform_plate
 
 
 def test_spline_plan_on_the_cluster_gives_the_serial_gcode(cluster, plate):
