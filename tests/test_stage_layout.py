@@ -1,6 +1,7 @@
-"""The layout of the packages split by issue 22 (the seeding, fitting, metrics, G-code and gap-fill stages, and the
-geometry packages): their modules import one way, never the CLI or the pipeline (geometry never imports cam), and each
-package's ``__init__`` is its public face (small, re-exporting only)."""
+"""The layout of the packages split by issue 22 (the seeding, fitting, metrics, G-code and gap-fill stages, the
+pipeline, and the geometry packages): their modules import one way, never the CLI or the pipeline (the pipeline's
+own modules but each other; geometry never imports cam), and each package's ``__init__`` is its public face (small,
+re-exporting only)."""
 
 from __future__ import annotations
 
@@ -23,6 +24,7 @@ ORDERS = {
     "geometry.field": ("angles", "grid", "orientation", "contour", "files"),
     "geometry.families": ("offsets", "family", "links", "sets"),
     "geometry.medial_axis": ("model", "chains", "pruning", "voronoi", "assembly", "build", "plot"),
+    "pipeline": ("options", "model", "progress", "loading", "baselines", "fallback", "splines", "finishing", "run"),
 }
 #: No module of the stages grows past this many lines (issue 22; the largest, cam/seeding/roots.py, has ~530).
 MAX_LINES = 600
@@ -43,7 +45,8 @@ def test_stage_modules_import_only_earlier_ones(stage):
         assert len(path.read_text().splitlines()) <= MAX_LINES, name
         assert ast.get_docstring(ast.parse(path.read_text())), (name, "has no module docstring")
         for mod in _imported(path):
-            assert not mod.startswith(("cam.cli", "cam.pipeline")), (name, mod)
+            assert not mod.startswith("cam.cli"), (name, mod)
+            assert not mod.startswith("cam.pipeline") or mod.startswith(f"{package}."), (name, mod)
             if package.startswith("geometry."):
                 assert mod != "cam" and not mod.startswith("cam."), (name, mod)
             assert mod != package, (name, "imports the package's face")

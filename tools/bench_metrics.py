@@ -26,7 +26,7 @@ sys.path.insert(0, str(ROOT))  # runnable from a checkout without `pip install -
 
 import cam.metrics as metrics  # noqa: E402
 from cam.metrics import align, counts, footprints, paths, radii, report, stacking  # noqa: E402
-import cam.pipeline as pipeline  # noqa: E402
+import cam.pipeline.run as pipeline  # noqa: E402  (plan() looks measure up there)
 from cam import cli  # noqa: E402
 
 TARGET_S = 1.5  # measure on the MBB default plan, one core

@@ -49,7 +49,8 @@ def fixtures(only=None):
     """(name, slice polygon, field or None): MBB layer 0 as the pipeline slices it (its TOO
     outline), the plate with a hole (STEP + Kirsch field) at mid height, the plate and the L bracket
     (STEP) on their contour fields at mid height, then the middle slice of each other fixture. ``only``: name prefixes to load (default all)."""
-    from cam.pipeline import SliceOptions, load_inputs, run_slicing
+    from cam.pipeline import load_inputs, run_slicing
+    from geometry.slicing import SliceOptions
 
     def wanted(name):
         return not only or any(name.startswith(o) for o in only)

@@ -1,0 +1,173 @@
+"""The spline planner: seed, phase-shift, fit and order each layer's families, reusing work for repeated slices
+and configurations.
+"""
+
+from __future__ import annotations
+
+import time
+
+from cam.pipeline.fallback import _Fallback
+from cam.pipeline.model import Plan, _grouped_warnings
+from cam.pipeline.options import NO_FIELD_MESSAGE, PlanOptions
+from cam.pipeline.progress import _map, _ticker
+from geometry.errors import InputError
+
+
+def _seed_job(args):
+    from cam.seeding import seed_layer
+
+    polygon, field, seed_options, configurations = args
+    t0 = time.perf_counter()
+    result = seed_layer(polygon, field, seed_options, quality=False, configurations=configurations)
+    return result.configurations, result.warnings, time.perf_counter() - t0
+
+
+
+def _order_job(args):
+    from cam.ordering import OrderingOptions, order_layer
+
+    fitted, polygon, r_min, strategy, kind, policy, field, budget = args
+    t0 = time.perf_counter()
+    # The layer's field prices each connection's misalignment exactly (against the alignment budget).
+    strands, rep = order_layer(fitted, strategy, OrderingOptions(r_min=r_min, boundary=polygon, kind=kind,
+                                                                 compare_unpruned=True, turn_policy=policy,
+                                                                 field=field, budget_alignment=budget))
+    return strands, rep.to_dict(), time.perf_counter() - t0
+
+
+
+def _shifted(family_set, phase: int, road_width: float, seed_opts, polygon):
+    """The seeded set moved by the half-spacing phase (odd phase), its spans re-cut to the slice (the side
+    moving out is cut back ``seed_opts.margin`` inside; the side that gained room gets one more road where
+    it fits) and then to r_min (the shift tightens the inner offsets of every bend; the added roads are
+    checked too)."""
+    from cam.alternation import phase_shift_families, trim_spans_to_slice
+    from cam.seeding import trim_spans_to_radius
+
+    if not phase:
+        return family_set
+    moved = phase_shift_families(family_set, phase, road_width)
+    moved = trim_spans_to_slice(moved, polygon, road_width, seed_opts.margin, seed_opts.piece_min,
+                                add_offsets=True, clearance=(1.0 - seed_opts.overlap_tolerance) * road_width)
+    return trim_spans_to_radius(moved, seed_opts)
+
+
+
+def run_splines(plan: Plan, process, options: PlanOptions, progress=None) -> None:
+    """Seed, fit and order every layer in place (the spline planner), then link layers.
+
+    Distinct slices are seeded once; each (slice, configuration, phase) triple is
+    fitted and ordered once and reused by every layer that has it. Where fiber cannot be laid the
+    layer falls back (:class:`_Fallback`), recorded in ``LayerPlan.fallbacks``.
+    """
+    from cam.alternation import GOLDEN_FRACTION, PHASE_FRACTION, layer_configurations, layer_phase
+    from cam.fitting import FitOptions, fit_layers
+    from cam.ordering import link_layers, rotate_starts
+    from cam.seeding import CONFIGURATIONS, NARROW_PART, SeedOptions
+    from cam.strands import FIBER, PLASTIC
+
+    if plan.inputs.field is None:
+        raise InputError(plan.inputs.part.source, NO_FIELD_MESSAGE)
+    field = plan.inputs.field
+    w = process.process.road_width
+    r_min = process.fiber.min_turning_radius
+    layers = [lp.layer for lp in plan.layers]
+    n = len(layers)
+    configs = layer_configurations(n, options.alternate, CONFIGURATIONS)
+    phases = [layer_phase(i, options.phase_shift) for i in range(n)]
+    fallback = _Fallback(plan, CONFIGURATIONS)
+
+    # Seed each distinct slice once.
+    t0 = time.perf_counter()
+    distinct = sorted(set(plan.same_as))
+    seed_opts = SeedOptions(road_width=w, min_radius=r_min if process.fiber.enabled else 0.0)
+    # each slice only in the configurations its layers print
+    needed = {i: tuple(c for c in CONFIGURATIONS if any(plan.same_as[j] == i and configs[j] == c for j in range(n)))
+              for i in distinct}
+    tick = _ticker(progress, "seed", len(distinct))
+    on_seed = None if tick is None else (lambda j, res: tick(distinct[j], n, ", ".join(
+        f"{k} {len(v.families)} families" for k, v in res[0].items())))
+    seeds = dict(zip(distinct, _map(_seed_job, [(layers[i].polygon, field.for_z(layers[i].z), seed_opts, needed[i])
+                                                for i in distinct], options.workers, on_seed)))
+    plan.timings["seed"] = time.perf_counter() - t0
+    configs = fallback.seeded(seeds, configs, phases)
+    plan.warnings.extend(_grouped_warnings([(i, msg) for i in distinct for msg in seeds[i][1]
+                                            # those parts are fallbacks, warned once (record_plastic_regions)
+                                            if NARROW_PART not in msg]))
+    plan.stages_run.append("seed")
+
+    # Fit each (slice, configuration, phase) once; fit_layers reuses identical keys, warm-starts similar ones.
+    # A shifted layer (phase 1) fits the seeded set with its offsets moved by w/2. A key whose configuration
+    # seeded no family (no configuration of its slice did) has nothing to fit: no fiber.
+    t0 = time.perf_counter()
+    all_keys = sorted({(plan.same_as[i], configs[i], phases[i]) for i in range(n)})
+    keys = [k for k in all_keys if seeds[k[0]][0][k[1]].families]
+    # No reachable-radius search: a family that breaks r_min prints plastic whatever radius it could reach
+    # alone, and the search (a second optimisation per such family) took from seconds to over a minute each
+    # (most of the 8.5 minutes a 750-layer block spent before failing, issue #18); `fiberslice fit` keeps it.
+    fit_opts = FitOptions(min_radius=r_min if process.fiber.enabled else 0.0, reachable_radius=False)
+    tick = _ticker(progress, "fit", len(keys), "fits")
+
+    def fit(idx: list[tuple], opts):
+        """fit_layers of the keys ``idx``, announcing each fit as it finishes."""
+        announce = None if tick is None else (lambda j, rep: tick(idx[j][0], n, (
+            f"{idx[j][1]}{' shifted' if idx[j][2] else ''}: f {rep.f_before:.4f} -> {rep.f_after:.4f}, "
+            f"{rep.iterations} evaluations, {rep.seconds:.2f} s" + ("" if rep.constraint_satisfied else
+                                                                    ", breaks r_min"))))
+        return fit_layers([(_shifted(seeds[s][0][c], ph, w, seed_opts, layers[s].polygon), layers[s].polygon)
+                           for s, c, ph in idx], [field.for_z(layers[s].z) for s, _, _ in idx], opts,
+                          jobs=options.workers, on_layer=announce)
+
+    fits = {}
+    for shifted in (False, True):  # unshifted first: the order fit_layers' warm-start chains were built in
+        idx = [k for k in keys if bool(k[2]) == shifted]
+        if idx:
+            fits.update(zip(idx, fit(idx, fit_opts)))
+    def refit(more: list[tuple]):
+        if tick is not None:
+            tick.more(len(more))
+        return fit(more, fit_opts)
+
+    resolved, configs, phases = fallback.fitted(fits, refit, configs, phases, w)
+    plan.timings["fit"] = time.perf_counter() - t0
+    plan.stages_run.append("fit")
+
+    # Order each fitted set once (a key with no family: no strands).
+    t0 = time.perf_counter()
+    kind = FIBER if process.fiber.enabled else PLASTIC
+    used = sorted({(plan.same_as[i], configs[i], phases[i]) for i in range(n)})
+    to_order = [k for k in used if k in resolved and resolved[k][0].families]
+    tick = _ticker(progress, "order", len(to_order), "sets")
+    on_order = None if tick is None else (lambda j, res: tick(to_order[j][0], n, f"{to_order[j][1]}: "
+                                                                                   f"{len(res[0])} strand(s)"))
+    ordered = _map(_order_job, [(resolved[k][0], layers[k[0]].polygon, r_min, options.ordering, kind,
+                                 options.turn_policy, field.for_z(layers[k[0]].z), options.alignment_budget)
+                                for k in to_order], options.workers, on_order)
+    plan.timings["order"] = time.perf_counter() - t0
+    plan.stages_run.append("order")
+    by_key = dict(zip(to_order, ordered))
+
+    strand_layers = []
+    for i, lp in enumerate(plan.layers):
+        key = (plan.same_as[i], configs[i], phases[i])
+        fitted, fit_rep, unshifted, dropped = resolved.get(key, (None, None, False, []))
+        strands, order_rep, order_s = by_key.get(key, ([], {}, 0.0))
+        first_use = next(j for j in range(n) if (plan.same_as[j], configs[j], phases[j]) == key)
+        if options.rotate_seams:
+            strands = rotate_starts(strands, i, GOLDEN_FRACTION)
+        strand_layers.append(strands)
+        lp.reused_from = None if first_use == i else first_use
+        fit_info = None if fit_rep is None else {k: v for k, v in fit_rep.to_dict().items() if k != "families"}
+        if fit_info is not None and dropped:
+            fit_info["dropped_families"] = list(dropped)
+        lp.info = {"name": "splines", "configuration": configs[i],
+                   "phase_shift": 0.0 if unshifted else phases[i] * PHASE_FRACTION,
+                   "fit": fit_info, "order": order_rep}
+        lp.timings = {} if first_use != i else {"fit": 0.0 if fit_rep is None else fit_rep.seconds, "order": order_s}
+        lp.fallbacks = [dict(e) for e in fallback.entries[i]]
+    allow = process.machine.allow_layer_continuation and process.fiber.enabled
+    linked, cont = link_layers(strand_layers, r_min, [l.height for l in layers], enabled=allow)
+    for lp, strands in zip(plan.layers, linked):
+        lp.strands = strands
+    plan.continuation = {"enabled": allow, "continuations": cont.continuations, "cuts_per_layer": cont.cuts_per_layer,
+                         "cuts": cont.cuts_total}
