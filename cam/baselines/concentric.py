@@ -119,11 +119,12 @@ def _resample(loop: np.ndarray, step: float) -> np.ndarray:
 
 
 def _curvature(loop: np.ndarray) -> np.ndarray:
-    """Unsigned curvature (1/mm) at every vertex of a closed, evenly sampled loop (three-point circles)."""
-    a, b, c = np.roll(loop, 1, axis=0), loop, np.roll(loop, -1, axis=0)
-    ab, bc, ca = (np.linalg.norm(u - v, axis=1) for u, v in ((a, b), (b, c), (c, a)))
-    cross = np.abs((b - a)[:, 0] * (c - a)[:, 1] - (b - a)[:, 1] * (c - a)[:, 0])
-    return 2.0 * cross / np.maximum(ab * bc * ca, 1e-300)
+    """Unsigned curvature (1/mm) at every vertex of a closed, evenly sampled loop: the radius metric's
+    three-point circle through each vertex and its neighbours."""
+    from cam.metrics.radii import _circum_radius
+
+    with np.errstate(divide="ignore"):
+        return 1.0 / _circum_radius(np.roll(loop, 1, axis=0), loop, np.roll(loop, -1, axis=0))
 
 
 def _straightest(loop: np.ndarray, r_min: float) -> int:
@@ -211,7 +212,7 @@ def _spiral(chain: list[np.ndarray], w: float, opt: ConcentricOptions, step: flo
         # Enter the next loop at the blend's end; run it from there in its own direction.
         entry = int(np.argmin(np.linalg.norm(nxt - blend[-1], axis=1)))
         loop = nxt
-        if entry < len(loop) and np.allclose(loop[entry], blend[-1], atol=1e-9):
+        if np.allclose(loop[entry], blend[-1], atol=1e-9):
             entry = (entry + 1) % len(loop)
     if current:
         pieces.append(np.vstack(current))
