@@ -41,6 +41,7 @@ nav:
       - Fitting: stages/fitting.md
       - Spans: stages/spans.md
       - Ordering: stages/ordering.md
+      - Joining and the cut ledger: stages/joining.md
       - Alternation: stages/alternation.md
       - Walls and fiber layers: stages/regions.md
       - Gap fill: stages/gap-fill.md

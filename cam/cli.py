@@ -17,6 +17,8 @@ from cam.alternation import DEFAULT_PATTERN  # light: no numpy at import
 TURN_POLICIES = ("auto", "loop", "skip", "cut")
 #: cam.ordering.DEFAULT_ALIGNMENT_BUDGET (and cam.pipeline's), repeated for the same reason (tested equal).
 DEFAULT_ALIGNMENT_BUDGET = 0.004
+#: cam.joining.DEFAULT_CUT_COST (and cam.pipeline's), repeated for the same reason (tested equal).
+DEFAULT_CUT_COST = 8.0
 #: cam.pipeline.PLANNERS, repeated for the same reason (tested equal).
 PLANNERS = ("splines", "streamlines", "poisson", "concentric")
 
@@ -121,6 +123,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="alignment f the ordering may give up per layer for fewer fiber cuts (default "
                         f"{DEFAULT_ALIGNMENT_BUDGET}; "
                         "none = unlimited)")
+    p.add_argument("--cut-cost", type=_cut_cost, default=DEFAULT_CUT_COST, metavar="MM",
+                   help="price of one fiber cut in mm of misaligned road: strands are joined after ordering "
+                        f"where the connector costs less (default {DEFAULT_CUT_COST:g}; 0 = no joins)")
     p.add_argument("--out-dir", default="out", metavar="DIR", help="where outputs go by default (default out/)")
     p.add_argument("-o", "--output", metavar="FILE", help="G-code file (default DIR/<part>.gcode)")
     p.add_argument("--report", metavar="FILE", help="report JSON (default DIR/<part>.report.json)")
@@ -166,6 +171,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="alignment f the ordering may give up per layer for fewer fiber cuts (default "
                         f"{DEFAULT_ALIGNMENT_BUDGET}; "
                         "none = unlimited)")
+    p.add_argument("--cut-cost", type=_cut_cost, default=DEFAULT_CUT_COST, metavar="MM",
+                   help="price of one fiber cut in mm of misaligned road: strands are joined after ordering "
+                        f"where the connector costs less (default {DEFAULT_CUT_COST:g}; 0 = no joins)")
     p.add_argument("--out-dir", default="out", metavar="DIR",
                    help="where DIR/<part>.study.csv, .json and .png go (default out/)")
     p.set_defaults(func=cmd_study)
@@ -352,6 +360,16 @@ def _budget(text: str) -> float | None:
         raise argparse.ArgumentTypeError(f"expected a number or none, got {text!r}") from None
 
 
+def _cut_cost(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number of mm, got {text!r}") from None
+    if not (value >= 0 and value < float("inf")):
+        raise argparse.ArgumentTypeError(f"expected a finite number of mm >= 0, got {text!r}")
+    return value
+
+
 def cmd_plan(args) -> int:
     from cam.gcode import build_gcode, write_gcode_file
     from cam.outputs import check_output, write_json, write_text
@@ -363,7 +381,7 @@ def cmd_plan(args) -> int:
     options = PlanOptions(planner=args.planner, jobs=args.jobs, scheduler=args.scheduler, alternate=args.alternate,
                           rotate_seams=not args.no_rotate_seams, phase_shift=args.phase_shift,
                           ordering=args.ordering, turn_policy=args.turn_policy,
-                          alignment_budget=args.alignment_budget)
+                          alignment_budget=args.alignment_budget, cut_cost=args.cut_cost)
     process = _load_process(args)
     inputs = load_inputs(args.part, args.field, args.too_threshold, **_turn(args))
     stem = Path(args.part).stem
@@ -486,7 +504,7 @@ def cmd_study(args) -> int:
     process = _load_process(args)
     base = PlanOptions(planner=args.planner, jobs=1, rotate_seams=not args.no_rotate_seams,
                        phase_shift=args.phase_shift, ordering=args.ordering, turn_policy=args.turn_policy,
-                       alignment_budget=args.alignment_budget)
+                       alignment_budget=args.alignment_budget, cut_cost=args.cut_cost)
     variants = build_variants(args.alternate, args.vary, process, base, _slice_options(args, process))
     from cam.executors import Workers
 

@@ -34,7 +34,7 @@ VARY_ALIASES = {
 }
 #: Plan options that can be varied besides the process parameters: name -> type.
 PLAN_KEYS = {"planner": str, "ordering": str, "rotate_seams": bool, "phase_shift": bool, "turn_policy": str,
-             "alignment_budget": float}
+             "alignment_budget": float, "cut_cost": float}
 #: Plan keys whose value may also be ``none`` (no limit).
 _OPTIONAL = {"alignment_budget"}
 _NONE = {"none", "inf", "unlimited"}

@@ -121,6 +121,13 @@ def test_turn_policies_are_the_ordering_stage_policies():
     assert PlanOptions().alignment_budget == DEFAULT_ALIGNMENT_BUDGET and PlanOptions(alignment_budget=None).alignment_budget is None
     with pytest.raises(InputError, match="alignment-budget"):
         PlanOptions(alignment_budget=-0.1)
+    from cam.joining import DEFAULT_CUT_COST, JoinOptions
+    from cam.pipeline.options import DEFAULT_CUT_COST as PIPELINE_CUT_COST
+
+    assert cam.cli.DEFAULT_CUT_COST == PIPELINE_CUT_COST == DEFAULT_CUT_COST == JoinOptions().cut_cost
+    assert PlanOptions().cut_cost == DEFAULT_CUT_COST
+    with pytest.raises(InputError, match="cut-cost"):
+        PlanOptions(cut_cost=-1.0)
 
 
 @pytest.fixture(scope="module")

@@ -75,6 +75,10 @@ def measure(plan: Plan, process, progress=None) -> None:
               "extruded_mm": _json_number(stats["extruded_length"], 3),
               "travel_mm": _json_number(stats["travel_length"], 3)}
         m |= role_metrics(lp, road_width)
+        joining = (lp.info.get("order") or {}).get("joining") if isinstance(lp.info, dict) else None
+        if joining is not None:  # the cut ledger's ends, where the layer prints fiber at all
+            fiber_layer = bool(m.get("fiber_strands"))
+            m["cut_ends_by_reason"] = {r: n if fiber_layer else 0 for r, n in joining["cuts_by_reason"].items()}
         lp.metrics = m
         below = (planned, cov_planned["void_geometry"], cov["void_geometry"])
         if tick is not None:
@@ -83,6 +87,9 @@ def measure(plan: Plan, process, progress=None) -> None:
     plan.timings["metrics"] = time.perf_counter() - t0
     plan.totals = total_metrics([lp.metrics for lp in plan.layers]) | role_totals([lp.metrics for lp in plan.layers],
                                                                                   road_width)
+    ledgers = [lp.metrics["cut_ends_by_reason"] for lp in plan.layers if "cut_ends_by_reason" in lp.metrics]
+    if ledgers:
+        plan.totals["cut_ends_by_reason"] = {r: sum(d.get(r, 0) for d in ledgers) for r in ledgers[0]}
     if plan.continuation:
         # link_layers counted cuts before short fiber strands went plastic: count what is printed
         plan.continuation["cuts_per_layer"] = [lp.metrics["cuts"] for lp in plan.layers]

@@ -25,6 +25,9 @@ TURN_POLICIES = ("auto", "loop", "skip", "cut")
 #: cam.ordering.DEFAULT_ALIGNMENT_BUDGET, repeated for the same reason (tested equal).
 DEFAULT_ALIGNMENT_BUDGET = 0.004
 
+#: cam.joining.DEFAULT_CUT_COST, repeated for the same reason (tested equal).
+DEFAULT_CUT_COST = 8.0
+
 
 
 #: ``--field contour``: no file; a contour-parallel field is built from each slice (geometry.field.contour_field).
@@ -79,6 +82,8 @@ class PlanOptions:
             and outside area), ``"loop"``, ``"skip"`` or ``"cut"``; splines only.
         alignment_budget: how much alignment f (eq. 5) the ordering's connections may cost a layer
             in exchange for fewer fiber cuts (``OrderingOptions.budget_alignment``); None: unlimited.
+        cut_cost: price of one fiber cut in mm of misaligned road, for the joining after ordering
+            (:mod:`cam.joining`); 0: no joins (the cut ledger is still reported); splines only.
     """
 
     planner: str = "splines"
@@ -90,6 +95,7 @@ class PlanOptions:
     phase_shift: bool = False
     turn_policy: str = "auto"
     alignment_budget: float | None = DEFAULT_ALIGNMENT_BUDGET
+    cut_cost: float = DEFAULT_CUT_COST
 
     def __post_init__(self) -> None:
         if self.planner not in PLANNERS:
@@ -101,6 +107,8 @@ class PlanOptions:
             raise InputError(None, f"unknown turn policy {self.turn_policy!r}; expected one of {', '.join(TURN_POLICIES)}")
         if self.alignment_budget is not None and not (0.0 <= self.alignment_budget <= 1.0):
             raise InputError(None, f"--alignment-budget must be in [0, 1] or none, got {self.alignment_budget}")
+        if not (self.cut_cost >= 0 and self.cut_cost < float("inf")):
+            raise InputError(None, f"--cut-cost must be a finite number of mm >= 0, got {self.cut_cost}")
 
     @property
     def workers(self):

@@ -26,13 +26,18 @@ def _seed_job(args):
 def _order_job(args):
     from cam.ordering import OrderingOptions, order_layer
 
-    fitted, polygon, r_min, strategy, kind, policy, field, budget = args
+    from cam.joining import join_strands
+
+    fitted, polygon, r_min, strategy, kind, policy, field, budget, join_options = args
     t0 = time.perf_counter()
     # The layer's field prices each connection's misalignment exactly (against the alignment budget).
     strands, rep = order_layer(fitted, strategy, OrderingOptions(r_min=r_min, boundary=polygon, kind=kind,
                                                                  compare_unpruned=True, turn_policy=policy,
                                                                  field=field, budget_alignment=budget))
-    return strands, rep.to_dict(), time.perf_counter() - t0
+    rep = rep.to_dict()
+    if join_options is not None:  # fiber only: plastic roads have no cuts to save
+        strands, rep["joining"] = join_strands(strands, polygon, field, join_options)
+    return strands, rep, time.perf_counter() - t0
 
 
 
@@ -140,8 +145,14 @@ def run_splines(plan: Plan, process, options: PlanOptions, progress=None) -> Non
     tick = _ticker(progress, "order", len(to_order), "sets")
     on_order = None if tick is None else (lambda j, res: tick(to_order[j][0], n, f"{to_order[j][1]}: "
                                                                                    f"{len(res[0])} strand(s)"))
+    from cam.joining import JoinOptions
+
+    join_options = None if kind != FIBER else JoinOptions(
+        cut_cost=options.cut_cost, r_min=r_min, road_width=w,
+        min_fiber_length=max(process.fiber.dead_length, process.fiber.min_strand_length))
     ordered = _map(_order_job, [(resolved[k][0], layers[k[0]].polygon, r_min, options.ordering, kind,
-                                 options.turn_policy, field.for_z(layers[k[0]].z), options.alignment_budget)
+                                 options.turn_policy, field.for_z(layers[k[0]].z), options.alignment_budget,
+                                 join_options)
                                 for k in to_order], options.workers, on_order)
     plan.timings["order"] = time.perf_counter() - t0
     plan.stages_run.append("order")

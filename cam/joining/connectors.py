@@ -1,0 +1,261 @@
+"""Connectors between strand ends: Dubins paths at the fiber's turning radius that stay in the part, keep
+clear of every other road, and are priced by their misalignment with the field.
+
+An *end* is a strand's first or last point with the heading pointing out of the strand. A connector
+from end a to end b leaves a along a's heading and arrives at b against b's, so the joined strand runs
+a's strand, the connector, then b's strand backwards from b.
+
+Units: mm, radians.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import shapely
+from scipy.spatial import cKDTree
+
+from cam.joining.options import (
+    CLEARANCE_WIDTHS,
+    EDGE_WIDTHS,
+    MAX_LENGTH_REACHES,
+    OWN_END_WIDTHS,
+    SAMPLE_STEP,
+    TANGENT_LENGTH,
+    JoinOptions,
+)
+from geometry.dubins import dubins_words
+
+
+@dataclass(frozen=True)
+class End:
+    """One end of an open strand: ``strand`` index, ``tail`` (True: its last point), position (mm) and the
+    outward heading (radians)."""
+
+    strand: int
+    tail: bool
+    xy: tuple[float, float]
+    heading: float
+    trim: float = 0.0  # mm of the strand cut away before this end (a turn-back that fits inside)
+
+
+def trimmed(points: np.ndarray, trim: float) -> np.ndarray:
+    """The polyline (M, 2) mm without its first ``trim`` mm (a cut back end); the whole when trim is 0."""
+    if trim <= 0:
+        return points
+    seg = np.linalg.norm(np.diff(points, axis=0), axis=1)
+    s = np.concatenate([[0.0], np.cumsum(seg)])
+    k = int(np.searchsorted(s, trim, side="right"))
+    if k >= len(points):
+        return points[-1:]
+    t = (trim - s[k - 1]) / max(seg[k - 1], 1e-12)
+    first = points[k - 1] + t * (points[k] - points[k - 1])
+    return np.vstack([first, points[k:]])
+
+
+def strand_ends(strand_index: int, points: np.ndarray, trim: float = 0.0) -> tuple[End, End]:
+    """The (head, tail) ends of an open polyline (M, 2) mm, headings read over :data:`TANGENT_LENGTH`;
+    with ``trim`` (mm), the ends that far inside the polyline."""
+    if trim > 0:
+        head = strand_ends(strand_index, trimmed(points, trim))[0]
+        tail = strand_ends(strand_index, trimmed(points[::-1], trim))[0]
+        return (End(strand_index, False, head.xy, head.heading, trim),
+                End(strand_index, True, tail.xy, tail.heading, trim))
+
+    def outward(pts: np.ndarray) -> float:
+        # pts runs from the end inwards; the heading points from inside to the end
+        seg = np.linalg.norm(np.diff(pts, axis=0), axis=1)
+        k = int(np.searchsorted(np.cumsum(seg), TANGENT_LENGTH)) + 1
+        k = min(max(k, 1), len(pts) - 1)
+        d = pts[0] - pts[k]
+        return math.atan2(d[1], d[0])
+
+    head = End(strand_index, False, (float(points[0, 0]), float(points[0, 1])), outward(points))
+    tail = End(strand_index, True, (float(points[-1, 0]), float(points[-1, 1])), outward(points[::-1]))
+    return head, tail
+
+
+def resample(points: np.ndarray, step: float = SAMPLE_STEP) -> tuple[np.ndarray, np.ndarray]:
+    """Points every ≤ ``step`` mm along a polyline and their arc length from its start, mm."""
+    seg = np.linalg.norm(np.diff(points, axis=0), axis=1)
+    s = np.concatenate([[0.0], np.cumsum(seg)])
+    if s[-1] <= 0:
+        return points[:1].copy(), np.zeros(1)
+    n = max(2, math.ceil(s[-1] / step) + 1)
+    t = np.linspace(0.0, s[-1], n)
+    return np.column_stack([np.interp(t, s, points[:, 0]), np.interp(t, s, points[:, 1])]), t
+
+
+@dataclass
+class Obstacles:
+    """Every road's centre line, sampled, for the clearance test: points (N, 2) mm, their ``owner`` strand,
+    their arc distance to the owner's head and tail end, mm."""
+
+    tree: cKDTree
+    owner: np.ndarray
+    to_head: np.ndarray
+    to_tail: np.ndarray
+
+    @classmethod
+    def of(cls, polylines: list[np.ndarray]) -> Obstacles:
+        pts, owner, to_head, to_tail = [], [], [], []
+        for i, p in enumerate(polylines):
+            q, s = resample(p)
+            pts.append(q)
+            owner.append(np.full(len(q), i))
+            to_head.append(s)
+            to_tail.append(s[-1] - s)
+        return cls(cKDTree(np.vstack(pts)), np.concatenate(owner), np.concatenate(to_head), np.concatenate(to_tail))
+
+    def blocked(self, pts: np.ndarray, radius: float, a: End, b: End, own: float) -> bool:
+        """Whether any of ``pts`` comes within ``radius`` of a road other than the stretches of a's and b's
+        strands within ``own`` mm of the joined ends."""
+        for hits in self.tree.query_ball_point(pts, radius):
+            if not hits:
+                continue
+            h = np.asarray(hits)
+            owner = self.owner[h]
+            ok = np.zeros(len(h), dtype=bool)
+            for e in (a, b):
+                dist = self.to_tail[h] if e.tail else self.to_head[h]
+                ok |= (owner == e.strand) & (dist <= own + e.trim)
+            if not ok.all():
+                return True
+        return False
+
+
+@dataclass(frozen=True)
+class Connector:
+    """A feasible connector from end ``a`` to end ``b``: sampled points (N, 2) mm, from a to b, its
+    misalignment ∫(1 − |t·v|) ds and length, mm."""
+
+    a: End
+    b: End
+    points: np.ndarray
+    misalignment: float
+    length: float
+
+
+class ConnectorFinder:
+    """Finds the cheapest feasible connector between two ends of one layer's strands."""
+
+    def __init__(self, polylines: list[np.ndarray], region, field, options: JoinOptions):
+        self.options = options
+        w = options.road_width
+        self.obstacles = Obstacles.of(polylines)
+        self.inner = region.buffer(-EDGE_WIDTHS * w) if region is not None else None
+        if self.inner is not None:
+            shapely.prepare(self.inner)
+        self.field = field
+        self.clearance = CLEARANCE_WIDTHS * w
+        self.own = OWN_END_WIDTHS * w
+        self.max_length = MAX_LENGTH_REACHES * options.reach_mm
+        self.accepted: list[np.ndarray] = []
+        self.accepted_tree: cKDTree | None = None
+
+    def misalignment(self, pts: np.ndarray, tans: np.ndarray) -> float:
+        if self.field is None or len(pts) < 2:
+            return 0.0
+        mid = 0.5 * (pts[1:] + pts[:-1])
+        ds = np.linalg.norm(np.diff(pts, axis=0), axis=1)
+        t = 0.5 * (tans[1:] + tans[:-1])
+        t /= np.maximum(np.linalg.norm(t, axis=1, keepdims=True), 1e-12)
+        v = np.asarray(self.field.direction(mid), dtype=float)
+        return float(np.sum((1.0 - np.abs(np.sum(t * v, axis=1))) * ds))
+
+    def _interior(self, pts: np.ndarray, s: np.ndarray, length: float) -> np.ndarray:
+        """The samples more than one w along the connector from either end (next to the ends the
+        connector sits on the joined roads and their neighbours' ends by construction)."""
+        w = self.options.road_width
+        return pts[(s > w) & (s < length - w)]
+
+    def feasible(self, pts: np.ndarray, s: np.ndarray, length: float, a: End, b: End, *, against_accepted=True):
+        """Why ``pts`` cannot be a connector (``"outside"``, ``"overlap"``, ``"crossing"``) or None."""
+        mid = self._interior(pts, s, length)
+        if len(mid) == 0:
+            return None
+        if self.inner is not None and not shapely.contains_xy(self.inner, mid[:, 0], mid[:, 1]).all():
+            return "outside"
+        if self.obstacles.blocked(pts[(s > 0.5 * self.clearance) & (s < length - 0.5 * self.clearance)],
+                                  self.clearance, a, b, self.own):
+            return "overlap"
+        if against_accepted and self.accepted_tree is not None:
+            d, _ = self.accepted_tree.query(mid, k=1)
+            if (d < self.clearance).any():
+                return "crossing"
+        return None
+
+    def best_many(self, pairs: list[tuple[End, End]]) -> list[tuple[Connector | None, str]]:
+        """For each pair (a, b): the least misaligned feasible connector from a to b, or None with why the
+        last word failed (``"outside"``/``"overlap"``: at the turning radius every word leaves the part or
+        crosses a road; ``"long"``: every word is longer than the options allow). All words of all pairs
+        are sampled and priced in one pass over the field."""
+        R = self.options.radius
+        words, owner = [], []
+        for k, (a, b) in enumerate(pairs):
+            for p in dubins_words((a.xy[0], a.xy[1], a.heading), (b.xy[0], b.xy[1], b.heading + math.pi), R):
+                if p.length <= self.max_length:
+                    words.append(p)
+                    owner.append(k)
+        out: list[tuple[Connector | None, str]] = [(None, "long")] * len(pairs)
+        if not words:
+            return out
+        samples = [p.sample(SAMPLE_STEP) for p in words]
+        counts = np.array([len(pts) for pts, _ in samples])
+        starts = np.concatenate([[0], np.cumsum(counts)[:-1]])
+        pts_all = np.vstack([pts for pts, _ in samples])
+        tan_all = np.vstack([t for _, t in samples])
+        s_all = np.concatenate([np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(pts, axis=0), axis=1))])
+                                for pts, _ in samples])
+        length_all = np.repeat([p.length for p in words], counts)
+        w = self.options.road_width
+        interior = (s_all > w) & (s_all < length_all - w)
+        if self.inner is not None:
+            inside = shapely.contains_xy(self.inner, pts_all[:, 0], pts_all[:, 1]) | ~interior
+            word_inside = np.logical_and.reduceat(inside, starts)
+        else:
+            word_inside = np.ones(len(words), dtype=bool)
+        if self.field is not None:
+            v = np.asarray(self.field.direction(pts_all), dtype=float)
+            ds = np.concatenate([np.diff(s_all), [0.0]])
+            ds[starts[1:] - 1] = 0.0  # no step across two words
+            mis = np.add.reduceat((1.0 - np.abs(np.sum(tan_all * v, axis=1))) * ds, starts)
+        else:
+            mis = np.zeros(len(words))
+        order = np.lexsort((mis, np.asarray(owner)))
+        done = set()
+        for w_idx in order:
+            k = owner[w_idx]
+            if k in done:
+                continue
+            if not word_inside[w_idx]:
+                if out[k][1] == "long":
+                    out[k] = (None, "outside")
+                continue
+            a, b = pairs[k]
+            sl = slice(starts[w_idx], starts[w_idx] + counts[w_idx])
+            pts, s, length = pts_all[sl], s_all[sl], words[w_idx].length
+            keep = (s > 0.5 * self.clearance) & (s < length - 0.5 * self.clearance)
+            if self.obstacles.blocked(pts[keep], self.clearance, a, b, self.own):
+                out[k] = (None, "overlap")
+                continue
+            out[k] = (Connector(a, b, pts, float(mis[w_idx]), float(length)), "")
+            done.add(k)
+        return out
+
+    def still_feasible(self, c: Connector) -> bool:
+        """Whether ``c`` keeps clear of the connectors accepted so far."""
+        if self.accepted_tree is None:
+            return True
+        s = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(c.points, axis=0), axis=1))])
+        mid = self._interior(c.points, s, c.length)
+        if len(mid) == 0:
+            return True
+        d, _ = self.accepted_tree.query(mid, k=1)
+        return not (d < self.clearance).any()
+
+    def accept(self, c: Connector) -> None:
+        self.accepted.append(c.points)
+        self.accepted_tree = cKDTree(np.vstack(self.accepted))

@@ -1,0 +1,86 @@
+"""How strands are joined after ordering: :class:`JoinOptions` and every tuning constant of the stage.
+
+Units: mm. Each constant says in one line what moving it trades.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+#: Default price of one fiber cut, in mm of fully misaligned road (∫(1 − |t·v|) ds over the connector):
+#: a join is made when its connector costs less. A U-turn semicircle of radius r costs about 1.14·r
+#: (3.4 mm at r_min 3). Higher buys fewer cuts with more fiber off the field; 0 joins nothing.
+DEFAULT_CUT_COST = 8.0
+#: Ends farther apart than this many r_min (or road widths, without r_min) are not joined: more finds
+#: joins across wider nodes, at more candidate connectors to try (time grows with its square).
+REACH_RADII = 4.0
+#: Each end is tried against this many nearest other ends (within reach): more finds joins past closer
+#: ends that fail, at proportionally more connectors to try.
+NEAREST_ENDS = 6
+#: As :data:`REACH_RADII` when there is no r_min, in road widths w.
+REACH_WIDTHS = 8.0
+#: A connector longer than this many reaches is not tried: longer ones wander through the part.
+MAX_LENGTH_REACHES = 3.0
+#: Connectors turn at r_min times this: a margin over the fiber's limit for the sampled path and the
+#: radius check (the ordering's 1 % slack, doubled).
+RADIUS_MARGIN = 1.02
+#: A connector's centre line keeps at least this many w from every other road's: less admits joins
+#: over roads already laid (fiber on fiber), more refuses joins through tight nodes. 0.88 is the
+#: seeding's overlap tolerance (12 %).
+CLEARANCE_WIDTHS = 0.88
+#: The connector's centre line stays this many w inside the region: less lets it bulge to the edge.
+EDGE_WIDTHS = 0.4
+#: Along its own strand, the first this-many w next to the joined end do not count as overlap (the
+#: connector starts there).
+OWN_END_WIDTHS = 2.0
+#: Sampling step of connectors and roads for the clearance test, mm: smaller is exact, slower.
+SAMPLE_STEP = 0.25
+#: End headings are read over the last this-many mm of a strand: longer smooths sampling noise,
+#: shorter follows a road that bends at its end.
+TANGENT_LENGTH = 1.0
+#: An end closer than this many w to the region's edge, heading out of it, is at a free edge.
+FREE_EDGE_WIDTHS = 1.5
+#: A free-edge end may be cut back by these many connector radii so a turn-back fits inside the part:
+#: more depths find more turn-backs, each costing its cut-back fiber (left to the gap fill).
+TRIM_RADII = (1.0,)
+#: Price of one mm of fiber cut back, in mm of misaligned connector: higher keeps fiber to the edge
+#: rather than turning back.
+TRIM_PRICE = 1.0
+
+
+@dataclass(frozen=True)
+class JoinOptions:
+    """How a layer's strands are joined (:func:`cam.joining.join_strands`). Lengths mm.
+
+    Attributes:
+        cut_cost: price of one fiber cut in mm of misaligned connector (see :data:`DEFAULT_CUT_COST`);
+            0 turns joining off.
+        r_min: minimum turning radius of the fiber, mm; None: connectors turn at ``road_width``.
+        road_width: road width w, mm.
+        min_fiber_length: a chain shorter than this prints plastic (the short-strand rule,
+            max(fiber.dead_length, fiber.min_strand_length)); joins inside such a chain are undone.
+        reach: farthest end-to-end distance a join spans, mm; default :data:`REACH_RADII`·r_min.
+    """
+
+    cut_cost: float = DEFAULT_CUT_COST
+    r_min: float | None = None
+    road_width: float = 0.9
+    min_fiber_length: float = 0.0
+    reach: float | None = None
+
+    def __post_init__(self) -> None:
+        if not self.cut_cost >= 0:
+            raise ValueError(f"cut_cost must be >= 0 mm, not {self.cut_cost}")
+        if not self.road_width > 0:
+            raise ValueError(f"road_width must be > 0 mm, not {self.road_width}")
+
+    @property
+    def radius(self) -> float:
+        """Turning radius of every connector, mm."""
+        return (self.r_min if self.r_min else self.road_width) * RADIUS_MARGIN
+
+    @property
+    def reach_mm(self) -> float:
+        if self.reach is not None:
+            return float(self.reach)
+        return REACH_RADII * self.r_min if self.r_min else REACH_WIDTHS * self.road_width

@@ -1,0 +1,115 @@
+"""The joining stage (cam.joining) and its Dubins connectors (geometry.dubins): joins where a connector at r_min
+fits, never over a road or out of the part, and the cut ledger's reasons."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from shapely.geometry import Polygon, box
+
+from cam.joining import CUT_REASONS, JoinOptions, join_strands
+from cam.ordering import discrete_turning_radii
+from cam.strands import Strand
+from geometry.dubins import dubins_words
+
+W, R = 0.9, 3.0
+
+
+class _Along:
+    """A uniform field along x."""
+
+    def direction(self, xy):
+        xy = np.asarray(xy, dtype=float)
+        return np.stack([np.ones(xy.shape[:-1]), np.zeros(xy.shape[:-1])], axis=-1)
+
+
+def _lane(x0, x1, y, n=60):
+    return Strand(np.column_stack([np.linspace(x0, x1, n), np.full(n, y)]))
+
+
+def _opts(cut_cost=8.0, **kw):
+    return JoinOptions(cut_cost=cut_cost, r_min=R, road_width=W, min_fiber_length=30.0, **kw)
+
+
+def test_every_dubins_word_reaches_the_goal_pose_at_the_radius():
+    rng = np.random.default_rng(0)
+    for _ in range(300):
+        start = (*rng.uniform(-10, 10, 2), rng.uniform(0, 2 * math.pi))
+        goal = (*rng.uniform(-10, 10, 2), rng.uniform(0, 2 * math.pi))
+        words = dubins_words(start, goal, 2.5)
+        assert len(words) >= 4  # the four CSC words always exist
+        assert [p.length for p in words] == sorted(p.length for p in words)
+        for p in words:
+            x, y, th = p.end()
+            assert math.hypot(x - goal[0], y - goal[1]) < 1e-9
+            assert abs(math.remainder(th - goal[2], 2 * math.pi)) < 1e-9
+    # a U-turn between lanes 2R apart is the semicircle
+    assert dubins_words((0, 0, 0), (0, 6, math.pi), 3.0)[0].length == pytest.approx(3 * math.pi)
+
+
+def test_lanes_two_radii_apart_join_by_a_turn_back_that_keeps_r_min_and_stays_inside():
+    region = box(0, -5, 80, 15)  # room beyond the lane ends for the turn
+    lanes = [_lane(5, 60, 0.0), _lane(60, 5, 6.5)]
+    out, rep = join_strands(lanes, region, _Along(), _opts(cut_cost=20.0))
+    assert rep["joins"] == 1 and len(out) == 1
+    s = out[0]
+    assert s.length == pytest.approx(2 * 55 + rep["connector_mm"], abs=0.5)
+    radii = discrete_turning_radii(s.points)
+    assert np.nanmin(radii) >= R * 0.99  # r_min kept on the connector
+    assert region.buffer(1e-9).contains(Polygon(np.vstack([s.points, s.points[:1]])).convex_hull.exterior)
+    assert rep["fiber_strands_before"] == 2 and rep["fiber_strands_after"] == 1
+    assert len(rep["cut_ledger"]) == 2  # the chain's two ends
+
+
+def test_no_join_when_the_turn_would_cross_a_road_or_leave_the_part():
+    lanes = [_lane(5, 60, 0.0), _lane(60, 5, 6.5)]
+    # a (plastic) road across the turn's way beyond the right ends; the left ends sit on the part's edge,
+    # where even cut back by r_min the turn would leave the part
+    blocker = Strand(np.column_stack([np.full(50, 63.0), np.linspace(-4, 12, 50)]), kind="plastic")
+    out, rep = join_strands(lanes + [blocker], box(5.0, -5, 80, 15), _Along(), _opts(cut_cost=20.0))
+    assert rep["joins"] == 0 and len(out) == 3
+    assert {e["reason"] for e in rep["cut_ledger"]} == {"free_edge", "r_min"}
+    assert {e["reason"] for e in rep["cut_ledger"]} <= set(CUT_REASONS)
+
+
+def test_ends_at_a_free_edge_are_cut_back_so_the_turn_back_fits_inside():
+    lanes = [_lane(5, 60, 0.0), _lane(60, 5, 6.5)]
+    region = box(4.5, -5, 60.5, 15)  # no room at either end as the lanes are
+    out, rep = join_strands(lanes, region, _Along(), _opts(cut_cost=20.0))
+    assert rep["joins"] == 1 and rep["cut_back_mm"] == pytest.approx(2 * 1.02 * R, rel=0.01)
+    assert out[0].points[:, 0].min() >= 4.5 + 0.35 * W  # the turn stays inside, clear of the edge
+    assert np.nanmin(discrete_turning_radii(out[0].points)) >= R * 0.99
+
+
+def test_the_cut_cost_prices_misalignment():
+    lanes = [_lane(5, 60, 0.0), _lane(60, 5, 6.5)]
+    region = box(0, -5, 80, 15)
+    # the semicircle at 1.02 r_min costs about (π − 2)·r ≈ 3.5 mm of misalignment
+    _, cheap = join_strands(lanes, region, _Along(), _opts(cut_cost=2.0))
+    assert cheap["joins"] == 0 and cheap["cuts_by_reason"]["budget"] == 4
+    _, dear = join_strands(lanes, region, _Along(), _opts(cut_cost=5.0))
+    assert dear["joins"] == 1 and 3.0 < dear["misalignment_mm"] < 4.5
+    _, off = join_strands(lanes, region, _Along(), _opts(cut_cost=0.0))
+    assert off["joins"] == 0
+
+
+def test_a_short_piece_joins_a_fiber_strand_but_two_short_pieces_never_start_a_new_one():
+    region = box(0, -5, 100, 15)
+    # collinear, a gap of 3 mm: a straight connector, no misalignment
+    out, rep = join_strands([_lane(5, 50, 0.0), _lane(53, 70, 0.0)], region, _Along(), _opts())
+    assert rep["joins"] == 1 and out[0].length == pytest.approx(65, abs=0.1)
+    out, rep = join_strands([_lane(5, 20, 0.0), _lane(23, 40, 0.0)], region, _Along(), _opts())
+    assert rep["joins"] == 0  # 15 + 17 + 3 mm would be a new fiber strand: one more cut
+    assert rep["fiber_strands_after"] == 0
+
+
+def test_joined_strands_keep_every_point_of_the_roads_they_join():
+    lanes = [_lane(5, 60, 0.0), _lane(60, 5, 6.5), _lane(5, 60, 13.0)]
+    out, rep = join_strands(lanes, box(0, -5, 80, 20), _Along(), _opts(cut_cost=20.0))
+    assert rep["joins"] >= 1
+    pts = np.vstack([s.points for s in out])
+    for lane in lanes:
+        d = np.min(np.linalg.norm(pts[None, :, :] - lane.points[:, None, :], axis=2), axis=1)
+        assert d.max() < 1e-6  # no road lost: joining only adds connectors
