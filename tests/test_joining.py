@@ -70,7 +70,7 @@ def test_no_join_when_the_turn_would_cross_a_road_or_leave_the_part():
     blocker = Strand(np.column_stack([np.full(50, 63.0), np.linspace(-4, 12, 50)]), kind="plastic")
     out, rep = join_strands(lanes + [blocker], box(5.0, -5, 80, 15), _Along(), _opts(cut_cost=20.0))
     assert rep["joins"] == 0 and len(out) == 3
-    assert {e["reason"] for e in rep["cut_ledger"]} == {"free_edge", "r_min"}
+    assert {e["reason"] for e in rep["cut_ledger"]} == {"free_edge", "crossing"}
     assert {e["reason"] for e in rep["cut_ledger"]} <= set(CUT_REASONS)
 
 
@@ -113,3 +113,14 @@ def test_joined_strands_keep_every_point_of_the_roads_they_join():
     for lane in lanes:
         d = np.min(np.linalg.norm(pts[None, :, :] - lane.points[:, None, :], axis=2), axis=1)
         assert d.max() < 1e-6  # no road lost: joining only adds connectors
+
+
+def test_a_connector_meets_a_strand_that_bends_at_its_end_without_a_kink():
+    """End headings are read off the polyline: where a strand bends at its end, the junction is checked."""
+    t = np.linspace(-math.pi / 2, 0.0, 40)
+    bend = np.column_stack([40 + 3.2 * np.cos(t), 3.2 + 3.2 * np.sin(t)])  # a quarter turn at 3.2 mm
+    a = Strand(np.vstack([np.column_stack([np.linspace(5, 40, 40)[:-1], np.zeros(39)]), bend]))
+    b = _lane(60, 5, 14.0)
+    out, rep = join_strands([a, b], box(0, -5, 80, 25), _Along(), _opts(cut_cost=40.0))
+    for s in out:
+        assert np.nanmin(discrete_turning_radii(s.points)) >= R * 0.99

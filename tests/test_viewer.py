@@ -222,6 +222,10 @@ def test_page_in_headless_chromium_steps_to_layer_3(planned, tmp_path):
     assert cells.summary and all(float(cells.summary[k]) == pytest.approx(totals[k]) for k in cells.summary
                                  if k in totals)
     assert {"alignment", "strands", "fiber_strands", "cuts", "void"} <= set(cells.summary)
+    # the cut ledger's counts by reason, as the report gives them (two ends per open fiber strand)
+    ledger = {k.split("ends: ")[1].replace(" ", "_"): int(v) for k, v in cells.summary.items() if "ends: " in k}
+    assert ledger == {k: v for k, v in totals["cut_ends_by_reason"].items() if v}
+    assert sum(ledger.values()) <= 2 * totals["fiber_strands"]
     assert status["first_draw_ms"] <= 2000, status
     print(f"\nheadless chromium: first layer drawn {status['first_draw_ms']} ms after navigation "
           f"(script {status['script_ms']} ms); whole run with browser start {wall:.1f} s")

@@ -22,7 +22,8 @@ from cam.strands import Strand
 CUT_REASONS = {
     "free_edge": "the road runs into the part's edge and no connector turns back within r_min",
     "dead_end": "no other strand end within reach",
-    "r_min": "other ends are within reach, but every connector at r_min leaves the part or crosses a road",
+    "crossing": "other ends are within reach, but every connector at r_min would cross another road",
+    "r_min": "other ends are within reach, but every connector at r_min leaves the part or is too long",
     "budget": "a connector exists, but its misalignment and cut-back fiber cost more than a cut (--cut-cost)",
     "taken": "its connectors went to cheaper joins, or would cross them",
     "short_piece": "its connectors reach only pieces too short to carry fiber with it",
@@ -269,12 +270,12 @@ def join(strands: list[Strand], region, field, options: JoinOptions) -> tuple[li
                 reason = "budget"
             elif "short_piece" in st:
                 reason = "short_piece"
-            elif st & {"outside", "overlap", "long"} and not _at_free_edge(e, boundary, region, w):
-                reason = "r_min"
             elif _at_free_edge(e, boundary, region, w):
                 reason = "free_edge"
+            elif "overlap" in st:
+                reason = "crossing"
             else:
-                reason = "dead_end" if not st else "r_min"
+                reason = "r_min" if st else "dead_end"
             ledger.append({"x": round(e.xy[0], 3), "y": round(e.xy[1], 3), "reason": reason})
     by_reason = {r: 0 for r in CUT_REASONS}
     for item in ledger:

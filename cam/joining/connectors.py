@@ -23,9 +23,11 @@ from cam.joining.options import (
     MAX_LENGTH_REACHES,
     OWN_END_WIDTHS,
     SAMPLE_STEP,
+    JUNCTION_POINTS,
     TANGENT_LENGTH,
     JoinOptions,
 )
+from cam.ordering import RADIUS_SLACK, discrete_turning_radii
 from geometry.dubins import dubins_words
 
 
@@ -39,6 +41,7 @@ class End:
     xy: tuple[float, float]
     heading: float
     trim: float = 0.0  # mm of the strand cut away before this end (a turn-back that fits inside)
+    inner: tuple = ()  # the strand's points just inside the end, nearest first (mm): the junction's check
 
 
 def trimmed(points: np.ndarray, trim: float) -> np.ndarray:
@@ -61,8 +64,8 @@ def strand_ends(strand_index: int, points: np.ndarray, trim: float = 0.0) -> tup
     if trim > 0:
         head = strand_ends(strand_index, trimmed(points, trim))[0]
         tail = strand_ends(strand_index, trimmed(points[::-1], trim))[0]
-        return (End(strand_index, False, head.xy, head.heading, trim),
-                End(strand_index, True, tail.xy, tail.heading, trim))
+        return (End(strand_index, False, head.xy, head.heading, trim, head.inner),
+                End(strand_index, True, tail.xy, tail.heading, trim, tail.inner))
 
     def outward(pts: np.ndarray) -> float:
         # pts runs from the end inwards; the heading points from inside to the end
@@ -72,8 +75,12 @@ def strand_ends(strand_index: int, points: np.ndarray, trim: float = 0.0) -> tup
         d = pts[0] - pts[k]
         return math.atan2(d[1], d[0])
 
-    head = End(strand_index, False, (float(points[0, 0]), float(points[0, 1])), outward(points))
-    tail = End(strand_index, True, (float(points[-1, 0]), float(points[-1, 1])), outward(points[::-1]))
+    def inner(pts: np.ndarray) -> tuple:
+        return tuple(map(tuple, pts[1:1 + JUNCTION_POINTS]))
+
+    head = End(strand_index, False, (float(points[0, 0]), float(points[0, 1])), outward(points), 0.0, inner(points))
+    tail = End(strand_index, True, (float(points[-1, 0]), float(points[-1, 1])), outward(points[::-1]), 0.0,
+               inner(points[::-1]))
     return head, tail
 
 
@@ -237,6 +244,9 @@ class ConnectorFinder:
             a, b = pairs[k]
             sl = slice(starts[w_idx], starts[w_idx] + counts[w_idx])
             pts, s, length = pts_all[sl], s_all[sl], words[w_idx].length
+            if self.options.r_min and not self._smooth_junctions(a, pts, b):
+                out[k] = (None, "overlap" if out[k][1] == "overlap" else "outside")
+                continue
             keep = (s > 0.5 * self.clearance) & (s < length - 0.5 * self.clearance)
             if self.obstacles.blocked(pts[keep], self.clearance, a, b, self.own):
                 out[k] = (None, "overlap")
@@ -244,6 +254,13 @@ class ConnectorFinder:
             out[k] = (Connector(a, b, pts, float(mis[w_idx]), float(length)), "")
             done.add(k)
         return out
+
+    def _smooth_junctions(self, a: End, pts: np.ndarray, b: End) -> bool:
+        """Whether the strand, connector, strand sequence keeps r_min (less the ordering's slack) where they
+        meet: the end headings are chords, so a strand that bends at its end could kink there."""
+        path = np.vstack([np.array(a.inner[::-1]).reshape(-1, 2), pts, np.array(b.inner).reshape(-1, 2)])
+        r = discrete_turning_radii(path)
+        return not len(r) or float(np.min(r)) >= self.options.r_min * (1.0 - RADIUS_SLACK)
 
     def still_feasible(self, c: Connector) -> bool:
         """Whether ``c`` keeps clear of the connectors accepted so far."""

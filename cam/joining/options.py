@@ -36,8 +36,10 @@ OWN_END_WIDTHS = 2.0
 #: Sampling step of connectors and roads for the clearance test, mm: smaller is exact, slower.
 SAMPLE_STEP = 0.25
 #: End headings are read over the last this-many mm of a strand: longer smooths sampling noise,
-#: shorter follows a road that bends at its end.
-TANGENT_LENGTH = 1.0
+#: shorter follows a road that bends at its end (the junction check below catches what it misses).
+TANGENT_LENGTH = 0.2
+#: Strand points on each side of a junction its turning-radius check covers: more catches kinks farther in.
+JUNCTION_POINTS = 4
 #: An end closer than this many w to the region's edge, heading out of it, is at a free edge.
 FREE_EDGE_WIDTHS = 1.5
 #: A free-edge end may be cut back by these many connector radii so a turn-back fits inside the part:

@@ -328,6 +328,11 @@ def slim_report(report: dict) -> dict:
         planner = L.get("planner")
         if isinstance(planner, dict):
             keep["planner"] = {k: planner[k] for k in ("name", "configuration", "phase_shift") if k in planner}
+        by_reason = L.get("cut_ends_by_reason")
+        if isinstance(by_reason, dict) and any(by_reason.values()):  # the cut ledger, where fiber is printed
+            keep["cut_ends_by_reason"] = by_reason
+            joining = ((planner or {}).get("order") or {}).get("joining") or {}
+            keep["cut_ledger"] = [[e["x"], e["y"], e["reason"]] for e in joining.get("cut_ledger", [])]
         layers.append(keep)
     out["layers"] = layers
     return out
