@@ -47,6 +47,8 @@ COLUMNS = (
     ("strands_per_layer", "strands / layer", "{:.1f}"),
     ("fiber_strands_per_layer", "fiber strands / layer", "{:.1f}"),
     ("fiber_mm_per_layer", "fiber mm / layer", "{:.0f}"),
+    ("fiber_share", "fiber share", "{:.3f}"),
+    ("alignment_fiber", "f of the fiber", "{:.4f}"),
     ("void", "void", "{:.3f}"),
     ("stacked_seams", "stacked seams", "{:.3f}"),
     ("stacked_gaps", "stacked gaps", "{:.3f}"),
@@ -284,6 +286,8 @@ def _run_variant(args):
         "strands_per_layer": t.get("strands", 0) / n,
         "fiber_strands_per_layer": t.get("fiber_strands", 0) / n,
         "fiber_mm_per_layer": (t.get("fiber_mm") or 0.0) / n,
+        "fiber_share": t.get("fiber_share"),
+        "alignment_fiber": t.get("alignment_fiber"),
         # the alternation concerns the planner's roads: their void, before any plastic gap fill
         "void": t.get("void_planned", t.get("void")),
         "void_after_gap_fill": t.get("void"),
@@ -388,7 +392,7 @@ def run_study(part_path, field_path, variants: list[Variant], jobs: int = 1, pro
             report(i, results[i])
     rows = []
     for v, res in zip(variants, results):
-        row = {"variant": v.name, "alternate": v.alternate,
+        row = {"variant": v.name, "alternate": v.alternate, "planner": v.options.planner,
                "settings": [[k, list(x) if isinstance(x, tuple) else x] for k, x in v.settings]}
         row |= {_short(k): (list(x) if isinstance(x, tuple) else x) for k, x in v.settings}
         rows.append(row | res)
@@ -464,16 +468,42 @@ FIGURE_METRICS = (
 )
 
 
+#: The front's panels: fiber strands per layer (cuts) against each of these, (key, axis label).
+FRONT_METRICS = (("alignment_fiber", "f of the fiber"), ("fiber_share", "fiber share"))
+
+
+def _front(ax, done: list[dict], key: str, label: str, colors) -> None:
+    """Fiber strands per layer against ``key``, a point per variant; the spline variants' front (no other
+    spline variant has fewer strands and a higher value) joined by a line; baselines drawn as squares."""
+    pts = [(r.get(key), r.get("fiber_strands_per_layer"), r) for r in done]
+    pts = [(float(x), float(y), r) for x, y, r in pts if x is not None and y is not None]
+    for i, (x, y, r) in enumerate(pts):
+        baseline = (r.get("planner") or "splines") != "splines"
+        ax.scatter([x], [y], marker="s" if baseline else "o", color=colors[i % len(colors)], zorder=3)
+        ax.annotate(r["variant"], (x, y), fontsize=6, xytext=(3, 3), textcoords="offset points")
+    spl = [(x, y) for x, y, r in pts if (r.get("planner") or "splines") == "splines"]
+    front = sorted((x, y) for x, y in spl if not any(x2 >= x and y2 <= y and (x2, y2) != (x, y) for x2, y2 in spl))
+    if len(front) > 1:
+        ax.plot([p[0] for p in front], [p[1] for p in front], "-", color="0.5", lw=1, zorder=2)
+    ax.set_xlabel(label, fontsize=8)
+    ax.set_ylabel("fiber strands / layer", fontsize=8)
+    ax.set_title(f"front: cuts against {label}", fontsize=9)
+
+
 def plot_study(path, rows: list[dict], title: str = "") -> Path:
-    """One bar chart per metric (alignment, strands, voids, stacked seams, stacked gaps, time), a bar per variant."""
+    """One bar chart per metric (alignment, strands, voids, stacked seams, stacked gaps, time), a bar per variant,
+    and the front: fiber strands per layer against f of the fiber and against fiber share, a point per variant
+    (baselines, from ``--vary planner=…``, as squares)."""
     from cam.preview import _pyplot, save_figure
 
     plt = _pyplot()
     done = [r for r in rows if not r["note"]]
     names = [r["variant"] for r in done]
-    fig, axes = plt.subplots(2, 3, figsize=(12, 6.5), squeeze=False)
+    fig, axes = plt.subplots(2, 4, figsize=(16, 6.5), squeeze=False)
     colors = plt.rcParams["axes.prop_cycle"].by_key()["color"]
-    for ax, (key, label) in zip(axes.ravel(), FIGURE_METRICS):
+    for ax, (key, label) in zip(axes[:, 3], FRONT_METRICS):
+        _front(ax, done, key, label, colors)
+    for ax, (key, label) in zip(axes[:, :3].ravel(), FIGURE_METRICS):
         vals = [float("nan") if r.get(key) is None else float(r[key]) for r in done]
         ax.bar(range(len(done)), vals, color=[colors[i % len(colors)] for i in range(len(done))])
         for x, v in enumerate(vals):

@@ -15,7 +15,7 @@ import shapely
 from scipy.spatial import cKDTree
 
 from cam.joining.connectors import Connector, ConnectorFinder, End, strand_ends, trimmed
-from cam.joining.options import FREE_EDGE_WIDTHS, NEAREST_ENDS, TRIM_PRICE, TRIM_RADII, JoinOptions
+from cam.joining.options import FREE_EDGE_WIDTHS, NEAREST_ENDS, TRIM_PRICE, TRIM_DEPTHS, JoinOptions
 from cam.strands import Strand
 
 #: Why a fiber strand ends where it does (the cut ledger), cheapest fix last.
@@ -190,8 +190,8 @@ def join(strands: list[Strand], region, field, options: JoinOptions) -> tuple[li
         plain = strand_ends(i, strands[i].points)
         ends.extend(plain)
         edge = [_at_free_edge(e, boundary, region, w) for e in plain]
-        for depth in TRIM_RADII if any(edge) else ():
-            t = depth * options.radius
+        for depth in TRIM_DEPTHS if any(edge) else ():
+            t = depth * max(options.radius, w)
             if lengths[i] - 2 * t < w:
                 break
             ends.extend(e for e, at in zip(strand_ends(i, strands[i].points, t), edge) if at)
@@ -201,7 +201,7 @@ def join(strands: list[Strand], region, field, options: JoinOptions) -> tuple[li
     if options.cut_cost > 0 and len(ends) > 1:
         xy = np.array([e.xy for e in ends])
         tree = cKDTree(xy)
-        k = min(len(ends), NEAREST_ENDS + 1 + len(TRIM_RADII))
+        k = min(len(ends), NEAREST_ENDS + 1 + len(TRIM_DEPTHS))
         _, nbrs = tree.query(xy, k=k, distance_upper_bound=options.reach_mm)
         pairs = sorted({(min(p, q), max(p, q)) for p in range(len(ends)) for q in np.atleast_1d(nbrs[p])
                         if q < len(ends) and q != p})

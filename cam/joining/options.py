@@ -17,7 +17,7 @@ REACH_RADII = 4.0
 #: Each end is tried against this many nearest other ends (within reach): more finds joins past closer
 #: ends that fail, at proportionally more connectors to try.
 NEAREST_ENDS = 6
-#: As :data:`REACH_RADII` when there is no r_min, in road widths w.
+#: The least reach, in road widths w (and the reach without r_min): as :data:`REACH_RADII`.
 REACH_WIDTHS = 8.0
 #: A connector longer than this many reaches is not tried: longer ones wander through the part.
 MAX_LENGTH_REACHES = 3.0
@@ -42,9 +42,10 @@ TANGENT_LENGTH = 0.2
 JUNCTION_POINTS = 4
 #: An end closer than this many w to the region's edge, heading out of it, is at a free edge.
 FREE_EDGE_WIDTHS = 1.5
-#: A free-edge end may be cut back by these many connector radii so a turn-back fits inside the part:
-#: more depths find more turn-backs, each costing its cut-back fiber (left to the gap fill).
-TRIM_RADII = (1.0,)
+#: A free-edge end may be cut back by these many max(connector radius, w) so a turn-back fits inside the
+#: part (a road ends w/2 from the edge; the turn needs its radius and 0.4 w more): more depths find more
+#: turn-backs, each costing its cut-back fiber (left to the gap fill) and a search.
+TRIM_DEPTHS = (1.0,)
 #: Price of one mm of fiber cut back, in mm of misaligned connector: higher keeps fiber to the edge
 #: rather than turning back.
 TRIM_PRICE = 1.0
@@ -85,4 +86,5 @@ class JoinOptions:
     def reach_mm(self) -> float:
         if self.reach is not None:
             return float(self.reach)
-        return REACH_RADII * self.r_min if self.r_min else REACH_WIDTHS * self.road_width
+        # a small r_min still needs a few road widths of reach: lane ends across a node are that far apart
+        return max(REACH_RADII * (self.r_min or 0.0), REACH_WIDTHS * self.road_width)
