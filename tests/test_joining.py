@@ -95,14 +95,19 @@ def test_the_cut_cost_prices_misalignment():
     assert off["joins"] == 0
 
 
-def test_a_short_piece_joins_a_fiber_strand_but_two_short_pieces_never_start_a_new_one():
+def test_a_short_piece_joins_a_fiber_strand_and_short_pieces_start_a_new_one_when_it_pays_its_cut():
     region = box(0, -5, 100, 15)
     # collinear, a gap of 3 mm: a straight connector, no misalignment
     out, rep = join_strands([_lane(5, 50, 0.0), _lane(53, 70, 0.0)], region, _Along(), _opts())
     assert rep["joins"] == 1 and out[0].length == pytest.approx(65, abs=0.1)
-    out, rep = join_strands([_lane(5, 20, 0.0), _lane(23, 40, 0.0)], region, _Along(), _opts())
-    assert rep["joins"] == 0  # 15 + 17 + 3 mm would be a new fiber strand: one more cut
-    assert rep["fiber_strands_after"] == 0
+    pieces = [_lane(5, 20, 0.0), _lane(23, 40, 0.0)]  # 15 and 17 mm: plastic each, 35 mm joined
+    out, rep = join_strands(pieces, region, _Along(), _opts(cut_cost=8.0))
+    assert rep["joins"] == 1 and rep["fiber_strands_before"] == 0 and rep["fiber_strands_after"] == 1
+    out, rep = join_strands(pieces, region, _Along(), _opts(cut_cost=40.0))  # a cut dearer than 35 mm of fiber
+    assert rep["joins"] == 0 and rep["fiber_strands_after"] == 0
+    # three pieces that only together carry fiber: the first join (still too short) is kept for the second
+    out, rep = join_strands([_lane(5, 15, 0.0), _lane(17, 27, 0.0), _lane(29, 39, 0.0)], region, _Along(), _opts())
+    assert rep["joins"] == 2 and len(out) == 1 and out[0].length == pytest.approx(34, abs=0.1)
 
 
 def test_joined_strands_keep_every_point_of_the_roads_they_join():

@@ -18,6 +18,9 @@ from cam.joining.connectors import Connector, ConnectorFinder, End, strand_ends,
 from cam.joining.options import FREE_EDGE_WIDTHS, NEAREST_ENDS, TRIM_PRICE, TRIM_DEPTHS, JoinOptions
 from cam.strands import Strand
 
+#: Greedy passes: each undoes the chains that do not pay and tries again without their joins.
+ROUNDS = 3
+
 #: Why a fiber strand ends where it does (the cut ledger), cheapest fix last.
 CUT_REASONS = {
     "free_edge": "the road runs into the part's edge and no connector turns back within r_min",
@@ -164,6 +167,43 @@ def _travel_order(units: list[tuple[int, Strand]]) -> list[Strand]:
     return out
 
 
+def _match(candidates, rejected, n, lengths, L, options, finder, status, open_ids):
+    """One greedy pass, cheapest connector first: (links, chains). A join of two pieces too short for fiber
+    that stays too short is made while its connector costs less than a cut (it may grow into a strand);
+    any other is made when it pays: ``cut_cost × cuts saved + fiber gained − misalignment − cut-back``."""
+    links = _Links(n)
+    finder.accepted, finder.accepted_tree = [], None
+    chain_len = {i: lengths[i] for i in range(n)}  # by union-find root, mm
+    for k, c in enumerate(candidates):
+        if k in rejected:
+            continue
+        keys = [(e.strand, e.tail) for e in (c.a, c.b)]
+        if not (links.free(c.a) and links.free(c.b)) or links.find(c.a.strand) == links.find(c.b.strand):
+            for key in keys:
+                status[key].add("taken")
+            continue
+        la, lb = chain_len[links.find(c.a.strand)], chain_len[links.find(c.b.strand)]
+        after = la + lb + c.length - c.a.trim - c.b.trim
+        if after < L:
+            ok = _cost(c) <= options.cut_cost
+        else:
+            cuts_saved = (la >= L) + (lb >= L) - 1
+            fiber_gained = after - c.length - (la >= L) * la - (lb >= L) * lb
+            ok = options.cut_cost * cuts_saved + fiber_gained - c.misalignment > 0
+        if not ok:
+            for key in keys:
+                status[key].add("budget" if la >= L and lb >= L else "short_piece")
+            continue
+        if not finder.still_feasible(c):
+            for key in keys:
+                status[key].add("taken")
+            continue
+        links.link(c)
+        finder.accept(c)
+        chain_len[links.find(c.a.strand)] = after
+    return links, _chains(n, open_ids, links)
+
+
 def _at_free_edge(e: End, boundary, region, w: float) -> bool:
     if region is None:
         return False
@@ -213,33 +253,31 @@ def join(strands: list[Strand], region, field, options: JoinOptions) -> tuple[li
             if c is not None:
                 candidates.append(c)
         candidates.sort(key=lambda c: (_cost(c), c.length))
-    links = _Links(len(strands))
-    chain_len = {i: lengths[i] for i in range(len(strands))}  # by union-find root, mm
     L = options.min_fiber_length
-    for c in candidates:
-        keys = [(e.strand, e.tail) for e in (c.a, c.b)]
-        if not (links.free(c.a) and links.free(c.b)) or links.find(c.a.strand) == links.find(c.b.strand):
-            for key in keys:
-                status[key].add("taken")
-            continue
-        la, lb = chain_len[links.find(c.a.strand)], chain_len[links.find(c.b.strand)]
-        after = la + lb + c.length - c.a.trim - c.b.trim
-        cuts_saved = (la >= L) + (lb >= L) - (after >= L)
-        fiber_gained = (after >= L) * (after - c.length) - (la >= L) * la - (lb >= L) * lb
-        value = options.cut_cost * cuts_saved + fiber_gained - _cost(c) + TRIM_PRICE * (c.a.trim + c.b.trim)
-        if value <= 0 or cuts_saved < 0:  # a join that starts a new fiber strand adds a cut: never
-            reason = "short_piece" if after < L or (la < L and lb < L) else "budget"
-            for key in keys:
-                status[key].add(reason)
-            continue
-        if not finder.still_feasible(c):
-            for key in keys:
-                status[key].add("taken")
-            continue
-        links.link(c)
-        finder.accept(c)
-        chain_len[links.find(c.a.strand)] = after
-    chains = _chains(len(strands), open_ids, links)
+    rejected: set[int] = set()
+    for _round in range(ROUNDS):
+        links, chains = _match(candidates, rejected, len(strands), lengths, L, options, finder, status, open_ids)
+        # a chain still too short prints plastic: its connectors would be misaligned plastic for nothing;
+        # a chain of pieces that were all too short is a new fiber strand: worth its cut only if it pays
+        bad = [ch for ch in chains if len(ch.steps) > 1 and (
+            _chain_length(ch, lengths, _trims(c for c, _ in links.partner.values())) < L
+            or (all(lengths[i] < L for i, _ in ch.steps)
+                and _chain_length(ch, lengths, {}) - ch.misalignment <= options.cut_cost))]
+        if not bad:
+            break
+        members = {i for ch in bad for i, _ in ch.steps}
+        for k, c in enumerate(candidates):
+            if c.a.strand in members and c.b.strand in members:
+                rejected.add(k)
+                for e in (c.a, c.b):
+                    status[(e.strand, e.tail)].add("short_piece")
+    else:  # still some after the last round: those print as they were
+        for ch in bad:
+            chains.remove(ch)
+            chains.extend(Chain(steps=[(i, False)]) for i, _ in ch.steps)
+            for i, _ in ch.steps:
+                for tail in (False, True):
+                    links.partner.pop((i, tail), None)
     trims = _trims(c for c, _ in links.partner.values())
     trims = {k: v for k, v in trims.items() if k[0] in {i for ch in chains if len(ch.steps) > 1 for i, _ in ch.steps}}
     merged = [_merge(ch, strands, trims) for ch in chains]
