@@ -197,6 +197,15 @@ class ProcessSettings:
     walls: int = _p(0, "", "plastic perimeters around every region of a slice, at (k + 1/2) road widths inside its "
                     "outline and holes; the planner lays its roads in the slice inset by walls road widths; 0 = none",
                     ge=0, le=50)
+    floor_layers: int = _p(0, "", "solid plastic layers over air: the part of a slice within this many layers of "
+                           "air below prints solid infill (role floor), fiber only in the rest; 0 = fiber everywhere "
+                           "(the research setting; the dual_head profile prints 2)", ge=0, le=50)
+    roof_layers: int = _p(0, "", "solid plastic layers under air: the part of a slice within this many layers of air "
+                          "above prints solid infill (role roof), fiber only in the rest; 0 = fiber everywhere (the "
+                          "dual_head profile prints 2)", ge=0, le=50)
+    solid_infill_angle: float = _p(45.0, "°", "direction of the floors', roofs' and plastic infill's lines from +X "
+                                   "on even layers; odd layers turn 90° so neighbouring solid layers cross", ge=0,
+                                   le=180)
     outer_wall_speed: float = _p(6.0, "mm/s", "speed of the outer wall (external perimeter) above the first layer",
                                  gt=0)
     arcs: bool = _p(False, "", "emit G2/G3 arcs fitted within chord_tolerance instead of only G1 polylines")

@@ -11,6 +11,13 @@ Per slice (lengths mm, areas mm², w = ``process.road_width``):
   With ``fiber.walls = true`` the fiber replaces the inner walls: only the outer wall is printed and
   the fiber region is the slice inset by one w, so contour-parallel fiber runs beside the outer wall.
 
+* **floors and roofs** — ``process.floor_layers`` / ``roof_layers``: the part of the inset slice within
+  that many layers of air below / above prints solid plastic infill (:mod:`cam.solid`, roles ``floor``
+  / ``roof``; roof wins where both are), and is taken out of the fiber region.
+* **fiber regions** — ``--fiber-region`` / ``--no-fiber-region`` volumes (``Inputs.fiber_regions``,
+  ``no_fiber_regions``): at each layer the fiber region is cut to the first's sections and cleared of
+  the second's; what they take out of it prints plastic infill lines (role ``infill``).
+
 ``fiber.layers`` selects the layers that print fiber (:func:`parse_fiber_layers`); the others print
 the same planner's roads, along the field, in plastic (role ``infill``).
 """
@@ -78,11 +85,19 @@ class LayerRegions:
             PrusaSlicer prints perimeters by default).
         fiber_region: where the planner lays its roads (Polygon/MultiPolygon, maybe empty).
         fiber_area: its area, mm² (the denominator of the fiber share).
+        solid: the floors', roofs' and plastic infill's serpentines (:func:`cam.solid.infill_lines`),
+            printed after the walls.
+        floor_area, roof_area, plastic_area: mm² of the floor, the roof, and the inset slice kept from fiber
+            by the fiber-region volumes.
     """
 
     walls: list[Strand] = field(default_factory=list)
     fiber_region: object = None
     fiber_area: float = 0.0
+    solid: list[Strand] = field(default_factory=list)
+    floor_area: float = 0.0
+    roof_area: float = 0.0
+    plastic_area: float = 0.0
 
 
 def _rings(geom) -> list:
@@ -122,46 +137,123 @@ def layer_regions(polygon, walls: int, road_width: float, fiber_walls: bool = Fa
     ``fiber_walls``: the fiber replaces the inner walls (``fiber.walls``): at most the outer wall is
     printed and the fiber region is the slice inset by one road width.
     """
-    from shapely.geometry import MultiPolygon
-
-    from geometry.slicing import iter_polygons
-
     if polygon.is_empty or walls <= 0:
         return LayerRegions([], polygon, float(polygon.area))
     printed = 1 if fiber_walls else walls
-    inner = polygon.buffer(-printed * road_width)
-    keep = [p for p in iter_polygons(inner) if p.area >= MIN_REGION_AREA * road_width ** 2]
-    region = keep[0] if len(keep) == 1 else MultiPolygon(keep)
+    region = _kept(polygon.buffer(-printed * road_width), road_width)
     return LayerRegions(wall_strands(polygon, printed, road_width), region, float(region.area))
 
 
+def _kept(geom, road_width: float):
+    """``geom`` without the pieces smaller than :data:`MIN_REGION_AREA` w² (left to the gap fill)."""
+    from shapely.geometry import MultiPolygon, Polygon
+
+    from geometry.slicing import iter_polygons
+
+    keep = [p for p in iter_polygons(geom) if p.area >= MIN_REGION_AREA * road_width ** 2]
+    if not keep:
+        return Polygon()  # as an empty slice is: the planners skip it
+    return keep[0] if len(keep) == 1 else MultiPolygon(keep)
+
+
+def solid_regions(base: LayerRegions, floor, roof, keep, drop, road_width: float, angle: float) -> LayerRegions:
+    """``base`` (a slice's walls and inset region) with this layer's floor and roof (the slice's parts near
+    air, :func:`cam.solid.solid_masks`) and fiber-region volumes' sections (``keep``: fiber only inside,
+    None: anywhere; ``drop``: never inside, None: nowhere) taken out of its fiber region and printed
+    plastic: solid infill at ``angle`` degrees.
+
+    Floors and roofs narrower than a road are left in the fiber region (:func:`cam.solid.opened`).
+    """
+    from shapely.geometry import Polygon
+
+    from cam.solid import infill_lines, opened
+
+    inner = base.fiber_region
+    if inner is None or inner.is_empty or (floor.is_empty and roof.is_empty and keep is None and drop is None):
+        return base
+    w = road_width
+    roof_r = opened(roof.intersection(inner), w) if not roof.is_empty else Polygon()
+    floor_r = opened(floor.intersection(inner).difference(roof_r), w) if not floor.is_empty else Polygon()
+    rest = inner.difference(roof_r).difference(floor_r) if not (roof_r.is_empty and floor_r.is_empty) else inner
+    fiber = rest if keep is None else rest.intersection(keep)
+    if drop is not None:
+        fiber = fiber.difference(drop)
+    fiber = _kept(fiber, w)
+    plastic = rest.difference(fiber) if (keep is not None or drop is not None) else Polygon()
+    solid = (infill_lines(roof_r, w, angle, "roof") + infill_lines(floor_r, w, angle, "floor")
+             + infill_lines(plastic, w, angle, "infill", source=f"plastic region {angle:g}°"))
+    return LayerRegions(list(base.walls), fiber, float(fiber.area), solid, float(floor_r.area), float(roof_r.area),
+                        float(plastic.area))
+
+
+def fiber_masks(plan) -> list[tuple]:
+    """Per layer of ``plan``, (keep, drop): the union of the fiber-region volumes' sections at its z (None
+    without such volumes) and of the no-fiber-region volumes' (likewise), mm."""
+    import numpy as np
+    import shapely
+
+    from geometry.slicing import sections_at
+
+    inputs = plan.inputs
+    z0 = float(inputs.part.bounds[0, 2])  # layer z is above the part's lowest point; the volumes are in its frame
+    zs = z0 + np.array([lp.layer.z for lp in plan.layers])
+
+    def union(parts):
+        if not parts:
+            return [None] * len(zs)
+        per = [sections_at(p, zs) for p in parts]
+        return [shapely.union_all([s[i] for s in per]) for i in range(len(zs))]
+
+    return list(zip(union(getattr(inputs, "fiber_regions", ())), union(getattr(inputs, "no_fiber_regions", ()))))
+
+
 def split_layers(plan, process) -> list:
-    """Before planning: give each layer of ``plan`` (a :class:`cam.pipeline.Plan`) its walls and plan in its
-    fiber region, in place. Each ``LayerPlan.layer`` is replaced by a copy whose polygon is the fiber region
-    (identical slices share one split); returns (original layer, its LayerRegions) per layer for
-    :func:`finish_layers`."""
+    """Before planning: give each layer of ``plan`` (a :class:`cam.pipeline.Plan`) its walls, floors, roofs and
+    plastic regions, and plan in its fiber region, in place. Each ``LayerPlan.layer`` is replaced by a copy
+    whose polygon is the fiber region; identical slices share one split, and ``plan.same_as`` becomes the
+    first layer with the same slice *and* fiber region (a floor layer's planner roads are not a middle
+    layer's). Returns (original layer, its LayerRegions) per layer for :func:`finish_layers`."""
     import dataclasses
+
+    import shapely
+
+    from cam.solid import infill_angle, solid_masks
 
     pp = process.process
     w = pp.road_width
+    originals = [lp.layer for lp in plan.layers]
     split: dict[int, LayerRegions] = {}
-    saved = []
-    for lp, first in zip(plan.layers, plan.same_as):
-        if first not in split:  # the first layer of a slice comes first: its own layer is not replaced yet
-            src = saved[first] if first < len(saved) else lp.layer
-            split[first] = layer_regions(src.polygon, pp.walls, w, process.fiber.walls)
-        reg = split[first]
-        saved.append(lp.layer)
-        lp.walls = list(reg.walls)
+    for first in plan.same_as:
+        if first not in split:
+            split[first] = layer_regions(originals[first].polygon, pp.walls, w, process.fiber.walls)
+    floors, roofs = solid_masks([l.polygon for l in originals], pp.floor_layers, pp.roof_layers)
+    masks = fiber_masks(plan)
+    structured: dict[tuple, LayerRegions] = {}
+    firsts: dict[tuple, int] = {}
+    regs, same = [], []
+    for i, (lp, first) in enumerate(zip(plan.layers, plan.same_as)):
+        keep, drop = masks[i]
+        angle = infill_angle(i, pp.solid_infill_angle)
+        key = (first, angle, *(None if g is None else shapely.to_wkb(g) for g in (floors[i], roofs[i], keep, drop)))
+        if key not in structured:
+            structured[key] = solid_regions(split[first], floors[i], roofs[i], keep, drop, w, angle)
+        reg = structured[key]
+        # layers share planning and measures when they print the same: the slice, fiber region and solid roads
+        printed = (first, angle if reg.solid else None, shapely.to_wkb(reg.fiber_region) if reg.solid or keep is not None
+                   or drop is not None else None)
+        same.append(firsts.setdefault(printed, i))
+        regs.append(reg)
+        lp.walls = list(reg.walls) + list(reg.solid)
         lp.layer = dataclasses.replace(lp.layer, polygon=reg.fiber_region)
-    return [(layer, split[first]) for layer, first in zip(saved, plan.same_as)]
+    plan.same_as = same
+    return list(zip(originals, regs))
 
 
 def finish_layers(plan, process, saved: list) -> None:
     """After planning: restore each layer's slice, print the planner's roads plastic on the layers
     ``fiber.layers`` leaves without fiber (role infill, no layer continuation into or out of them), and
-    put the walls in each layer's printing order: first, or right after the strand carried on from the
-    layer below (it must stay first)."""
+    put the walls, floors, roofs and plastic infill in each layer's printing order: first, or right after
+    the strand carried on from the layer below (it must stay first)."""
     import dataclasses
 
     from cam.strands import FIBER
@@ -169,7 +261,9 @@ def finish_layers(plan, process, saved: list) -> None:
     mask = fiber_layer_mask(process.fiber.layers, len(plan.layers))
     for lp, (layer, reg), fiber in zip(plan.layers, saved, mask):
         lp.layer = layer
-        lp.info["regions"] = {"walls": len(reg.walls), "fiber_region_mm2": round(reg.fiber_area, 3)}
+        lp.info["regions"] = {"walls": len(reg.walls), "fiber_region_mm2": round(reg.fiber_area, 3),
+                              "floor_mm2": round(reg.floor_area, 3), "roof_mm2": round(reg.roof_area, 3),
+                              "plastic_region_mm2": round(reg.plastic_area, 3), "solid_roads": len(reg.solid)}
         if not fiber:
             lp.strands = [dataclasses.replace(s, kind=PLASTIC, role="infill", continues_to_next_layer=False)
                           if s.kind == FIBER else s for s in lp.strands]
@@ -190,8 +284,8 @@ def finish_layers(plan, process, saved: list) -> None:
 def role_metrics(lp, road_width: float) -> dict:
     """A layer's printed length by role (``length_by_role_mm``, mm, every role of :data:`cam.strands.ROLES`,
     summing to the layer's extruded length), its fiber length (``fiber_mm``) and ``fiber_share`` = fiber
-    road length × ``road_width`` / area of the region fiber may occupy (the slice less its walls; None when
-    that is empty)."""
+    road length × ``road_width`` / area of the region fiber may occupy (the slice less its walls, floors,
+    roofs and what the fiber-region volumes keep from fiber; None when that is empty)."""
     from cam.strands import ROLES
 
     by_role = dict.fromkeys(ROLES, 0.0)

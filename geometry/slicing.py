@@ -181,6 +181,28 @@ def section_polygon(part: Part, z: float, sliver_area: float = 0.05, max_gap: fl
     return Polygon() if geom is None else clean_section(geom, sliver_area)[0]
 
 
+def sections_at(part: Part, zs, sliver_area: float = 0.05, max_gap: float = 2.0) -> list:
+    """Sections of ``part`` at absolute heights ``zs`` (mm, the part's own frame, ascending), cleaned as
+    :func:`slice_part` cleans a layer: empty Polygons where it has none. A modifier volume (``--fiber-region``)
+    is cut at the layers' heights of the part it modifies, so its z is not measured from its own lowest point.
+
+    Raises:
+        InputError: a height where the section has only open chains wider apart than ``max_gap``.
+    """
+    zs = np.asarray(zs, dtype=float)
+    if part.outline is not None:
+        lo, hi = part.bounds[:, 2]
+        poly = clean_section(part.outline, sliver_area)[0]
+        return [poly if lo <= z <= hi else Polygon() for z in zs]
+    out = []
+    for z, (geom, _, _, open_only) in zip(zs, mesh_sections(part, zs, max_gap)):
+        if open_only:
+            raise InputError(part.source, f"the section at z = {z:.3f} mm has no closed area, only {open_only} open "
+                             f"chain(s) whose ends are more than {max_gap:g} mm apart (the mesh has a hole)")
+        out.append(clean_section(geom, sliver_area)[0] if geom is not None else Polygon())
+    return out
+
+
 # --------------------------------------------------------------------------- mesh sections
 
 

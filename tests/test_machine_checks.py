@@ -45,6 +45,8 @@ def programs():
     for name, planner in [(n, "concentric") for n in profile_names()] + [("dual_head", "splines")]:
         proc = load_process(name)
         h = min(1.0, proc.process.road_width)  # coarse: 3-7 layers of the 3 mm bracket
+        # but with room for fiber between the floors and roofs (dual_head: 2 + 2, so 6 layers of 0.5 mm)
+        h = min(h, inputs.part.height / (proc.process.floor_layers + proc.process.roof_layers + 2))
         res = plan(inputs, SliceOptions(layer_height=h, first_layer_height=h), proc, PlanOptions(planner=planner))
         out[name if planner == "concentric" else f"{name}/{planner}"] = build_gcode(toolpath_layers(res), proc).text
     return out

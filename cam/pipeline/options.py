@@ -48,12 +48,16 @@ class Inputs:
     """A part and its orientation field, loaded and checked.
 
     With ``field_source == CONTOUR_FIELD`` the field is built after slicing, per slice
-    (:func:`run_slicing`); until then ``field`` is None.
+    (:func:`run_slicing`); until then ``field`` is None. ``fiber_regions`` limit the fiber to inside them,
+    ``no_fiber_regions`` keep it out of them (:mod:`cam.regions`).
     """
 
     part: Part
     field: object | None  # geometry.field.OrientationField
     field_source: str | None
+    #: ``--fiber-region`` / ``--no-fiber-region`` volumes, placed as the part is (:func:`load_inputs`)
+    fiber_regions: tuple[Part, ...] = ()
+    no_fiber_regions: tuple[Part, ...] = ()
 
 
 

@@ -18,6 +18,10 @@ def _seed_job(args):
 
     polygon, field, seed_options, configurations = args
     t0 = time.perf_counter()
+    if polygon.is_empty:  # an empty slice, or a layer all floor, roof or plastic region (cam.regions): no fiber
+        from geometry.families import FamilySet
+
+        return {c: FamilySet([], [], {}) for c in configurations}, [], time.perf_counter() - t0
     result = seed_layer(polygon, field, seed_options, quality=False, configurations=configurations)
     return result.configurations, result.warnings, time.perf_counter() - t0
 

@@ -1,0 +1,119 @@
+"""Floors, roofs and plastic infill (cam/solid.py, cam/regions.py): where they go and what they print."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import shapely
+from shapely.geometry import Point, box
+
+from cam.solid import infill_angle, infill_lines, solid_masks
+
+W = 0.9
+
+
+def _stl(tmp_path, name, boxes):
+    """An STL of axis-aligned boxes ((x0, y0, z0), (x1, y1, z1)), mm, as one mesh of several shells."""
+    import trimesh
+
+    meshes = []
+    for lo, hi in boxes:
+        lo, hi = np.asarray(lo, float), np.asarray(hi, float)
+        meshes.append(trimesh.creation.box(extents=hi - lo, transform=trimesh.transformations.translation_matrix(
+            (lo + hi) / 2)))
+    path = tmp_path / name
+    trimesh.util.concatenate(meshes).export(path)
+    return path
+
+
+def _plan(path, toml: dict, planner="concentric", h=0.5, **inputs):
+    from cam.pipeline import PlanOptions, load_inputs, plan
+    from cam.process import load_process, process_from_dict
+    from geometry.slicing import SliceOptions
+
+    process = process_from_dict(toml, base=load_process("cfc_marlin"))
+    return plan(load_inputs(str(path), "contour", **inputs), SliceOptions(layer_height=h, first_layer_height=h),
+                process, PlanOptions(planner=planner)), process
+
+
+def _roles(lp):
+    return {s.printed_role for s in lp.strands}
+
+
+def _lines(strands):
+    return shapely.MultiLineString([s.path() for s in strands])
+
+
+def test_infill_lines_are_serpentines_inside_the_region_at_the_angle_road_width_apart():
+    region = box(0, 0, 40, 20).difference(Point(20, 10).buffer(5))
+    for angle in (45.0, 135.0, 0.0):
+        roads = infill_lines(region, W, angle, "floor")
+        assert roads and all(s.kind == "plastic" and s.role == "floor" for s in roads)
+        # every centre line within the region inset by w/2 (1e-3 w of slack: turns along the inset edge)
+        assert region.buffer(-W / 2 + 2e-3).contains(_lines(roads))
+        # joined into a few serpentines, not one strand a line
+        assert len(roads) <= 4, len(roads)
+        # the long moves run at the angle
+        seg = np.concatenate([np.diff(s.points, axis=0) for s in roads])
+        long = seg[np.linalg.norm(seg, axis=1) > 3 * W]
+        ang = np.degrees(np.arctan2(long[:, 1], long[:, 0])) % 180
+        assert np.allclose(np.minimum(abs(ang - angle), 180 - abs(ang - angle)), 0, atol=0.01)
+        # roads w apart cover the region but for the corners and the hole's rim (> 93 %), without overlap
+        foot = [shapely.LineString(s.path()).buffer(W / 2, cap_style="flat") for s in roads]
+        assert shapely.union_all(foot).area / region.area > 0.93
+    assert infill_angle(0, 45) == 45 and infill_angle(1, 45) == 135 and infill_angle(3, 90) == 0
+
+
+def test_solid_masks_find_floors_over_air_and_roofs_under_air():
+    lower, upper = box(0, 0, 40, 20), box(0, 0, 20, 20)
+    slices = [lower] * 3 + [upper] * 3
+    floors, roofs = solid_masks(slices, 2, 2)
+    assert [round(f.area) for f in floors] == [800, 800, 0, 0, 0, 0]
+    # the lower block's top: its right half has air within 2 layers above on layers 1 and 2
+    assert [round(r.area) for r in roofs] == [0, 400, 400, 0, 400, 400]
+    assert roofs[2].symmetric_difference(box(20, 0, 40, 20)).area < 1e-9
+
+
+def test_a_box_prints_solid_plastic_on_its_first_and_last_two_layers_and_fiber_only_between(tmp_path):
+    part = _stl(tmp_path, "box.stl", [((0, 0, 0), (60, 30, 3.0))])
+    result, process = _plan(part, {"process": {"walls": 2, "floor_layers": 2, "roof_layers": 2}})
+    n = len(result.layers)
+    assert n == 6
+    for i, lp in enumerate(result.layers):
+        roles = _roles(lp)
+        m, reg = lp.metrics, lp.info["regions"]
+        solid = "floor" if i < 2 else "roof" if i >= n - 2 else None
+        if solid:
+            assert solid in roles and "fiber" not in roles and m["length_by_role_mm"][solid] > 0
+            assert reg["fiber_region_mm2"] == 0 and m["fiber_share"] is None
+            # the solid roads fill the inset slice (the walls' inside): length x w ~ its area
+            inner = lp.layer.polygon.buffer(-2 * W)
+            assert m["length_by_role_mm"][solid] * W == pytest.approx(inner.area, rel=0.06)
+            assert reg[f"{solid}_mm2"] == pytest.approx(inner.area, rel=1e-3)
+            # consecutive solid layers cross
+            ang = infill_angle(i, process.process.solid_infill_angle)
+            assert any(s.source == f"{solid} {ang:g}°" for s in lp.strands)
+        else:
+            assert {"floor", "roof"} & roles == set() and "fiber" in roles
+            assert reg["fiber_region_mm2"] == pytest.approx(lp.layer.polygon.buffer(-2 * W).area, rel=1e-3)
+        assert sum(m["length_by_role_mm"].values()) == pytest.approx(m["extruded_mm"], abs=0.01)
+    angles = [{s.source for s in lp.strands if s.printed_role == "floor"} for lp in result.layers[:2]]
+    assert angles == [{"floor 45°"}, {"floor 135°"}]
+    t = result.totals["length_by_role_mm"]
+    assert t["floor"] > 0 and t["roof"] > 0 and t["fiber"] > 0
+
+
+def test_a_step_gets_a_roof_over_the_lower_block_and_fiber_beside_it(tmp_path):
+    part = _stl(tmp_path, "step.stl", [((0, 0, 0), (60, 30, 1.5)), ((0, 0, 1.5), (30, 30, 3.0))])
+    result, process = _plan(part, {"process": {"floor_layers": 1, "roof_layers": 2}})
+    lp = result.layers[2]  # the lower block's top layer: roof on its right half, fiber on its left
+    roof = [s for s in lp.strands if s.printed_role == "roof"]
+    fiber = [s for s in lp.strands if s.kind == "fiber"]
+    assert roof and fiber
+    assert box(30, 0, 60, 30).buffer(-W / 2 + 2e-3).contains(_lines(roof))
+    assert box(0, 0, 30, 30).buffer(1e-6).contains(_lines(fiber))
+    assert lp.info["regions"]["roof_mm2"] == pytest.approx(30 * 30, rel=1e-3)
+    # the layers above the step: fiber below the top roof layers, none in the floor
+    assert "roof" not in _roles(result.layers[3]) and "fiber" in _roles(result.layers[3])
+    assert "floor" in _roles(result.layers[0]) and "fiber" not in _roles(result.layers[0])
+    assert {"roof"} <= _roles(result.layers[5]) and "fiber" not in _roles(result.layers[5])
