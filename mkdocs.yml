@@ -42,7 +42,7 @@ nav:
       - Spans: stages/spans.md
       - Ordering: stages/ordering.md
       - Alternation: stages/alternation.md
-      - Walls and fiber layers: stages/regions.md
+      - Walls, floors, roofs and fiber regions: stages/regions.md
       - Gap fill: stages/gap-fill.md
       - Metrics: stages/metrics.md
       - Baselines: stages/baselines.md

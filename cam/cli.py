@@ -121,6 +121,11 @@ def build_parser() -> argparse.ArgumentParser:
                    help="alignment f the ordering may give up per layer for fewer fiber cuts (default "
                         f"{DEFAULT_ALIGNMENT_BUDGET}; "
                         "none = unlimited)")
+    p.add_argument("--fiber-region", action="append", default=[], metavar="MESH",
+                   help="fiber only inside this STL/STEP volume (part coordinates, turned with the part; "
+                        "repeatable): the rest of each layer prints plastic infill")
+    p.add_argument("--no-fiber-region", action="append", default=[], metavar="MESH",
+                   help="no fiber inside this STL/STEP volume (repeatable): it prints plastic infill")
     p.add_argument("--out-dir", default="out", metavar="DIR", help="where outputs go by default (default out/)")
     p.add_argument("-o", "--output", metavar="FILE", help="G-code file (default DIR/<part>.gcode)")
     p.add_argument("--report", metavar="FILE", help="report JSON (default DIR/<part>.report.json)")
@@ -365,10 +370,11 @@ def cmd_plan(args) -> int:
                           ordering=args.ordering, turn_policy=args.turn_policy,
                           alignment_budget=args.alignment_budget)
     process = _load_process(args)
-    inputs = load_inputs(args.part, args.field, args.too_threshold, **_turn(args))
+    inputs = load_inputs(args.part, args.field, args.too_threshold, **_turn(args), fiber_regions=args.fiber_region,
+                         no_fiber_regions=args.no_fiber_region)
     stem = Path(args.part).stem
     out_dir = Path(args.out_dir)
-    sources = [args.part, args.field, args.config]
+    sources = [args.part, args.field, args.config, *args.fiber_region, *args.no_fiber_region]
     gcode_path = check_output(args.output or out_dir / f"{stem}.gcode", sources)
     report_path = check_output(args.report or out_dir / f"{stem}.report.json", sources)
     preview_path = check_output(args.preview or out_dir / f"{stem}.preview.png", sources)

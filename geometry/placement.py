@@ -79,6 +79,14 @@ def orient_part(part, rotate: tuple[float, float, float] | None = None, orient: 
     if part.kind == "too":
         return _turn_too(part, rotate, orient)
     mesh = part.mesh.copy()
+    centre, rot, shift = _mesh_turn(mesh, rotate, orient)
+    mesh.vertices = (np.asarray(mesh.vertices) - centre) @ rot.T + shift
+    return dataclasses.replace(part, mesh=mesh)
+
+
+def _mesh_turn(mesh, rotate, orient) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(centre, rotation, shift) that :func:`orient_part` applies to a mesh's vertices v, mm:
+    (v - centre) @ rotation.T + shift."""
     b = mesh.bounds
     centre = 0.5 * (b[0] + b[1])
     rot = np.eye(3)
@@ -89,8 +97,26 @@ def orient_part(part, rotate: tuple[float, float, float] | None = None, orient: 
     v = (np.asarray(mesh.vertices) - centre) @ rot.T
     lo, hi = v.min(axis=0), v.max(axis=0)
     shift = np.array([centre[0] - 0.5 * (lo[0] + hi[0]), centre[1] - 0.5 * (lo[1] + hi[1]), -lo[2]])
-    mesh.vertices = v + shift
-    return dataclasses.replace(part, mesh=mesh)
+    return centre, rot, shift
+
+
+def place_like(other, part, rotate: tuple[float, float, float] | None = None, orient: str | None = None):
+    """A copy of the volume ``other`` (a mesh or STEP :class:`~geometry.parts.Part`, in ``part``'s file
+    coordinates, e.g. a ``--fiber-region`` modifier) moved exactly as :func:`orient_part` moves ``part``
+    (the unturned part), so it stays where it was on the part. ``other`` itself when neither is given."""
+    if rotate is None and orient is None:
+        return other
+    verts = np.asarray(other.mesh.vertices, dtype=float)
+    if part.kind == "too":  # turned about its grid centre by quarter turns (orient_part checked the angle)
+        k = int(round(rotate[2] / 90.0)) % 4
+        c = np.array([0.5 * (part.too.x[0] + part.too.x[-1]), 0.5 * (part.too.y[0] + part.too.y[-1]), 0.0])
+        quarter = np.array([[0, -1, 0], [1, 0, 0], [0, 0, 1]])
+        rot, centre, shift = np.linalg.matrix_power(quarter, k), c, c
+    else:
+        centre, rot, shift = _mesh_turn(part.mesh, rotate, orient)
+    mesh = other.mesh.copy()
+    mesh.vertices = (verts - centre) @ rot.T + shift
+    return dataclasses.replace(other, mesh=mesh)
 
 
 def _turn_too(part, rotate, orient):

@@ -117,3 +117,74 @@ def test_a_step_gets_a_roof_over_the_lower_block_and_fiber_beside_it(tmp_path):
     assert "roof" not in _roles(result.layers[3]) and "fiber" in _roles(result.layers[3])
     assert "floor" in _roles(result.layers[0]) and "fiber" not in _roles(result.layers[0])
     assert {"roof"} <= _roles(result.layers[5]) and "fiber" not in _roles(result.layers[5])
+
+
+# --------------------------------------------------------------------------- fiber regions (--fiber-region)
+
+
+def _fiber_points(lp):
+    return np.vstack([s.path() for s in lp.strands if s.kind == "fiber"])
+
+
+def _outside(points, geom):
+    """Distance, mm, of each point outside ``geom`` (0 inside)."""
+    return np.array([geom.distance(shapely.Point(p)) for p in points])
+
+
+@pytest.fixture(scope="module")
+def plate(tmp_path_factory):
+    tmp = tmp_path_factory.mktemp("regions")
+    return (_stl(tmp, "plate.stl", [((0, 0, 0), (60, 30, 2.0))]),
+            _stl(tmp, "half.stl", [((-5, -5, -1), (30, 35, 3.0))]))
+
+
+@pytest.mark.parametrize("mode", ["fiber_regions", "no_fiber_regions"])
+def test_a_fiber_region_keeps_the_fiber_inside_it_and_a_no_fiber_region_outside(plate, mode):
+    part, half = plate
+    result, _ = _plan(part, {}, h=1.0, **{mode: [str(half)]})
+    left = box(-5, -5, 30, 35)
+    for lp in result.layers:
+        pts = _fiber_points(lp)
+        reg = lp.info["regions"]
+        plastic = [s for s in lp.strands if s.source.startswith("plastic region")]
+        assert plastic and all(s.printed_role == "infill" for s in plastic)
+        if mode == "fiber_regions":  # fiber within w/2 of the volume's section, plastic infill beyond it
+            assert _outside(pts, left).max() <= W / 2
+            assert box(30, 0, 60, 30).buffer(1e-6).contains(_lines(plastic))
+        else:
+            assert _outside(pts, box(30, -1, 61, 31)).max() <= W / 2
+            assert box(0, 0, 30, 30).buffer(1e-6).contains(_lines(plastic))
+        # the fiber share's denominator is the half the fiber may take
+        assert reg["fiber_region_mm2"] == pytest.approx(900, rel=1e-3)
+        assert reg["plastic_region_mm2"] == pytest.approx(900, rel=1e-3)
+        assert lp.metrics["fiber_region_mm2"] == reg["fiber_region_mm2"]
+
+
+def test_a_fiber_region_turns_with_the_part(tmp_path):
+    # the volume holds the lower half (z < 1) of the part's left end; upside down (--rotate 180,0,0) that is
+    # the upper half, y mirrored about the part's centre
+    part = _stl(tmp_path, "plate.stl", [((0, 0, 0), (60, 30, 2.0))])
+    low_left = _stl(tmp_path, "low_left.stl", [((-1, -1, -1), (30, 20, 1.0))])
+    kw = {"fiber_regions": [str(low_left)]}
+    plain, _ = _plan(part, {}, h=1.0, **kw)
+    turned, _ = _plan(part, {}, h=1.0, rotate=(180.0, 0.0, 0.0), **kw)
+    has_fiber = [[any(s.kind == "fiber" for s in lp.strands) for lp in r.layers] for r in (plain, turned)]
+    assert has_fiber == [[True, False], [False, True]]
+    assert _outside(_fiber_points(plain.layers[0]), box(-1, -1, 30, 20)).max() <= W / 2
+    assert _outside(_fiber_points(turned.layers[1]), box(-1, 10, 30, 31)).max() <= W / 2
+
+
+def test_a_bad_fiber_region_file_is_a_one_line_error_and_nothing_is_written(tmp_path):
+    from tests.conftest import FIXTURES, run_cli
+
+    bad = tmp_path / "bad.stl"
+    bad.write_text("solid nothing\nthis is no mesh\n")
+    for opt, path, problem in [("--fiber-region", bad, "mesh"), ("--no-fiber-region", tmp_path / "missing.stl",
+                                                                  "no such file"),
+                               ("--fiber-region", FIXTURES / "mbb" / "too.npz", "mesh or STEP volume")]:
+        res = run_cli("plan", FIXTURES / "parts" / "plate_hole.stl", "--field", "contour", opt, path,
+                      "--out-dir", tmp_path / "out")
+        assert res.returncode == 2, res.stderr
+        lines = res.stderr.strip().splitlines()
+        assert lines[-1].startswith(f"fiberslice: error: {path}: ") and problem in lines[-1], res.stderr
+        assert not (tmp_path / "out").exists()

@@ -179,6 +179,8 @@ def record_plastic_regions(plan: Plan, process) -> None:
                     continue
                 # a road's centre line needs w/2 each side: nothing of the region is that far inside
                 narrow = region.buffer(-0.5 * w).is_empty
+                if not narrow and lp.fiber_region is not None and region.intersection(lp.fiber_region).area < w * w:
+                    continue  # walls, floors, roofs or a no-fiber volume take it all: plastic by design
                 if narrow:
                     why = "region narrower than a road"
                 elif roads is not None and roads.intersects(region):

@@ -15,9 +15,14 @@ from geometry.slicing import Layer, SliceOptions, identical_slices, slice_part
 
 
 def load_inputs(part_path: str, field_path: str | None = None, too_threshold: float = 0.5,
-                rotate: tuple[float, float, float] | None = None, orient: str | None = None) -> Inputs:
+                rotate: tuple[float, float, float] | None = None, orient: str | None = None,
+                fiber_regions=(), no_fiber_regions=()) -> Inputs:
     """Load the part, turn it (``orient`` then ``rotate`` degrees X, Y, Z: :func:`geometry.placement.orient_part`)
     and load its field; a TOO part brings its own field unless one is given.
+
+    ``fiber_regions`` / ``no_fiber_regions``: paths of mesh or STEP volumes in the part's file coordinates
+    (``--fiber-region``, ``--no-fiber-region``), loaded and checked as parts are and turned with the part
+    (:func:`geometry.placement.place_like`).
 
     ``field_path`` is a field file (.npz/.csv), or the keyword ``"contour"`` (:data:`CONTOUR_FIELD`):
     contour-parallel fiber, the field built from each slice by :func:`run_slicing` (so ``field`` stays
@@ -29,10 +34,13 @@ def load_inputs(part_path: str, field_path: str | None = None, too_threshold: fl
             overlap the part.
     """
     part = load_part(part_path, too_threshold=too_threshold)
+    unturned = part
     if rotate is not None or orient is not None:
         from geometry.placement import orient_part
 
         part = orient_part(part, rotate, orient)
+    volumes = [tuple(_region_volume(p, unturned, rotate, orient) for p in paths)
+               for paths in (fiber_regions or (), no_fiber_regions or ())]
     fld, source = None, None
     if field_path is not None and str(field_path) == CONTOUR_FIELD:
         source = CONTOUR_FIELD
@@ -48,7 +56,19 @@ def load_inputs(part_path: str, field_path: str | None = None, too_threshold: fl
         too = part.too
         fld = OrientationField.from_grid(too.x, too.y, too.theta, density=too.density, threshold=too_threshold)
         source = part_path
-    return Inputs(part=part, field=fld, field_source=source)
+    return Inputs(part=part, field=fld, field_source=source, fiber_regions=volumes[0], no_fiber_regions=volumes[1])
+
+
+def _region_volume(path, part: Part, rotate, orient) -> Part:
+    """A ``--fiber-region`` volume: loaded as a part (the same checks and repairs), placed as ``part`` is."""
+    from pathlib import Path
+
+    from geometry.parts import MESH_SUFFIXES, STEP_SUFFIXES
+    from geometry.placement import place_like
+
+    if Path(path).suffix.lower() not in MESH_SUFFIXES + STEP_SUFFIXES:
+        raise InputError(path, f"a fiber region must be a mesh or STEP volume ({', '.join(MESH_SUFFIXES + STEP_SUFFIXES)})")
+    return place_like(load_part(path), part, rotate, orient)
 
 
 

@@ -17,8 +17,9 @@ class LayerPlan:
     """One layer's result: ordered strands (empty until a planner ran), metrics, timings (s).
 
     ``strands`` is everything the layer prints, in order; ``gap_fill`` the plastic gap-fill roads
-    among them (:func:`run_gap_fill`), ``walls`` the plastic walls (:mod:`cam.regions`), the rest being
-    the planner's roads. ``fallbacks``: what of the
+    among them (:func:`run_gap_fill`), ``walls`` the plastic structure :mod:`cam.regions` adds (walls,
+    floors, roofs, infill outside the fiber regions), the rest being the planner's roads; ``fiber_region``
+    where the planner laid them (None: the whole slice). ``fallbacks``: what of the
     layer fell back and why (spline planner, :class:`_Fallback` and :func:`record_plastic_regions`), one
     dict per event with ``reason`` (a :data:`FALLBACK_REASONS` key), ``message``, ``area_mm2`` and
     ``bbox_mm`` of the place concerned.
@@ -28,6 +29,7 @@ class LayerPlan:
     strands: list[Strand] = field(default_factory=list)
     gap_fill: list[Strand] = field(default_factory=list)
     walls: list[Strand] = field(default_factory=list)
+    fiber_region: object = None
     metrics: dict = field(default_factory=dict)
     info: dict = field(default_factory=dict)
     timings: dict = field(default_factory=dict)
