@@ -402,7 +402,7 @@ def cmd_plan(args) -> int:
         plot_toolpath(preview_path, lp.layer, lp.planned, fld, process.process.road_width,
                       title=f"{Path(args.part).name}: {args.planner}, layer {lp.layer.index}, "
                             f"f = {lp.metrics.get('alignment')}, {lp.metrics.get('strands')} strand(s){extra}",
-                      gap_fill=lp.gap_fill)
+                      gap_fill=lp.gap_fill, structure=lp.walls)
     else:
         plot_layers([lp.layer], preview_path, field=result.inputs.field, title=f"{Path(args.part).name}: preview")
     from cam.viewer import render_html, view_from_plan

@@ -100,24 +100,49 @@ def plot_layers(layers, path: str | os.PathLike, field=None, title: str = "", ma
     return save_figure(fig, path)
 
 
-def draw_toolpath(ax, strands, field=None, road_width: float | None = None, travels: bool = True,
-                  gap_fill=()) -> None:
-    """Roads coloured by alignment |t̂·v| (eq. 5's summand) and travels dashed, mm.
+#: Band colours of the plastic roads by ``Strand.printed_role`` (as the HTML page's, cam/viewer/page.html), and
+#: their legend names; fiber is drawn as lines coloured by alignment.
+ROLE_COLOURS = {"external_perimeter": ("#e0a020", "outer wall"), "perimeter": ("#f0d060", "wall"),
+                "floor": ("#60a060", "floor"), "roof": ("#a070c0", "roof"), "infill": ("#8e8e8e", "plastic infill"),
+                "gap_fill": ("#8fb3e0", "gap fill")}
 
-    Without a field the roads are drawn in one colour. ``gap_fill`` (plastic gap-fill roads, see
-    :func:`cam.pipeline.run_gap_fill`; not among ``strands``) is drawn under them as light blue bands
-    of its true width, without travels and starts, which would hide the planned roads.
+
+def draw_toolpath(ax, strands, field=None, road_width: float | None = None, travels: bool = True,
+                  gap_fill=(), structure=()) -> None:
+    """Fiber roads coloured by alignment |t̂·v| (eq. 5's summand), plastic roads as bands of their true
+    width coloured by role (:data:`ROLE_COLOURS`, with a legend), travels dashed, mm.
+
+    ``strands``: the planner's roads, in printing order (travels and starts are drawn between them); those
+    printed plastic (short fiber runs, layers without fiber) are infill bands. ``gap_fill`` (see
+    :func:`cam.pipeline.run_gap_fill`) and ``structure`` (walls, floors, roofs and plastic infill of
+    :mod:`cam.regions`) are drawn under them without travels and starts, which would hide the planned
+    roads. Without a field the fiber roads are drawn in one colour.
     """
     from matplotlib.collections import LineCollection
+    from matplotlib.lines import Line2D
+    from matplotlib.patches import Patch
 
-    if gap_fill:
+    from cam.strands import FIBER
+
+    w = road_width or 0.9
+    plastic = [s for s in strands if s.kind != FIBER]
+    fiber = [s for s in strands if s.kind == FIBER]
+    bands: dict[str, list] = {}
+    for s in [*structure, *gap_fill, *plastic]:
+        role = s.printed_role if s.printed_role in ROLE_COLOURS else "infill"
+        bands.setdefault(role, []).append(s)
+    handles = []
+    if bands:
         from cam.metrics import road_footprint
 
-        draw_polygon(ax, road_footprint(list(gap_fill), road_width or 0.9), facecolor="#8fb3e0", edgecolor="none",
-                     linewidth=0.0, alpha=0.8)
+        for role, (colour, label) in ROLE_COLOURS.items():
+            if role in bands:
+                draw_polygon(ax, road_footprint(bands[role], w), facecolor=colour, edgecolor="none", linewidth=0.0,
+                             alpha=0.8)
+                handles.append(Patch(facecolor=colour, alpha=0.8, label=label))
 
     segs, colours = [], []
-    for s in strands:
+    for s in fiber:
         p = s.path()
         if len(p) < 2:
             continue
@@ -138,20 +163,26 @@ def draw_toolpath(ax, strands, field=None, road_width: float | None = None, trav
             lc.set_clim(0.8, 1.0)
             ax.add_collection(lc)
             ax.figure.colorbar(lc, ax=ax, fraction=0.025, pad=0.01, label="alignment |t·v|")
+            handles.insert(0, Line2D([], [], color="#1a9850", lw=lw, label="fiber (colour: alignment)"))
         else:
             ax.add_collection(LineCollection(all_segs, colors="#b03020", linewidths=lw, zorder=4))
+            handles.insert(0, Line2D([], [], color="#b03020", lw=lw, label="fiber"))
     if travels and len(strands) > 1:
         hops = np.array([[a.end, b.start] for a, b in zip(strands[:-1], strands[1:])])
         ax.add_collection(LineCollection(hops, colors="#d04040", linewidths=0.6, linestyles="dashed", zorder=5))
     starts = np.array([s.start for s in strands]) if strands else np.zeros((0, 2))
     if len(starts):
         ax.plot(starts[:, 0], starts[:, 1], "o", ms=2.5, color="#d04040", zorder=6)
+    if handles and (structure or gap_fill or plastic):  # fiber alone needs no legend: the colour bar says it
+        # under the axes, in one row: beside them it would cover the colour bar
+        ax.legend(handles=handles, loc="upper center", bbox_to_anchor=(0.5, -0.09), ncol=len(handles), fontsize=7,
+                  frameon=False)
 
 
 def plot_toolpath(path, layer, strands, field=None, road_width: float | None = None, title: str = "",
-                  gap_fill=()) -> Path:
-    """One layer's toolpath over its slice and field, to ``path`` (.png/.svg/.pdf); ``gap_fill`` as in
-    :func:`draw_toolpath`."""
+                  gap_fill=(), structure=()) -> Path:
+    """One layer's toolpath over its slice and field, to ``path`` (.png/.svg/.pdf); ``gap_fill`` and
+    ``structure`` as in :func:`draw_toolpath`."""
     plt = _pyplot()
     b = layer.polygon.bounds if not layer.polygon.is_empty else (0.0, 0.0, 1.0, 1.0)
     w, h = b[2] - b[0], b[3] - b[1]
@@ -159,7 +190,7 @@ def plot_toolpath(path, layer, strands, field=None, road_width: float | None = N
     draw_polygon(ax, layer.polygon, facecolor="#eeeeee")
     if field is not None:
         plot_field(ax, field, b, within=layer.polygon, colors="#3060c0", alpha=0.35, zorder=3)
-    draw_toolpath(ax, strands, field, road_width, gap_fill=gap_fill)
+    draw_toolpath(ax, strands, field, road_width, gap_fill=gap_fill, structure=structure)
     ax.set_xlim(b[0] - 0.03 * w, b[2] + 0.03 * w)
     ax.set_ylim(b[1] - 0.03 * max(h, 1e-9), b[3] + 0.03 * max(h, 1e-9))
     ax.set_aspect("equal")

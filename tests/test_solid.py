@@ -74,9 +74,15 @@ def test_solid_masks_find_floors_over_air_and_roofs_under_air():
     assert roofs[2].symmetric_difference(box(20, 0, 40, 20)).area < 1e-9
 
 
-def test_a_box_prints_solid_plastic_on_its_first_and_last_two_layers_and_fiber_only_between(tmp_path):
-    part = _stl(tmp_path, "box.stl", [((0, 0, 0), (60, 30, 3.0))])
-    result, process = _plan(part, {"process": {"walls": 2, "floor_layers": 2, "roof_layers": 2}})
+@pytest.fixture(scope="module")
+def box_plan(tmp_path_factory):
+    """A 60 x 30 x 3 mm box in six 0.5 mm layers, 2 walls, 2 floor and 2 roof layers (concentric planner)."""
+    part = _stl(tmp_path_factory.mktemp("box"), "box.stl", [((0, 0, 0), (60, 30, 3.0))])
+    return _plan(part, {"process": {"walls": 2, "floor_layers": 2, "roof_layers": 2}})
+
+
+def test_a_box_prints_solid_plastic_on_its_first_and_last_two_layers_and_fiber_only_between(box_plan):
+    result, process = box_plan
     n = len(result.layers)
     assert n == 6
     for i, lp in enumerate(result.layers):
@@ -188,3 +194,35 @@ def test_a_bad_fiber_region_file_is_a_one_line_error_and_nothing_is_written(tmp_
         lines = res.stderr.strip().splitlines()
         assert lines[-1].startswith(f"fiberslice: error: {path}: ") and problem in lines[-1], res.stderr
         assert not (tmp_path / "out").exists()
+
+
+# --------------------------------------------------------------------------- preview and page
+
+
+def test_the_preview_and_the_page_show_walls_floors_roofs_infill_and_fiber_apart(box_plan, tmp_path):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from cam.preview import ROLE_COLOURS, draw_toolpath, plot_toolpath
+    from cam.viewer import view_from_plan
+
+    result, process = box_plan
+    colours = [c for c, _ in ROLE_COLOURS.values()]
+    assert len(set(colours)) == len(colours)
+    seen = {}
+    for i in (0, 2, 5):
+        lp = result.layers[i]
+        fig, ax = plt.subplots()
+        draw_toolpath(ax, lp.planned, result.inputs.field.for_z(lp.layer.z), W, gap_fill=lp.gap_fill,
+                      structure=lp.walls)
+        seen[i] = {t.get_text() for t in ax.get_legend().get_texts()}
+        plt.close(fig)
+    assert {"outer wall", "wall", "floor"} <= seen[0] and "roof" not in seen[0]
+    assert "roof" in seen[5] and "fiber (colour: alignment)" in seen[2] and "floor" not in seen[2]
+    lp = result.layers[0]
+    out = plot_toolpath(tmp_path / "p.png", lp.layer, lp.planned, None, W, gap_fill=lp.gap_fill, structure=lp.walls)
+    assert out.stat().st_size > 1000
+    view = view_from_plan(result, process)
+    assert {"Fiber", "Outer wall", "Wall", "Floor", "Roof"} <= set(view["roles"])
