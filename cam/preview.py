@@ -175,8 +175,9 @@ def draw_toolpath(ax, strands, field=None, road_width: float | None = None, trav
         ax.plot(starts[:, 0], starts[:, 1], "o", ms=2.5, color="#d04040", zorder=6)
     if handles and (structure or gap_fill or plastic):  # fiber alone needs no legend: the colour bar says it
         # under the axes, in one row: beside them it would cover the colour bar
-        ax.legend(handles=handles, loc="upper center", bbox_to_anchor=(0.5, -0.09), ncol=len(handles), fontsize=7,
-                  frameon=False)
+        # (a pad in font sizes, below the tick labels and the x label whatever the axes' height)
+        ax.legend(handles=handles, loc="upper center", bbox_to_anchor=(0.5, 0.0), borderaxespad=4.5,
+                  ncol=len(handles), fontsize=7, frameon=False)
 
 
 def plot_toolpath(path, layer, strands, field=None, road_width: float | None = None, title: str = "",

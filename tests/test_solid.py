@@ -226,3 +226,23 @@ def test_the_preview_and_the_page_show_walls_floors_roofs_infill_and_fiber_apart
     assert out.stat().st_size > 1000
     view = view_from_plan(result, process)
     assert {"Fiber", "Outer wall", "Wall", "Floor", "Roof"} <= set(view["roles"])
+
+
+def test_place_like_moves_a_volume_exactly_as_the_part_is_turned():
+    from geometry.parts import load_part
+    from geometry.placement import orient_part, place_like
+    from tests.conftest import FIXTURES
+
+    bracket = load_part(FIXTURES / "parts" / "l_bracket.stl")
+    for rotate, orient in [((90.0, 0.0, 30.0), None), (None, "flat"), ((0.0, 45.0, 0.0), "flat")]:
+        # the part placed like itself is the turned part, vertex for vertex
+        assert np.allclose(place_like(bracket, bracket, rotate, orient).mesh.vertices,
+                           orient_part(bracket, rotate, orient).mesh.vertices, atol=1e-9)
+    too = load_part(FIXTURES / "mbb" / "too.npz")
+    turned = orient_part(too, (0.0, 0.0, 90.0))
+    placed = place_like(too, too, (0.0, 0.0, 90.0))
+    # a TOO part turns by quarter turns about its grid centre: its own mesh placed like it covers the turned
+    # part's outline
+    assert np.allclose(placed.mesh.bounds, turned.mesh.bounds, atol=1e-6)
+    footprint = shapely.MultiPoint(placed.mesh.vertices[:, :2]).convex_hull
+    assert footprint.symmetric_difference(turned.outline.convex_hull).area < 1e-6 * turned.outline.area

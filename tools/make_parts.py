@@ -9,7 +9,9 @@ box (mm) and holes per section, cross-checked against build123d's face area.
 It also writes three inputs for the loaders' error and union paths:
 ``two_solids.step`` (two overlapping boxes kept as separate solids),
 ``no_solid.step`` (a single planar face, no solid) and ``open_box.stl`` (a box
-with one face removed whose hole trimesh's ``fill_holes`` cannot close).
+with one face removed whose hole trimesh's ``fill_holes`` cannot close), and one
+modifier volume for ``--fiber-region``: ``plate_hole_ring.stl``, a ring round the
+plate's hole.
 
 Run ``python tools/make_parts.py`` from the repository root (``--out DIR`` to
 write elsewhere). Output is byte-identical across runs: the STEP header
@@ -267,6 +269,15 @@ def open_box_mesh() -> trimesh.Trimesh:
     return trimesh.Trimesh(box.vertices, box.faces[keep], process=True)
 
 
+def hole_ring_mesh(spec: PlateHoleSpec, width: float = 8.0) -> trimesh.Trimesh:
+    """A ``--fiber-region`` volume for the plate with a hole: a ring ``width`` mm wide round the hole (from its
+    rim outwards), 1 mm taller than the plate each side, so fiber goes where Kirsch's stress concentrates."""
+    r = spec.hole_diameter / 2
+    ring = trimesh.creation.annulus(r_min=r, r_max=r + width, height=spec.thickness + 2.0, sections=128)
+    ring.apply_translation((*spec.hole_centre, spec.thickness / 2))
+    return ring
+
+
 def write_step(shape, path: Path) -> None:
     """STEP in mm with a pinned header timestamp, so reruns are byte-identical."""
     if not export_step(shape, path, timestamp=STEP_TIMESTAMP):
@@ -390,6 +401,10 @@ def build_all(out: Path = DEFAULT_OUT) -> dict:
         "20 x 10 x 5 mm box mesh with its top face removed (16-edge rim): not watertight, "
         "trimesh.repair.fill_holes cannot close it"
     )
+
+    hole_ring_mesh(plate).export(out / "plate_hole_ring.stl", file_type="stl")
+    record["modifiers"] = {"plate_hole_ring.stl": (
+        "--fiber-region volume: ring round plate_hole's hole, radii 8-16 mm about (50, 20), z -1..3 mm")}
 
     (out / "analytic.json").write_text(json.dumps(record, indent=2, sort_keys=True) + "\n")
     return record
