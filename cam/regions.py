@@ -246,6 +246,9 @@ def split_layers(plan, process) -> list:
         lp.walls = list(reg.walls) + list(reg.solid)
         lp.layer = dataclasses.replace(lp.layer, polygon=reg.fiber_region)
     plan.same_as = same
+    if any(keep is not None for keep, _ in masks) and not any(r.fiber_area > 0 for r in regs):
+        plan.warnings.append("the --fiber-region volumes leave no room for fiber in any layer (are they in the "
+                             "part's coordinates?): every layer prints plastic")
     return list(zip(originals, regs))
 
 

@@ -166,6 +166,14 @@ def test_a_fiber_region_keeps_the_fiber_inside_it_and_a_no_fiber_region_outside(
         assert lp.metrics["fiber_region_mm2"] == reg["fiber_region_mm2"]
 
 
+def test_a_fiber_region_beside_the_part_leaves_it_plastic_and_says_so(plate, tmp_path):
+    part, _ = plate
+    away = _stl(tmp_path, "away.stl", [((100, 0, 0), (120, 30, 2.0))])
+    result, _ = _plan(part, {}, h=1.0, fiber_regions=[str(away)])
+    assert not any(s.kind == "fiber" for lp in result.layers for s in lp.strands)
+    assert any("--fiber-region volumes leave no room for fiber" in w for w in result.warnings)
+
+
 def test_a_fiber_region_turns_with_the_part(tmp_path):
     # the volume holds the lower half (z < 1) of the part's left end; upside down (--rotate 180,0,0) that is
     # the upper half, y mirrored about the part's centre
