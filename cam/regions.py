@@ -162,7 +162,8 @@ def solid_regions(base: LayerRegions, floor, roof, keep, drop, road_width: float
     None: anywhere; ``drop``: never inside, None: nowhere) taken out of its fiber region and printed
     plastic: solid infill at ``angle`` degrees.
 
-    Floors and roofs narrower than a road are left in the fiber region (:func:`cam.solid.opened`).
+    Floors and roofs narrower than a road are left in the fiber region (:func:`cam.solid.opened`), and what
+    they leave of it narrower than a road is left to the gap fill.
     """
     from shapely.geometry import Polygon
 
@@ -174,7 +175,10 @@ def solid_regions(base: LayerRegions, floor, roof, keep, drop, road_width: float
     w = road_width
     roof_r = opened(roof.intersection(inner), w) if not roof.is_empty else Polygon()
     floor_r = opened(floor.intersection(inner).difference(roof_r), w) if not floor.is_empty else Polygon()
-    rest = inner.difference(roof_r).difference(floor_r) if not (roof_r.is_empty and floor_r.is_empty) else inner
+    rest = inner
+    if not (roof_r.is_empty and floor_r.is_empty):
+        # what the solid leaves narrower than a road is no place for fiber either: the gap fill prints it
+        rest = opened(inner.difference(roof_r).difference(floor_r), w)
     fiber = rest if keep is None else rest.intersection(keep)
     if drop is not None:
         fiber = fiber.difference(drop)
