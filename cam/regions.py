@@ -268,7 +268,8 @@ def finish_layers(plan, process, saved: list) -> None:
     mask = fiber_layer_mask(process.fiber.layers, len(plan.layers))
     for lp, (layer, reg), fiber in zip(plan.layers, saved, mask):
         lp.layer = layer
-        lp.fiber_region = reg.fiber_region
+        # None where the planner had the whole slice: the fallbacks then judge the slice's regions as before
+        lp.fiber_region = reg.fiber_region if (reg.walls or reg.solid or reg.plastic_area) else None
         lp.info["regions"] = {"walls": len(reg.walls), "fiber_region_mm2": round(reg.fiber_area, 3),
                               "floor_mm2": round(reg.floor_area, 3), "roof_mm2": round(reg.roof_area, 3),
                               "plastic_region_mm2": round(reg.plastic_area, 3), "solid_roads": len(reg.solid)}
