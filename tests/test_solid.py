@@ -96,9 +96,13 @@ def test_a_box_prints_solid_plastic_on_its_first_and_last_two_layers_and_fiber_o
             inner = lp.layer.polygon.buffer(-2 * W)
             assert m["length_by_role_mm"][solid] * W == pytest.approx(inner.area, rel=0.06)
             assert reg[f"{solid}_mm2"] == pytest.approx(inner.area, rel=1e-3)
-            # consecutive solid layers cross
+            # inside the walls' inside, inset by half a road; consecutive solid layers cross
+            roads = [s for s in lp.strands if s.printed_role == solid]
+            assert inner.buffer(-W / 2 + 2e-3).contains(_lines(roads))
             ang = infill_angle(i, process.process.solid_infill_angle)
-            assert any(s.source == f"{solid} {ang:g}°" for s in lp.strands)
+            seg = np.concatenate([np.diff(s.points, axis=0) for s in roads])
+            long = seg[np.linalg.norm(seg, axis=1) > 3 * W]
+            assert np.allclose(np.degrees(np.arctan2(long[:, 1], long[:, 0])) % 180, ang, atol=0.01)
         else:
             assert {"floor", "roof"} & roles == set() and "fiber" in roles
             assert reg["fiber_region_mm2"] == pytest.approx(lp.layer.polygon.buffer(-2 * W).area, rel=1e-3)
