@@ -43,7 +43,7 @@ nav:
       - Ordering: stages/ordering.md
       - Joining and the cut ledger: stages/joining.md
       - Alternation: stages/alternation.md
-      - Walls and fiber layers: stages/regions.md
+      - Walls, floors, roofs and fiber regions: stages/regions.md
       - Gap fill: stages/gap-fill.md
       - Metrics: stages/metrics.md
       - Baselines: stages/baselines.md

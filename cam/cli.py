@@ -126,6 +126,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--cut-cost", type=_cut_cost, default=DEFAULT_CUT_COST, metavar="MM",
                    help="price of one fiber cut in mm of misaligned road: strands are joined after ordering "
                         f"where the connector costs less (default {DEFAULT_CUT_COST:g}; 0 = no joins)")
+    p.add_argument("--fiber-region", action="append", default=[], metavar="MESH",
+                   help="fiber only inside this STL/STEP volume (part coordinates, turned with the part; "
+                        "repeatable): the rest of each layer prints plastic infill")
+    p.add_argument("--no-fiber-region", action="append", default=[], metavar="MESH",
+                   help="no fiber inside this STL/STEP volume (repeatable): it prints plastic infill")
     p.add_argument("--out-dir", default="out", metavar="DIR", help="where outputs go by default (default out/)")
     p.add_argument("-o", "--output", metavar="FILE", help="G-code file (default DIR/<part>.gcode)")
     p.add_argument("--report", metavar="FILE", help="report JSON (default DIR/<part>.report.json)")
@@ -383,10 +388,11 @@ def cmd_plan(args) -> int:
                           ordering=args.ordering, turn_policy=args.turn_policy,
                           alignment_budget=args.alignment_budget, cut_cost=args.cut_cost)
     process = _load_process(args)
-    inputs = load_inputs(args.part, args.field, args.too_threshold, **_turn(args))
+    inputs = load_inputs(args.part, args.field, args.too_threshold, **_turn(args), fiber_regions=args.fiber_region,
+                         no_fiber_regions=args.no_fiber_region)
     stem = Path(args.part).stem
     out_dir = Path(args.out_dir)
-    sources = [args.part, args.field, args.config]
+    sources = [args.part, args.field, args.config, *args.fiber_region, *args.no_fiber_region]
     gcode_path = check_output(args.output or out_dir / f"{stem}.gcode", sources)
     report_path = check_output(args.report or out_dir / f"{stem}.report.json", sources)
     preview_path = check_output(args.preview or out_dir / f"{stem}.preview.png", sources)
@@ -414,7 +420,7 @@ def cmd_plan(args) -> int:
         plot_toolpath(preview_path, lp.layer, lp.planned, fld, process.process.road_width,
                       title=f"{Path(args.part).name}: {args.planner}, layer {lp.layer.index}, "
                             f"f = {lp.metrics.get('alignment')}, {lp.metrics.get('strands')} strand(s){extra}",
-                      gap_fill=lp.gap_fill)
+                      gap_fill=lp.gap_fill, structure=lp.walls)
     else:
         plot_layers([lp.layer], preview_path, field=result.inputs.field, title=f"{Path(args.part).name}: preview")
     from cam.viewer import render_html, view_from_plan
