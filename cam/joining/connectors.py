@@ -25,6 +25,7 @@ from cam.joining.options import (
     SAMPLE_STEP,
     JUNCTION_POINTS,
     TANGENT_LENGTH,
+    WORDS_TRIED,
     JoinOptions,
 )
 from cam.ordering import RADIUS_SLACK, discrete_turning_radii
@@ -95,6 +96,10 @@ def resample(points: np.ndarray, step: float = SAMPLE_STEP) -> tuple[np.ndarray,
     return np.column_stack([np.interp(t, s, points[:, 0]), np.interp(t, s, points[:, 1])]), t
 
 
+#: Road samples looked at around each connector sample (see :meth:`Obstacles.blocked`).
+NEAREST_HITS = 24
+
+
 @dataclass
 class Obstacles:
     """Every road's centre line, sampled, for the clearance test: points (N, 2) mm, their ``owner`` strand,
@@ -119,18 +124,20 @@ class Obstacles:
     def blocked(self, pts: np.ndarray, radius: float, a: End, b: End, own: float) -> bool:
         """Whether any of ``pts`` comes within ``radius`` of a road other than the stretches of a's and b's
         strands within ``own`` mm of the joined ends."""
-        for hits in self.tree.query_ball_point(pts, radius):
-            if not hits:
-                continue
-            h = np.asarray(hits)
-            owner = self.owner[h]
-            ok = np.zeros(len(h), dtype=bool)
-            for e in (a, b):
-                dist = self.to_tail[h] if e.tail else self.to_head[h]
-                ok |= (owner == e.strand) & (dist <= own + e.trim)
-            if not ok.all():
-                return True
-        return False
+        if not len(pts):
+            return False
+        # the nearest NEAREST_HITS road samples of each point: more than any two exempt stretches hold within
+        # the radius at the sampling step, so a road that is not exempt is among them if it is near
+        _, idx = self.tree.query(pts, k=min(NEAREST_HITS, len(self.owner)), distance_upper_bound=radius)
+        idx = np.asarray(idx).reshape(len(pts), -1)
+        hit = idx < len(self.owner)
+        h = np.where(hit, idx, 0)
+        owner = self.owner[h]
+        ok = np.zeros(h.shape, dtype=bool)
+        for e in (a, b):
+            dist = self.to_tail[h] if e.tail else self.to_head[h]
+            ok |= (owner == e.strand) & (dist <= own + e.trim)
+        return bool((hit & ~ok).any())
 
 
 @dataclass(frozen=True)
@@ -202,7 +209,8 @@ class ConnectorFinder:
         R = self.options.radius
         words, owner = [], []
         for k, (a, b) in enumerate(pairs):
-            for p in dubins_words((a.xy[0], a.xy[1], a.heading), (b.xy[0], b.xy[1], b.heading + math.pi), R):
+            found = dubins_words((a.xy[0], a.xy[1], a.heading), (b.xy[0], b.xy[1], b.heading + math.pi), R)
+            for p in found[:WORDS_TRIED]:
                 if p.length <= self.max_length:
                     words.append(p)
                     owner.append(k)

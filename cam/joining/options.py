@@ -33,6 +33,9 @@ EDGE_WIDTHS = 0.4
 #: Along its own strand, the first this-many w next to the joined end do not count as overlap (the
 #: connector starts there).
 OWN_END_WIDTHS = 2.0
+#: The shortest this-many Dubins words of each pair are priced and tried (of six): the longer ones loop
+#: round and seldom fit between roads; more finds a few more joins, each word costing a sampling pass.
+WORDS_TRIED = 3
 #: Sampling step of connectors and roads for the clearance test, mm: smaller is exact, slower.
 SAMPLE_STEP = 0.25
 #: End headings are read over the last this-many mm of a strand: longer smooths sampling noise,
