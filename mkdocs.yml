@@ -51,6 +51,7 @@ nav:
   - Measured:
       - Overview: measured/index.md
       - Comparison: measured/compare.md
+      - Continuity: measured/continuity.md
       - Alternation study: measured/study-alternation.md
       - Alignment budget: measured/study-budget.md
       - Budget per configuration: measured/study-budget-configs.md

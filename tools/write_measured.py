@@ -66,6 +66,15 @@ PAGES: dict[str, Page] = {
         FS + ("study", "fixtures/mbb/too.npz", "--alternate", "A,field,loops+field", "--vary",
               "alignment-budget=0,0.004", "--jobs", "2", "--out-dir", "{out}"),
         "Each single configuration against the default alternation, with no budget and the default one."),
+    "continuity": Page(
+        "Continuity: fiber strands, fiber share and the baselines",
+        ("{python}", "tools/bench_continuity.py"),
+        "Issue 19's fixtures, default process (w 0.9 mm, r_min 3 mm unless the row says), each planned by the "
+        "spline planner and the streamline and concentric baselines with the plastic gap fill. Fiber strands "
+        "per layer are the cuts; fiber share is fiber road length × w over the fiber region; f is eq. 5 over "
+        "the fiber roads. The ledger counts the spline plan's fiber strand ends by reason "
+        "([Joining and the cut ledger](../stages/joining.md)). The streamline baseline does not keep r_min (its "
+        "least fiber radius is below it): its strand counts are those of roads a fiber could not follow."),
     "seeding": Page(
         "Seeding",
         ("{python}", "tools/bench_seeding.py"),
