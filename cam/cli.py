@@ -18,7 +18,7 @@ TURN_POLICIES = ("auto", "loop", "skip", "cut")
 #: cam.ordering.DEFAULT_ALIGNMENT_BUDGET (and cam.pipeline's), repeated for the same reason (tested equal).
 DEFAULT_ALIGNMENT_BUDGET = 0.004
 #: cam.joining.DEFAULT_CUT_COST (and cam.pipeline's), repeated for the same reason (tested equal).
-DEFAULT_CUT_COST = 8.0
+DEFAULT_CUT_COST = 30.0
 #: cam.pipeline.PLANNERS, repeated for the same reason (tested equal).
 PLANNERS = ("splines", "streamlines", "poisson", "concentric")
 

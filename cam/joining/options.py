@@ -7,10 +7,12 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-#: Default price of one fiber cut, in mm of fully misaligned road (∫(1 − |t·v|) ds over the connector):
-#: a join is made when its connector costs less. A U-turn semicircle of radius r costs about 1.14·r
-#: (3.4 mm at r_min 3). Higher buys fewer cuts with more fiber off the field; 0 joins nothing.
-DEFAULT_CUT_COST = 8.0
+#: Default price of one fiber cut, in mm of fully misaligned road (∫(1 − |t·v|) ds over the connector) or of
+#: fiber: a cut is worth the default fiber.min_strand_length, the shortest strand that pays for its cut. A
+#: join that saves a cut is made when its connector costs less (a U-turn semicircle of radius r costs about
+#: 1.14·r, 3.4 mm at r_min 3); short pieces start a new strand when its fiber exceeds this. Higher: fewer
+#: new strands (fewer cuts, less fiber); lower: more fiber in more strands; 0 joins nothing.
+DEFAULT_CUT_COST = 30.0
 #: Ends farther apart than this many r_min (or road widths, without r_min) are not joined: more finds
 #: joins across wider nodes, at more candidate connectors to try (time grows with its square).
 REACH_RADII = 4.0

@@ -26,7 +26,7 @@ TURN_POLICIES = ("auto", "loop", "skip", "cut")
 DEFAULT_ALIGNMENT_BUDGET = 0.004
 
 #: cam.joining.DEFAULT_CUT_COST, repeated for the same reason (tested equal).
-DEFAULT_CUT_COST = 8.0
+DEFAULT_CUT_COST = 30.0
 
 
 
