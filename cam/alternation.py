@@ -20,11 +20,18 @@ from geometry.errors import InputError
 GOLDEN_FRACTION = 0.6180339887498949
 
 
-#: The default pattern: the ``loops`` and ``field`` configurations, whose roads end in different places
-#: (around the holes' junctions, where the field leaves the slice). On the MBB (7 layers) it stacks 0.21
-#: of the fiber seams and 0.35 of the gaps of plain ``A`` (``AB``, branches and loops: 0.38 and 0.53) at
-#: the same alignment f (0.975).
-DEFAULT_PATTERN = "loops,field"
+#: ``--alternate auto``: plan every configuration of the part's most printed slices, score each and
+#: alternate the best pattern that staggers seams (:mod:`cam.alternation_auto`).
+AUTO = "auto"
+
+#: The fixed pair (the default before ``auto``, and what ``auto`` prints when no configuration fits): the
+#: ``loops`` and ``field`` configurations, whose roads end in different places (around the holes' junctions,
+#: where the field leaves the slice). On the MBB (7 layers) it stacks 0.21 of the fiber seams and 0.35 of
+#: the gaps of plain ``A`` (``AB``, branches and loops: 0.38 and 0.53) at the same alignment f (0.975).
+STAGGERED_PAIR = "loops,field"
+
+#: The default pattern.
+DEFAULT_PATTERN = STAGGERED_PAIR
 
 
 @dataclass(frozen=True)
@@ -34,8 +41,8 @@ class AlternationOptions:
     Attributes:
         pattern: ``"A"`` (every layer the first configuration), ``"AB"``,
             ``"ABC"``… (letters index the seeder's configurations in order), or
-            an explicit comma-separated list of configuration names, cycled;
-            default :data:`DEFAULT_PATTERN`.
+            an explicit comma-separated list of configuration names, cycled, or
+            :data:`AUTO` (chosen per part); default :data:`DEFAULT_PATTERN`.
         rotate_seams: rotate closed strands' starts by
             :data:`GOLDEN_FRACTION` of their length per layer.
     """

@@ -56,6 +56,8 @@ class Plan:
         totals: whole-part metrics (see :func:`cam.metrics.total_metrics`).
         continuation: layer changes printed without a cut, and cuts per layer
             and in all (spline planner).
+        alternation: with ``--alternate auto``, the pattern chosen, every configuration's score and
+            why (:func:`cam.alternation_auto.choose`); empty for an explicit pattern.
     """
 
     inputs: Inputs
@@ -67,6 +69,7 @@ class Plan:
     warnings: list[str] = field(default_factory=list)
     totals: dict = field(default_factory=dict)
     continuation: dict = field(default_factory=dict)
+    alternation: dict = field(default_factory=dict)
 
     @property
     def has_toolpath(self) -> bool:
@@ -100,6 +103,7 @@ class Plan:
                 "dropped_slivers": sum(lp.layer.dropped_slivers for lp in self.layers),
             } | self.totals,
             "continuation": dict(self.continuation),
+        } | ({"alternation": dict(self.alternation)} if self.alternation else {}) | {
             "fallbacks": fallback_summary(self),
             "stages_run": list(self.stages_run),
             "timings_s": {k: round(v, 3) for k, v in self.timings.items()},

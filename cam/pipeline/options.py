@@ -5,9 +5,11 @@ missing field.
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 from cam.alternation import DEFAULT_PATTERN
+from cam.alternation_auto import AutoOptions
 from geometry.errors import InputError
 from geometry.parts import Part
 
@@ -69,7 +71,9 @@ class PlanOptions:
         scheduler: a Dask scheduler address (``tcp://host:8786``): the per-slice work runs on its
             workers instead (:mod:`cam.executors`; results do not depend on it either).
         alternate: seeding configuration per layer (see
-            :func:`cam.alternation.layer_configurations`); splines only.
+            :func:`cam.alternation.layer_configurations`), or ``"auto"``: chosen per part by
+            ``auto_alternation`` (:mod:`cam.alternation_auto`); splines only.
+        auto_alternation: the score and the rules ``auto`` chooses by.
         rotate_seams: stagger closed strands' starts between layers.
         phase_shift: on odd layers move every family's offsets by half a road width
             (:func:`cam.alternation.phase_shift_families`); splines only.
@@ -85,6 +89,7 @@ class PlanOptions:
     jobs: int = 1
     scheduler: str | None = None
     alternate: str = DEFAULT_PATTERN
+    auto_alternation: AutoOptions = dataclasses.field(default_factory=AutoOptions)
     rotate_seams: bool = True
     ordering: str = "improved"
     phase_shift: bool = False

@@ -60,7 +60,7 @@ def run_splines(plan: Plan, process, options: PlanOptions, progress=None) -> Non
     fitted and ordered once and reused by every layer that has it. Where fiber cannot be laid the
     layer falls back (:class:`_Fallback`), recorded in ``LayerPlan.fallbacks``.
     """
-    from cam.alternation import GOLDEN_FRACTION, PHASE_FRACTION, layer_configurations, layer_phase
+    from cam.alternation import AUTO, GOLDEN_FRACTION, PHASE_FRACTION, layer_configurations, layer_phase
     from cam.fitting import FitOptions, fit_layers
     from cam.ordering import link_layers, rotate_starts
     from cam.seeding import CONFIGURATIONS, NARROW_PART, SeedOptions
@@ -73,23 +73,81 @@ def run_splines(plan: Plan, process, options: PlanOptions, progress=None) -> Non
     r_min = process.fiber.min_turning_radius
     layers = [lp.layer for lp in plan.layers]
     n = len(layers)
-    configs = layer_configurations(n, options.alternate, CONFIGURATIONS)
     phases = [layer_phase(i, options.phase_shift) for i in range(n)]
     fallback = _Fallback(plan, CONFIGURATIONS)
-
-    # Seed each distinct slice once.
-    t0 = time.perf_counter()
-    distinct = sorted(set(plan.same_as))
     seed_opts = SeedOptions(road_width=w, min_radius=r_min if process.fiber.enabled else 0.0)
-    # each slice only in the configurations its layers print
-    needed = {i: tuple(c for c in CONFIGURATIONS if any(plan.same_as[j] == i and configs[j] == c for j in range(n)))
-              for i in distinct}
-    tick = _ticker(progress, "seed", len(distinct))
-    on_seed = None if tick is None else (lambda j, res: tick(distinct[j], n, ", ".join(
-        f"{k} {len(v.families)} families" for k, v in res[0].items())))
-    seeds = dict(zip(distinct, _map(_seed_job, [(layers[i].polygon, field.for_z(layers[i].z), seed_opts, needed[i])
-                                                for i in distinct], options.workers, on_seed)))
-    plan.timings["seed"] = time.perf_counter() - t0
+    # No reachable-radius search: a family that breaks r_min prints plastic whatever radius it could reach
+    # alone, and the search (a second optimisation per such family) took from seconds to over a minute each
+    # (most of the 8.5 minutes a 750-layer block spent before failing, issue #18); `fiberslice fit` keeps it.
+    fit_opts = FitOptions(min_radius=r_min if process.fiber.enabled else 0.0, reachable_radius=False)
+    kind = FIBER if process.fiber.enabled else PLASTIC
+    # What each stage has done, per distinct slice or (slice, configuration, phase) key: `--alternate auto`
+    # runs the stages on every configuration of a few slices first, and the plan reuses what it chose.
+    seeds: dict = {}
+    fits: dict = {}
+    by_key: dict = {}
+
+    def seed(needed: dict) -> None:
+        """Seed each slice of ``needed`` (slice -> configurations) not seeded yet."""
+        todo = [i for i in sorted(needed) if i not in seeds]
+        t0 = time.perf_counter()
+        tick = _ticker(progress, "seed", len(todo))
+        on_seed = None if tick is None else (lambda j, res: tick(todo[j], n, ", ".join(
+            f"{k} {len(v.families)} families" for k, v in res[0].items())))
+        seeds.update(zip(todo, _map(_seed_job, [(layers[i].polygon, field.for_z(layers[i].z), seed_opts, needed[i])
+                                                for i in todo], options.workers, on_seed)))
+        plan.timings["seed"] = plan.timings.get("seed", 0.0) + time.perf_counter() - t0
+
+    def fit(idx: list[tuple], tick):
+        """fit_layers of the keys ``idx``, announcing each fit as it finishes."""
+        announce = None if tick is None else (lambda j, rep: tick(idx[j][0], n, (
+            f"{idx[j][1]}{' shifted' if idx[j][2] else ''}: f {rep.f_before:.4f} -> {rep.f_after:.4f}, "
+            f"{rep.iterations} evaluations, {rep.seconds:.2f} s" + ("" if rep.constraint_satisfied else
+                                                                    ", breaks r_min"))))
+        return fit_layers([(_shifted(seeds[s][0][c], ph, w, seed_opts, layers[s].polygon), layers[s].polygon)
+                           for s, c, ph in idx], [field.for_z(layers[s].z) for s, _, _ in idx], fit_opts,
+                          jobs=options.workers, on_layer=announce)
+
+    def fit_new(keys: list[tuple]):
+        """Fit the keys not fitted yet; returns the stage's ticker (the fallback's refits count on it)."""
+        todo = [k for k in keys if k not in fits]
+        t0 = time.perf_counter()
+        tick = _ticker(progress, "fit", len(todo), "fits")
+        for shifted in (False, True):  # unshifted first: the order fit_layers' warm-start chains were built in
+            idx = [k for k in todo if bool(k[2]) == shifted]
+            if idx:
+                fits.update(zip(idx, fit(idx, tick)))
+        plan.timings["fit"] = plan.timings.get("fit", 0.0) + time.perf_counter() - t0
+        return tick
+
+    def order(keys: list[tuple], resolved: dict) -> None:
+        """Order each fitted set of ``keys`` not ordered yet (a key with no family: no strands)."""
+        todo = [k for k in keys if k not in by_key and k in resolved and resolved[k][0].families]
+        t0 = time.perf_counter()
+        tick = _ticker(progress, "order", len(todo), "sets")
+        on_order = None if tick is None else (lambda j, res: tick(todo[j][0], n, f"{todo[j][1]}: "
+                                                                                 f"{len(res[0])} strand(s)"))
+        by_key.update(zip(todo, _map(_order_job, [(resolved[k][0], layers[k[0]].polygon, r_min, options.ordering,
+                                                   kind, options.turn_policy, field.for_z(layers[k[0]].z),
+                                                   options.alignment_budget) for k in todo],
+                                     options.workers, on_order)))
+        plan.timings["order"] = plan.timings.get("order", 0.0) + time.perf_counter() - t0
+
+    if options.alternate == AUTO:
+        # Plan every configuration of the slices most layers print, score it, and alternate the best
+        # pattern that staggers seams (cam.alternation_auto); the plan below reuses those seeds, fits, orders.
+        from cam.pipeline.auto import choose_pattern
+
+        pattern, plan.alternation = choose_pattern(plan, process, options, seeds, seed, fit_new, fits, order,
+                                                   by_key, progress)
+    else:
+        pattern = options.alternate
+    configs = layer_configurations(n, pattern, CONFIGURATIONS)
+
+    # Seed each distinct slice once, each only in the configurations its layers print.
+    distinct = sorted(set(plan.same_as))
+    seed({i: tuple(c for c in CONFIGURATIONS if any(plan.same_as[j] == i and configs[j] == c for j in range(n)))
+          for i in distinct})
     configs = fallback.seeded(seeds, configs, phases)
     plan.warnings.extend(_grouped_warnings([(i, msg) for i in distinct for msg in seeds[i][1]
                                             # those parts are fallbacks, warned once (record_plastic_regions)
@@ -99,53 +157,26 @@ def run_splines(plan: Plan, process, options: PlanOptions, progress=None) -> Non
     # Fit each (slice, configuration, phase) once; fit_layers reuses identical keys, warm-starts similar ones.
     # A shifted layer (phase 1) fits the seeded set with its offsets moved by w/2. A key whose configuration
     # seeded no family (no configuration of its slice did) has nothing to fit: no fiber.
-    t0 = time.perf_counter()
     all_keys = sorted({(plan.same_as[i], configs[i], phases[i]) for i in range(n)})
     keys = [k for k in all_keys if seeds[k[0]][0][k[1]].families]
-    # No reachable-radius search: a family that breaks r_min prints plastic whatever radius it could reach
-    # alone, and the search (a second optimisation per such family) took from seconds to over a minute each
-    # (most of the 8.5 minutes a 750-layer block spent before failing, issue #18); `fiberslice fit` keeps it.
-    fit_opts = FitOptions(min_radius=r_min if process.fiber.enabled else 0.0, reachable_radius=False)
-    tick = _ticker(progress, "fit", len(keys), "fits")
+    tick = fit_new(keys)
+    t0 = time.perf_counter()
 
-    def fit(idx: list[tuple], opts):
-        """fit_layers of the keys ``idx``, announcing each fit as it finishes."""
-        announce = None if tick is None else (lambda j, rep: tick(idx[j][0], n, (
-            f"{idx[j][1]}{' shifted' if idx[j][2] else ''}: f {rep.f_before:.4f} -> {rep.f_after:.4f}, "
-            f"{rep.iterations} evaluations, {rep.seconds:.2f} s" + ("" if rep.constraint_satisfied else
-                                                                    ", breaks r_min"))))
-        return fit_layers([(_shifted(seeds[s][0][c], ph, w, seed_opts, layers[s].polygon), layers[s].polygon)
-                           for s, c, ph in idx], [field.for_z(layers[s].z) for s, _, _ in idx], opts,
-                          jobs=options.workers, on_layer=announce)
-
-    fits = {}
-    for shifted in (False, True):  # unshifted first: the order fit_layers' warm-start chains were built in
-        idx = [k for k in keys if bool(k[2]) == shifted]
-        if idx:
-            fits.update(zip(idx, fit(idx, fit_opts)))
     def refit(more: list[tuple]):
+        todo = [k for k in more if k not in fits]  # `auto` may have fitted some already
         if tick is not None:
-            tick.more(len(more))
-        return fit(more, fit_opts)
+            tick.more(len(todo))
+        if todo:
+            fits.update(zip(todo, fit(todo, tick)))
+        return [fits[k] for k in more]
 
-    resolved, configs, phases = fallback.fitted(fits, refit, configs, phases, w)
-    plan.timings["fit"] = time.perf_counter() - t0
+    # only the keys the layers print: configurations scored by `auto` and not chosen are no fallback
+    resolved, configs, phases = fallback.fitted({k: fits[k] for k in keys}, refit, configs, phases, w)
+    plan.timings["fit"] = plan.timings.get("fit", 0.0) + time.perf_counter() - t0
     plan.stages_run.append("fit")
 
-    # Order each fitted set once (a key with no family: no strands).
-    t0 = time.perf_counter()
-    kind = FIBER if process.fiber.enabled else PLASTIC
-    used = sorted({(plan.same_as[i], configs[i], phases[i]) for i in range(n)})
-    to_order = [k for k in used if k in resolved and resolved[k][0].families]
-    tick = _ticker(progress, "order", len(to_order), "sets")
-    on_order = None if tick is None else (lambda j, res: tick(to_order[j][0], n, f"{to_order[j][1]}: "
-                                                                                   f"{len(res[0])} strand(s)"))
-    ordered = _map(_order_job, [(resolved[k][0], layers[k[0]].polygon, r_min, options.ordering, kind,
-                                 options.turn_policy, field.for_z(layers[k[0]].z), options.alignment_budget)
-                                for k in to_order], options.workers, on_order)
-    plan.timings["order"] = time.perf_counter() - t0
+    order(sorted({(plan.same_as[i], configs[i], phases[i]) for i in range(n)}), resolved)
     plan.stages_run.append("order")
-    by_key = dict(zip(to_order, ordered))
 
     strand_layers = []
     for i, lp in enumerate(plan.layers):
