@@ -30,8 +30,8 @@ AUTO = "auto"
 #: the gaps of plain ``A`` (``AB``, branches and loops: 0.38 and 0.53) at the same alignment f (0.975).
 STAGGERED_PAIR = "loops,field"
 
-#: The default pattern.
-DEFAULT_PATTERN = STAGGERED_PAIR
+#: The default pattern: chosen per part.
+DEFAULT_PATTERN = AUTO
 
 
 @dataclass(frozen=True)

@@ -160,8 +160,10 @@ def choose(samples: list[dict], configurations, shortest: float, road_width: flo
     (:func:`pattern_layers`: a layer that carries on into the next saves one). The chosen pattern is, in this
     order of what is given up first: the best-scoring one that staggers seams and keeps f (each of its
     configurations within ``alignment_slack`` of the best configuration's f); else the best-scoring one that
-    staggers seams (f is given up before stagger: the alternation exists for it); else the one that stacks
-    fewest seams per layer; ``fallback`` (a fixed pattern) when no configuration fits.
+    staggers seams (f is given up before stagger: the alternation exists for it); else, when nothing staggers,
+    ``fallback`` (the fixed pair, as planned without ``auto``: nothing is given up for a stagger no pattern
+    reaches) or, if one of its configurations does not fit, the pattern that stacks fewest seams per layer;
+    ``fallback`` too when no configuration fits.
 
     Returns:
         (pattern for :func:`cam.alternation.layer_configurations`, ``{"mode": "auto", "chosen": [names],
@@ -175,13 +177,15 @@ def choose(samples: list[dict], configurations, shortest: float, road_width: flo
         scores[c]["keeps_alignment"] = scores[c]["alignment"] >= best_f - options.alignment_slack - 1e-12
     ranked = sorted(ok, key=lambda c: -scores[c]["score"])  # stable: configuration order on ties
     candidates = [[c] for c in ranked] + [[a, b] for i, a in enumerate(ranked) for b in ranked[i + 1:]]
-    patterns = {}
-    for cand in candidates:
+
+    def figures(cand: list[str]) -> dict:
         fig = pattern_layers(cand, samples, shortest, road_width, rotate, r_min, continuation)
         cover = sum(scores[c]["fiber_cover"] for c in cand) / len(cand)
-        patterns[",".join(cand)] = {"score": round(cover - options.cut_price * fig["cuts_per_layer"], 5),
-                                    "fiber_cover": round(cover, 5), **fig, "staggers": staggers(fig, options),
-                                    "keeps_alignment": all(scores[c]["keeps_alignment"] for c in cand)}
+        return {"score": round(cover - options.cut_price * fig["cuts_per_layer"], 5), "fiber_cover": round(cover, 5),
+                **fig, "staggers": staggers(fig, options),
+                "keeps_alignment": all(scores[c]["keeps_alignment"] for c in cand)}
+
+    patterns = {",".join(cand): figures(cand) for cand in candidates}
     record = {"mode": "auto", "slices": [s["layer"] for s in samples], "scores": scores, "patterns": patterns,
               "weights": asdict(options)}
     if not patterns:
@@ -192,18 +196,26 @@ def choose(samples: list[dict], configurations, shortest: float, road_width: flo
              ([p for p, v in patterns.items() if v["staggers"]],
               f"; no pattern that staggers seams keeps f within {options.alignment_slack:g} of the best "
               f"configuration's ({best_f:.4f})"),
-             (list(patterns), "; no pattern staggers seams: the one that stacks fewest")]
+             (list(patterns), "")]
     for names, caveat in tiers:
         if names:
             break
-    if caveat.startswith("; no pattern staggers"):
+    fixed = next((q for q in patterns if sorted(q.split(",")) == sorted(fallback.split(","))), None)
+    if names is tiers[2][0] and fixed is not None:
+        chosen, caveat = fallback, f"; no pattern staggers seams: printed the fixed pair {fallback}"
+        if fallback not in patterns:  # the same pair, the other configuration first
+            patterns[fallback] = figures(fallback.split(","))
+    elif names is tiers[2][0]:
         low = min(patterns[p]["stacked_per_layer"] for p in names)
         chosen = best([p for p in names if patterns[p]["stacked_per_layer"] <= low + 1e-9])
+        caveat = "; no pattern staggers seams: the one that stacks fewest"
     else:
         chosen = best(names)
     p = patterns[chosen]
     f = [scores[c]["alignment"] for c in chosen.split(",")]
-    runner = max((q for q in names if q != chosen), key=lambda q: patterns[q]["score"], default=None)
+    # the next best of the same tier (none when nothing staggers: the scores did not choose)
+    runner = None if names is tiers[2][0] else max((q for q in names if q != chosen),
+                                                   key=lambda q: patterns[q]["score"], default=None)
     reason = (f"{chosen}{' repeated' if ',' not in chosen else ''} scores {p['score']:.4f} (fiber cover "
               f"{p['fiber_cover']:.3f} less {options.cut_price:g} per cut, {p['cuts_per_layer']:.1f} cuts/layer; "
               f"f {'/'.join(f'{x:.4f}' for x in f)}) with {p['stacked_seams']:.2f} of its seams stacked "

@@ -108,8 +108,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--planner", choices=PLANNERS, default="splines",
                    help="toolpath planner: splines (default) or a baseline (streamlines, poisson, concentric)")
     p.add_argument("--alternate", default=DEFAULT_PATTERN, metavar="PATTERN",
-                   help="seeding configuration per layer: letters A, AB, ABC… (branches, loops, field) or names; "
-                        f"default {DEFAULT_PATTERN}")
+                   help="seeding configuration per layer: auto (default: every configuration planned and scored, "
+                        "the best pattern that staggers seams printed), letters A, AB, ABC… (branches, loops, field) "
+                        "or names")
     p.add_argument("--no-rotate-seams", action="store_true", help="keep closed strands' starts in place between layers")
     p.add_argument("--phase-shift", action="store_true", help="shift every family by half a road width on odd layers")
     p.add_argument("--ordering", choices=("improved", "greedy"), default="improved",

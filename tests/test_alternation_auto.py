@@ -106,7 +106,7 @@ def test_the_best_staggering_pattern_is_chosen_and_every_configuration_scored():
     assert not rec["patterns"]["a"]["staggers"] and "a,c" in rec["reason"]
 
 
-def test_when_no_pattern_keeps_f_and_staggers_stagger_comes_first_then_fewest_stacked_seams():
+def test_when_no_pattern_keeps_f_and_staggers_stagger_comes_first_then_the_fixed_pair():
     lanes = [_line(y) for y in range(0, 20, 2)]
     tilted = [Strand(np.array([[20.0, y], [70.0, y + 20.0]]), FIBER) for y in range(0, 20, 2)]  # f 0.93
     pattern, rec = choose([_sample({"a": lanes, "b": tilted})], ("a", "b"), 30.0, W, True, OPTS, "x,y")
@@ -115,6 +115,9 @@ def test_when_no_pattern_keeps_f_and_staggers_stagger_comes_first_then_fewest_st
     assert not any(v["staggers"] for v in rec["patterns"].values())  # b's ends are a's: every pattern stacks
     low = min(v["stacked_per_layer"] for v in rec["patterns"].values())
     assert rec["patterns"][pattern]["stacked_per_layer"] == low and "stacks fewest" in rec["reason"]
+    # nothing to gain on the stagger: the fixed pair, when its configurations fit, measured as the others
+    pattern, rec = choose([_sample({"a": lanes, "b": lanes[:5]})], ("a", "b"), 30.0, W, True, OPTS, "b,a")
+    assert pattern == "b,a" and "fixed pair" in rec["reason"] and "b,a" in rec["patterns"]
 
 
 def test_a_layer_carried_into_the_next_saves_its_cut():
