@@ -86,12 +86,21 @@ def run_splines(plan: Plan, process, options: PlanOptions, progress=None) -> Non
     seeds: dict = {}
     fits: dict = {}
     by_key: dict = {}
+    tickers: dict = {}
+
+    def ticker(stage: str, total: int, what: str = "slices"):
+        """The stage's progress counter, one per stage however many times it runs (``auto`` runs it twice)."""
+        if stage not in tickers:
+            tickers[stage] = _ticker(progress, stage, total, what)
+        elif tickers[stage] is not None:
+            tickers[stage].more(total)
+        return tickers[stage]
 
     def seed(needed: dict) -> None:
         """Seed each slice of ``needed`` (slice -> configurations) not seeded yet."""
         todo = [i for i in sorted(needed) if i not in seeds]
         t0 = time.perf_counter()
-        tick = _ticker(progress, "seed", len(todo))
+        tick = ticker("seed", len(todo))
         on_seed = None if tick is None else (lambda j, res: tick(todo[j], n, ", ".join(
             f"{k} {len(v.families)} families" for k, v in res[0].items())))
         seeds.update(zip(todo, _map(_seed_job, [(layers[i].polygon, field.for_z(layers[i].z), seed_opts, needed[i])
@@ -112,7 +121,7 @@ def run_splines(plan: Plan, process, options: PlanOptions, progress=None) -> Non
         """Fit the keys not fitted yet; returns the stage's ticker (the fallback's refits count on it)."""
         todo = [k for k in keys if k not in fits]
         t0 = time.perf_counter()
-        tick = _ticker(progress, "fit", len(todo), "fits")
+        tick = ticker("fit", len(todo), "fits")
         for shifted in (False, True):  # unshifted first: the order fit_layers' warm-start chains were built in
             idx = [k for k in todo if bool(k[2]) == shifted]
             if idx:
@@ -124,7 +133,7 @@ def run_splines(plan: Plan, process, options: PlanOptions, progress=None) -> Non
         """Order each fitted set of ``keys`` not ordered yet (a key with no family: no strands)."""
         todo = [k for k in keys if k not in by_key and k in resolved and resolved[k][0].families]
         t0 = time.perf_counter()
-        tick = _ticker(progress, "order", len(todo), "sets")
+        tick = ticker("order", len(todo), "sets")
         on_order = None if tick is None else (lambda j, res: tick(todo[j][0], n, f"{todo[j][1]}: "
                                                                                  f"{len(res[0])} strand(s)"))
         by_key.update(zip(todo, _map(_order_job, [(resolved[k][0], layers[k[0]].polygon, r_min, options.ordering,
