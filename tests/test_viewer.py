@@ -86,6 +86,20 @@ def test_page_holds_every_road_and_shares_reused_layers(planned):
     assert view["paths"]["n"] < total  # reused layers' polylines stored once
 
 
+def test_the_default_alternation_chose_a_pattern_that_staggers_the_mbbs_seams(planned):
+    """``--alternate auto`` (the default) on the MBB, this suite's one default plan: the pattern it chose
+    staggers seams by its rule (at most half a layer's fiber seams on those below), the report measures what
+    auto measured, and it lays more fiber than the fixed pair's configurations' mean."""
+    report = json.loads((planned / "too.report.json").read_text())
+    alt = report["alternation"]
+    chosen = ",".join(alt["chosen"])
+    assert alt["patterns"][chosen]["staggers"] and alt["patterns"][chosen]["keeps_alignment"]
+    assert report["totals"]["stacked_seams"] <= alt["weights"]["max_stacked_seams"] + 0.05
+    assert report["totals"]["stacked_seams"] == pytest.approx(alt["patterns"][chosen]["stacked_seams"], abs=0.05)
+    fixed = (alt["scores"]["loops"]["fiber_share"] + alt["scores"]["field"]["fiber_share"]) / 2
+    assert report["totals"]["fiber_share"] >= fixed - 0.01
+
+
 def test_view_command_from_report_and_from_gcode(planned, tmp_path):
     report = json.loads((planned / "too.report.json").read_text())
     out = tmp_path / "again.html"
