@@ -209,3 +209,21 @@ def test_auto_staggers_the_seams_it_prints(ring_auto):
     frac = stacked_seams(below, above, W)
     seams = sum(1 if s.closed else 2 for s in above)
     assert frac <= OPTS.max_stacked_seams or frac * seams <= OPTS.seam_allowance + 1e-9
+
+
+def test_the_scored_slices_are_those_most_layers_print():
+    from cam.pipeline.auto import scored_slices
+
+    assert scored_slices([0, 0, 2, 2, 2, 5, 6, 6], 2) == [0, 2]  # 3 and 2 layers; 6 ties 0 and loses on index
+    assert scored_slices([0, 1], 3) == [0, 1]
+
+
+def test_with_fiber_off_auto_prints_the_fixed_pair_without_planning():
+    from cam.alternation import STAGGERED_PAIR
+    from cam.pipeline.auto import choose_pattern
+    from cam.process import load_process, process_from_dict
+
+    process = process_from_dict({"fiber": {"enabled": False}}, base=load_process(None))
+    never = lambda *a, **k: pytest.fail("planned with fiber off")  # noqa: E731
+    pattern, rec = choose_pattern(None, process, None, {}, never, never, {}, never, {})
+    assert pattern == STAGGERED_PAIR and rec["chosen"] == STAGGERED_PAIR.split(",") and "fiber off" in rec["reason"]
