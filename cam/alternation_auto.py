@@ -28,6 +28,8 @@ class AutoOptions:
     Attributes:
         cut_price: fiber cover (fraction of the fiber region under fiber) one cut per layer costs. Trades
             fiber laid against cuts: at 0.005 ten more cuts per layer must buy 5 % more of the region in fiber.
+            None (the default): the plan's ``--cut-cost`` (mm of fiber one cut is worth) × w over the scored
+            slices' mean fiber-region area, so joining and alternation price a cut alike.
         alignment_slack: f (eq. 5) a candidate's fiber may fall below the best configuration's. Trades
             alignment against fiber and cuts: the score never buys fiber with more than this much f (on the
             MBB the three configurations' f spread over 0.009: 0.01 lets each stand on its fiber and cuts).
@@ -41,7 +43,7 @@ class AutoOptions:
             Trades planning time against a choice that sees every slice of the part.
     """
 
-    cut_price: float = 0.005
+    cut_price: float | None = None
     alignment_slack: float = 0.01
     max_stacked_seams: float = 0.5
     seam_allowance: float = 2.0

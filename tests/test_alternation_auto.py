@@ -17,7 +17,7 @@ from cam.alternation_auto import AutoOptions, choose, configuration_score, patte
 from cam.strands import FIBER, PLASTIC, Strand
 
 W = 0.9
-OPTS = AutoOptions()
+OPTS = AutoOptions(cut_price=0.005)  # the price the plan derives from --cut-cost, given here
 
 
 class _Along:

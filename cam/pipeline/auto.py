@@ -57,6 +57,13 @@ def choose_pattern(plan: Plan, process, options, seeds: dict, seed, fit_new, fit
         samples.append({"layer": s, "weight": plan.same_as.count(s), "polygon": layer.polygon,
                         "area": float(layer.polygon.area),
                         "height": layer.height, "field": field.for_z(layer.z), "strands": strands, "why": why})
+    if auto.cut_price is None:  # one price per cut: --cut-cost's mm of fiber, as a share of the scored region
+        import dataclasses
+
+        weight = sum(x["weight"] for x in samples)
+        area = sum(x["weight"] * x["area"] for x in samples) / weight if weight else 0.0
+        price = options.cut_cost * process.process.road_width / area if area > 0 else 0.0
+        auto = dataclasses.replace(auto, cut_price=round(price, 6))
     pattern, record = choose(samples, CONFIGURATIONS, process.fiber.shortest_strand, process.process.road_width,
                              options.rotate_seams, auto, STAGGERED_PAIR, r_min=process.fiber.min_turning_radius,
                              continuation=process.machine.allow_layer_continuation)
