@@ -120,7 +120,7 @@ def test_closed_travel_node_rules():
 
 def test_pruned_graph_gives_fewer_strands_than_unpruned_on_mbb_like_set():
     fs = mbb_like()
-    strands, rep = GreedyTSP(OrderingOptions(start_point=(0.0, 0.0))).order_with_report(fs)
+    strands, rep = GreedyTSP(OrderingOptions(start_point=(0.0, 0.0), compare_unpruned=True)).order_with_report(fs)
     assert rep.unpruned_strands is not None and rep.strands < rep.unpruned_strands
     assert rep.edges["total"] < rep.edges_unpruned["total"]
     assert rep.strands == len(strands) and rep.cuts == len(strands) - 1

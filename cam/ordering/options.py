@@ -66,7 +66,8 @@ class OrderingOptions:
             distance outside it and ``"auto"`` prefers the policy that leaves it least.
         start_point: where the nozzle is before the layer (the walk starts at the viable node
             nearest to it); default the lower-left corner of the nodes' bounding box.
-        compare_unpruned: also order the unpruned graph and put its result in the report.
+        compare_unpruned: also order the unpruned graph and put its result in the report (opt-in: it orders
+            the layer a second time for figures only the pruning's tests and ``tools/bench_ordering.py`` read).
         max_starts: :class:`ImprovedTSP` tries at most this many start nodes.
         kind: strand kind to emit, ``"fiber"`` or ``"plastic"``.
         use_spans: families with ``tags["spans"]`` (kept pieces from :mod:`cam.seeding`) are printed
@@ -110,7 +111,7 @@ class OrderingOptions:
     chord_tol: float = 0.01
     boundary: object | None = None
     start_point: tuple[float, float] | None = None
-    compare_unpruned: bool = True
+    compare_unpruned: bool = False  # True: the report's unpruned figures, for about a quarter more ordering time
     max_starts: int = 64
     kind: str = FIBER
     use_spans: bool = True

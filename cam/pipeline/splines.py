@@ -30,7 +30,7 @@ def _order_job(args):
     t0 = time.perf_counter()
     # The layer's field prices each connection's misalignment exactly (against the alignment budget).
     strands, rep = order_layer(fitted, strategy, OrderingOptions(r_min=r_min, boundary=polygon, kind=kind,
-                                                                 compare_unpruned=True, turn_policy=policy,
+                                                                 turn_policy=policy,
                                                                  field=field, budget_alignment=budget))
     return strands, rep.to_dict(), time.perf_counter() - t0
 
