@@ -550,6 +550,8 @@ def test_fit_layers_reuses_identical_layers_and_does_not_depend_on_jobs():
     cached = [rep.cached for _, rep in r1]
     assert cached == [False, False, True, False, True]
     assert r1[3][1].warm_started and not r1[0][1].warm_started
+    assert r1[3][1].warm_started_from == 0 and r1[0][1].warm_started_from is None  # the first layer of its chain
+    assert r2[3][1].warm_started_from == 0
     assert np.array_equal(r1[2][0].families[0].root.params(), r1[0][0].families[0].root.params())
 
 

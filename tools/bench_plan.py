@@ -14,9 +14,9 @@ MBB default ≤ 4 s, a tall part ≤ 0.5 s per distinct slice on 2 cores, and a 
 
 ``--profile`` runs each case once in this process under cProfile and prints, per case, the stage seconds and the
 functions with the most own time (``tottime``) and the pipeline functions with the most cumulative time.
-``--tall`` plans ``fixtures/real/drafted_boss.stl`` (drafted 5°, every layer distinct, 30 mm tall) at layer
-heights giving 10, 50 and 200 distinct slices on 2 cores (``--jobs 2``) and reports seconds per distinct slice
-and the peak RSS of the 200-slice run (``ru_maxrss`` of the child). Not run by the tests.
+``--tall`` plans ``fixtures/real/drafted_boss.stl`` (drafted 5°, every layer distinct) stretched to 50 mm and cut
+to 10, 50 and 200 layers of 0.25 mm, on 2 cores (``--jobs 2``), and reports seconds per distinct slice and the
+peak RSS (``ru_maxrss`` of the children). Not run by the tests.
 """
 
 from __future__ import annotations
@@ -45,8 +45,9 @@ CASES = {
 }
 STAGES = ("slice", "field", "seed", "fit", "order", "gap_fill", "metrics", "gcode", "view")
 TALL = "fixtures/real/drafted_boss.stl"  # 30 mm tall, walls drafted 5°: every layer is a distinct slice
-TALL_HEIGHT = 30.0
-TALL_SLICES = (10, 50, 200)  # distinct slices; the layer height is 30 mm / n
+TALL_HEIGHT = 50.0  # mm, the boss stretched in z to it (the issue's "50 mm tall at 0.25 mm")
+TALL_LAYER = 0.25  # mm
+TALL_SLICES = (10, 50, 200)  # layers, the part cut at n × TALL_LAYER
 PER_SLICE_TARGET = 0.5  # s per distinct slice on 2 cores, end to end
 
 
@@ -141,28 +142,47 @@ def profile(names: list[str], top: int) -> None:
         print()
 
 
-def tall() -> bool:
-    """The slope table: the drafted boss at 10, 50 and 200 distinct slices on 2 cores, end to end."""
-    print("| distinct slices | layer height mm | wall s | s per distinct slice | warm-started fits | "
-          + " | ".join(STAGES) + " | peak RSS MB | f | strands (fiber) | void |")
-    print("|---|---|---|---|---|" + "---|" * len(STAGES) + "---|---|---|---|")
-    per = []
+def tall_parts(directory: Path) -> list[tuple[int, Path]]:
+    """The drafted boss stretched to :data:`TALL_HEIGHT` (z × 50/30: its 5° draft becomes about 3°) and cut at
+    the heights giving :data:`TALL_SLICES` layers of :data:`TALL_LAYER` mm, as STL files in ``directory``."""
+    import trimesh
+
+    mesh = trimesh.load(ROOT / TALL, force="mesh")
+    mesh.apply_scale([1.0, 1.0, TALL_HEIGHT / float(mesh.bounds[1][2] - mesh.bounds[0][2])])
+    lo, hi = mesh.bounds
+    out = []
     for n in TALL_SLICES:
-        h = TALL_HEIGHT / n
-        r = run_cli([TALL, "--jobs", "2", "--layer-height", f"{h:.4g}"])
-        t, tot = r["t"], r["totals"]
-        per.append(t["wall"] / r["distinct"])
-        rss = "" if r["rss_mb"] is None else f"{r['rss_mb']:.0f}"
-        print(f"| {r['distinct']} | {h:.4g} | {t['wall']:.1f} | {per[-1]:.2f} | {r['warm']} | "
-              + " | ".join(f"{t.get(s, 0.0):.1f}" for s in STAGES)
-              + f" | {rss} | {tot.get('alignment')} | {tot.get('strands')} ({tot.get('fiber_strands')}) | {tot.get('void')} |")
+        top = n * TALL_LAYER
+        box = trimesh.creation.box(bounds=[[lo[0] - 1, lo[1] - 1, lo[2] - 1], [hi[0] + 1, hi[1] + 1, top]])
+        path = directory / f"drafted_boss_{n}.stl"
+        mesh.intersection(box, engine="manifold").export(path)
+        out.append((n, path))
+    return out
+
+
+def tall() -> bool:
+    """The slope table: the stretched drafted boss cut to 10, 50 and 200 layers, on 2 cores, end to end."""
+    print("| layers | distinct slices | wall s | s per distinct slice | warm-started fits | "
+          + " | ".join(STAGES) + " | other | peak RSS MB | f | strands (fiber) | void |")
+    print("|---|---|---|---|---|" + "---|" * len(STAGES) + "---|---|---|---|---|")
+    per = []
+    with tempfile.TemporaryDirectory() as tmp:
+        for n, path in tall_parts(Path(tmp)):
+            r = run_cli([str(path), "--field", "contour", "--jobs", "2", "--layer-height", str(TALL_LAYER)])
+            t, tot = r["t"], r["totals"]
+            per.append(t["wall"] / r["distinct"])
+            rss = "" if r["rss_mb"] is None else f"{r['rss_mb']:.0f}"
+            print(f"| {r['layers']} | {r['distinct']} | {t['wall']:.1f} | {per[-1]:.2f} | {r['warm']} | "
+                  + " | ".join(f"{t.get(s, 0.0):.1f}" for s in STAGES) + f" | {t['other']:.1f}"
+                  + f" | {rss} | {tot.get('alignment')} | {tot.get('strands')} ({tot.get('fiber_strands')}) | "
+                  f"{tot.get('void')} |")
     print()
-    slope = (per[-1] - per[-2]) if len(per) > 1 else 0.0
-    print(f"`{TALL}` (30 mm tall, walls drafted 5°, every layer a distinct slice), `--jobs 2`, the layer height set "
-          f"to 30 mm / n. Per distinct slice: {', '.join(f'{p:.2f}' for p in per)} s "
-          f"(target ≤ {PER_SLICE_TARGET} s on 2 cores); change from {TALL_SLICES[-2]} to {TALL_SLICES[-1]} slices "
-          f"{slope:+.2f} s per slice. Peak RSS: the largest resident set of the CLI process and its workers "
-          "seen so far (ru_maxrss of the children; the workers' own peaks are smaller).")
+    print(f"`{TALL}` (walls drafted 5°, every layer a distinct slice) stretched to {TALL_HEIGHT:g} mm and cut at "
+          f"{', '.join(f'{n * TALL_LAYER:g}' for n in TALL_SLICES)} mm, layers of {TALL_LAYER} mm, `--field contour --jobs 2`. "
+          f"Per distinct slice: {', '.join(f'{p:.2f}' for p in per)} s (target ≤ {PER_SLICE_TARGET} s on 2 cores). "
+          "Peak RSS: ru_maxrss of the largest child process so far (the CLI or one of its workers), empty when "
+          "no run so far exceeded an earlier one. *Warm-started fits*: layers whose report says "
+          "`planner.fit.warm_started` (started from the fit of the layer in `warm_started_from`).")
     return per[-1] <= PER_SLICE_TARGET
 
 

@@ -92,10 +92,13 @@ def _fit_chain(task, on_layer=None):
     items, options, warm, index = task
     out = []
     prev = None
+    prev_i = None
     for i, (fs, boundary, fld) in zip(index, items):
         fitted, rep = fit_families(fs, fld, options, boundary, start=prev if warm else None)
+        if rep.warm_started:
+            rep.warm_started_from = prev_i
         out.append((fitted, rep))
-        prev = fitted
+        prev, prev_i = fitted, i
         if on_layer is not None:
             on_layer(i, rep)
         elif _PROGRESS_QUEUE is not None:

@@ -58,6 +58,8 @@ class FitReport:
         message: "" when feasible, else which family cannot reach r_min and the largest radius it can.
         families: per-family details.
         warm_started, cached: whether the fit started from a previous solution / was reused.
+        warm_started_from: the layer whose solution it started from (:func:`cam.fitting.fit_layers`: its
+            index in the input; a plan's report: that layer's index), None when not warm-started.
         n_variables, n_constraints: problem size.
         backed_off: families the solver left below r_min although the start kept it, moved back toward
             the start until they keep it (0 when the solver's point was kept).
@@ -80,6 +82,7 @@ class FitReport:
     families: list[FamilyFitReport]
     warm_started: bool = False
     cached: bool = False
+    warm_started_from: int | None = None
     n_variables: int = 0
     n_constraints: int = 0
     backed_off: int = 0

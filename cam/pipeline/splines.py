@@ -114,9 +114,13 @@ def run_splines(plan: Plan, process, options: PlanOptions, progress=None) -> Non
             f"{idx[j][1]}{' shifted' if idx[j][2] else ''}: f {rep.f_before:.4f} -> {rep.f_after:.4f}, "
             f"{rep.iterations} evaluations, {rep.seconds:.2f} s" + ("" if rep.constraint_satisfied else
                                                                     ", breaks r_min"))))
-        return fit_layers([(_shifted(seeds[s][0][c], ph, w, seed_opts, layers[s].polygon), layers[s].polygon)
-                           for s, c, ph in idx], [field.for_z(layers[s].z) for s, _, _ in idx], opts,
-                          jobs=options.workers, on_layer=announce)
+        out = fit_layers([(_shifted(seeds[s][0][c], ph, w, seed_opts, layers[s].polygon), layers[s].polygon)
+                          for s, c, ph in idx], [field.for_z(layers[s].z) for s, _, _ in idx], opts,
+                         jobs=options.workers, on_layer=announce)
+        for _, rep in out:  # the report names the layer a fit was warm-started from, not its place in idx
+            if rep.warm_started_from is not None:
+                rep.warm_started_from = idx[rep.warm_started_from][0]
+        return out
 
     fits = {}
     for shifted in (False, True):  # unshifted first: the order fit_layers' warm-start chains were built in
