@@ -339,3 +339,26 @@ def test_per_layer_warnings_are_one_line_per_kind():
     assert len(lines) == 2
     assert lines[0].startswith("4 layers: boundary with 5006 vertices") and "layers 6–8, 12" in lines[0]
     assert lines[1] == "layer 3: something else"
+
+
+def test_the_report_says_which_layers_were_warm_started_and_from_where():
+    """Two slabs 1 % apart in one configuration: the upper slice's fit starts from the lower one's, and its
+    report names that layer; the first layer of the chain starts cold."""
+    import shapely
+
+    from cam.pipeline import Inputs, LayerPlan, Plan
+    from cam.pipeline.splines import run_splines
+    from geometry.field import OrientationField
+    from geometry.parts import Part
+    from geometry.slicing import Layer
+
+    process = load_process("cfc_marlin")
+    h = process.process.layer_height
+    slabs = [shapely.box(0, 0, 40, 12), shapely.box(0, 0, 40, 12.12)]
+    part = Part(source="slabs", kind="mesh", mesh=None, too=None, outline=slabs[1])
+    inputs = Inputs(part=part, field=OrientationField.uniform(0.0), field_source=None)
+    result = Plan(inputs, [LayerPlan(Layer(i, (i + 0.5) * h, h, s)) for i, s in enumerate(slabs)], [0, 1])
+    run_splines(result, process, PlanOptions(alternate="A"))
+    fits = [lp.info["fit"] for lp in result.layers]
+    assert not fits[0]["warm_started"] and fits[0]["warm_started_from"] is None
+    assert fits[1]["warm_started"] and fits[1]["warm_started_from"] == 0
