@@ -47,6 +47,7 @@ nav:
       - Metrics: stages/metrics.md
       - Baselines: stages/baselines.md
   - Fixtures: fixtures.md
+  - Performance: performance.md
   - Measured:
       - Overview: measured/index.md
       - Comparison: measured/compare.md
@@ -57,6 +58,9 @@ nav:
       - Fitting: measured/fitting.md
       - Ordering: measured/ordering.md
       - Metrics: measured/metrics.md
+      - Plan speed: measured/plan.md
+      - Plan profile: measured/plan-profile.md
+      - Plan speed per slice: measured/plan-tall.md
       - G-code: measured/gcode.md
       - Bézier: measured/bezier.md
       - Medial axis: measured/medial-axis.md

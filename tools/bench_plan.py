@@ -124,7 +124,8 @@ def profile(names: list[str], top: int) -> None:
             return f"`{file}:{line}({fn})`"
 
         print(f"### {name}: `fiberslice plan {' '.join(args)}`\n")
-        print(f"{total:.1f} s under cProfile (the profiler roughly doubles pure-Python time).\n")
+        print(f"{total:.1f} s under cProfile, which slows pure-Python code more than GEOS and NumPy: read the "
+              "seconds as shares. The cases run in one process, so only the first pays the imports.\n")
         print("Most own time (tottime):\n")
         print("| function | calls | own s | cumulative s |")
         print("|---|---|---|---|")

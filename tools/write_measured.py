@@ -90,6 +90,25 @@ PAGES: dict[str, Page] = {
         ("{python}", "tools/bench_metrics.py"),
         "CPU seconds of the plan's metrics stage (`cam.pipeline.measure`) on the MBB default plan and the "
         "contour plate, and seconds per call of each metric function. Target ≤ 1.5 s on the MBB."),
+    "plan": Page(
+        "Plan speed",
+        ("{python}", "tools/bench_plan.py", "--repeat", "3"),
+        "`fiberslice plan` end to end in a fresh process per run, as a new user runs it: wall seconds of the "
+        "whole command and the report's `timings_s` per stage; *other* is the wall time outside the stages "
+        "(Python imports, loading the part, the preview PNG, writing the files). Minimum of 3 runs per column. "
+        "Targets (issue 21): the plate with a hole ≤ 5 s on one core, the MBB default ≤ 4 s. Where the time "
+        "goes: [Performance](../performance.md)."),
+    "plan-profile": Page(
+        "Plan profile",
+        ("{python}", "tools/bench_plan.py", "--profile"),
+        "One `fiberslice plan` per case in one process under cProfile: the functions with the most own time, "
+        "and fiberslice's functions with the most cumulative time (a function's cumulative time includes "
+        "what it calls, so the rows nest). Read with [Performance](../performance.md)."),
+    "plan-tall": Page(
+        "Plan speed per distinct slice",
+        ("{python}", "tools/bench_plan.py", "--tall"),
+        "A part whose every layer is a distinct slice, planned end to end on 2 cores at 10, 50 and 200 layers: "
+        "the cost of one more slice as the part grows (issue 21: ≤ 0.5 s per distinct slice, flat)."),
     "gcode": Page(
         "G-code writer speed",
         ("{python}", "tools/bench_gcode.py"),
