@@ -35,7 +35,7 @@ def _order_job(args):
     t0 = time.perf_counter()
     # The layer's field prices each connection's misalignment exactly (against the alignment budget).
     strands, rep = order_layer(fitted, strategy, OrderingOptions(r_min=r_min, boundary=polygon, kind=kind,
-                                                                 compare_unpruned=True, turn_policy=policy,
+                                                                 turn_policy=policy,
                                                                  field=field, budget_alignment=budget))
     rep = rep.to_dict()
     if join_options is not None:  # fiber only: plastic roads have no cuts to save
@@ -127,9 +127,13 @@ def run_splines(plan: Plan, process, options: PlanOptions, progress=None) -> Non
             f"{idx[j][1]}{' shifted' if idx[j][2] else ''}: f {rep.f_before:.4f} -> {rep.f_after:.4f}, "
             f"{rep.iterations} evaluations, {rep.seconds:.2f} s" + ("" if rep.constraint_satisfied else
                                                                     ", breaks r_min"))))
-        return fit_layers([(_shifted(seeds[s][0][c], ph, w, seed_opts, layers[s].polygon), layers[s].polygon)
-                           for s, c, ph in idx], [field.for_z(layers[s].z) for s, _, _ in idx], fit_opts,
-                          jobs=options.workers, on_layer=announce)
+        out = fit_layers([(_shifted(seeds[s][0][c], ph, w, seed_opts, layers[s].polygon), layers[s].polygon)
+                          for s, c, ph in idx], [field.for_z(layers[s].z) for s, _, _ in idx], fit_opts,
+                         jobs=options.workers, on_layer=announce)
+        for _, rep in out:  # the report names the layer a fit was warm-started from, not its place in idx
+            if rep.warm_started_from is not None:
+                rep.warm_started_from = idx[rep.warm_started_from][0]
+        return out
 
     def fit_new(keys: list[tuple]):
         """Fit the keys not fitted yet; returns the stage's ticker (the fallback's refits count on it)."""
