@@ -418,9 +418,14 @@ def cmd_plan(args) -> int:
     fld = None if result.inputs.field is None else result.inputs.field.for_z(lp.layer.z)
     if lp.strands:
         extra = f", {len(lp.gap_fill)} gap-fill road(s)" if lp.gap_fill else ""
+        align = lp.metrics.get("alignment")
+        # a floor, roof or plastic-only layer has no planner roads to measure: say what it prints instead
+        what = (f"f = {align}, {lp.metrics.get('strands')} strand(s) ({lp.metrics.get('fiber_strands', 0)} fiber)"
+                if align is not None else "no fiber: " + ", ".join(
+                    f"{r.replace('_', ' ')} {v:.0f} mm" for r, v in (lp.metrics.get("length_by_role_mm") or {}).items()
+                    if v and r != "fiber"))
         plot_toolpath(preview_path, lp.layer, lp.planned, fld, process.process.road_width,
-                      title=f"{Path(args.part).name}: {args.planner}, layer {lp.layer.index}, "
-                            f"f = {lp.metrics.get('alignment')}, {lp.metrics.get('strands')} strand(s){extra}",
+                      title=f"{Path(args.part).name}: {args.planner}, layer {lp.layer.index}, {what}{extra}",
                       gap_fill=lp.gap_fill, structure=lp.walls)
     else:
         plot_layers([lp.layer], preview_path, field=result.inputs.field, title=f"{Path(args.part).name}: preview")
