@@ -55,6 +55,7 @@ nav:
       - Continuity: measured/continuity.md
       - Alternation study: measured/study-alternation.md
       - Alignment budget: measured/study-budget.md
+      - Cut cost: measured/study-cut-cost.md
       - Budget per configuration: measured/study-budget-configs.md
       - Seeding: measured/seeding.md
       - Fitting: measured/fitting.md

@@ -36,6 +36,7 @@ class Page:
     about: str  # one paragraph: what is measured, units, machine notes
     result: str | None = None  # file in {out} holding the table (else: stdout)
     text: bool = False  # output is fixed-width text, not Markdown
+    figure: str | None = None  # file in {out} copied beside the page as img/<name>.png and shown under it
 
 
 FS = ("{python}", "-m", "cam.cli", "-q")
@@ -66,6 +67,14 @@ PAGES: dict[str, Page] = {
         FS + ("study", "fixtures/mbb/too.npz", "--alternate", "A,field,loops+field", "--vary",
               "alignment-budget=0,0.004", "--jobs", "2", "--out-dir", "{out}"),
         "Each single configuration against the default alternation, with no budget and the default one."),
+    "study-cut-cost": Page(
+        "Cut cost and the front on the default part",
+        FS + ("study", "fixtures/mbb/too.npz", "--alternate", "loops+field", "--vary", "cut-cost=0,30,1000",
+              "min-radius=3,0.25", "--jobs", "2", "--out-dir", "{out}"),
+        "The price of one fiber cut in the joining after ordering (`--cut-cost`, mm; 0: no joins, default 30), "
+        "at the default r_min 3 mm and the paper's 0.25 mm, with the default process otherwise. The study's "
+        "figure draws the front: fiber strands per layer against f of the fiber and against fiber share.",
+        figure="too.study.png"),
     "continuity": Page(
         "Continuity: fiber strands, fiber share and the baselines",
         ("{python}", "tools/bench_continuity.py"),
@@ -135,7 +144,7 @@ PAGES: dict[str, Page] = {
 }
 
 
-def _run(page: Page) -> tuple[str, float]:
+def _run(page: Page, name: str = "") -> tuple[str, float]:
     with tempfile.TemporaryDirectory() as out:
         argv = [a.format(python=sys.executable, out=out) for a in page.argv]
         env = dict(os.environ, PYTHONPATH=str(ROOT))
@@ -145,6 +154,12 @@ def _run(page: Page) -> tuple[str, float]:
         if proc.returncode not in (0, 1):  # the benches exit 1 when a target is missed: that is a result
             raise SystemExit(f"{' '.join(argv)} failed ({proc.returncode}):\n{proc.stderr}")
         body = (Path(out) / page.result).read_text(encoding="utf-8") if page.result else proc.stdout
+        if page.figure:
+            import shutil
+
+            (MEASURED / "img").mkdir(exist_ok=True)
+            shutil.copyfile(Path(out) / page.figure, MEASURED / "img" / f"{name}.png")
+            body += f"\n\n![{page.title}](img/{name}.png)\n"
     return body, seconds
 
 
@@ -200,7 +215,7 @@ def main(argv: list[str] | None = None) -> int:
         if name not in PAGES:
             ap.error(f"unknown page {name!r}; known: {', '.join(PAGES)}, params")
         page = PAGES[name]
-        body, seconds = _run(page)
+        body, seconds = _run(page, name)
         stamp = f"{datetime.date.today().isoformat()}, {seconds:.0f} s wall on a shared 2-core machine"
         (MEASURED / f"{name}.md").write_text(render(name, page, body, stamp), encoding="utf-8")
         print(f"wrote docs/measured/{name}.md ({seconds:.0f} s)")
