@@ -783,3 +783,21 @@ def test_report_of_a_straight_road_is_valid_json():
     d = rep.to_dict()
     json.dumps(d, allow_nan=False)
     assert d["turns"]["min_radius"] is None and d["strands"] == 1
+
+
+def test_by_default_no_connection_lays_fiber_outside_the_part():
+    """Lanes that run to a free edge: the default budget lets no U-turn bulge beyond it (issue 19: no fiber
+    outside the slice), while with room past the ends the same lanes do turn back."""
+    w, r_min, n, length = 0.9, 3.0, 10, 200.0  # long lanes: 2 % of their deposit would buy four turns outside
+    fam = spanned(straight_family(n, w, length), {k: [[0.0, 3.0]] for k in range(n)})
+    fs = FamilySet([fam])
+    lo, hi = -n * w, n * w  # the offsets lie on one side of the root, whichever: room across, none along
+    tight = shapely.box(-0.5, lo, length + 0.5, hi)  # the lane ends 0.5 mm from the edges
+    strands, rep = GreedyTSP(OrderingOptions(r_min=r_min, boundary=tight, compare_unpruned=False,
+                                             budget_alignment=None)).order_with_report(fs)
+    inside = tight.buffer(0.5 * w + 1e-6)
+    assert all(inside.contains(shapely.LineString(s.path())) for s in strands if len(s.points) > 1)
+    roomy = shapely.box(-10, lo - 10, length + 10, hi + 10)
+    more, _ = GreedyTSP(OrderingOptions(r_min=r_min, boundary=roomy, compare_unpruned=False,
+                                        budget_alignment=None)).order_with_report(fs)
+    assert len(more) < len(strands)  # the turns exist; only the edge stops them

@@ -6,7 +6,7 @@ A layer's families become a graph whose roads are the Bézier segments of their 
 connections (U-turns, lane changes, bridges, joins, links) and by travel between pruned travel nodes;
 a greedy walk covers every road once, each connection keeping the minimum turning radius r_min and,
 with ``turn_policy="auto"``, priced against the layer's damage budget (overlap +3 % of the slice,
-outside +2 %, alignment f −0.004; unguarded, ``"auto"`` is the policy with the fewest strands whose
+outside 0: none, alignment f −0.004; unguarded, ``"auto"`` is the policy with the fewest strands whose
 turns all respect r_min, then the smallest excursion beyond the part or the ends). The walk is
 realised as polylines within ``chord_tol`` (0.01 mm) of the splines and arcs.
 

@@ -5,7 +5,7 @@ overlap with the roads other than the two it joins (and with itself), area outsi
 misalignment against the orientation field measured so that the used connections' sum stays within
 the alignment budget exactly when f(roads + connections) ≥ f₀ − ``budget_alignment``. The layer's
 damage budget (:class:`_Budget`, ``OrderingOptions.budget_*``: overlap +3 % of the slice, outside
-+2 %, alignment f −0.004) is what the walk spends (:meth:`OrderingStrategy._spend_budget`);
+0 (none), alignment f −0.004) is what the walk spends (:meth:`OrderingStrategy._spend_budget`);
 :func:`_spent` totals what a walk's connections spend, their roads' overlap with each other included.
 Units: mm, mm².
 """

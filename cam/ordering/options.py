@@ -19,8 +19,10 @@ DEFAULT_ALIGNMENT_BUDGET = 0.004
 #: Overlap the guarded connections may add, share of the slice area: more buys fewer cuts with fiber laid twice.
 DEFAULT_OVERLAP_BUDGET = 0.03
 #: Area the guarded connections may add outside the slice, share of the deposited area: more buys fewer cuts
-#: with fiber beyond the part.
-DEFAULT_OUTSIDE_BUDGET = 0.02
+#: with fiber beyond the part. 0: fiber never leaves the part (issue 19). At 0.02 the MBB's `branches` layers
+#: turned lanes back in semicircles up to 3 mm beyond its edges; at 0 the default plan prints 25.1 fiber
+#: strands per layer instead of 25.3, fiber share 0.715 instead of 0.727, outside 0.020 instead of 0.031.
+DEFAULT_OUTSIDE_BUDGET = 0.0
 #: Relative slack on r_min when deciding whether a turn is tight (numerical, 1 %): more admits turns a little
 #: tighter than r_min, less reads sampling noise as a violation.
 RADIUS_SLACK = 0.01
@@ -95,7 +97,7 @@ class OrderingOptions:
             of the slice area (``boundary``; without it, of the roads' own area) — the figure
             :func:`cam.metrics.coverage` reports, roads of width w; default 0.03; ``None``: unlimited.
         budget_outside: with ``guard``, the share of the deposited area the connections may add
-            outside ``boundary`` (:func:`cam.metrics.coverage`'s ``outside``); default 0.02.
+            outside ``boundary`` (:func:`cam.metrics.coverage`'s ``outside``); default 0: none.
         budget_alignment: with ``guard``, how much the connections may lower the alignment f (paper
             eq. 5, :func:`cam.metrics.alignment`) of the roads; default :data:`DEFAULT_ALIGNMENT_BUDGET`
             (0.004). A U-turn is about (1 − 2/π)·π·r ≈ 1.1·r mm of misalignment, so 0.004 allows roughly
