@@ -556,10 +556,15 @@ def test_two_round_packing_trades_slivers_for_long_roads(fixture_seeds):
     from cam.fitting import alignment_eq5
 
     poly, fld = _field_for("mbb")
-    _p, two = fixture_seeds["mbb"]
-    one = seed_layer(poly, fld, long_piece=0.0)
+    _p, forked = fixture_seeds["mbb"]
+    # The packing rounds alone (no forks: 105 pieces in one round, 85 in two) ...
+    one = seed_layer(poly, fld, long_piece=0.0, fork_turn=0.0, configurations=["branches"])
+    two = seed_layer(poly, fld, fork_turn=0.0, configurations=["branches"])
     q1, q2 = one.quality["branches"], two.quality["branches"]
     assert q2["pieces"] <= 0.85 * q1["pieces"], (q1["pieces"], q2["pieces"])
+    # ... and with the forks, whose lanes bend through the MBB's fork node (103 and 89 pieces).
+    forked_one = seed_layer(poly, fld, long_piece=0.0, configurations=["branches"]).quality["branches"]
+    assert forked.quality["branches"]["pieces"] <= 0.9 * forked_one["pieces"]
     assert q2["covered"] >= q1["covered"] - 0.002, (q1["covered"], q2["covered"])
     assert alignment_eq5(two.configurations["branches"], fld) >= alignment_eq5(one.configurations["branches"], fld) - 0.002
 
@@ -1040,3 +1045,38 @@ def test_packer_caches_do_not_outlive_a_reused_family_id():
     again = place(reused, ring)
     assert again[0] == fresh[0]
     assert again[1] == pytest.approx(fresh[1], rel=1e-12)
+
+
+def _fork_polygon():
+    """A stem 8 roads wide that splits into two arms 4 roads wide, each 25° off straight."""
+    stem = box(0, -3.6, 50, 3.6)
+    arms = []
+    for sgn in (1, -1):
+        d = np.array([math.cos(math.radians(25)), sgn * math.sin(math.radians(25))])
+        s = np.array([48.0, sgn * 1.8])
+        arms.append(shapely.LineString([s, s + 45 * d]).buffer(1.8, cap_style="flat"))
+    return shapely.union_all([stem] + arms).buffer(0)
+
+
+def test_fork_threads_lanes_from_the_stem_into_both_arms():
+    poly = _fork_polygon()
+    got = {}
+    for turn in (math.radians(40), 0.0):
+        res = seed_layer(poly, None, road_width=W, min_radius=3.0, fork_turn=turn, configurations=["branches"])
+        st = res.strands["branches"]
+        # Lanes that run unbroken from the stem's far end into the far half of each arm.
+        up = sum(1 for s in st if s.points[:, 0].min() < 10 and s.points[:, 1].max() > 15)
+        down = sum(1 for s in st if s.points[:, 0].min() < 10 and s.points[:, 1].min() < -15)
+        got[turn > 0] = (len(st), up, down, res.quality["branches"]["covered"], res.configurations["branches"])
+    n_on, up_on, down_on, cov_on, fs_on = got[True]
+    n_off, up_off, down_off, cov_off, _fs = got[False]
+    # Without forks the stem continues into one arm only; the other arm's lanes start at the junction.
+    assert up_off == 0 and down_off >= 3
+    # With a fork, lanes of the stem's upper half bend into the upper arm: more threads, fewer pieces.
+    assert up_on >= 2 and up_on + down_on > up_off + down_off
+    assert n_on < n_off
+    assert cov_on >= cov_off - 0.005
+    forks = [f for f in fs_on.families if f.tags.get("fork")]
+    assert len(forks) == 1 and len(forks[0].offsets) == 4  # the upper arm's four lanes of the stem's eight
+    for f in fs_on.families:
+        assert min(_span_radii(f)) >= 0.99 * 3.0

@@ -15,7 +15,7 @@ from tests.test_ordering_layout import _imported
 #: Each package's modules in import order: each may import only those before it. A bare name is a package of
 #: cam/, a dotted one names its parent package.
 ORDERS = {
-    "seeding": ("options", "roots", "offsets", "packer", "skeleton", "phase", "strokes", "loops", "fieldfill",
+    "seeding": ("options", "roots", "offsets", "packer", "skeleton", "forks", "phase", "strokes", "loops", "fieldfill",
                 "voidfill", "quality", "spans", "configurations", "layer", "files"),
     "fitting": ("options", "reports", "measures", "problem", "solvers", "files", "layers"),
     "metrics": ("paths", "align", "radii", "footprints", "counts", "stacking", "report"),

@@ -17,6 +17,11 @@ The paper's user draws the initial families by hand; here they come from the sli
      :func:`_phase_profile`): a member 4 w wide gets 4 roads, not 3. A stroke ending at a
      junction bends into the member that passes through and ends on one of its knots (of its
      final, moved root), shared through a :class:`~geometry.families.KnotLink` (paper Fig. 5).
+     A member that ends at a junction but continues one member of the through stroke within
+     ``fork_turn`` *forks* off it (:mod:`~cam.seeding.forks`): its stroke is extended back along
+     that member and lays only the lanes on its side, packed first, so those lanes bend from the
+     shared member into it instead of ending at the through stroke's roads; two strokes crossing
+     at a node (an X) are uncrossed first where one of the weaker pair's members can then fork.
    - ``"loops"``: every skeleton cycle (one per hole) is a closed family whose root follows the
      centre lines around the hole and whose offsets step towards the hole; the outer walk of the
      skeleton is a closed family stepping outwards. Neighbouring loops run along the same member
@@ -93,6 +98,7 @@ The modules, each importing only those above it:
 - :mod:`~cam.seeding.offsets`: offsets of a root, their cache, and root refinement;
 - :mod:`~cam.seeding.packer`: the packer (kept spans per offset) and its KD-trees;
 - :mod:`~cam.seeding.skeleton`: junction groups, paired branch ends, strokes;
+- :mod:`~cam.seeding.forks`: forks (lanes of a shared member bent into two) and uncrossed X nodes;
 - :mod:`~cam.seeding.phase`: the strip model and a member's lateral phase;
 - :mod:`~cam.seeding.strokes`: the ``"branches"`` candidates and their merges (KnotLinks);
 - :mod:`~cam.seeding.loops`: the ``"loops"`` candidates, outer walks and hole rings;

@@ -115,7 +115,8 @@ def _run_configuration(name: str, parts_info, polygon, field, opts: SeedOptions,
         # Long, wide members first (they carry the load and should run unbroken).
         def priority(c: _Candidate):
             rank = {"hole": -1, "cycle": 0, "outer": 1, "branch": 2}.get(c.source, 3)
-            return (rank if name == "loops" else 0, -c.family.root.length())
+            # A fork goes before the through stroke it shares a member with (its lanes there are its own).
+            return (rank if name == "loops" else 0, 0 if c.family.tags.get("fork") else 1, -c.family.root.length())
         cands.sort(key=priority)
         long_piece = max(opts.long_piece, opts.piece_min)
         for cand in cands:

@@ -118,6 +118,10 @@ class SeedOptions:
     wide_radius: a part whose skeleton half-width (length-weighted median) exceeds this is a
         wide region: seeded along the field (when given) in "branches"; default 8 w.
     junction_turn: largest turn between two members that continue through a junction.
+    fork_turn: a member ending at a junction (or one of two strokes crossing there, an X) that
+        continues one member of the through stroke within this angle forks off it: its stroke takes
+        that member's lanes on its side instead of ending at the through stroke's roads
+        (:mod:`~cam.seeding.forks`); 0 disables.
     merge_radius: a stroke ending at a junction leaves its centre line this many junction
         radii before the junction and bends onto the through member's knot.
     max_misalignment: with a field, skeleton-seeded roads are kept only where they are within
@@ -157,6 +161,7 @@ class SeedOptions:
     max_offsets: int = 12
     wide_radius: float | None = None
     junction_turn: float = math.radians(60.0)
+    fork_turn: float = math.radians(40.0)  # wider: more lanes bend through nodes instead of ending there, but bend sharper
     merge_radius: float = 0.8
     max_misalignment: float = math.radians(40.0)
     plug_misalignment: float = math.radians(45.0)
@@ -183,6 +188,7 @@ class SeedOptions:
             (self.max_offsets >= 0, "max_offsets must be >= 0"),
             (self.wide_radius is None or self.wide_radius > 0, "wide_radius must be > 0 mm"),
             (0 < self.junction_turn <= math.pi, "junction_turn must be in (0, pi]"),
+            (0 <= self.fork_turn < math.pi / 2, "fork_turn must be in [0, pi/2)"),
             (self.merge_radius >= 0, "merge_radius must be >= 0"),
             (0 < self.max_misalignment <= math.pi / 2, "max_misalignment must be in (0, pi/2]"),
             (self.long_piece >= 0, "long_piece must be >= 0 mm"),

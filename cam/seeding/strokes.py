@@ -9,6 +9,7 @@ import math
 
 import numpy as np
 
+from cam.seeding.forks import _fork_chains, _fork_layout, _uncross
 from cam.seeding.offsets import _refine_root
 from cam.seeding.options import MIN_CUT_SEGMENT, SeedOptions
 from cam.seeding.packer import _Candidate
@@ -23,8 +24,9 @@ from geometry.medial_axis import MedialAxis
 def _stroke_candidates(ma: MedialAxis, grp: _Groups, field, opts: SeedOptions, allowed: set[int],
                        prefix: str, cap: int, fit_memo: dict | None = None) -> list[_Candidate]:
     """Open (or closed) families along strokes, with merge links at terminating junction ends."""
-    partner, _ = _pair_ends(ma, grp, field, opts, allowed)
-    chains = _strokes(ma, partner, allowed, grp)
+    partner, ends_at = _pair_ends(ma, grp, field, opts, allowed)
+    partner = _uncross(ma, grp, partner, ends_at, opts)
+    chains, forks = _fork_chains(ma, grp, partner, ends_at, _strokes(ma, partner, allowed, grp), opts)
     w = opts.w
     clear = opts.margin + 0.25 * w
     bodies = []
@@ -56,7 +58,7 @@ def _stroke_candidates(ma: MedialAxis, grp: _Groups, field, opts: SeedOptions, a
         g_start = None if closed else grp.node_group.get(bs.start_node if first_f else bs.end_node)
         g_end = None if closed else grp.node_group.get(be.end_node if last_f else be.start_node)
         bodies.append(dict(chain=chain, closed=closed, pts=pts_list, rad=rad_list, passes=pass_groups,
-                           g_start=g_start, g_end=g_end))
+                           g_start=g_start, g_end=g_end, fork=forks.get(len(bodies))))
 
     cands: list[_Candidate] = []
     knot_at: dict[tuple[int, int], int] = {}  # (group, stroke) -> knot index in body fit
@@ -88,6 +90,10 @@ def _stroke_candidates(ma: MedialAxis, grp: _Groups, field, opts: SeedOptions, a
                         req_groups.append((g, side))
         m = _offset_count(rad, w, cap)
         delta = _phase_profile(body["pts"], body["rad"], closed, opts, m)
+        fork_ks = None
+        if body["fork"] is not None:
+            extra, fork_ks = _fork_layout(body["fork"], body["chain"], body["pts"], delta, grp, ma, w)
+            delta = delta + extra
         fitted = _fit_stroke(pts, closed, req, opts, fit_memo)
         if fitted is None:
             fits.append(None)
@@ -106,19 +112,23 @@ def _stroke_candidates(ma: MedialAxis, grp: _Groups, field, opts: SeedOptions, a
                 r_side = float(sm[i]) + side * reach
                 req_m.append(r_side % sm[-1] if closed else min(max(r_side, 0.0), float(sm[-1])))
             shifted = _fit_stroke(moved, closed, req_m, opts, fit_memo)
-            if shifted is not None and _fits_as_well(shifted[0], moved, fitted[0], pts, w):
+            # A fork's or its through stroke's root must move (centred, its lanes miss their member).
+            if shifted is not None and (body["fork"] is not None or _fits_as_well(shifted[0], moved, fitted[0], pts, w)):
                 fitted = shifted
             else:
                 delta = np.zeros(len(pts))
         spline, where = fitted
         ks, order = _phase_offsets(delta, _arc_weights(pts), m, w)
+        if fork_ks is not None:  # a fork lays only its own lanes of the shared member
+            ks = tuple(k for k in ks if k in fork_ks) or ks
+            order = [k for k in order if k in ks]
         spline, mapping = _refine_root(spline, [ks[0] * w, ks[-1] * w], opts.refine_tolerance * w, r_min=opts.min_radius, step=w)
         for (g, side), k in zip(req_groups, where):
             if side == 0:
                 knot_at.setdefault((g, si), int(mapping[k]))
             else:
                 side_at.setdefault((g, si), []).append(int(mapping[k]))
-        fits.append((spline, ks, order))
+        fits.append((spline, ks, order, bool(fork_ks)))
 
     # Which stroke passes through each group (for merges): prefer the longest.
     through: dict[int, int] = {}
@@ -138,7 +148,7 @@ def _stroke_candidates(ma: MedialAxis, grp: _Groups, field, opts: SeedOptions, a
     for si, body in enumerate(bodies):
         if fits[si] is None:
             continue
-        spline, ks, order = fits[si]
+        spline, ks, order, is_fork = fits[si]
         merges = []
         for end, g in (("start", body["g_start"]), ("end", body["g_end"])):
             if g is None or g not in through or through[g] == si:
@@ -149,7 +159,7 @@ def _stroke_candidates(ma: MedialAxis, grp: _Groups, field, opts: SeedOptions, a
                        for tk in [knot_at[(g, tgt)]] + side_at.get((g, tgt), [])]
             merges.append((end, tgt, targets, grp.radius[g]))
         spline, link_specs = _attach_merges(spline, merges, opts)
-        fam = Family(spline, w, ks, id=ids[si], tags={"source": "branch"})
+        fam = Family(spline, w, ks, id=ids[si], tags={"source": "branch", **({"fork": True} if is_fork else {})})
         pending.append((si, fam, order, link_specs))
     # Knot indices of merge targets shift by the merge knots prepended to the target.
     # Merges cut and extend stroke ends, which renumbers knots: find each target knot again by
