@@ -556,15 +556,10 @@ def test_two_round_packing_trades_slivers_for_long_roads(fixture_seeds):
     from cam.fitting import alignment_eq5
 
     poly, fld = _field_for("mbb")
-    _p, forked = fixture_seeds["mbb"]
-    # The packing rounds alone (no forks: 105 pieces in one round, 85 in two) ...
-    one = seed_layer(poly, fld, long_piece=0.0, fork_turn=0.0, configurations=["branches"])
-    two = seed_layer(poly, fld, fork_turn=0.0, configurations=["branches"])
+    _p, two = fixture_seeds["mbb"]
+    one = seed_layer(poly, fld, long_piece=0.0)
     q1, q2 = one.quality["branches"], two.quality["branches"]
     assert q2["pieces"] <= 0.85 * q1["pieces"], (q1["pieces"], q2["pieces"])
-    # ... and with the forks, whose lanes bend through the MBB's fork node (103 and 89 pieces).
-    forked_one = seed_layer(poly, fld, long_piece=0.0, configurations=["branches"]).quality["branches"]
-    assert forked.quality["branches"]["pieces"] <= 0.9 * forked_one["pieces"]
     assert q2["covered"] >= q1["covered"] - 0.002, (q1["covered"], q2["covered"])
     assert alignment_eq5(two.configurations["branches"], fld) >= alignment_eq5(one.configurations["branches"], fld) - 0.002
 
@@ -1061,7 +1056,7 @@ def _fork_polygon():
 def test_fork_threads_lanes_from_the_stem_into_both_arms():
     poly = _fork_polygon()
     got = {}
-    for turn in (math.radians(40), 0.0):
+    for turn in (math.radians(40), 0.0):  # forks on (an option, off by default) and off
         res = seed_layer(poly, None, road_width=W, min_radius=3.0, fork_turn=turn, configurations=["branches"])
         st = res.strands["branches"]
         # Lanes that run unbroken from the stem's far end into the far half of each arm.

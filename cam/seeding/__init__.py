@@ -17,7 +17,8 @@ The paper's user draws the initial families by hand; here they come from the sli
      :func:`_phase_profile`): a member 4 w wide gets 4 roads, not 3. A stroke ending at a
      junction bends into the member that passes through and ends on one of its knots (of its
      final, moved root), shared through a :class:`~geometry.families.KnotLink` (paper Fig. 5).
-     A member that ends at a junction but continues one member of the through stroke within
+     Optionally (``fork_turn`` > 0; off by default, it loses on the cantilever and the MBB beam)
+     a member that ends at a junction but continues one member of the through stroke within
      ``fork_turn`` *forks* off it (:mod:`~cam.seeding.forks`): its stroke is extended back along
      that member and lays only the lanes on its side, packed first, so those lanes bend from the
      shared member into it instead of ending at the through stroke's roads; two strokes crossing
