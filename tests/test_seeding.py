@@ -1040,3 +1040,38 @@ def test_packer_caches_do_not_outlive_a_reused_family_id():
     again = place(reused, ring)
     assert again[0] == fresh[0]
     assert again[1] == pytest.approx(fresh[1], rel=1e-12)
+
+
+def _fork_polygon():
+    """A stem 8 roads wide that splits into two arms 4 roads wide, each 25° off straight."""
+    stem = box(0, -3.6, 50, 3.6)
+    arms = []
+    for sgn in (1, -1):
+        d = np.array([math.cos(math.radians(25)), sgn * math.sin(math.radians(25))])
+        s = np.array([48.0, sgn * 1.8])
+        arms.append(shapely.LineString([s, s + 45 * d]).buffer(1.8, cap_style="flat"))
+    return shapely.union_all([stem] + arms).buffer(0)
+
+
+def test_fork_threads_lanes_from_the_stem_into_both_arms():
+    poly = _fork_polygon()
+    got = {}
+    for turn in (math.radians(40), 0.0):  # forks on (an option, off by default) and off
+        res = seed_layer(poly, None, road_width=W, min_radius=3.0, fork_turn=turn, configurations=["branches"])
+        st = res.strands["branches"]
+        # Lanes that run unbroken from the stem's far end into the far half of each arm.
+        up = sum(1 for s in st if s.points[:, 0].min() < 10 and s.points[:, 1].max() > 15)
+        down = sum(1 for s in st if s.points[:, 0].min() < 10 and s.points[:, 1].min() < -15)
+        got[turn > 0] = (len(st), up, down, res.quality["branches"]["covered"], res.configurations["branches"])
+    n_on, up_on, down_on, cov_on, fs_on = got[True]
+    n_off, up_off, down_off, cov_off, _fs = got[False]
+    # Without forks the stem continues into one arm only; the other arm's lanes start at the junction.
+    assert up_off == 0 and down_off >= 3
+    # With a fork, lanes of the stem's upper half bend into the upper arm: more threads, fewer pieces.
+    assert up_on >= 2 and up_on + down_on > up_off + down_off
+    assert n_on < n_off
+    assert cov_on >= cov_off - 0.005
+    forks = [f for f in fs_on.families if f.tags.get("fork")]
+    assert len(forks) == 1 and len(forks[0].offsets) == 4  # the upper arm's four lanes of the stem's eight
+    for f in fs_on.families:
+        assert min(_span_radii(f)) >= 0.99 * 3.0
