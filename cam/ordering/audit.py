@@ -22,7 +22,7 @@ import shapely
 from cam.ordering.connectors import _lane_length, _tight
 from cam.ordering.options import _COS_CONTINUE, _EPS, RADIUS_SLACK, OrderingOptions
 from cam.ordering.realiser import _Realiser
-from cam.ordering.sampling import _radius_near
+from cam.ordering.sampling import _radius_near, _radius_near_many
 from cam.ordering.walk import _Ctx, _Walk
 
 
@@ -254,6 +254,19 @@ def _probe_steps(ctx: _Ctx, real: "_Realiser", x: int, y: int, d: dict, skip_roa
     return other, steps
 
 
+def _probe_section(real: "_Realiser", d: dict, start, steps):
+    """A probe strand's points (mm), the first and last index of its connection among them, and an empty
+    list for the radius the audit measures there (filled in by its batch)."""
+    strand, _ = real.strand(start, steps, -1, measure=False)  # radius judged by the audit, on the points
+    P = strand.points
+    i0 = len(real.segment(steps[0][1], steps[0][2])) - 1
+    if d["turn"] == "lane":
+        i1 = len(P) - 1
+    else:
+        i1 = max(len(P) - len(real.segment(steps[2][1], steps[2][2])), i0 + 1)
+    return P, i0, i1, []
+
+
 def _audit_graph(G: nx.Graph, ctx: _Ctx, real: "_Realiser", opts: OrderingOptions, guard: bool) -> _Audit:
     """Realise every connection of G on its own (with the roads it joins), judge it and price it.
 
@@ -287,6 +300,10 @@ def _audit_graph(G: nx.Graph, ctx: _Ctx, real: "_Realiser", opts: OrderingOption
             inside = shapely.from_wkb(shapely.to_wkb(opts.boundary))
             shapely.prepare(inside)
     conns = [(a, b, d) for a, b, d in G.edges(data=True) if d["kind"] == "connection"]
+    # Pass 1: every connection's probes, and the first probe from each end realised; their radii are then
+    # checked in one batch (per-probe calls were mostly NumPy's fixed cost). A later probe from the same
+    # end is realised only when the first fails (pass 2), as before, so the verdicts are the same.
+    plans, first = [], []  # plans: (a, b, d, key, dirs, w, reasons, probes, {probe index: realised})
     for a, b, d in sorted(conns, key=lambda x: (x[0], x[1])):
         key = frozenset((a, b))
         kinds[key] = _conn_kind(d, G)
@@ -299,7 +316,7 @@ def _audit_graph(G: nx.Graph, ctx: _Ctx, real: "_Realiser", opts: OrderingOption
         else:
             dirs = [(ja, jb)]
         w = G.graph["spacing"][d["family"]]
-        reasons, good = [], []
+        reasons = []
         probes = []
         for x, y in dirs:
             tried: set = set()
@@ -311,22 +328,28 @@ def _audit_graph(G: nx.Graph, ctx: _Ctx, real: "_Realiser", opts: OrderingOption
                 probes.append((x, y, probe))
             if not tried:
                 reasons.append("unreachable")
+        realised, seen = {}, set()
+        for pi, (x, _y, (start, steps)) in enumerate(probes):
+            if x not in seen:
+                seen.add(x)
+                realised[pi] = _probe_section(real, d, start, steps)
+                first.append(realised[pi])
+        plans.append((a, b, d, key, dirs, w, reasons, probes, realised))
+    if r_min is not None and first:
+        for rec, r in zip(first, _radius_near_many([(P, i0, min(i1, len(P) - 1)) for P, i0, i1, _ in first])):
+            rec[3].append(r)
+    # Pass 2: judge and price each connection in order, exactly as one loop did.
+    for a, b, d, key, dirs, w, reasons, probes, realised in plans:
+        good = []
         done_x: set = set()
-        for x, y, (start, steps) in probes:
+        for pi, (x, y, (start, steps)) in enumerate(probes):
             if x in done_x:
                 continue
-            strand, _ = real.strand(start, steps, -1, measure=False)  # radius judged below, on the points
-            P = strand.points
-            n_in = len(real.segment(steps[0][1], steps[0][2]))
-            i0 = n_in - 1
-            if d["turn"] == "lane":
-                i1 = len(P) - 1
-            else:
-                n_out = len(real.segment(steps[2][1], steps[2][2]))
-                i1 = max(len(P) - n_out, i0 + 1)
+            P, i0, i1, rad = realised[pi] if pi in realised else _probe_section(real, d, start, steps)
             sec = P[i0:i1 + 1]
             if r_min is not None:
-                if _radius_near(P, [(i0, min(i1, len(P) - 1))])[0] < r_min * (1.0 - RADIUS_SLACK):
+                r = rad[0] if rad else _radius_near(P, [(i0, min(i1, len(P) - 1))])[0]
+                if r < r_min * (1.0 - RADIUS_SLACK):
                     reasons.append("radius")
                     continue
             if len(sec) < 2:

@@ -156,6 +156,37 @@ def _radius_near(points: np.ndarray, ranges) -> list[float]:
     return out
 
 
+def _radius_near_many(probes) -> list[float]:
+    """``[_radius_near(points, [(a, b)])[0] for points, a, b in probes]``, mm, the very floats, with the
+    turning radii of every polyline computed in one batch (:func:`cam.metrics.radii._open_turning_radii`
+    gives each polyline the floats it gets alone). The audit checks some 1500 probe strands of ~40 points
+    a set, where one call each was mostly NumPy's fixed cost."""
+    from cam.metrics import RADIUS_WINDOW
+    from cam.metrics.paths import _clean_path
+    from cam.metrics.radii import _open_turning_radii
+
+    out = [math.inf] * len(probes)
+    paths, which = [], []
+    for k, (points, _a, _b) in enumerate(probes):
+        path = _clean_path(points, False)
+        # as turning_radii: a polyline with a repeated point or under 3 points gets no radius in range
+        if len(path) == len(points) and len(path) >= 3:
+            paths.append(path)
+            which.append(k)
+    if not paths:
+        return out
+    counts = np.array([len(p) for p in paths], dtype=np.intp)
+    starts = np.r_[0, np.cumsum(counts)[:-1]].astype(np.intp)
+    rad = _open_turning_radii(np.vstack(paths), starts, counts, np.full(len(paths), RADIUS_WINDOW / 2))
+    for k, a0, m in zip(which, starts.tolist(), counts.tolist()):
+        points, a, b = probes[k]
+        r = rad[a0:a0 + m]
+        s = np.concatenate(([0.0], np.cumsum(np.hypot(*np.diff(points, axis=0).T))))
+        near = (s >= s[a] - RADIUS_WINDOW / 2) & (s <= s[max(a, b)] + RADIUS_WINDOW / 2)
+        out[k] = float(r[near].min()) if near.any() else math.inf
+    return out
+
+
 def _measure_sampled_turns(points: np.ndarray, turns) -> None:
     """Set each sampled connection's radius (``turns``: (TurnInfo, first, last point index) into the
     assembled strand ``points``) to the audit's measure (:func:`_radius_near`)."""
