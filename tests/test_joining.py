@@ -129,3 +129,34 @@ def test_a_connector_meets_a_strand_that_bends_at_its_end_without_a_kink():
     out, rep = join_strands([a, b], box(0, -5, 80, 25), _Along(), _opts(cut_cost=40.0))
     for s in out:
         assert np.nanmin(discrete_turning_radii(s.points)) >= R * 0.99
+
+
+def test_batched_word_sampling_and_junction_radii_give_each_word_its_own_floats():
+    """best_many samples every word of every pair at once and checks their junction radii at once (issue 21):
+    the points, tangents, arc lengths and verdicts are bit for bit those of one word at a time."""
+    from cam.joining.connectors import ConnectorFinder, End, _sample_words, _word_arc_lengths
+
+    rng = np.random.default_rng(3)
+    words, pairs, owner = [], [], []
+    for _ in range(150):
+        a = (*rng.uniform(-20, 20, 2), rng.uniform(0, 2 * math.pi))
+        b = (*rng.uniform(-20, 20, 2), rng.uniform(-7, 7))
+        inner_a = tuple(map(tuple, np.array(a[:2]) - np.outer(np.arange(1, 4) * 0.3, [math.cos(a[2]), math.sin(a[2])])))
+        pairs.append((End(0, True, a[:2], a[2], 0.0, inner_a), End(1, False, b[:2], b[2] - math.pi, 0.0, ())))
+        for p in dubins_words(a, b, R)[:4]:
+            words.append(p)
+            owner.append(len(pairs) - 1)
+    pts, tans, counts = _sample_words(words, 0.25)
+    starts = np.r_[0, np.cumsum(counts)[:-1]]
+    s = _word_arc_lengths(pts, starts, counts)
+    finder = ConnectorFinder([np.array([[100.0, 100.0], [101.0, 100.0]])], None, None,
+                             JoinOptions(road_width=W, r_min=R))
+    which = rng.random(len(words)) < 0.8
+    smooth = finder._smooth_many(pairs, owner, pts, starts, counts, which)
+    for k, p in enumerate(words):
+        q, t = p.sample(0.25)
+        sl = slice(starts[k], starts[k] + counts[k])
+        assert np.array_equal(pts[sl], q) and np.array_equal(tans[sl], t)
+        assert np.array_equal(s[sl], np.r_[0.0, np.cumsum(np.linalg.norm(np.diff(q, axis=0), axis=1))])
+        a, b = pairs[owner[k]]
+        assert smooth[k] == (bool(which[k]) and finder._smooth_junctions(a, q, b))

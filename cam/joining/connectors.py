@@ -96,6 +96,79 @@ def resample(points: np.ndarray, step: float = SAMPLE_STEP) -> tuple[np.ndarray,
     return np.column_stack([np.interp(t, s, points[:, 0]), np.interp(t, s, points[:, 1])]), t
 
 
+def _sample_words(words, step: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``DubinsPath.sample(step)`` of every word at once: (points (N, 2) mm, unit tangents (N, 2), points
+    per word (n,)), the words' samples concatenated in order, the very floats each word's own call gives
+    (the same operations element by element; the scalars of each piece's start by ``math`` as there).
+    ``best_many`` samples some 4000 words per set, where one call each was mostly Python and NumPy
+    overhead on a few dozen points."""
+    nw = len(words)
+    x = [float(p.start[0]) for p in words]
+    y = [float(p.start[1]) for p in words]
+    th = [float(p.start[2]) for p in words]
+    R = np.array([p.radius for p in words], dtype=float)
+    # points per piece (0: the piece is skipped), as sample: max(1, ceil(ell / step)) where ell > 0
+    ell = np.array([p.lengths for p in words], dtype=float).reshape(nw, 3)
+    n = np.array([[max(1, math.ceil(e / step)) if e > 0.0 else 0 for e in row] for row in ell.tolist()],
+                 dtype=np.intp).reshape(nw, 3)
+    counts = 1 + n.sum(axis=1)
+    starts = np.r_[0, np.cumsum(counts)[:-1]].astype(np.intp)
+    pts = np.empty((int(counts.sum()), 2))
+    tans = np.empty_like(pts)
+    pts[starts, 0], pts[starts, 1] = x, y
+    tans[starts, 0] = [math.cos(t) for t in th]
+    tans[starts, 1] = [math.sin(t) for t in th]
+    offset = starts + 1
+    for piece in range(3):
+        m = n[:, piece]
+        on = np.flatnonzero(m > 0)
+        if not len(on):
+            continue
+        mo = m[on]
+        first = np.r_[0, np.cumsum(mo)[:-1]]
+        j = np.arange(int(mo.sum())) - np.repeat(first, mo) + 1  # 1..n: np.linspace(0, ell, n + 1)[1:]
+        e = ell[on, piece]
+        s = j.astype(float) * np.repeat(e / mo, mo)
+        last = first + mo - 1
+        s[last] = e  # linspace puts the stop itself at the end
+        letters = np.array([words[w].word[piece] for w in on.tolist()])
+        straight = np.repeat(letters == "S", mo)
+        sign = np.repeat(np.where(letters == "L", 1.0, -1.0), mo)
+        xs, ys, ts = (np.array([v[w] for w in on.tolist()]) for v in (x, y, th))
+        c = np.repeat([math.cos(t) for t in ts.tolist()], mo)
+        sn = np.repeat([math.sin(t) for t in ts.tolist()], mo)
+        xr, yr, tr, Rr = np.repeat(xs, mo), np.repeat(ys, mo), np.repeat(ts, mo), np.repeat(R[on], mo)
+        ang = np.where(straight, tr, tr + sign * s / Rr)
+        cx, cy = xr - sign * Rr * sn, yr + sign * Rr * c
+        px = np.where(straight, xr + s * c, cx + sign * Rr * np.sin(ang))
+        py = np.where(straight, yr + s * sn, cy - sign * Rr * np.cos(ang))
+        at = np.repeat(offset[on], mo) + j - 1
+        pts[at, 0], pts[at, 1] = px, py
+        tans[at, 0], tans[at, 1] = np.cos(ang), np.sin(ang)
+        offset[on] += mo
+        for w, a, b, t in zip(on.tolist(), px[last].tolist(), py[last].tolist(), ang[last].tolist()):
+            x[w], y[w], th[w] = a, b, t
+    return pts, tans, counts
+
+def _word_arc_lengths(pts: np.ndarray, starts: np.ndarray, counts: np.ndarray) -> np.ndarray:
+    """Arc length (mm) from its word's start at each of the concatenated points ``pts`` (N, 2) mm, word k
+    being ``pts[starts[k] : starts[k] + counts[k]]``: per word ``np.cumsum`` of its segment lengths, the
+    very floats (the words' rows cumulated side by side in one zero-padded array, row by row in order)."""
+    d = np.linalg.norm(np.diff(pts, axis=0), axis=1)  # the steps across two words are not used
+    width = int(counts.max()) - 1
+    s = np.zeros(len(pts))
+    if width <= 0:
+        return s
+    row = np.repeat(np.arange(len(counts)), counts - 1)
+    col = np.arange(len(row)) - np.repeat(np.r_[0, np.cumsum(counts - 1)[:-1]], counts - 1)
+    src = np.repeat(starts, counts - 1) + col  # segment src .. src + 1 of the word
+    pad = np.zeros((len(counts), width))
+    pad[row, col] = d[src]
+    cum = np.cumsum(pad, axis=1)
+    s[src + 1] = cum[row, col]
+    return s
+
+
 #: Road samples looked at around each connector sample (see :meth:`Obstacles.blocked`).
 NEAREST_HITS = 24
 
@@ -217,13 +290,9 @@ class ConnectorFinder:
         out: list[tuple[Connector | None, str]] = [(None, "long")] * len(pairs)
         if not words:
             return out
-        samples = [p.sample(SAMPLE_STEP) for p in words]
-        counts = np.array([len(pts) for pts, _ in samples])
+        pts_all, tan_all, counts = _sample_words(words, SAMPLE_STEP)
         starts = np.concatenate([[0], np.cumsum(counts)[:-1]])
-        pts_all = np.vstack([pts for pts, _ in samples])
-        tan_all = np.vstack([t for _, t in samples])
-        s_all = np.concatenate([np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(pts, axis=0), axis=1))])
-                                for pts, _ in samples])
+        s_all = _word_arc_lengths(pts_all, starts, counts)
         length_all = np.repeat([p.length for p in words], counts)
         w = self.options.road_width
         interior = (s_all > w) & (s_all < length_all - w)
@@ -240,6 +309,8 @@ class ConnectorFinder:
         else:
             mis = np.zeros(len(words))
         order = np.lexsort((mis, np.asarray(owner)))
+        smooth = self._smooth_many(pairs, owner, pts_all, starts, counts, word_inside) if self.options.r_min \
+            else None
         done = set()
         for w_idx in order:
             k = owner[w_idx]
@@ -252,7 +323,7 @@ class ConnectorFinder:
             a, b = pairs[k]
             sl = slice(starts[w_idx], starts[w_idx] + counts[w_idx])
             pts, s, length = pts_all[sl], s_all[sl], words[w_idx].length
-            if self.options.r_min and not self._smooth_junctions(a, pts, b):
+            if smooth is not None and not smooth[w_idx]:
                 out[k] = (None, "overlap" if out[k][1] == "overlap" else "outside")
                 continue
             keep = (s > 0.5 * self.clearance) & (s < length - 0.5 * self.clearance)
@@ -261,6 +332,41 @@ class ConnectorFinder:
                 continue
             out[k] = (Connector(a, b, pts, float(mis[w_idx]), float(length)), "")
             done.add(k)
+        return out
+
+    def _smooth_many(self, pairs, owner, pts, starts, counts, which) -> np.ndarray:
+        """:meth:`_smooth_junctions` of every word ``which`` marks (the others: False), word k being
+        ``pts[starts[k] : starts[k] + counts[k]]`` between the ends of ``pairs[owner[k]]``: the radii of
+        :func:`discrete_turning_radii` computed for all the paths at once, the very floats (every step is
+        element-wise; duplicates are dropped and triples formed within each path only)."""
+        words = np.flatnonzero(which)
+        out = np.zeros(len(owner), dtype=bool)
+        if not len(words):
+            return out
+        heads = [np.array(a.inner[::-1], dtype=float).reshape(-1, 2) for a, _ in pairs]
+        tails = [np.array(b.inner, dtype=float).reshape(-1, 2) for _, b in pairs]
+        chunks, sizes = [], []
+        for w in words.tolist():
+            k = owner[w]
+            chunks += [heads[k], pts[starts[w]:starts[w] + counts[w]], tails[k]]
+            sizes.append(len(heads[k]) + int(counts[w]) + len(tails[k]))
+        p = np.concatenate(chunks)
+        path = np.repeat(np.arange(len(words)), sizes)
+        first = np.r_[True, path[1:] != path[:-1]]
+        keep = first | np.r_[True, np.hypot(*np.diff(p, axis=0).T) > 1e-9]
+        p, path = p[keep], path[keep]
+        tri = np.flatnonzero(path[2:] == path[:-2])  # triples (i, i + 1, i + 2) inside one path
+        a, b, c = p[tri], p[tri + 1], p[tri + 2]
+        ab = np.hypot(*(b - a).T)
+        bc = np.hypot(*(c - b).T)
+        ca = np.hypot(*(a - c).T)
+        cross = np.abs((b - a)[:, 0] * (c - a)[:, 1] - (b - a)[:, 1] * (c - a)[:, 0])
+        with np.errstate(divide="ignore", invalid="ignore"):
+            r = ab * bc * ca / (2.0 * cross)
+        r[~np.isfinite(r) | (cross <= 1e-14 * np.maximum(ab * bc, 1e-12))] = np.inf  # as discrete_turning_radii
+        low = np.full(len(words), np.inf)
+        np.minimum.at(low, path[tri], r)
+        out[words] = low >= self.options.r_min * (1.0 - RADIUS_SLACK)
         return out
 
     def _smooth_junctions(self, a: End, pts: np.ndarray, b: End) -> bool:
