@@ -783,3 +783,28 @@ def test_report_of_a_straight_road_is_valid_json():
     d = rep.to_dict()
     json.dumps(d, allow_nan=False)
     assert d["turns"]["min_radius"] is None and d["strands"] == 1
+
+
+def test_the_audits_batched_radii_and_samples_are_each_polylines_own_floats():
+    """The audit measures its probes' radii and samples its roads and connections in batches (issue 21): the
+    floats are bit for bit those of one polyline at a time (repeated points and short polylines included)."""
+    from cam.metrics import ALIGNMENT_SPACING, sample_polyline
+    from cam.ordering.sampling import _radius_near, _radius_near_many, _sample_polylines
+
+    rng = np.random.default_rng(7)
+    polys = []
+    for _ in range(300):
+        m = int(rng.integers(0, 50))
+        q = np.cumsum(rng.normal(size=(m, 2)) * rng.choice([0.02, 0.3, 2.0]), axis=0)
+        if m > 3 and rng.random() < 0.3:
+            q[2] = q[1]
+        polys.append(q)
+    xy, t, k = _sample_polylines(polys, ALIGNMENT_SPACING)
+    at = np.r_[0, np.cumsum(k)]
+    probes = [(q, int(rng.integers(0, len(q))), len(q) - 1) for q in polys if len(q)]
+    radii = _radius_near_many(probes)
+    for i, q in enumerate(polys):
+        a, b = sample_polyline(q, ALIGNMENT_SPACING)
+        assert np.array_equal(xy[at[i]:at[i + 1]], a) and np.array_equal(t[at[i]:at[i + 1]], b)
+    for (q, a, b), r in zip(probes, radii):
+        assert r == _radius_near(q, [(a, b)])[0]

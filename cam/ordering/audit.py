@@ -22,7 +22,7 @@ import shapely
 from cam.ordering.connectors import _lane_length, _tight
 from cam.ordering.options import _COS_CONTINUE, _EPS, RADIUS_SLACK, OrderingOptions
 from cam.ordering.realiser import _Realiser
-from cam.ordering.sampling import _radius_near, _radius_near_many
+from cam.ordering.sampling import _radius_near, _radius_near_many, _sample_polylines
 from cam.ordering.walk import _Ctx, _Walk
 
 
@@ -286,7 +286,7 @@ def _audit_graph(G: nx.Graph, ctx: _Ctx, real: "_Realiser", opts: OrderingOption
     ``max_connection_overlap`` / ``max_connection_outside`` (when set) drop a connection outright.
     Lanes are judged per direction (a blend laid over the wrong neighbour is direction-dependent).
     """
-    from cam.metrics import ALIGNMENT_SPACING, sample_polyline
+    from cam.metrics import ALIGNMENT_SPACING
 
     verdict, only_from, footprint, kinds, damage, lane_cover = {}, {}, {}, {}, {}, {}
     r_min = real.r_min
@@ -386,11 +386,8 @@ def _audit_graph(G: nx.Graph, ctx: _Ctx, real: "_Realiser", opts: OrderingOption
     if guard:
         # the roads alone: their alignment, length and deposited area, the budget's reference
         road_pts = [real.segment(e, r[3]) for e, r in enumerate(ctx.road)]
-        smp = [sample_polyline(q, ALIGNMENT_SPACING) for q in road_pts]
+        xy, tg, nsm = _sample_polylines(road_pts, ALIGNMENT_SPACING)  # as sample_polyline, all at once
         lens = np.array([float(np.hypot(*np.diff(q, axis=0).T).sum()) for q in road_pts])
-        nsm = np.array([len(x) for x, _ in smp])
-        xy = np.concatenate([x for x, _ in smp]) if len(smp) else np.zeros((0, 2))
-        tg = np.concatenate([t for _, t in smp]) if len(smp) else np.zeros((0, 2))
         fld = opts.field if opts.field is not None else _RoadField(xy, tg)
         per = np.repeat(lens / np.maximum(nsm, 1), nsm)  # mm of road each sample stands for
         L0 = float(lens.sum())
@@ -401,11 +398,8 @@ def _audit_graph(G: nx.Graph, ctx: _Ctx, real: "_Realiser", opts: OrderingOption
                ((opts.budget_overlap, area), (opts.budget_outside, dep), (opts.budget_alignment, L0))]
         budget = _Budget(*lim, area, dep, L0, f0, "given" if opts.field is not None else "roads")
         if sections:
-            smp = [sample_polyline(sec, ALIGNMENT_SPACING) for _, _, sec, _, _ in sections]
+            xy, tg, nsm = _sample_polylines([sec for _, _, sec, _, _ in sections], ALIGNMENT_SPACING)
             slen = np.array([float(np.hypot(*np.diff(sec, axis=0).T).sum()) for _, _, sec, _, _ in sections])
-            nsm = np.array([len(x) for x, _ in smp])
-            xy = np.concatenate([x for x, _ in smp])
-            tg = np.concatenate([t for _, t in smp])
             dots = np.abs(np.einsum("ij,ij->i", tg, fld.direction(xy))) * np.repeat(slen / np.maximum(nsm, 1), nsm)
             integral = np.add.reduceat(dots, np.r_[0, np.cumsum(nsm)[:-1]]) if len(dots) else np.zeros(len(nsm))
             integral = np.where(nsm > 0, integral, 0.0)

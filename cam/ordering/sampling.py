@@ -206,3 +206,50 @@ def strand_travel(strands) -> float:
     e = np.array([s.end for s in strands[:-1]])
     s = np.array([t.start for t in strands[1:]])
     return float(np.hypot(*(s - e).T).sum())
+
+
+def _sample_polylines(polylines, spacing: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """:func:`cam.metrics.sample_polyline` (open) of many polylines at once: (positions (N, 2) mm, unit
+    tangents (N, 2), samples per polyline (n,)), concatenated in order, the very floats each polyline's
+    own call gives (every step element-wise; the arc lengths cumulated row by row in one zero-padded
+    array, the segment search per polyline). The audit samples every road and connection, a few
+    thousand polylines of ~40 points a set, where one call each was mostly NumPy's fixed cost."""
+    from cam.metrics.paths import _EPS as _PATH_EPS
+
+    if spacing <= 0:
+        raise ValueError(f"spacing must be > 0 mm, not {spacing}")
+    n = len(polylines)
+    if not n:
+        return np.zeros((0, 2)), np.zeros((0, 2)), np.zeros(0, dtype=np.intp)
+    raw = [np.asarray(q, dtype=float).reshape(-1, 2) for q in polylines]
+    p = np.concatenate(raw)
+    owner = np.repeat(np.arange(n), [len(q) for q in raw])
+    # the metrics' _clean_path: no zero-length segment (a polyline's first point always kept)
+    keep = np.r_[True, (np.linalg.norm(np.diff(p, axis=0), axis=1) > _PATH_EPS) | (owner[1:] != owner[:-1])]
+    p, owner = p[keep], owner[keep]
+    m = np.bincount(owner, minlength=n)
+    start = np.r_[0, np.cumsum(m)[:-1]]
+    seg = np.linalg.norm(np.diff(p, axis=0), axis=1)  # the steps across two polylines are not used
+    s = np.zeros(len(p))
+    inner = np.flatnonzero(owner[1:] == owner[:-1])  # segment i: point i to i + 1 of one polyline
+    if len(inner):
+        col = inner - start[owner[inner]]
+        pad = np.zeros((n, int(m.max()) - 1))
+        pad[owner[inner], col] = seg[inner]
+        s[inner + 1] = np.cumsum(pad, axis=1)[owner[inner], col]
+    ok = m >= 2
+    length = np.where(ok, s[np.maximum(start + m - 1, 0)], 0.0)
+    k = np.array([max(1, math.ceil(L / spacing)) if o else 0 for L, o in zip(length.tolist(), ok.tolist())],
+                 dtype=np.intp)
+    j = np.arange(int(k.sum())) - np.repeat(np.r_[0, np.cumsum(k)[:-1]], k)
+    sk = (j + 0.5) * np.repeat(length / np.maximum(k, 1), k)
+    at = np.empty(len(sk), dtype=np.intp)
+    lo = np.r_[0, np.cumsum(k)[:-1]]
+    for i in np.flatnonzero(ok).tolist():
+        a, b = start[i], start[i] + m[i]
+        g = slice(lo[i], lo[i] + k[i])
+        at[g] = a + np.clip(np.searchsorted(s[a:b], sk[g], side="right") - 1, 0, m[i] - 2)
+    d = p[at + 1] - p[at]
+    seg_len = s[at + 1] - s[at]
+    xy = p[at] + d * ((sk - s[at]) / seg_len)[:, None]
+    return xy, d / seg_len[:, None], k
