@@ -22,7 +22,7 @@ import shapely
 from cam.ordering.connectors import _lane_length, _tight
 from cam.ordering.options import _COS_CONTINUE, _EPS, RADIUS_SLACK, OrderingOptions
 from cam.ordering.realiser import _Realiser
-from cam.ordering.sampling import _radius_near
+from cam.ordering.sampling import _radius_near, _radius_near_many, _sample_polylines
 from cam.ordering.walk import _Ctx, _Walk
 
 
@@ -254,6 +254,19 @@ def _probe_steps(ctx: _Ctx, real: "_Realiser", x: int, y: int, d: dict, skip_roa
     return other, steps
 
 
+def _probe_section(real: "_Realiser", d: dict, start, steps):
+    """A probe strand's points (mm), the first and last index of its connection among them, and an empty
+    list for the radius the audit measures there (filled in by its batch)."""
+    strand, _ = real.strand(start, steps, -1, measure=False)  # radius judged by the audit, on the points
+    P = strand.points
+    i0 = len(real.segment(steps[0][1], steps[0][2])) - 1
+    if d["turn"] == "lane":
+        i1 = len(P) - 1
+    else:
+        i1 = max(len(P) - len(real.segment(steps[2][1], steps[2][2])), i0 + 1)
+    return P, i0, i1, []
+
+
 def _audit_graph(G: nx.Graph, ctx: _Ctx, real: "_Realiser", opts: OrderingOptions, guard: bool) -> _Audit:
     """Realise every connection of G on its own (with the roads it joins), judge it and price it.
 
@@ -273,7 +286,7 @@ def _audit_graph(G: nx.Graph, ctx: _Ctx, real: "_Realiser", opts: OrderingOption
     ``max_connection_overlap`` / ``max_connection_outside`` (when set) drop a connection outright.
     Lanes are judged per direction (a blend laid over the wrong neighbour is direction-dependent).
     """
-    from cam.metrics import ALIGNMENT_SPACING, sample_polyline
+    from cam.metrics import ALIGNMENT_SPACING
 
     verdict, only_from, footprint, kinds, damage, lane_cover = {}, {}, {}, {}, {}, {}
     r_min = real.r_min
@@ -287,6 +300,10 @@ def _audit_graph(G: nx.Graph, ctx: _Ctx, real: "_Realiser", opts: OrderingOption
             inside = shapely.from_wkb(shapely.to_wkb(opts.boundary))
             shapely.prepare(inside)
     conns = [(a, b, d) for a, b, d in G.edges(data=True) if d["kind"] == "connection"]
+    # Pass 1: every connection's probes, and the first probe from each end realised; their radii are then
+    # checked in one batch (per-probe calls were mostly NumPy's fixed cost). A later probe from the same
+    # end is realised only when the first fails (pass 2), as before, so the verdicts are the same.
+    plans, first = [], []  # plans: (a, b, d, key, dirs, w, reasons, probes, {probe index: realised})
     for a, b, d in sorted(conns, key=lambda x: (x[0], x[1])):
         key = frozenset((a, b))
         kinds[key] = _conn_kind(d, G)
@@ -299,7 +316,7 @@ def _audit_graph(G: nx.Graph, ctx: _Ctx, real: "_Realiser", opts: OrderingOption
         else:
             dirs = [(ja, jb)]
         w = G.graph["spacing"][d["family"]]
-        reasons, good = [], []
+        reasons = []
         probes = []
         for x, y in dirs:
             tried: set = set()
@@ -311,22 +328,28 @@ def _audit_graph(G: nx.Graph, ctx: _Ctx, real: "_Realiser", opts: OrderingOption
                 probes.append((x, y, probe))
             if not tried:
                 reasons.append("unreachable")
+        realised, seen = {}, set()
+        for pi, (x, _y, (start, steps)) in enumerate(probes):
+            if x not in seen:
+                seen.add(x)
+                realised[pi] = _probe_section(real, d, start, steps)
+                first.append(realised[pi])
+        plans.append((a, b, d, key, dirs, w, reasons, probes, realised))
+    if r_min is not None and first:
+        for rec, r in zip(first, _radius_near_many([(P, i0, min(i1, len(P) - 1)) for P, i0, i1, _ in first])):
+            rec[3].append(r)
+    # Pass 2: judge and price each connection in order, exactly as one loop did.
+    for a, b, d, key, dirs, w, reasons, probes, realised in plans:
+        good = []
         done_x: set = set()
-        for x, y, (start, steps) in probes:
+        for pi, (x, y, (start, steps)) in enumerate(probes):
             if x in done_x:
                 continue
-            strand, _ = real.strand(start, steps, -1, measure=False)  # radius judged below, on the points
-            P = strand.points
-            n_in = len(real.segment(steps[0][1], steps[0][2]))
-            i0 = n_in - 1
-            if d["turn"] == "lane":
-                i1 = len(P) - 1
-            else:
-                n_out = len(real.segment(steps[2][1], steps[2][2]))
-                i1 = max(len(P) - n_out, i0 + 1)
+            P, i0, i1, rad = realised[pi] if pi in realised else _probe_section(real, d, start, steps)
             sec = P[i0:i1 + 1]
             if r_min is not None:
-                if _radius_near(P, [(i0, min(i1, len(P) - 1))])[0] < r_min * (1.0 - RADIUS_SLACK):
+                r = rad[0] if rad else _radius_near(P, [(i0, min(i1, len(P) - 1))])[0]
+                if r < r_min * (1.0 - RADIUS_SLACK):
                     reasons.append("radius")
                     continue
             if len(sec) < 2:
@@ -363,11 +386,8 @@ def _audit_graph(G: nx.Graph, ctx: _Ctx, real: "_Realiser", opts: OrderingOption
     if guard:
         # the roads alone: their alignment, length and deposited area, the budget's reference
         road_pts = [real.segment(e, r[3]) for e, r in enumerate(ctx.road)]
-        smp = [sample_polyline(q, ALIGNMENT_SPACING) for q in road_pts]
+        xy, tg, nsm = _sample_polylines(road_pts, ALIGNMENT_SPACING)  # as sample_polyline, all at once
         lens = np.array([float(np.hypot(*np.diff(q, axis=0).T).sum()) for q in road_pts])
-        nsm = np.array([len(x) for x, _ in smp])
-        xy = np.concatenate([x for x, _ in smp]) if len(smp) else np.zeros((0, 2))
-        tg = np.concatenate([t for _, t in smp]) if len(smp) else np.zeros((0, 2))
         fld = opts.field if opts.field is not None else _RoadField(xy, tg)
         per = np.repeat(lens / np.maximum(nsm, 1), nsm)  # mm of road each sample stands for
         L0 = float(lens.sum())
@@ -378,11 +398,8 @@ def _audit_graph(G: nx.Graph, ctx: _Ctx, real: "_Realiser", opts: OrderingOption
                ((opts.budget_overlap, area), (opts.budget_outside, dep), (opts.budget_alignment, L0))]
         budget = _Budget(*lim, area, dep, L0, f0, "given" if opts.field is not None else "roads")
         if sections:
-            smp = [sample_polyline(sec, ALIGNMENT_SPACING) for _, _, sec, _, _ in sections]
+            xy, tg, nsm = _sample_polylines([sec for _, _, sec, _, _ in sections], ALIGNMENT_SPACING)
             slen = np.array([float(np.hypot(*np.diff(sec, axis=0).T).sum()) for _, _, sec, _, _ in sections])
-            nsm = np.array([len(x) for x, _ in smp])
-            xy = np.concatenate([x for x, _ in smp])
-            tg = np.concatenate([t for _, t in smp])
             dots = np.abs(np.einsum("ij,ij->i", tg, fld.direction(xy))) * np.repeat(slen / np.maximum(nsm, 1), nsm)
             integral = np.add.reduceat(dots, np.r_[0, np.cumsum(nsm)[:-1]]) if len(dots) else np.zeros(len(nsm))
             integral = np.where(nsm > 0, integral, 0.0)

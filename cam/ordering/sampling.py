@@ -156,6 +156,37 @@ def _radius_near(points: np.ndarray, ranges) -> list[float]:
     return out
 
 
+def _radius_near_many(probes) -> list[float]:
+    """``[_radius_near(points, [(a, b)])[0] for points, a, b in probes]``, mm, the very floats, with the
+    turning radii of every polyline computed in one batch (:func:`cam.metrics.radii._open_turning_radii`
+    gives each polyline the floats it gets alone). The audit checks some 1500 probe strands of ~40 points
+    a set, where one call each was mostly NumPy's fixed cost."""
+    from cam.metrics import RADIUS_WINDOW
+    from cam.metrics.paths import _clean_path
+    from cam.metrics.radii import _open_turning_radii
+
+    out = [math.inf] * len(probes)
+    paths, which = [], []
+    for k, (points, _a, _b) in enumerate(probes):
+        path = _clean_path(points, False)
+        # as turning_radii: a polyline with a repeated point or under 3 points gets no radius in range
+        if len(path) == len(points) and len(path) >= 3:
+            paths.append(path)
+            which.append(k)
+    if not paths:
+        return out
+    counts = np.array([len(p) for p in paths], dtype=np.intp)
+    starts = np.r_[0, np.cumsum(counts)[:-1]].astype(np.intp)
+    rad = _open_turning_radii(np.vstack(paths), starts, counts, np.full(len(paths), RADIUS_WINDOW / 2))
+    for k, a0, m in zip(which, starts.tolist(), counts.tolist()):
+        points, a, b = probes[k]
+        r = rad[a0:a0 + m]
+        s = np.concatenate(([0.0], np.cumsum(np.hypot(*np.diff(points, axis=0).T))))
+        near = (s >= s[a] - RADIUS_WINDOW / 2) & (s <= s[max(a, b)] + RADIUS_WINDOW / 2)
+        out[k] = float(r[near].min()) if near.any() else math.inf
+    return out
+
+
 def _measure_sampled_turns(points: np.ndarray, turns) -> None:
     """Set each sampled connection's radius (``turns``: (TurnInfo, first, last point index) into the
     assembled strand ``points``) to the audit's measure (:func:`_radius_near`)."""
@@ -175,3 +206,50 @@ def strand_travel(strands) -> float:
     e = np.array([s.end for s in strands[:-1]])
     s = np.array([t.start for t in strands[1:]])
     return float(np.hypot(*(s - e).T).sum())
+
+
+def _sample_polylines(polylines, spacing: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """:func:`cam.metrics.sample_polyline` (open) of many polylines at once: (positions (N, 2) mm, unit
+    tangents (N, 2), samples per polyline (n,)), concatenated in order, the very floats each polyline's
+    own call gives (every step element-wise; the arc lengths cumulated row by row in one zero-padded
+    array, the segment search per polyline). The audit samples every road and connection, a few
+    thousand polylines of ~40 points a set, where one call each was mostly NumPy's fixed cost."""
+    from cam.metrics.paths import _EPS as _PATH_EPS
+
+    if spacing <= 0:
+        raise ValueError(f"spacing must be > 0 mm, not {spacing}")
+    n = len(polylines)
+    if not n:
+        return np.zeros((0, 2)), np.zeros((0, 2)), np.zeros(0, dtype=np.intp)
+    raw = [np.asarray(q, dtype=float).reshape(-1, 2) for q in polylines]
+    p = np.concatenate(raw)
+    owner = np.repeat(np.arange(n), [len(q) for q in raw])
+    # the metrics' _clean_path: no zero-length segment (a polyline's first point always kept)
+    keep = np.r_[True, (np.linalg.norm(np.diff(p, axis=0), axis=1) > _PATH_EPS) | (owner[1:] != owner[:-1])]
+    p, owner = p[keep], owner[keep]
+    m = np.bincount(owner, minlength=n)
+    start = np.r_[0, np.cumsum(m)[:-1]]
+    seg = np.linalg.norm(np.diff(p, axis=0), axis=1)  # the steps across two polylines are not used
+    s = np.zeros(len(p))
+    inner = np.flatnonzero(owner[1:] == owner[:-1])  # segment i: point i to i + 1 of one polyline
+    if len(inner):
+        col = inner - start[owner[inner]]
+        pad = np.zeros((n, int(m.max()) - 1))
+        pad[owner[inner], col] = seg[inner]
+        s[inner + 1] = np.cumsum(pad, axis=1)[owner[inner], col]
+    ok = m >= 2
+    length = np.where(ok, s[np.maximum(start + m - 1, 0)], 0.0)
+    k = np.array([max(1, math.ceil(L / spacing)) if o else 0 for L, o in zip(length.tolist(), ok.tolist())],
+                 dtype=np.intp)
+    j = np.arange(int(k.sum())) - np.repeat(np.r_[0, np.cumsum(k)[:-1]], k)
+    sk = (j + 0.5) * np.repeat(length / np.maximum(k, 1), k)
+    at = np.empty(len(sk), dtype=np.intp)
+    lo = np.r_[0, np.cumsum(k)[:-1]]
+    for i in np.flatnonzero(ok).tolist():
+        a, b = start[i], start[i] + m[i]
+        g = slice(lo[i], lo[i] + k[i])
+        at[g] = a + np.clip(np.searchsorted(s[a:b], sk[g], side="right") - 1, 0, m[i] - 2)
+    d = p[at + 1] - p[at]
+    seg_len = s[at + 1] - s[at]
+    xy = p[at] + d * ((sk - s[at]) / seg_len)[:, None]
+    return xy, d / seg_len[:, None], k
