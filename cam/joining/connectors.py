@@ -29,6 +29,7 @@ from cam.joining.options import (
     JoinOptions,
 )
 from cam.ordering import RADIUS_SLACK, discrete_turning_radii
+from cam.ordering.sampling import circle_radii
 from geometry.dubins import dubins_words
 
 
@@ -356,14 +357,7 @@ class ConnectorFinder:
         keep = first | np.r_[True, np.hypot(*np.diff(p, axis=0).T) > 1e-9]
         p, path = p[keep], path[keep]
         tri = np.flatnonzero(path[2:] == path[:-2])  # triples (i, i + 1, i + 2) inside one path
-        a, b, c = p[tri], p[tri + 1], p[tri + 2]
-        ab = np.hypot(*(b - a).T)
-        bc = np.hypot(*(c - b).T)
-        ca = np.hypot(*(a - c).T)
-        cross = np.abs((b - a)[:, 0] * (c - a)[:, 1] - (b - a)[:, 1] * (c - a)[:, 0])
-        with np.errstate(divide="ignore", invalid="ignore"):
-            r = ab * bc * ca / (2.0 * cross)
-        r[~np.isfinite(r) | (cross <= 1e-14 * np.maximum(ab * bc, 1e-12))] = np.inf  # as discrete_turning_radii
+        r = circle_radii(p[tri], p[tri + 1], p[tri + 2])  # as discrete_turning_radii
         low = np.full(len(words), np.inf)
         np.minimum.at(low, path[tri], r)
         out[words] = low >= self.options.r_min * (1.0 - RADIUS_SLACK)

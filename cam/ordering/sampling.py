@@ -117,6 +117,11 @@ def discrete_turning_radii(points, closed: bool = False) -> np.ndarray:
         if len(p) < 3:
             return np.full(0, np.inf)
         a, b, c = p[:-2], p[1:-1], p[2:]
+    return circle_radii(a, b, c)
+
+
+def circle_radii(a: np.ndarray, b: np.ndarray, c: np.ndarray) -> np.ndarray:
+    """Radius (mm) of the circle through each triple of points (N, 2) a, b, c; ``inf`` where they are collinear."""
     ab = np.hypot(*(b - a).T)
     bc = np.hypot(*(c - b).T)
     ca = np.hypot(*(a - c).T)
