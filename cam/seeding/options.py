@@ -121,9 +121,10 @@ class SeedOptions:
     fork_turn: a member ending at a junction (or one of two strokes crossing there, an X) that
         continues one member of the through stroke within this angle forks off it: its stroke takes
         that member's lanes on its side instead of ending at the through stroke's roads
-        (:mod:`~cam.seeding.forks`); 0 (the default) disables. 40° takes the MBB plan from 25.3 to
-        22.9 fiber strands a layer but the cantilever from 20.9 to 21.4 and the MBB beam (contour
-        field) from 18.7 to 20.4, with more void on both (docs/design-decisions.md).
+        (:mod:`~cam.seeding.forks`); 0 disables. At the default 40° (with no fiber outside the part)
+        the MBB plan prints 24.0 fiber strands a layer instead of 25.1 at void 0.024 instead of 0.028; the
+        cantilever 21.6 instead of 21.0 with 31 mm more fiber a layer, void 0.026 instead of 0.028; the MBB
+        beam (contour), the L bracket and the Kirsch plate are unchanged (docs/design-decisions.md).
     merge_radius: a stroke ending at a junction leaves its centre line this many junction
         radii before the junction and bends onto the through member's knot.
     max_misalignment: with a field, skeleton-seeded roads are kept only where they are within
@@ -163,7 +164,7 @@ class SeedOptions:
     max_offsets: int = 12
     wide_radius: float | None = None
     junction_turn: float = math.radians(60.0)
-    fork_turn: float = 0.0  # wider: more lanes bend through nodes instead of ending there, but bend sharper; off: see below
+    fork_turn: float = math.radians(40.0)  # wider: more lanes bend through nodes instead of ending there, but bend sharper
     merge_radius: float = 0.8
     max_misalignment: float = math.radians(40.0)
     plug_misalignment: float = math.radians(45.0)
