@@ -204,13 +204,15 @@ def _match(candidates, rejected, n, lengths, L, options, finder, status, open_id
     return links, _chains(n, open_ids, links)
 
 
-def _at_free_edge(e: End, boundary, region, w: float) -> bool:
-    if region is None:
+def _at_free_edge(e: End, boundary, inset, w: float) -> bool:
+    """Whether ``e`` is within FREE_EDGE_WIDTHS·w of the region's ``boundary`` and heads out of ``inset`` (the
+    region less w/4, prepared once per layer)."""
+    if inset is None:
         return False
     if boundary.distance(shapely.Point(e.xy)) > FREE_EDGE_WIDTHS * w:
         return False
     ahead = (e.xy[0] + FREE_EDGE_WIDTHS * w * math.cos(e.heading), e.xy[1] + FREE_EDGE_WIDTHS * w * math.sin(e.heading))
-    return not region.buffer(-0.25 * w).contains(shapely.Point(ahead))
+    return not inset.contains(shapely.Point(ahead))
 
 
 def join(strands: list[Strand], region, field, options: JoinOptions) -> tuple[list[Strand], dict]:
@@ -226,10 +228,15 @@ def join(strands: list[Strand], region, field, options: JoinOptions) -> tuple[li
     report["fiber_strands_before"] = int(sum(long_enough))
     ends: list[End] = []
     boundary = region.boundary if region is not None else None
+    inset = None
+    if region is not None:
+        inset = region.buffer(-0.25 * w)
+        shapely.prepare(inset)
+    at_edge: dict[tuple[int, bool], bool] = {}  # each untrimmed end's verdict, for the trims and the ledger
     for i in open_ids:
         plain = strand_ends(i, strands[i].points)
         ends.extend(plain)
-        edge = [_at_free_edge(e, boundary, region, w) for e in plain]
+        edge = [at_edge.setdefault((e.strand, e.tail), _at_free_edge(e, boundary, inset, w)) for e in plain]
         for depth in TRIM_DEPTHS if any(edge) else ():
             t = depth * max(options.radius, w)
             if lengths[i] - 2 * t < w:
@@ -259,8 +266,9 @@ def join(strands: list[Strand], region, field, options: JoinOptions) -> tuple[li
         links, chains = _match(candidates, rejected, len(strands), lengths, L, options, finder, status, open_ids)
         # a chain still too short prints plastic: its connectors would be misaligned plastic for nothing;
         # a chain of pieces that were all too short is a new fiber strand: worth its cut only if it pays
+        trims = _trims(c for c, _ in links.partner.values())
         bad = [ch for ch in chains if len(ch.steps) > 1 and (
-            _chain_length(ch, lengths, _trims(c for c, _ in links.partner.values())) < L
+            _chain_length(ch, lengths, trims) < L
             or (all(lengths[i] < L for i, _ in ch.steps)
                 and _chain_length(ch, lengths, {}) - ch.misalignment <= options.cut_cost))]
         if not bad:
@@ -308,7 +316,7 @@ def join(strands: list[Strand], region, field, options: JoinOptions) -> tuple[li
                 reason = "budget"
             elif "short_piece" in st:
                 reason = "short_piece"
-            elif _at_free_edge(e, boundary, region, w):
+            elif at_edge[key]:
                 reason = "free_edge"
             elif "overlap" in st:
                 reason = "crossing"

@@ -243,37 +243,11 @@ class ConnectorFinder:
         self.accepted: list[np.ndarray] = []
         self.accepted_tree: cKDTree | None = None
 
-    def misalignment(self, pts: np.ndarray, tans: np.ndarray) -> float:
-        if self.field is None or len(pts) < 2:
-            return 0.0
-        mid = 0.5 * (pts[1:] + pts[:-1])
-        ds = np.linalg.norm(np.diff(pts, axis=0), axis=1)
-        t = 0.5 * (tans[1:] + tans[:-1])
-        t /= np.maximum(np.linalg.norm(t, axis=1, keepdims=True), 1e-12)
-        v = np.asarray(self.field.direction(mid), dtype=float)
-        return float(np.sum((1.0 - np.abs(np.sum(t * v, axis=1))) * ds))
-
     def _interior(self, pts: np.ndarray, s: np.ndarray, length: float) -> np.ndarray:
         """The samples more than one w along the connector from either end (next to the ends the
         connector sits on the joined roads and their neighbours' ends by construction)."""
         w = self.options.road_width
         return pts[(s > w) & (s < length - w)]
-
-    def feasible(self, pts: np.ndarray, s: np.ndarray, length: float, a: End, b: End, *, against_accepted=True):
-        """Why ``pts`` cannot be a connector (``"outside"``, ``"overlap"``, ``"crossing"``) or None."""
-        mid = self._interior(pts, s, length)
-        if len(mid) == 0:
-            return None
-        if self.inner is not None and not shapely.contains_xy(self.inner, mid[:, 0], mid[:, 1]).all():
-            return "outside"
-        if self.obstacles.blocked(pts[(s > 0.5 * self.clearance) & (s < length - 0.5 * self.clearance)],
-                                  self.clearance, a, b, self.own):
-            return "overlap"
-        if against_accepted and self.accepted_tree is not None:
-            d, _ = self.accepted_tree.query(mid, k=1)
-            if (d < self.clearance).any():
-                return "crossing"
-        return None
 
     def best_many(self, pairs: list[tuple[End, End]]) -> list[tuple[Connector | None, str]]:
         """For each pair (a, b): the least misaligned feasible connector from a to b, or None with why the
