@@ -8,7 +8,10 @@ plastic gap fill, and prints one Markdown table: per planner the fiber strands p
 (fiber road length × w / the fiber region), f of the fiber (eq. 5 over the fiber roads), void after gap fill and
 the least turning radius of the fiber roads; then the issue's target for the row and whether the spline plan has
 fewer fiber strands than the streamlines at an equal or higher fiber share and at most 2× the concentric
-baseline's. Planning a fixture takes 10 s to a minute; the whole table a few minutes.
+baseline's; then the spline plan against the continuity bound (tools/bound_continuity.py, docs/continuity-bound.md):
+the bound in strands per layer at the target's fiber share and at the plan's own, the model figure with every
+member at the target share, today's fiber ends by place and the share of member fiber within 20° of its member.
+Planning a fixture takes 10 s to a minute; the whole table a few minutes.
 """
 
 from __future__ import annotations
@@ -32,9 +35,11 @@ FIXTURES = {
     "mbbbeam": ("MBB beam, contour", FIX / "parts" / "mbb_beam.stl", "contour", None, "≤ ½ of today, share ≥ 0.85"),
 }
 PLANNERS = ("splines", "streamlines", "concentric")
+#: the fiber share each target asks for, at which the continuity bound is taken
+TARGET_SHARE = {"mbb": 0.85, "mbb025": 0.90, "kirsch": 0.90, "lbracket": 0.85, "mbbbeam": 0.85}
 
 
-def measure(part, field, r_min, planner: str, jobs: int) -> dict:
+def measure(part, field, r_min, planner: str, jobs: int, target_share: float | None = None) -> dict:
     import dataclasses
 
     from cam.pipeline import PlanOptions, load_inputs, plan
@@ -51,11 +56,21 @@ def measure(part, field, r_min, planner: str, jobs: int) -> dict:
     seconds = time.perf_counter() - t0
     t = result.totals
     n = max(1, len(result.layers))
+    against = None
+    if target_share is not None:
+        if str(ROOT) not in sys.path:
+            sys.path.insert(0, str(ROOT))
+        from tools.bound_continuity import BoundOptions, plan_against_bound
+
+        shares = (target_share, round(t.get("fiber_share") or 0.0, 3))
+        against = plan_against_bound(result, BoundOptions(road_width=process.process.road_width,
+                                                          min_radius=process.fiber.min_turning_radius), shares)
+        against["shares"] = shares
     radii = [lp.metrics.get("min_turning_radius_mm") for lp in result.layers if lp.metrics.get("fiber_strands")]
     radii = [r for r in radii if r is not None]
     return {"strands": t.get("fiber_strands", 0) / n, "share": t.get("fiber_share"), "f": t.get("alignment_fiber"),
             "void": t.get("void"), "r": min(radii) if radii else None, "s": seconds,
-            "ledger": t.get("cut_ends_by_reason")}
+            "ledger": t.get("cut_ends_by_reason"), "against": against}
 
 
 def _f(v, fmt):
@@ -73,12 +88,16 @@ def main(argv=None) -> int:
     rows = [head, "|" + "---|" * 8]
     verdicts = ["", "| fixture | target | splines fewer strands than streamlines at ≥ share | splines ≤ 2× concentric "
                 "| fiber strand ends of the spline plan, by reason |", "|---|---|---|---|---|"]
+    bounds = ["", "| fixture | continuity bound, strands / layer ≥ (at the target share) | the bound at today's share "
+              "| model figure: every member at the target share | splines today | today's fiber ends by place "
+              "| member fiber within 20° of the member |", "|---|---|---|---|---|---|---|"]
     for name in names:
         label, part, field, r_min, target = FIXTURES[name]
         got = {}
         for planner in PLANNERS:
             print(f"{label}: {planner} ...", file=sys.stderr, flush=True)
-            m = got[planner] = measure(part, field, r_min, planner, args.jobs)
+            m = got[planner] = measure(part, field, r_min, planner, args.jobs,
+                                       TARGET_SHARE.get(name) if planner == "splines" else None)
             rows.append(f"| {label} | {planner} | {m['strands']:.1f} | {_f(m['share'], '{:.3f}')} | "
                         f"{_f(m['f'], '{:.4f}')} | {_f(m['void'], '{:.3f}')} | {_f(m['r'], '{:.2f}')} | {m['s']:.1f} |")
         s, st, c = got["splines"], got["streamlines"], got["concentric"]
@@ -86,7 +105,14 @@ def main(argv=None) -> int:
         within = s["strands"] <= 2 * c["strands"]
         ledger = ", ".join(f"{k.replace('_', ' ')} {v}" for k, v in (s["ledger"] or {}).items() if v) or "–"
         verdicts.append(f"| {label} | {target} | {'yes' if fewer else 'no'} | {'yes' if within else 'no'} | {ledger} |")
-    print("\n".join(rows + verdicts))
+        a = s["against"]
+        if a is not None:
+            st, today = a["shares"]
+            places = ", ".join(f"{k.replace('_', ' ')} {v}" for k, v in a["ends_by_place"].items())
+            bounds.append(f"| {label} | {_f(a['bounds'][st], '{:.2f}')} ({st:.2f}) | {_f(a['bounds'][today], '{:.2f}')} "
+                          f"({today:.3f}) | {_f(a['local'][st], '{:.2f}')} | {s['strands']:.1f} | {places} | "
+                          f"{_f(a['aligned_share'], '{:.3f}')} |")
+    print("\n".join(rows + verdicts + (bounds if len(bounds) > 3 else [])))
     return 0
 
 

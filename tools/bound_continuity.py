@@ -105,7 +105,9 @@ def nest_ends(lost: int, stay: int, room: float, opt: BoundOptions) -> int:
     """Least ends when ``lost`` lanes stop at one station while ``stay`` go on, with ``room`` mm of centre-line
     width (the widest section of the nest window less the insets): j pairs may turn back as one nest when
     2 r_min + 2 (j − 1)·s + (stay + max(0, e − g))·s ≤ room, s the lane spacing, e = lost − 2j the lanes that end
-    and g of them fit inside the innermost turn for free."""
+    and g of them fit inside the innermost turn for free. Charging the lanes that go on for room assumes they
+    were there at the nest's widest section (a model assumption: a lane starting beside a nest inside its window
+    would make the rule too strict by at most that lane's room)."""
     if lost <= 0:
         return 0
     s = opt.spacing * opt.road_width
@@ -165,9 +167,11 @@ def member_front(m: Member, opt: BoundOptions) -> np.ndarray:
     tabs = {}
 
     def table(r):
-        key = round(float(r), 6)
+        # the rule compares room with 2 r_min + whole lane spacings only, so rooms in one slot share a table
+        sp = opt.spacing * opt.road_width
+        key = int(math.floor((float(r) - 2.0 * opt.min_radius) / sp + 1e-9))
         if key not in tabs:
-            tabs[key] = _cost_table(nmax, float(r), opt)
+            tabs[key] = _cost_table(nmax, 2.0 * opt.min_radius + max(key, -1) * sp, opt)
         return tabs[key]
 
     # the all-lanes plan's ends cap the ends worth tracking
@@ -260,7 +264,10 @@ def layer_model(polygon, opt: BoundOptions) -> LayerModel:
                 members.append(Member(p, r, ds, free_start=(k == 0 and b.start_kind == END),
                                       free_end=(j == len(pts) - 1 and b.end_kind == END)))
             k = j + 1
-    member_area = _member_area(polygon, members)
+    # the free zones' fiber is counted from the area the members leave, so under-counting the members is safe:
+    # the smaller of the pieces' union and Σ 2 min(r) ds
+    low = float(sum((m.ds * 2.0 * np.minimum(m.radius[1:], m.radius[:-1])).sum() for m in members))
+    member_area = min(_member_area(polygon, members), low)
     return LayerModel(members, float(polygon.area), member_area, junctions)
 
 

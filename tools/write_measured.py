@@ -83,7 +83,10 @@ PAGES: dict[str, Page] = {
         "per layer are the cuts; fiber share is fiber road length × w over the fiber region; f is eq. 5 over "
         "the fiber roads. The ledger counts the spline plan's fiber strand ends by reason "
         "([Joining and the cut ledger](../stages/joining.md)). The streamline baseline does not keep r_min (its "
-        "least fiber radius is below it): its strand counts are those of roads a fiber could not follow."),
+        "least fiber radius is below it): its strand counts are those of roads a fiber could not follow. The last "
+        "table holds the spline plan against the continuity bound ([The continuity bound](../continuity-bound.md)): "
+        "the bound at the target's share and at today's, the model figure with every member at the target "
+        "share (not a bound), where today's ends lie and how much of the member fiber runs along its member."),
     "seeding": Page(
         "Seeding",
         ("{python}", "tools/bench_seeding.py"),
