@@ -128,3 +128,14 @@ def test_rectangle_strip_from_its_medial_axis():
     assert bound([model], 0.3, OPT)["ends"] == 0
     assert nest_ends(6, 0, 8.1, OPT) == 2
     assert bound([model], 0.6, OPT)["ends"] == 4
+
+
+def test_capped_front_never_raises_the_bound():
+    # a member whose all-lanes profile has more ends than the DP tracks: the cap grants the whole capacity
+    # past it, so the least ends read from the front can only drop below the uncapped answer
+    m = strip(60.0, 3.15, 1.35)
+    exact = member_front(m, OPT)
+    capped = member_front(m, BoundOptions(road_width=0.9, min_radius=3.0, max_ends=2))
+    for share in (0.5, 0.8, 0.95, 1.0):
+        req = share * full_area(m)
+        assert least_ends(capped, req) <= least_ends(exact, req)

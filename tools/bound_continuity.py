@@ -14,7 +14,7 @@ convolution. Lanes pass through free zones at no cost, which keeps it a bound; s
 
 This is a model bound: it holds for plans whose lanes in a member interior follow the member (cross each
 section at most once but by turning back), keep the spacing and inset, and whose turn-backs take their room within
-``nest_window`` of their apex. ``assumption_check`` measures the first of these on a plan.
+``nest_window`` of their apex. ``alignment_check`` measures the first of these on a plan.
 """
 
 from __future__ import annotations
@@ -47,8 +47,8 @@ class BoundOptions:
         (the widest section in the window counts); default 4 r_min, the joining's connector reach. Longer is
         weaker and safer.
     resolution: medial-axis resolution and station spacing, mm; finer resolves shorter taper steps, costs time.
-    max_ends: ends per member the DP tracks beyond the all-lanes plan's (a cap on work; never changes the bound
-        while it exceeds the ends the required share needs).
+    max_ends: most ends per member the DP tracks (a cap on work); past it the member is granted its whole
+        capacity, which can only lower the bound.
     """
 
     road_width: float = 0.9
@@ -207,6 +207,10 @@ def member_front(m: Member, opt: BoundOptions) -> np.ndarray:
         best = G
     else:
         best = F.max(axis=0)
+    if cap_ends > opt.max_ends:
+        # ends past the cap are not tracked: one more entry with the member's whole capacity over-states what
+        # they could hold, so a bound read from the front stays a bound
+        best = np.append(best, member_capacity(m, opt))
     return np.maximum.accumulate(best)
 
 
