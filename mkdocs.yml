@@ -48,6 +48,7 @@ nav:
       - Metrics: stages/metrics.md
       - Baselines: stages/baselines.md
   - Fixtures: fixtures.md
+  - The continuity bound: continuity-bound.md
   - Performance: performance.md
   - Measured:
       - Overview: measured/index.md
