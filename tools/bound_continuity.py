@@ -452,7 +452,7 @@ def plan_against_bound(result, opt: BoundOptions, shares) -> dict:
             "ends_by_place": places, "aligned_share": along / inside if inside > 0 else None}
 
 
-def _layers(part, field_path, r_min):
+def _layers(part, field_path):
     from cam.pipeline import load_inputs
     from cam.pipeline.loading import run_slicing
     from cam.process import load_process
@@ -488,7 +488,7 @@ def main(argv=None) -> int:
     ap.add_argument("--shares", default="0.6,0.65,0.7,0.75,0.8,0.85,0.9,0.95")
     args = ap.parse_args(argv)
     opt = BoundOptions(road_width=args.road_width, min_radius=args.min_radius, spacing=args.spacing, inset=args.inset)
-    layers, same, _ = _layers(args.part, args.field, args.min_radius)
+    layers, same, _ = _layers(args.part, args.field)
     models = part_models(layers, same, opt)
     fronts = [layer_front(m, opt) for m in models]
     print("| share | ends (all layers) | strands / layer ≥ |")
