@@ -1076,3 +1076,57 @@ def test_fork_threads_lanes_from_the_stem_into_both_arms():
     assert len(forks) == 1 and len(forks[0].offsets) == 4  # the upper arm's four lanes of the stem's eight
     for f in fs_on.families:
         assert min(_span_radii(f)) >= 0.99 * 3.0
+
+
+def _fork_into_node_polygon():
+    """A stem 8 roads wide into a lower arm (15° off straight, the through stroke's) and an upper arm Q
+    (30°, 4 roads, the fork's); Q ends at a second node N2, where it bends 35° into a member R of its own
+    width (Q's own stroke runs on through N2) and a narrower member S leaves upwards. Returns (polygon, N2,
+    Q's direction, R's direction)."""
+    parts = [box(0, -3.6, 50, 3.6)]
+    dirs = {}
+    for sgn, a in ((1, 30.0), (-1, 15.0)):
+        d = np.array([math.cos(math.radians(a)), sgn * math.sin(math.radians(a))])
+        s = np.array([48.0, sgn * 1.8])
+        parts.append(shapely.LineString([s, s + 45 * d]).buffer(1.8, cap_style="flat"))
+        dirs[sgn] = (s + 45 * d, d)
+    n2, dq = dirs[1]
+    dr = np.array([math.cos(math.radians(-5.0)), math.sin(math.radians(-5.0))])
+    ds = np.array([math.cos(math.radians(80.0)), math.sin(math.radians(80.0))])
+    for d, length, half in ((dr, 40.0, 1.8), (ds, 25.0, 1.35)):
+        parts.append(shapely.LineString([n2 - d, n2 + length * d]).buffer(half, cap_style="flat"))
+    parts.append(Point(n2).buffer(2.2))
+    return shapely.union_all(parts).buffer(0), n2, dq, dr
+
+
+def test_fork_trim_lets_q_own_lanes_thread_its_far_node():
+    """With ``fork_trim`` the fork's lanes end on Q before Q's far node and Q's own stroke lays Q's lanes
+    through that node into R; without it the fork bends onto the stroke there and Q's own lanes start past
+    the node, so none crosses it (the MBB's node at x ≈ 92 mm, where the top chord's lanes ended)."""
+    poly, n2, dq, dr = _fork_into_node_polygon()
+
+    def crossings(st, at, d):
+        # Pieces that cross the member's normal line through ``at`` within the member (2.2 mm of its axis).
+        hits = 0
+        for s in st:
+            along = (s.points - at) @ d
+            lateral = np.abs((s.points - at) @ np.array([-d[1], d[0]]))
+            sign = np.sign(along)
+            if np.any((sign[:-1] != sign[1:]) & (lateral[:-1] < 2.2)):
+                hits += 1
+        return hits
+
+    got = {}
+    for trim in (False, True):
+        res = seed_layer(poly, None, road_width=W, min_radius=3.0, fork_trim=trim, configurations=["branches"])
+        st = res.strands["branches"]
+        # Unbroken through N2: one piece crosses Q 2 mm before the node and R 10 mm past it.
+        through = sum(1 for s in st if crossings([s], n2 - 2.0 * dq, dq) and crossings([s], n2 + 10.0 * dr, dr))
+        stem_up = sum(1 for s in st if s.points[:, 0].min() < 10 and s.points[:, 1].max() > 15)
+        got[trim] = (through, stem_up, res.quality["branches"]["covered"], res.configurations["branches"])
+    assert got[False][0] == 0
+    assert got[True][0] >= 2  # of Q's 4 lanes
+    assert got[True][1] >= got[False][1]  # the fork still carries the stem's lanes into Q
+    assert got[True][2] >= got[False][2] - 0.005
+    for f in got[True][3].families:
+        assert min(_span_radii(f)) >= 0.99 * 3.0

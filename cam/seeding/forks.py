@@ -16,13 +16,30 @@ import math
 import numpy as np
 
 from cam.seeding.options import SeedOptions
+from cam.seeding.roots import _cum
 from cam.seeding.skeleton import _Groups, _end_direction
 from geometry.medial_axis import MedialAxis
+
+#: With ``fork_trim``, a fork's lanes stop this many w beyond the rim of the node at Q's far end.
+#: More leaves a longer stretch of Q to Q's own stroke (which threads the node), less a shorter one; the
+#: standoff must exceed the packer's clearance (about w) for Q's own lanes to start in line behind the fork's.
+FORK_TRIM_STANDOFF = 2.0
 
 
 def _lanes(branch_radius: np.ndarray, w: float) -> int:
     """Roads a member holds side by side (its median width over w)."""
     return int(round(2.0 * float(np.median(branch_radius)) / w)) if branch_radius.size else 0
+
+
+def _lanes_at(ma: MedialAxis, grp: _Groups, end: tuple[int, bool], g: int, w: float) -> int:
+    """Roads member ``end`` = (branch, at_start) holds where it meets group ``g``: its median width over
+    the stretch from the node's rim out to two node radii beyond it (a member may flare into a node)."""
+    br = ma.branches[end[0]]
+    p, r = (br.points, br.radius) if end[1] else (br.points[::-1], br.radius[::-1])
+    s = _cum(p)
+    rim = grp.radius[g]
+    near = (s >= rim) & (s <= 3.0 * max(rim, w))
+    return _lanes(r[near], w) if near.sum() >= 2 else _lanes(br.radius, w)
 
 
 def _uncross(ma: MedialAxis, grp: _Groups, partner: dict, ends_at: dict, opts: SeedOptions) -> dict:
@@ -118,11 +135,33 @@ def _fork_chains(ma: MedialAxis, grp: _Groups, partner: dict, ends_at: dict, cha
         tail = [(q[0], q[1])]
         if q[0] in {b for b, _f in shared}:
             continue
+        # Q's far end: how many lanes Q holds where it meets the node there (fork_trim's choice).
+        br_q = ma.branches[q[0]]
+        g_far = grp.node_group.get(br_q.end_node if q[1] else br_q.start_node)
+        far_lanes = _lanes_at(ma, grp, (q[0], not q[1]), g_far, w) if g_far is not None else n_q
         chains.append((shared + tail, False))
         used.update((ti, qi))
-        roles[len(chains) - 1] = {"role": "fork", "g": g, "shared": m[0], "other": p[0], "n": n_f, "diverge": q[0]}
+        roles[len(chains) - 1] = {"role": "fork", "g": g, "shared": m[0], "other": p[0], "n": n_f, "diverge": q[0],
+                                  "far_lanes": far_lanes}
         roles[ti] = {"role": "through", "g": g, "shared": m[0], "other": q[0], "n": n_f, "diverge": p[0]}
     return chains, roles
+
+
+def _fork_end(role: dict | None) -> str | None:
+    """How a fork ends at the node at its member Q's far end, with ``fork_trim`` (None: not a fork).
+
+    "link": the fork carries every lane Q holds there, so its lanes are Q's own stroke's lanes: it ends on
+    Q just before the node on a knot of Q's own stroke, shared, and Q's own stroke takes the lanes on
+    through the node, in line through the fit (the cantilever's bottom chord). "cut": Q is wider at that
+    node than the fork (its own stroke holds lanes beside the fork's there); the fork stops
+    ``FORK_TRIM_STANDOFF`` w beyond the node's rim, unlinked, and leaves Q's own stroke every lane of Q
+    through the node (the MBB's right-hand chord at x ≈ 92 mm, which flares from 5 lanes to 7 into the
+    node). Either end alone lost on the other fixture (linked, the MBB lost 43 mm of fiber a layer and
+    printed 0.57 more strands; cut, the cantilever's branches layers printed 3 more): see the design
+    decisions."""
+    if not role or role.get("role") != "fork":
+        return None
+    return "link" if role["n"] >= role["far_lanes"] else "cut"
 
 
 def _fork_layout(role: dict, chain: list, pts_list: list, delta: np.ndarray, grp: _Groups, ma: MedialAxis,

@@ -125,6 +125,12 @@ class SeedOptions:
         the MBB plan prints 24.0 fiber strands a layer instead of 25.1 at void 0.024 instead of 0.028; the
         cantilever 21.6 instead of 21.0 with 31 mm more fiber a layer, void 0.026 instead of 0.028; the MBB
         beam (contour), the L bracket and the Kirsch plate are unchanged (docs/design-decisions.md).
+    fork_trim: a fork's lanes end on its member Q a little before the node at Q's far end (no merge bend
+        there), so that Q's own stroke lays Q's lanes through that node and meets the fork's lanes end to end,
+        in line (:func:`~cam.seeding.forks._fork_end`); off, the fork bends onto the stroke through that node
+        and blocks Q's own lanes up to it. Off by default: by the plan's price (30 mm of fiber a cut) it wins
+        11 mm a layer on the MBB and 10 mm on the cantilever but loses 16 mm on the MBB at r_min 0.25
+        (docs/design-decisions.md).
     merge_radius: a stroke ending at a junction leaves its centre line this many junction
         radii before the junction and bends onto the through member's knot.
     max_misalignment: with a field, skeleton-seeded roads are kept only where they are within
@@ -165,6 +171,7 @@ class SeedOptions:
     wide_radius: float | None = None
     junction_turn: float = math.radians(60.0)
     fork_turn: float = math.radians(40.0)  # wider: more lanes bend through nodes instead of ending there, but bend sharper
+    fork_trim: bool = False  # on: a fork ends short of Q's far node, Q's own lanes thread it; off: it bends onto that node
     merge_radius: float = 0.8
     max_misalignment: float = math.radians(40.0)
     plug_misalignment: float = math.radians(45.0)

@@ -9,7 +9,7 @@ import math
 
 import numpy as np
 
-from cam.seeding.forks import _fork_chains, _fork_layout, _uncross
+from cam.seeding.forks import FORK_TRIM_STANDOFF, _fork_chains, _fork_end, _fork_layout, _uncross
 from cam.seeding.offsets import _refine_root
 from cam.seeding.options import MIN_CUT_SEGMENT, SeedOptions
 from cam.seeding.packer import _Candidate
@@ -32,6 +32,8 @@ def _stroke_candidates(ma: MedialAxis, grp: _Groups, field, opts: SeedOptions, a
     bodies = []
     for chain, closed in chains:
         pts_list, rad_list, pass_groups = [], [], []
+        # fork_trim: how a fork ends at its member Q's far node ("link", "cut" or None: as any stroke).
+        trim = _fork_end(forks.get(len(bodies))) if opts.fork_trim else None
         for pos, (b, fwd) in enumerate(chain):
             p, r = _branch_points(ma, b, clear)
             br = ma.branches[b]
@@ -44,6 +46,10 @@ def _stroke_candidates(ma: MedialAxis, grp: _Groups, field, opts: SeedOptions, a
             g1 = grp.node_group.get(end_node)
             cut0 = 0.5 * grp.radius[g0] if (g0 is not None and (pos > 0 or closed)) else 0.0
             cut1 = 0.5 * grp.radius[g1] if (g1 is not None and (pos < len(chain) - 1 or closed)) else 0.0
+            if trim == "cut" and g1 is not None and pos == len(chain) - 1:
+                # The fork's lanes stop short of Q's far node, where Q's own stroke takes Q's lanes on
+                # through it; the two meet end to end on Q, in line (a straight join).
+                cut1 = grp.radius[g1] + FORK_TRIM_STANDOFF * w
             if _polyline_length(p) > cut0 + cut1 + 2 * opts.axis_resolution:
                 p, r = _trim_polyline(p, r, cut0, cut1)
             pts_list.append(p)
@@ -56,9 +62,9 @@ def _stroke_candidates(ma: MedialAxis, grp: _Groups, field, opts: SeedOptions, a
         last_b, last_f = chain[-1]
         bs, be = ma.branches[first_b], ma.branches[last_b]
         g_start = None if closed else grp.node_group.get(bs.start_node if first_f else bs.end_node)
-        g_end = None if closed else grp.node_group.get(be.end_node if last_f else be.start_node)
+        g_end = None if closed or trim == "cut" else grp.node_group.get(be.end_node if last_f else be.start_node)
         bodies.append(dict(chain=chain, closed=closed, pts=pts_list, rad=rad_list, passes=pass_groups,
-                           g_start=g_start, g_end=g_end, fork=forks.get(len(bodies))))
+                           g_start=g_start, g_end=g_end, fork=forks.get(len(bodies)), trim=trim))
 
     cands: list[_Candidate] = []
     knot_at: dict[tuple[int, int], int] = {}  # (group, stroke) -> knot index in body fit
@@ -151,6 +157,17 @@ def _stroke_candidates(ma: MedialAxis, grp: _Groups, field, opts: SeedOptions, a
         spline, ks, order, is_fork = fits[si]
         merges = []
         for end, g in (("start", body["g_start"]), ("end", body["g_end"])):
+            own = _own_stroke(bodies, fits, si, g, side_at) if (end == "end" and body["trim"] == "link") else None
+            if own is not None:
+                # The fork ends on Q before Q's far node, on a knot of Q's own stroke (shared, so the two stay
+                # in line through the fit) instead of bending onto the stroke through the node.
+                tspline = fits[own][0]
+                end_xy, end_t = spline.knots[-1], np.array([math.cos(spline.angles[-1]), math.sin(spline.angles[-1])])
+                # The side knot on Q (behind the fork's end at the node), not the one past the node.
+                targets = [(tk, tspline.knots[tk].copy(), float(tspline.angles[tk])) for tk in side_at[(g, own)]
+                           if float(np.dot(tspline.knots[tk] - end_xy, end_t)) < 0]
+                merges.append((end, own, targets, grp.radius[g]))
+                continue
             if g is None or g not in through or through[g] == si:
                 continue
             tgt = through[g]
@@ -176,6 +193,20 @@ def _stroke_candidates(ma: MedialAxis, grp: _Groups, field, opts: SeedOptions, a
                 links.append((my_knot, ids[tgt], int(hit[0]), rev))
         cands.append(_Candidate(fam, order, "branch", True, links))
     return cands
+
+
+def _own_stroke(bodies: list, fits: list, si: int, g, side_at: dict) -> int | None:
+    """For a fork ``si`` ending at group ``g`` (its member Q's far node): the stroke Q itself belongs to, when
+    that stroke passes through ``g`` with side knots there (merge targets on Q and beyond), else None."""
+    role = bodies[si]["fork"]
+    if g is None or role is None or role["role"] != "fork":
+        return None
+    for sj, body in enumerate(bodies):
+        if sj == si or fits[sj] is None or (body["fork"] or {}).get("role") == "fork":
+            continue
+        if any(b == role["diverge"] for b, _f in body["chain"]) and side_at.get((g, sj)):
+            return sj
+    return None
 
 
 def _merge_reach(opts: SeedOptions) -> float:
