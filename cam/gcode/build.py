@@ -13,10 +13,10 @@ from typing import Any
 import numpy as np
 
 from cam.gcode.bed import _check_layers, placement
-from cam.gcode.polylines import split_polyline
+from cam.gcode.polylines import simplify_polylines, split_polyline
 from cam.gcode.program import GcodeProgram, GcodeStats, LayerStats, LayerToolpath
 from cam.gcode.roles import _continues_road, _plan, gcode_type, strand_road_area
-from cam.gcode.writer import _TOOL_KEYS, _Writer, _emit_path, _f, _tool_change, _travel, _xy
+from cam.gcode.writer import LINE_ROUNDING, _TOOL_KEYS, _Writer, _emit_path, _f, _tool_change, _travel, _xy
 from cam.process import Process
 from cam.strands import FIBER, PLASTIC
 
@@ -91,8 +91,13 @@ def build_gcode(layers: Sequence[LayerToolpath], process: Process, summary: dict
         if not pp.relative_e:
             w.emit("G92 E0")
             w.e = 0.0
-        for k_item, it in enumerate(items):
-            path = it.strand.path() + off[:2] - tool_off[it.kind]
+        paths = [it.strand.path() + off[:2] - tool_off[it.kind] for it in items]
+        pieces_of = [list(split_polyline(path, it.cut_at)) if it.kind == FIBER and it.cut_at is not None else [path]
+                     for it, path in zip(items, paths)]
+        # the G1 decimation of the layer's pieces in one GEOS call (the same arrays as one at a time)
+        flat = [] if pp.arcs else simplify_polylines([p for ps in pieces_of for p in ps], pp.chord_tolerance - LINE_ROUNDING)
+        flat.reverse()
+        for k_item, (it, path, pieces) in enumerate(zip(items, paths, pieces_of)):
             tool = mach.tool_for(it.kind) if tools else None
             if tool is not None and tool != w.tool:
                 travelled = 0.0 if w.pos is None else float(np.linalg.norm(path[0] - w.pos))
@@ -123,9 +128,6 @@ def build_gcode(layers: Sequence[LayerToolpath], process: Process, summary: dict
                 e_before = w.e  # after the unretract: only the road's own E counts
                 w.emit(f";TYPE:{gcode_type(it.strand, it.kind)}")
                 w.emit(f";WIDTH:{_f(width, 3)}")
-            pieces = [path]
-            if it.kind == FIBER and it.cut_at is not None:
-                pieces = list(split_polyline(path, it.cut_at))
             for k, piece in enumerate(pieces):
                 if k == 1:
                     w.emit(f"; fiber cut {_f(fib.dead_length, 3)} mm before the strand end")
@@ -134,7 +136,7 @@ def build_gcode(layers: Sequence[LayerToolpath], process: Process, summary: dict
                     ls.cuts += 1
                 length = _emit_path(w, piece, pp.arcs, pp.chord_tolerance,
                                     pp.outer_wall_speed if it.strand.role == "external_perimeter" and layer.index > 0
-                                    else speed)
+                                    else speed, simple=flat.pop() if flat else None)
                 ls.extruded_length += length
                 stats.road_volume += length * area
             ls.strands += 1

@@ -58,6 +58,29 @@ def simplify_polyline(points: np.ndarray, tol: float) -> np.ndarray:
     return out
 
 
+def simplify_polylines(polylines: list[np.ndarray], tol: float) -> list[np.ndarray]:
+    """:func:`simplify_polyline` of each (M, 2) polyline, mm, in one GEOS call: the same arrays it gives
+    one at a time (GEOS simplifies each geometry on its own), without the per-call overhead that
+    dominates on the few-dozen-point roads of a plan."""
+    pts = [np.asarray(p, dtype=float) for p in polylines]
+    out = list(pts)
+    long = [k for k, p in enumerate(pts) if len(p) > 2]
+    if not long:
+        return out
+    counts = np.array([len(pts[k]) for k in long])
+    lines = shapely.linestrings(np.concatenate([pts[k] for k in long]), indices=np.repeat(np.arange(len(long)), counts))
+    coords, owner = shapely.get_coordinates(shapely.simplify(lines, tol, preserve_topology=False), return_index=True)
+    bounds = np.searchsorted(owner, np.arange(len(long) + 1))
+    for j, k in enumerate(long):
+        p, simple = pts[k], coords[bounds[j]:bounds[j + 1]]
+        if len(simple) < 2:  # a closed path collapsed onto its start: keep its farthest point
+            far = int(np.argmax(np.linalg.norm(p - p[0], axis=1)))
+            simple = np.vstack([p[0], p[far], p[-1]])
+        simple[0], simple[-1] = p[0], p[-1]
+        out[k] = simple
+    return out
+
+
 def polyline_from_curve(curve: Callable[[np.ndarray], np.ndarray], t0: float = 0.0, t1: float = 1.0,
                         tol: float = 0.01, n0: int = 16, max_points: int = 200_000) -> np.ndarray:
     """Sample a parametric curve into a polyline with chord error ≤ ``tol`` mm, adaptive to curvature.

@@ -10,7 +10,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from cam.gcode.arcs import PathMove, fit_arcs
+from cam.gcode.arcs import fit_arcs
 from cam.gcode.polylines import simplify_polyline
 from cam.process import Process
 
@@ -23,8 +23,10 @@ ARC_ROUNDING = 0.0015   # mm
 
 
 def _f(v: float, nd: int) -> str:
-    s = f"{round(v, nd) + 0.0:.{nd}f}"
-    return "0." + "0" * nd if s == "-0." + "0" * nd else s
+    # Formatting rounds the exact binary value half to even, as round() does, so this is
+    # f"{round(v, nd):.{nd}f}" without the second rounding, and with no minus sign on a zero.
+    s = f"{v:.{nd}f}"
+    return s if s[0] != "-" or s.strip("-0.") else s[1:]
 
 
 def _xy(p: Sequence[float]) -> str:
@@ -109,17 +111,20 @@ def _travel(w: _Writer, target: np.ndarray, z_top: float, retracted: bool) -> fl
     return d
 
 
-def _emit_path(w: _Writer, pts: np.ndarray, arcs: bool, tol: float, speed: float) -> float:
-    """G1 (or G2/G3) moves along ``pts`` from the current position; returns the emitted XY length."""
+def _emit_path(w: _Writer, pts: np.ndarray, arcs: bool, tol: float, speed: float,
+               simple: np.ndarray | None = None) -> float:
+    """G1 (or G2/G3) moves along ``pts`` from the current position; returns the emitted XY length.
+    ``simple``: ``simplify_polyline(pts, tol - LINE_ROUNDING)`` if already computed (G1 only)."""
     if len(pts) < 2:
         return 0.0
+    if not arcs:
+        if simple is None:
+            simple = simplify_polyline(pts, tol - LINE_ROUNDING)
+        total = _emit_lines(w, simple, speed)
+        w.pos = np.asarray(pts[-1], dtype=float)
+        return total
     total = 0.0
-    if arcs:
-        moves = fit_arcs(pts, tol - ARC_ROUNDING)
-    else:
-        simple = simplify_polyline(pts, tol - LINE_ROUNDING)
-        seg = np.linalg.norm(np.diff(simple, axis=0), axis=1)
-        moves = [PathMove((float(q[0]), float(q[1])), float(ln)) for q, ln in zip(simple[1:], seg)]
+    moves = fit_arcs(pts, tol - ARC_ROUNDING)
     start = np.asarray(w.pos if w.pos is not None else pts[0], dtype=float)
     for mv in moves:
         if mv.length <= 0.0:
@@ -135,4 +140,25 @@ def _emit_path(w: _Writer, pts: np.ndarray, arcs: bool, tol: float, speed: float
         start = np.asarray(mv.end)
         total += mv.length
     w.pos = np.asarray(pts[-1], dtype=float)
+    return total
+
+
+def _emit_lines(w: _Writer, simple: np.ndarray, speed: float) -> float:
+    """One G1 per segment of the decimated polyline ``simple`` (mm); returns their length.
+
+    The writer's e_word, f_word and _xy inlined: a plan has tens of thousands of these lines, and the
+    calls were most of the G-code's time. The same strings and the same running E as those give.
+    """
+    seg = np.linalg.norm(np.diff(simple, axis=0), axis=1).tolist()
+    ends = simple[1:].tolist()
+    per, e, total, lines = w.e_per_mm, w.e, 0.0, w.lines
+    relative = w.relative
+    for (x, y), ln in zip(ends, seg):
+        if ln <= 0.0:
+            continue
+        new = e + ln * per
+        ew = f"E{_f(round(new, 5) - round(e, 5), 5)}" if relative else f"E{_f(new, 5)}"
+        e = w.e = new
+        lines.append(f"G1 X{_f(x, 3)} Y{_f(y, 3)} {ew}{w.f_word(speed)}")
+        total += ln
     return total
