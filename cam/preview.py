@@ -26,18 +26,22 @@ def _pyplot():
 
 def draw_polygon(ax, geom, facecolor="#dddddd", edgecolor="#333333", linewidth=0.8, alpha=1.0) -> None:
     """Fill a shapely (Multi)Polygon with its holes on a matplotlib axes (mm)."""
+    from matplotlib.collections import PathCollection
     from matplotlib.path import Path as MPath
-    from matplotlib.patches import PathPatch
 
+    paths = []
     for poly in iter_polygons(geom):
         verts, codes = [], []
         for ring in [poly.exterior, *poly.interiors]:
             xy = np.asarray(ring.coords)
             verts.append(xy)
             codes += [MPath.MOVETO] + [MPath.LINETO] * (len(xy) - 2) + [MPath.CLOSEPOLY]
-        patch = PathPatch(MPath(np.vstack(verts), codes), facecolor=facecolor, edgecolor=edgecolor,
-                          linewidth=linewidth, alpha=alpha)
-        ax.add_patch(patch)
+        paths.append(MPath(np.vstack(verts), codes))
+    if paths:
+        # One collection, not a patch per polygon: add_patch finds the data limits segment by segment
+        # in Python (about 1 s for a layer's gap fill), a collection in one C call.
+        ax.add_collection(PathCollection(paths, facecolors=facecolor, edgecolors=edgecolor, linewidths=linewidth,
+                                         alpha=alpha, joinstyle="miter"))
 
 
 def save_figure(fig, path: str | os.PathLike) -> Path:
