@@ -22,6 +22,7 @@ from cam.gcode import (
     fit_arcs,
     polyline_from_curve,
     simplify_polyline,
+    simplify_polylines,
     split_polyline,
     write_gcode,
     write_gcode_file,
@@ -528,3 +529,34 @@ def test_type_comments_are_role_names_the_viewers_know():
         if line.startswith(";TYPE:"):
             assert lines[i + 1].startswith(";WIDTH:")
     assert ";LAYER:0" in lines
+
+
+def test_simplify_polylines_gives_each_polyline_what_simplify_polyline_gives_it():
+    # the G-code writer and the viewer decimate a layer's roads in one call: byte-identical G-code needs
+    # the very arrays of the one-at-a-time calls, short, degenerate and closed polylines included
+    rng = np.random.default_rng(3)
+    polylines = [wave(n=n, amp=a) + rng.normal(0, 1e-3, (n, 2)) for n, a in [(3, 1.0), (40, 5.0), (400, 0.5)]]
+    polylines += [circle(n=60)[list(range(60)) + [0]], np.array([[1.0, 2.0], [1.0, 2.0], [1.0, 2.0]]),
+                  np.array([[0.0, 0.0], [5.0, 0.0]]), np.array([[3.0, 4.0]]), np.zeros((0, 2))]
+    for tol in (0.002, 0.0092, 0.5):
+        batched = simplify_polylines(polylines, tol)
+        for p, got in zip(polylines, batched):
+            want = simplify_polyline(p, tol)
+            assert got.shape == want.shape and np.array_equal(got, want)
+
+
+def test_number_formatting_rounds_as_round_then_format():
+    # _f formats once; the G-code bytes it always wrote came from round() then format, and from "0.000",
+    # never "-0.000": the two agree on exact halves and on their neighbours either side
+    from cam.gcode.writer import _f
+
+    rng = np.random.default_rng(5)
+    values = [0.0, -0.0, -1e-9, 2.675, -2.675, 1e6 + 0.0005]
+    for nd in (3, 5):
+        halves = (rng.integers(-10**6, 10**6, 5000) + 0.5) / 10**nd
+        values += [*halves, *np.nextafter(halves, np.inf), *np.nextafter(halves, -np.inf)]
+    values += list(rng.normal(0, 100, 5000))
+    for v in map(float, values):
+        for nd in (3, 5):
+            want = f"{round(v, nd) + 0.0:.{nd}f}"
+            assert _f(v, nd) == ("0." + "0" * nd if want == "-0." + "0" * nd else want), (v, nd)
