@@ -35,8 +35,8 @@ Conventions (all lengths mm, speeds mm/s in parameters, F in mm/min in the outpu
 Public API: :func:`build_gcode` → :class:`GcodeProgram`, :func:`write_gcode`, :func:`write_gcode_file`,
 :class:`LayerToolpath`, :class:`LayerStats`, :class:`GcodeStats`, :func:`placement`, :func:`printed_kinds`,
 :func:`strand_road_area`, :func:`gcode_type`, :data:`GCODE_TYPES`, and the polyline tools
-:func:`cumulative_length`, :func:`split_polyline`, :func:`simplify_polyline`, :func:`polyline_from_curve`,
-:func:`fit_arcs`, :func:`sample_arc`.
+:func:`cumulative_length`, :func:`split_polyline`, :func:`simplify_polyline`, :func:`simplify_polylines`,
+:func:`polyline_from_curve`, :func:`fit_arcs`, :func:`sample_arc`.
 
 The modules, each importing only those above it:
 
@@ -57,7 +57,7 @@ from __future__ import annotations
 from cam.gcode.arcs import MAX_ARC_RADIUS, MAX_ARC_SWEEP, PathMove, fit_arcs, sample_arc
 from cam.gcode.bed import placement
 from cam.gcode.build import build_gcode, write_gcode, write_gcode_file
-from cam.gcode.polylines import cumulative_length, polyline_from_curve, simplify_polyline, split_polyline
+from cam.gcode.polylines import cumulative_length, polyline_from_curve, simplify_polyline, simplify_polylines, split_polyline
 from cam.gcode.program import GcodeProgram, GcodeStats, LayerStats, LayerToolpath
 from cam.gcode.roles import GCODE_TYPES, gcode_type, printed_kinds, strand_road_area
 from cam.gcode.writer import ARC_ROUNDING, LINE_ROUNDING
@@ -70,6 +70,7 @@ __all__ = [
     "cumulative_length",
     "split_polyline",
     "simplify_polyline",
+    "simplify_polylines",
     "polyline_from_curve",
     "MAX_ARC_RADIUS",
     "MAX_ARC_SWEEP",

@@ -102,6 +102,38 @@ def turning_radii(points, closed: bool = False, window: float = RADIUS_WINDOW) -
     return _open_turning_radii(path, np.array([0]), np.array([len(path)]), np.array([window / 2]))
 
 
+def _min_turning_radii(strands: Sequence[Strand], window: float = RADIUS_WINDOW) -> np.ndarray:
+    """Each strand's smallest :func:`turning_radii` ``(s.points, s.closed, window)``, (n,) mm (inf for a
+    straight or degenerate one), all in one :func:`_open_turning_radii` call: the floats each strand's
+    own call gives (a closed one measured on its tripled ring, as there), without NumPy's fixed cost
+    per call, which is most of the work on a plan's thousand-odd short roads."""
+    out = np.full(len(strands), np.inf)
+    paths, where, parts = [], [], []  # the polylines measured, and per strand its slice of their radii
+    at = 0
+    for k, st in enumerate(strands):
+        path = _clean_path(st.points, st.closed)
+        if st.closed and len(path) > 3:
+            core = path[:-1]
+            n = len(core)
+            paths.append(np.vstack([core, core, core, core[:1]]))
+            parts.append((k, at + n, at + 2 * n))
+        elif len(path) >= 3:
+            paths.append(path)
+            parts.append((k, at, at + len(path)))
+        else:
+            continue
+        where.append(len(paths[-1]))
+        at += len(paths[-1])
+    if not paths:
+        return out
+    counts = np.array(where)
+    radii = _open_turning_radii(np.concatenate(paths), np.r_[0, np.cumsum(counts)[:-1]], counts,
+                                np.full(len(counts), window / 2))
+    for k, a, b in parts:
+        out[k] = radii[a:b].min()
+    return out
+
+
 def _circum_radius(a: np.ndarray, b: np.ndarray, c: np.ndarray) -> np.ndarray:
     """Radius (mm) of the circle through each row's three points; ``inf`` where they are collinear
     (cross ~ 0 relative to the triangle's size) or b coincides with a neighbour (a degenerate end),
@@ -126,9 +158,10 @@ def min_turning_radius(
 
 
 def _min_turning_radius(strands: Sequence[Strand], window: float, memo: dict | None = None) -> float:
-    def smallest(s: Strand) -> float:
-        r = turning_radii(s.points, s.closed, window)
-        return float(r.min()) if len(r) else math.inf
-
-    return min((_cached(memo, ("radius", window), (s,), lambda: smallest(s)) for s in strands),
-               default=math.inf)
+    tag = ("radius", window)
+    if memo is None:
+        todo = strands
+    else:  # the strands _cached will compute, measured together
+        todo = [s for s in strands if (hit := memo.get((tag, id(s)))) is None or hit[0][0] is not s]
+    fresh = dict(zip(map(id, todo), _min_turning_radii(todo, window).tolist()))
+    return min((_cached(memo, tag, (s,), lambda: fresh[id(s)]) for s in strands), default=math.inf)

@@ -101,7 +101,7 @@ class PathTable:
         self.origin = np.asarray(origin, dtype=float)
         self.scale = scale
         self.ids: dict[bytes, int] = {}
-        self.chunks: list[bytes] = []
+        self.chunks: list[np.ndarray] = []  # per path: its count, flag and zigzagged deltas, encoded at the end
         self.align: list[bytes] = []
         self.last = np.zeros(2, dtype=np.int64)
 
@@ -119,14 +119,16 @@ class PathTable:
             return got
         flag = (1 if closed else 0) | (2 if align is not None else 0)
         deltas = np.diff(np.vstack([np.zeros((1, 2), np.int64), q]), axis=0)
-        self.chunks.append(varints([len(q), flag]) + varints(zigzag(deltas.ravel())))
+        self.chunks.append(np.r_[np.array([len(q), flag], dtype=np.uint64), zigzag(deltas.ravel())])
         if align is not None:
             self.align.append(align)
         self.ids[key] = len(self.ids)
         return self.ids[key]
 
     def to_dict(self) -> dict:
-        return {"n": len(self.ids), "xy": _b64(b"".join(self.chunks)), "align": _b64(b"".join(self.align))}
+        # varints are byte strings value by value: one call over every path is their concatenation
+        xy = varints(np.concatenate(self.chunks)) if self.chunks else b""
+        return {"n": len(self.ids), "xy": _b64(xy), "align": _b64(b"".join(self.align))}
 
 
 def _b64(data: bytes) -> str:
@@ -192,9 +194,9 @@ def _field_grid(field, polygon, bounds) -> dict:
 
 def view_from_plan(plan, process, progress=None) -> dict:
     """The viewer's data of a planned :class:`cam.pipeline.Plan` (strands, slices, field)."""
-    from cam.gcode import simplify_polyline
-    from cam.metrics import alignment_per_strand, turning_radii
-    from cam.strands import FIBER
+    from cam.gcode import simplify_polyline, simplify_polylines
+    from cam.metrics import alignment_per_strand
+    from cam.metrics.radii import _min_turning_radii
 
     pb = plan.inputs.part.bounds
     layers = plan.layers
@@ -248,17 +250,20 @@ def view_from_plan(plan, process, progress=None) -> dict:
             return (id(s.points), s.kind, s.closed, s.continues_to_next_layer, s.width, s.source, id(s) in fill, fkey,
                     s.role)
 
-        todo = [s for s in lp.strands if id(s) not in fill and skey(s) not in memo]
+        new = [s for s in lp.strands if skey(s) not in memo]
+        todo = [s for s in new if id(s) not in fill]
         per_align = {}
         if fz is not None and todo:
             per_align = dict(zip((id(s) for s in todo), alignment_per_strand(todo, fz)))
+        # the new roads' drawn polylines and radii in one call each (the same arrays as one at a time)
+        drawn = dict(zip(map(id, new), simplify_polylines([s.path() for s in new], DRAW_TOLERANCE)))
+        radius = dict(zip(map(id, new), _min_turning_radii(new).tolist()))
         recs = []
         for s in lp.strands:
             got = memo.get(skey(s))  # the plan holds every array, so ids stay unique while this runs
             if got is None:
-                got = memo[skey(s)] = _road_record(s, id(s) in fill, per_align.get(id(s)), fz, table,
-                                                         sources, memo, w, dead, simplify_polyline, turning_radii,
-                                                         roles)
+                got = memo[skey(s)] = _road_record(s, drawn[id(s)], radius[id(s)], id(s) in fill,
+                                                   per_align.get(id(s)), fz, table, sources, memo, w, dead, roles)
             if got:
                 recs += got
         rs_key = tuple(recs)
@@ -276,12 +281,13 @@ def view_from_plan(plan, process, progress=None) -> dict:
             "roadsets": roadsets, "layers": out_layers, "road_fields": list(ROAD_FIELDS)}
 
 
-def _road_record(s, gap_fill: bool, align_f, fz, table: PathTable, sources: dict, memo: dict, w: float, dead: float,
-                 simplify_polyline, turning_radii, roles=None) -> list[int]:
-    """One road's :data:`ROAD_FIELDS` integers (its polyline added to ``table``); [] for an empty strand."""
+def _road_record(s, drawn: np.ndarray, min_radius: float, gap_fill: bool, align_f, fz, table: PathTable, sources: dict,
+                 memo: dict, w: float, dead: float, roles=None) -> list[int]:
+    """One road's :data:`ROAD_FIELDS` integers (its polyline added to ``table``); [] for an empty strand.
+    ``drawn``: its path simplified to :data:`DRAW_TOLERANCE`, mm; ``min_radius``: its smallest turning
+    radius, mm (:func:`cam.metrics.turning_radii`)."""
     from cam.strands import FIBER
 
-    drawn = simplify_polyline(s.path(), DRAW_TOLERANCE)
     closed = bool(s.closed and len(drawn) > 3)
     q = table.quantise(drawn[:-1] if closed else drawn)
     if not len(q):
@@ -302,8 +308,7 @@ def _road_record(s, gap_fill: bool, align_f, fz, table: PathTable, sources: dict
     pid = table.add(q, closed, align)
     rkey = ("r", pid)
     if rkey not in memo:
-        r = turning_radii(s.points, s.closed)
-        memo[rkey] = float(r.min()) if len(r) else math.inf
+        memo[rkey] = min_radius
     role = 0 if fiber else (1 if gap_fill else 2)
     if not fiber and not gap_fill and s.printed_role in STRUCTURE_ROLES and roles is not None:
         role = roles.index(STRUCTURE_ROLES[s.printed_role])
