@@ -270,6 +270,38 @@ def test_min_turning_radius_over_strands():
     assert math.isinf(min_turning_radius([Strand([[0.0, 0.0], [1.0, 0.0]])]))
 
 
+def test_min_turning_radii_batched_are_each_strands_own():
+    # the viewer and the report measure every road at once: each strand must get the very float its own
+    # turning_radii call gives, closed rings (measured on their tripled ring), 2- and 1-point roads included
+    from cam.metrics.radii import _min_turning_radii
+
+    rng = np.random.default_rng(2)
+    strands = [Strand(circle(7.0, 400), closed=True), Strand(circle(3.0, 400, centre=(20, 0))[:150]),
+               Strand(hairpin(0.9) + rng.normal(0, 1e-3, (202, 2))), Strand(circle(2.0, 5), closed=True),
+               Strand([[0.0, 0.0], [10.0, 0.0]]), Strand([[1.0, 1.0]]), Strand(np.zeros((0, 2))),
+               Strand([[0.0, 0.0], [1.0, 0.0], [1.0, 1.0]], closed=True)]
+    for window in (0.45, 1.0, 4.0):
+        want = [float(r.min()) if len(r) else math.inf for r in (turning_radii(s.points, s.closed, window)
+                                                                   for s in strands)]
+        assert _min_turning_radii(strands, window).tolist() == want
+        assert _min_turning_radii([], window).shape == (0,)
+
+
+def test_coverages_with_a_known_deposit_are_those_without():
+    # measure takes the planned roads' footprint from the gap fill instead of building the union again
+    strands = raster(4, 0.8, 10.0) + [Strand(circle(2.0, 80, centre=(5, 2)), closed=True)]
+    rect = shapely.box(0, 0, 10, 4.0)
+    more = strands + [Strand([[0.0, 3.6], [10.0, 3.6]], kind=PLASTIC, width=0.5)]
+    plain = coverages([strands, more], rect, W)
+    given = coverages([strands, more], rect, W, deposits=[road_footprint(strands, W), None])
+    for a, b in zip(plain, given):
+        assert {k: v for k, v in a.items() if k != "void_geometry"} == {k: v for k, v in b.items() if k != "void_geometry"}
+        assert a["void_geometry"].equals_exact(b["void_geometry"], 0.0)
+    # and the deposit given is the one measured (two of the five roads: about half the slice void)
+    fewer = coverages([strands], rect, W, deposits=[road_footprint(strands[:2], W)])[0]
+    assert fewer["void"] > plain[0]["void"] + 0.3
+
+
 # --- counts ----------------------------------------------------------------------------------------
 
 

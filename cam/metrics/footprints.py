@@ -244,6 +244,7 @@ def coverages(
     road_width: float,
     cap: str = "flat",
     min_void_area: float | None = None,
+    deposits: Sequence | None = None,
 ) -> list[dict]:
     """:func:`coverage` of several sets of roads on one slice (mm), each strand's road built once.
 
@@ -253,6 +254,8 @@ def coverages(
     Args:
         strand_sets: the sets of roads; a strand may be in several.
         polygon, road_width, cap, min_void_area: as for :func:`coverage` (mm, mm², shared by all sets).
+        deposits: per set, its :func:`road_footprint` (same ``road_width`` and ``cap``) if already
+            computed, e.g. by the gap fill, or None: the union is most of the cost.
 
     Returns:
         one :func:`coverage` dict per set, in order.
@@ -268,8 +271,9 @@ def coverages(
         # Each footprint is the union of all its set's pieces and joins, as in road_footprint: adding
         # the gap fill to the planned roads' union instead would be quicker, but GEOS then splits the
         # void into slightly different components and a few slivers pass min_void_area or not.
-        return [_coverage(*_road_parts(strands, road_width, cap, memo), polygon, min_void_area)
-                for strands in strand_sets]
+        deposits = deposits or [None] * len(strand_sets)
+        return [_coverage(*_road_parts(strands, road_width, cap, memo), polygon, min_void_area, deposit)
+                for strands, deposit in zip(strand_sets, deposits)]
     finally:
         if not prepared:
             shapely.destroy_prepared(polygon)
@@ -279,8 +283,8 @@ def _union(pieces: list, joins: list):
     return shapely.union_all(pieces + joins) if pieces or joins else shapely.Polygon()
 
 
-def _coverage(pieces: list, joins: list, polygon, min_void_area: float) -> dict:
-    deposit = _union(pieces, joins)
+def _coverage(pieces: list, joins: list, polygon, min_void_area: float, deposit=None) -> dict:
+    deposit = _union(pieces, joins) if deposit is None else deposit
     slice_area = float(polygon.area)
     deposited_area = float(deposit.area)
     inside = float(shapely.intersection(deposit, polygon).area)

@@ -50,7 +50,11 @@ def measure(plan: Plan, process, progress=None) -> None:
         if key not in covs:
             # the gap fill is laid on top of the planned roads: their roads are built once for both
             laid = planned + lp.walls  # everything but the gap fill
-            sets = coverages([laid, lp.strands] if lp.gap_fill else [laid], lp.layer.polygon, road_width)
+            # the gap fill measured the same roads' footprint when they were all it was given, in this order
+            known = lp.laid_footprint
+            deposit = known[1] if known is not None and list(map(id, known[0])) == list(map(id, laid)) else None
+            sets = coverages([laid, lp.strands] if lp.gap_fill else [laid], lp.layer.polygon, road_width,
+                             deposits=[deposit, None])
             covs[key] = (sets[0], sets[-1])
         cov_planned, cov = covs[key]
         fz = field.for_z(lp.layer.z)
@@ -139,12 +143,14 @@ def _split_carried(strands: list[Strand]) -> tuple[list[Strand], list[Strand]]:
 
 def _gap_fill_job(args):
     from cam.gapfill import fill_gaps
+    from cam.metrics import road_footprint
 
     polygon, strands, opts = args
     t0 = time.perf_counter()
     before, _ = _split_carried(strands)
     start = before[-1].end if before else None
-    return fill_gaps(polygon, strands, opts, start=start), time.perf_counter() - t0
+    footprint = road_footprint(strands, opts.road_width)  # returned: the metrics measure the same roads
+    return fill_gaps(polygon, strands, opts, footprint=footprint, start=start), time.perf_counter() - t0, footprint
 
 
 
@@ -175,7 +181,9 @@ def run_gap_fill(plan: Plan, process, jobs=1, progress=None) -> None:
                                                        opts) for k in distinct], jobs, on_done)))
     plan.timings["gap_fill"] = time.perf_counter() - t0
     for i, (lp, key) in enumerate(zip(plan.layers, keys)):
-        fill, seconds = results[key]
+        fill, seconds, footprint = results[key]
+        if where[key] == i:
+            lp.laid_footprint = (list(lp.strands), footprint)
         before, carried = _split_carried(lp.strands)
         lp.strands = before + fill + carried
         lp.gap_fill = list(fill)

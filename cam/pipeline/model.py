@@ -35,6 +35,9 @@ class LayerPlan:
     timings: dict = field(default_factory=dict)
     reused_from: int | None = None
     fallbacks: list[dict] = field(default_factory=list)
+    #: (the roads the gap fill was given, their footprint at the process road width, mm²): measure
+    #: reuses it when the roads it measures before the gap fill are those, in that order
+    laid_footprint: tuple | None = None
 
     @property
     def planned(self) -> list[Strand]:
