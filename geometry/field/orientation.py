@@ -12,7 +12,6 @@ from collections.abc import Callable, Sequence
 
 import numpy as np
 import shapely
-from scipy.interpolate import LinearNDInterpolator
 from scipy.spatial import QhullError, cKDTree
 
 from geometry.errors import InputError
@@ -216,6 +215,9 @@ class OrientationField:
         gx = np.linspace(lo[0], hi[0], n[0])
         gy = np.linspace(lo[1], hi[1], n[1])
         nodes = np.column_stack([a.ravel() for a in np.meshgrid(gx, gy)])
+        # scipy.interpolate takes about 1 s to import and only scattered samples need it
+        from scipy.interpolate import LinearNDInterpolator
+
         try:
             grid = LinearNDInterpolator(pts, cs)(nodes)
         except QhullError:  # collinear samples: no triangulation, nearest only
