@@ -100,6 +100,7 @@ def run_splines(plan: Plan, process, options: PlanOptions, progress=None) -> Non
     seeds: dict = {}
     fits: dict = {}
     by_key: dict = {}
+    ordered_as: dict = {}  # (slice, cam.pipeline.dedup.ordering_key) -> (the key ordered for it, its set)
     tickers: dict = {}
 
     def ticker(stage: str, total: int, what: str = "slices"):
@@ -149,8 +150,15 @@ def run_splines(plan: Plan, process, options: PlanOptions, progress=None) -> Non
 
     def order(keys: list[tuple], resolved: dict) -> None:
         """Order each fitted set of ``keys`` not ordered yet (a key with no family: no strands)."""
-        todo = [k for k in keys if k not in by_key and k in resolved and resolved[k][0].families]
+        import copy
+
+        from cam.pipeline.dedup import ordering_key, renamed
+
+        wanted = [k for k in keys if k not in by_key and k in resolved and resolved[k][0].families]
         t0 = time.perf_counter()
+        # a slice's configurations that seeded the same families under other ids are ordered once (cam.pipeline.dedup)
+        content = {k: (k[0], ordering_key(resolved[k][0])) for k in wanted}
+        todo = [k for k in wanted if ordered_as.setdefault(content[k], (k, resolved[k][0]))[0] == k]
         tick = ticker("order", len(todo), "sets")
         on_order = None if tick is None else (lambda j, res: tick(todo[j][0], n, f"{todo[j][1]}: "
                                                                                  f"{len(res[0])} strand(s)"))
@@ -158,6 +166,11 @@ def run_splines(plan: Plan, process, options: PlanOptions, progress=None) -> Non
                                                    kind, options.turn_policy, field.for_z(layers[k[0]].z),
                                                    options.alignment_budget, join_options) for k in todo],
                                      options.workers, on_order)))
+        for k in wanted:
+            c, ordered = ordered_as[content[k]]
+            if c != k:
+                strands, rep, _ = by_key[c]
+                by_key[k] = (renamed(strands, ordered, resolved[k][0]), copy.deepcopy(rep), 0.0)
         plan.timings["order"] = plan.timings.get("order", 0.0) + time.perf_counter() - t0
 
     if options.alternate == AUTO:

@@ -1,0 +1,45 @@
+"""Family sets equal up to their names, ordered once.
+
+Two configurations of one slice can seed the very same families under other ids (on the plate with a hole the
+``branches`` configuration finds no branch and falls back to the field fill, as ``field`` does). Ordering
+(:mod:`cam.ordering`) and joining (:mod:`cam.joining`) read the families by their place in the set, never by
+their id or tags (graph nodes are keyed by family index), so such sets give the same strands; only each
+strand's ``source`` names the families. :func:`ordering_key` finds such sets, :func:`renamed` carries one
+set's strands over to the other's names.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import re
+from dataclasses import replace
+
+
+def ordering_key(family_set) -> str:
+    """A hex key equal for family sets that differ only in their families' ids and in tags: the set's
+    JSON (:func:`geometry.family_file.familyset_to_dict`, full float precision) with every id replaced by
+    the family's index in the set."""
+    from geometry.family_file import familyset_to_dict
+
+    d = familyset_to_dict(family_set)
+    d.pop("tags", None)
+    index = {f.id: i for i, f in enumerate(family_set.families)}
+    for f in d["families"]:
+        f.pop("tags", None)
+        f["id"] = index[f["id"]]
+    for lk in d["links"]:
+        lk["a"][0], lk["b"][0] = index.get(lk["a"][0], lk["a"][0]), index.get(lk["b"][0], lk["b"][0])
+    return hashlib.sha256(json.dumps(d, sort_keys=True).encode()).hexdigest()
+
+
+def renamed(strands: list, source_set, target_set) -> list:
+    """``strands`` ordered from ``source_set`` with the family ids in their ``source`` changed to those of
+    ``target_set`` (family i of one is family i of the other); the strands are copies, points shared."""
+    names = {a.id: b.id for a, b in zip(source_set.families, target_set.families) if a.id != b.id}
+    if not names:
+        return [replace(s) for s in strands]
+    # whole space-separated tokens only ("f1" is not the start of "f10"), in one pass (names may swap)
+    pattern = re.compile(r"(?<!\S)(" + "|".join(re.escape(n) for n in sorted(names, key=len, reverse=True))
+                         + r")(?!\S)")
+    return [replace(s, source=pattern.sub(lambda m: names[m.group(1)], s.source)) for s in strands]
