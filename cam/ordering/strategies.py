@@ -165,9 +165,12 @@ class OrderingStrategy(ABC):
                     pols = (opts.turn_policy,)
             else:
                 pols = ("loop",) if opts.r_min is not None else (None,)
+            # no travel edges: the walk measures a cut's travel from the nodes' positions (_Ctx.travel_row), and
+            # the complete graph over the travel nodes was most of the edges every pass over G.edges iterated
             graphs = {str(p): build_graph(fs, pruned, r_min=opts.r_min, turn_policy=p, use_spans=opts.use_spans,
                                           stagger=opts.stagger, bridge_length=opts.bridge_length,
-                                          join_gap=opts.join_gap, link_length=opts.link_length) for p in pols}
+                                          join_gap=opts.join_gap, link_length=opts.link_length, travel_edges=False)
+                      for p in pols}
         results = {}
         for name, G in graphs.items():
             strands, turns, walk, audit, ctx = self._run(G, opts, guard)
