@@ -2,13 +2,15 @@
 spline planner and the streamline and concentric baselines on each target fixture.
 
     python tools/bench_continuity.py [--fixtures mbb,mbb025,kirsch,lbracket,mbbbeam] [--jobs 2]
+                                     [--planners splines,streamlines,concentric] [--json PATH]
 
 Plans each fixture with the default process (w 0.9 mm, r_min 3 mm unless the row says), every planner with the
 plastic gap fill, and prints one Markdown table: per planner the fiber strands per layer (cuts), fiber share
 (fiber road length × w / the fiber region), f of the fiber (eq. 5 over the fiber roads), void after gap fill and
 the least turning radius of the fiber roads; then the issue's target for the row and whether the spline plan has
 fewer fiber strands than the streamlines at an equal or higher fiber share and at most 2× the concentric
-baseline's. Planning a fixture takes 10 s to a minute; the whole table a few minutes.
+baseline's (only when all three planners run). ``--json`` also writes every figure unrounded, with the area the
+ordering's connections laid outside the part (the sum over layers of the budget's ``outside.spent``, mm²). Planning a fixture takes 10 s to a minute; the whole table a few minutes.
 """
 
 from __future__ import annotations
@@ -53,7 +55,9 @@ def measure(part, field, r_min, planner: str, jobs: int) -> dict:
     n = max(1, len(result.layers))
     radii = [lp.metrics.get("min_turning_radius_mm") for lp in result.layers if lp.metrics.get("fiber_strands")]
     radii = [r for r in radii if r is not None]
-    return {"strands": t.get("fiber_strands", 0) / n, "share": t.get("fiber_share"), "f": t.get("alignment_fiber"),
+    spent = [((lp.info or {}).get("order") or {}).get("budget") or {} for lp in result.layers]
+    outside = sum((b.get("outside") or {}).get("spent") or 0.0 for b in spent)
+    return {"connections_outside_mm2": outside, "strands": t.get("fiber_strands", 0) / n, "share": t.get("fiber_share"), "f": t.get("alignment_fiber"),
             "void": t.get("void"), "r": min(radii) if radii else None, "s": seconds,
             "ledger": t.get("cut_ends_by_reason")}
 
@@ -66,7 +70,13 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--fixtures", default=",".join(FIXTURES))
     ap.add_argument("--jobs", type=int, default=2)
+    ap.add_argument("--planners", default=",".join(PLANNERS), help="comma-separated, of " + ", ".join(PLANNERS))
+    ap.add_argument("--json", help="write every figure, unrounded, to this file")
     args = ap.parse_args(argv)
+    planners = [p.strip() for p in args.planners.split(",") if p.strip()]
+    if any(p not in PLANNERS for p in planners):
+        ap.error(f"--planners: choose from {', '.join(PLANNERS)}")
+    raw: dict = {}
     names = [n.strip() for n in args.fixtures.split(",") if n.strip()]
     head = ("| fixture | planner | fiber strands / layer | fiber share | f of the fiber | void after gap fill "
             "| least fiber radius (mm) | planning time (s) |")
@@ -76,17 +86,23 @@ def main(argv=None) -> int:
     for name in names:
         label, part, field, r_min, target = FIXTURES[name]
         got = {}
-        for planner in PLANNERS:
+        for planner in planners:
             print(f"{label}: {planner} ...", file=sys.stderr, flush=True)
-            m = got[planner] = measure(part, field, r_min, planner, args.jobs)
+            m = got[planner] = raw.setdefault(name, {})[planner] = measure(part, field, r_min, planner, args.jobs)
             rows.append(f"| {label} | {planner} | {m['strands']:.1f} | {_f(m['share'], '{:.3f}')} | "
                         f"{_f(m['f'], '{:.4f}')} | {_f(m['void'], '{:.3f}')} | {_f(m['r'], '{:.2f}')} | {m['s']:.1f} |")
+        if set(got) != set(PLANNERS):
+            continue
         s, st, c = got["splines"], got["streamlines"], got["concentric"]
         fewer = s["strands"] < st["strands"] and (s["share"] or 0) >= (st["share"] or 0)
         within = s["strands"] <= 2 * c["strands"]
         ledger = ", ".join(f"{k.replace('_', ' ')} {v}" for k, v in (s["ledger"] or {}).items() if v) or "–"
         verdicts.append(f"| {label} | {target} | {'yes' if fewer else 'no'} | {'yes' if within else 'no'} | {ledger} |")
-    print("\n".join(rows + verdicts))
+    print("\n".join(rows + (verdicts if len(verdicts) > 3 else [])))
+    if args.json:
+        import json
+
+        Path(args.json).write_text(json.dumps(raw, indent=1, sort_keys=True))
     return 0
 
 
