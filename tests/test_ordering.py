@@ -826,3 +826,52 @@ def test_the_audits_batched_radii_and_samples_are_each_polylines_own_floats():
         assert np.array_equal(xy[at[i]:at[i + 1]], a) and np.array_equal(t[at[i]:at[i + 1]], b)
     for (q, a, b), r in zip(probes, radii):
         assert r == _radius_near(q, [(a, b)])[0]
+
+
+def test_connections_laying_more_outside_than_the_budget_are_dropped_and_could_never_be_used(mbb_layer):
+    """The audit drops a connection (not a lane) whose own road lays more outside the part than the layer's
+    whole outside budget before pricing it (``drop_outside``). It agrees with the exact accounting: it drops
+    exactly the connections whose exact damage is over that limit, leaves every other verdict and damage
+    as it was, and any walk through such a connection overspends (what connections lay outside adds up)."""
+    from cam.ordering.audit import BUDGET_SLACK, _audit_graph, _spent
+    from cam.ordering.realiser import _Realiser
+    from cam.ordering.walk import _Ctx, _Walk
+
+    opts = OrderingOptions(r_min=3.0, boundary=mbb_layer["polygon"], kind="fiber", field=mbb_layer["field"],
+                           drop_outside=False)
+
+    def audit(o):
+        G = build_graph(mbb_layer["fitted"], True, r_min=3.0, turn_policy="auto", travel_edges=False)
+        ctx = _Ctx(G)
+        return _audit_graph(G, ctx, _Realiser(ctx, o), o, True), ctx
+
+    exact, ctx = audit(opts)
+    quick, _ = audit(replace(opts, drop_outside=True))
+    lim = exact.budget.limits() + BUDGET_SLACK
+    hopeless = {k for (k, _n), dm in exact.damage.items() if exact.kinds[k] != "lane" and dm[1] > lim[1]}
+    assert len(hopeless) >= 10  # U-turns off the beam's edges, links across its holes
+    assert {k for k, v in quick.verdict.items() if v == "budget"} == hopeless
+    for k, v in exact.verdict.items():
+        if k not in hopeless:
+            assert quick.verdict[k] == v
+    for key, dm in exact.damage.items():
+        if key[0] not in hopeless:
+            assert np.array_equal(quick.damage[key], dm)  # one process: the same floats
+    # walks through random sets of the audited connections: each one through a dropped connection overspends
+    rng = np.random.default_rng(7)
+    ok = sorted((k for k, v in exact.verdict.items() if v == "ok"), key=lambda k: sorted(k))
+    data = {frozenset((a, b)): d for a, b, d in ctx.G.edges(data=True) if d["kind"] == "connection"}
+    through = 0
+    for _ in range(300):
+        pick = [ok[i] for i in rng.choice(len(ok), size=int(rng.integers(1, 6)), replace=False)]
+        steps = []
+        for k in pick:
+            a, b = sorted(k)
+            x = next(n for (k2, n) in exact.damage if k2 == k)
+            y = b if x == a else a
+            steps.append(("conn", ctx.index[x], ctx.index[y], data[k]))
+        spent = _spent(_Walk([(steps[0][1], steps)], 0.0, 0), ctx, exact)
+        if hopeless & set(pick):
+            through += 1
+            assert spent[1] > lim[1]
+    assert through >= 50

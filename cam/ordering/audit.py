@@ -25,6 +25,9 @@ from cam.ordering.realiser import _Realiser
 from cam.ordering.sampling import _radius_near, _radius_near_many, _sample_polylines
 from cam.ordering.walk import _Ctx, _Walk
 
+#: What a walk may spend beyond a budget's limit (mm², mm) and still fit: float noise, not damage.
+BUDGET_SLACK = 1e-9
+
 
 @dataclass
 class _Budget:
@@ -292,8 +295,11 @@ def _audit_graph(G: nx.Graph, ctx: _Ctx, real: "_Realiser", opts: OrderingOption
     r_min = real.r_min
     fps = tree = inside = None
     sections = []  # (key, from node, section points, overlap, outside)
+    hopeless = math.inf  # mm²: a connection (not a lane) laying more than this outside can never be used
     if guard:
         fps, tree = _road_footprints(ctx, real)
+        if opts.budget_outside is not None:
+            hopeless = opts.budget_outside * float(np.sum(shapely.area(fps))) + BUDGET_SLACK
         if opts.boundary is not None:
             # a prepared copy (the caller's boundary is left as it is) to skip the difference for footprints
             # strictly inside it: they have no area outside, exactly 0
@@ -360,11 +366,17 @@ def _audit_graph(G: nx.Graph, ctx: _Ctx, real: "_Realiser", opts: OrderingOption
                 continue
             fp = _section_footprint(sec, w)
             if guard:
+                out = _section_outside(fp, inside, opts.boundary)
+                # Every walk that used it would overspend the outside budget (what connections spend outside
+                # only adds up), so no walk the budget keeps can use it: dropped before the overlay with the
+                # roads, and left out of the budget's bisection. Not a lane: a walk may lay another blend.
+                if opts.drop_outside and d["turn"] != "lane" and out > hopeless:
+                    reasons.append("budget")
+                    continue
                 ov = _section_overlap(fp, sec, w, steps, tree, fps)
                 if opts.max_connection_overlap is not None and ov > opts.max_connection_overlap:
                     reasons.append("overlap")
                     continue
-                out = _section_outside(fp, inside, opts.boundary)
                 if opts.max_connection_outside is not None and out > opts.max_connection_outside:
                     reasons.append("outside")
                     continue

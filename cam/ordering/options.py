@@ -105,6 +105,10 @@ class OrderingOptions:
             on short serpentines ``None`` (or ``guard=False``) keeps the paper's turns.
         field: orientation field (``direction(xy) -> (N, 2)``) the alignment budget is measured in;
             default ``None``: the direction of the nearest road (the roads follow the field).
+        drop_outside: with ``guard``, a connection other than a lane whose own road lays more outside
+            ``boundary`` than the whole outside budget is dropped (reason ``budget``) before its overlap
+            is priced: no walk within the budget can use it. False: priced and left to the budget's
+            search, which gives it up anyway (slower; the search may then stop at another prefix).
     """
 
     r_min: float | None = None
@@ -128,6 +132,7 @@ class OrderingOptions:
     budget_outside: float | None = DEFAULT_OUTSIDE_BUDGET
     budget_alignment: float | None = DEFAULT_ALIGNMENT_BUDGET
     field: object | None = None
+    drop_outside: bool = True  # True: hopeless connections skip the pricing and the budget's search (faster)
 
     def __post_init__(self) -> None:
         if self.turn_policy not in POLICIES:

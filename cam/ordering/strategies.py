@@ -14,7 +14,7 @@ from dataclasses import replace
 import networkx as nx
 import numpy as np
 
-from cam.ordering.audit import _Audit, _audit_graph, _budget_summary, _connection_summary, _spent
+from cam.ordering.audit import BUDGET_SLACK, _Audit, _audit_graph, _budget_summary, _connection_summary, _spent
 from cam.ordering.graph import _tight_anywhere, build_graph, graph_edge_counts
 from cam.ordering.layers import _reverse, _roll
 from cam.ordering.options import RADIUS_SLACK, OrderingOptions
@@ -85,7 +85,7 @@ class OrderingStrategy(ABC):
         walks from a few start nodes (``max(4, max_starts // 8)``), then walked in full; if that walk
         overspends, the best within-budget walk seen is kept. Connections left out are reported as
         dropped for ``"budget"``."""
-        lim = audit.budget.limits() + 1e-9
+        lim = audit.budget.limits() + BUDGET_SLACK
         ok = [k for k, v in audit.verdict.items() if v == "ok"]
         scores: dict = {}  # connection -> its directions' scores, in the damage table's order
         for (k2, _n), dm in audit.damage.items():
