@@ -24,7 +24,7 @@ ORDERS = {
     "geometry.field": ("angles", "grid", "orientation", "contour", "files"),
     "geometry.families": ("offsets", "family", "links", "sets"),
     "geometry.medial_axis": ("model", "chains", "pruning", "voronoi", "assembly", "build", "plot"),
-    "pipeline": ("options", "model", "progress", "loading", "baselines", "fallback", "auto", "splines", "finishing",
+    "pipeline": ("options", "model", "progress", "loading", "baselines", "fallback", "auto", "dedup", "splines", "finishing",
                  "run"),
 }
 #: No module of the stages grows past this many lines (issue 22; the largest, cam/seeding/roots.py, has ~530).
