@@ -2,6 +2,7 @@
 spline planner and the streamline and concentric baselines on each target fixture.
 
     python tools/bench_continuity.py [--fixtures mbb,mbb025,kirsch,lbracket,mbbbeam] [--jobs 2]
+                                     [--planners splines,streamlines,concentric] [--json PATH]
 
 Plans each fixture with the default process (w 0.9 mm, r_min 3 mm unless the row says), every planner with the
 plastic gap fill, and prints one Markdown table: per planner the fiber strands per layer (cuts), fiber share
@@ -11,7 +12,8 @@ fewer fiber strands than the streamlines at an equal or higher fiber share and a
 baseline's; then the spline plan against the continuity bound (tools/bound_continuity.py, docs/continuity-bound.md):
 the bound in strands per layer at the target's fiber share and at the plan's own, the model figure with every
 member at the target share, today's fiber ends by place and the share of member fiber within 20° of its member.
-Planning a fixture takes 10 s to a minute; the whole table a few minutes.
+The verdict columns appear only when all three planners run. ``--json`` also writes every figure unrounded, with the area the
+ordering's connections laid outside the part (the sum over layers of the budget's ``outside.spent``, mm²). Planning a fixture takes 10 s to a minute; the whole table a few minutes.
 """
 
 from __future__ import annotations
@@ -68,7 +70,9 @@ def measure(part, field, r_min, planner: str, jobs: int, target_share: float | N
         against["shares"] = shares
     radii = [lp.metrics.get("min_turning_radius_mm") for lp in result.layers if lp.metrics.get("fiber_strands")]
     radii = [r for r in radii if r is not None]
-    return {"strands": t.get("fiber_strands", 0) / n, "share": t.get("fiber_share"), "f": t.get("alignment_fiber"),
+    spent = [((lp.info or {}).get("order") or {}).get("budget") or {} for lp in result.layers]
+    outside = sum((b.get("outside") or {}).get("spent") or 0.0 for b in spent)
+    return {"connections_outside_mm2": outside, "strands": t.get("fiber_strands", 0) / n, "share": t.get("fiber_share"), "f": t.get("alignment_fiber"),
             "void": t.get("void"), "r": min(radii) if radii else None, "s": seconds,
             "ledger": t.get("cut_ends_by_reason"), "against": against}
 
@@ -81,7 +85,13 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--fixtures", default=",".join(FIXTURES))
     ap.add_argument("--jobs", type=int, default=2)
+    ap.add_argument("--planners", default=",".join(PLANNERS), help="comma-separated, of " + ", ".join(PLANNERS))
+    ap.add_argument("--json", help="write every figure, unrounded, to this file")
     args = ap.parse_args(argv)
+    planners = [p.strip() for p in args.planners.split(",") if p.strip()]
+    if any(p not in PLANNERS for p in planners):
+        ap.error(f"--planners: choose from {', '.join(PLANNERS)}")
+    raw: dict = {}
     names = [n.strip() for n in args.fixtures.split(",") if n.strip()]
     head = ("| fixture | planner | fiber strands / layer | fiber share | f of the fiber | void after gap fill "
             "| least fiber radius (mm) | planning time (s) |")
@@ -94,25 +104,32 @@ def main(argv=None) -> int:
     for name in names:
         label, part, field, r_min, target = FIXTURES[name]
         got = {}
-        for planner in PLANNERS:
+        for planner in planners:
             print(f"{label}: {planner} ...", file=sys.stderr, flush=True)
-            m = got[planner] = measure(part, field, r_min, planner, args.jobs,
-                                       TARGET_SHARE.get(name) if planner == "splines" else None)
+            m = got[planner] = raw.setdefault(name, {})[planner] = measure(
+                part, field, r_min, planner, args.jobs, TARGET_SHARE.get(name) if planner == "splines" else None)
             rows.append(f"| {label} | {planner} | {m['strands']:.1f} | {_f(m['share'], '{:.3f}')} | "
                         f"{_f(m['f'], '{:.4f}')} | {_f(m['void'], '{:.3f}')} | {_f(m['r'], '{:.2f}')} | {m['s']:.1f} |")
-        s, st, c = got["splines"], got["streamlines"], got["concentric"]
+        s = got.get("splines")
+        a = s["against"] if s is not None else None
+        if a is not None:
+            share_t, today = a["shares"]
+            places = ", ".join(f"{k.replace('_', ' ')} {v}" for k, v in a["ends_by_place"].items())
+            bounds.append(f"| {label} | {_f(a['bounds'][share_t], '{:.2f}')} ({share_t:.2f}) | "
+                          f"{_f(a['bounds'][today], '{:.2f}')} ({today:.3f}) | {_f(a['local'][share_t], '{:.2f}')} | "
+                          f"{s['strands']:.1f} | {places} | {_f(a['aligned_share'], '{:.3f}')} |")
+        if set(got) != set(PLANNERS):
+            continue
+        st, c = got["streamlines"], got["concentric"]
         fewer = s["strands"] < st["strands"] and (s["share"] or 0) >= (st["share"] or 0)
         within = s["strands"] <= 2 * c["strands"]
         ledger = ", ".join(f"{k.replace('_', ' ')} {v}" for k, v in (s["ledger"] or {}).items() if v) or "–"
         verdicts.append(f"| {label} | {target} | {'yes' if fewer else 'no'} | {'yes' if within else 'no'} | {ledger} |")
-        a = s["against"]
-        if a is not None:
-            st, today = a["shares"]
-            places = ", ".join(f"{k.replace('_', ' ')} {v}" for k, v in a["ends_by_place"].items())
-            bounds.append(f"| {label} | {_f(a['bounds'][st], '{:.2f}')} ({st:.2f}) | {_f(a['bounds'][today], '{:.2f}')} "
-                          f"({today:.3f}) | {_f(a['local'][st], '{:.2f}')} | {s['strands']:.1f} | {places} | "
-                          f"{_f(a['aligned_share'], '{:.3f}')} |")
-    print("\n".join(rows + verdicts + (bounds if len(bounds) > 3 else [])))
+    print("\n".join(rows + (verdicts if len(verdicts) > 3 else []) + (bounds if len(bounds) > 3 else [])))
+    if args.json:
+        import json
+
+        Path(args.json).write_text(json.dumps(raw, indent=1, sort_keys=True))
     return 0
 
 
