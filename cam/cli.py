@@ -50,6 +50,9 @@ def _add_process_options(p: argparse.ArgumentParser, jobs: bool = True) -> None:
     p.add_argument("--config", metavar="TOML", help="process-parameter TOML file or profile name")
     p.add_argument("--road-width", type=float, metavar="W", help="road width and spacing, mm")
     p.add_argument("--min-radius", type=float, metavar="R", help="minimum fiber turning radius, mm")
+    p.add_argument("--slice-tolerance", type=float, metavar="MM",
+                   help="consecutive slices within MM of their common region share one plan (process."
+                        "slice_tolerance; 0 = only identical slices)")
     if jobs:
         p.add_argument("--jobs", type=int, default=1, metavar="N", help="local worker processes (default 1)")
 
@@ -254,7 +257,8 @@ def _load_process(args):
     from cam.process import load_process
 
     return load_process(args.config).with_overrides(
-        layer_height=args.layer_height, road_width=args.road_width, min_radius=args.min_radius)
+        layer_height=args.layer_height, road_width=args.road_width, min_radius=args.min_radius,
+        slice_tolerance=getattr(args, "slice_tolerance", None))
 
 
 def cmd_seed(args) -> int:

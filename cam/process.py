@@ -203,6 +203,10 @@ class ProcessSettings:
     roof_layers: int = _p(0, "", "solid plastic layers under air: the part of a slice within this many layers of air "
                           "above prints solid infill (role roof), fiber only in the rest; 0 = fiber everywhere (the "
                           "dual_head profile prints 2)", ge=0, le=50)
+    slice_tolerance: float = _p(0.0, "mm", "consecutive slices within this distance of their common region (same "
+                                "regions and holes, same role) share one plan laid in that region: fewer slices "
+                                "planned, against a band up to this wide along the walls left to the gap fill; "
+                                "0 = only identical slices share", ge=0, le=5)
     solid_infill_angle: float = _p(45.0, "°", "direction of the floors', roofs' and plastic infill's lines from +X "
                                    "on even layers; odd layers turn 90° so neighbouring solid layers cross", ge=0,
                                    le=180)
@@ -255,8 +259,10 @@ class Process:
         validate(self)
 
     def with_overrides(self, layer_height: float | None = None, road_width: float | None = None,
-                       min_radius: float | None = None, source: str | os.PathLike | None = None) -> Process:
-        """A copy with the CLI's ``--layer-height`` (mm), ``--road-width`` (mm) and ``--min-radius`` (mm).
+                       min_radius: float | None = None, source: str | os.PathLike | None = None,
+                       slice_tolerance: float | None = None) -> Process:
+        """A copy with the CLI's ``--layer-height`` (mm), ``--road-width`` (mm), ``--min-radius`` (mm) and
+        ``--slice-tolerance`` (mm).
 
         ``None`` keeps the current value. A new layer height applies to the layers above the first;
         the first layer keeps ``first_layer_height``. Invalid values raise :class:`InputError`
@@ -267,6 +273,9 @@ class Process:
             proc = dataclasses.replace(proc, layer_height=_coerce(layer_height, 0.0, "process.layer_height", source))
         if road_width is not None:
             proc = dataclasses.replace(proc, road_width=_coerce(road_width, 0.0, "process.road_width", source))
+        if slice_tolerance is not None:
+            proc = dataclasses.replace(proc, slice_tolerance=_coerce(slice_tolerance, 0.0, "process.slice_tolerance",
+                                                                     source))
         fib = self.fiber
         if min_radius is not None:
             fib = dataclasses.replace(fib, min_turning_radius=_coerce(min_radius, 0.0, "fiber.min_turning_radius",

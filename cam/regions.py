@@ -214,14 +214,19 @@ def fiber_masks(plan) -> list[tuple]:
 def split_layers(plan, process) -> list:
     """Before planning: give each layer of ``plan`` (a :class:`cam.pipeline.Plan`) its walls, floors, roofs and
     plastic regions, and plan in its fiber region, in place. Each ``LayerPlan.layer`` is replaced by a copy
-    whose polygon is the fiber region; identical slices share one split, and ``plan.same_as`` becomes the
+    whose polygon is the region planned; identical slices share one split, and ``plan.slice_as`` becomes the
     first layer with the same slice *and* fiber region (a floor layer's planner roads are not a middle
-    layer's). Returns (original layer, its LayerRegions) per layer for :func:`finish_layers`."""
+    layer's). Consecutive layers whose fiber regions lie within ``process.slice_tolerance`` of their
+    intersection (:func:`geometry.slice_groups.group_slices`), with the same topology and role (fiber layer
+    or not; no floor, roof or fiber-region volume), plan once in that intersection: ``plan.same_as`` is the
+    first layer of each layer's group and ``LayerPlan.plan_distance`` its slice's distance from the region
+    planned (mm). Returns (original layer, its LayerRegions) per layer for :func:`finish_layers`."""
     import dataclasses
 
     import shapely
 
     from cam.solid import infill_angle, solid_masks
+    from geometry.slice_groups import group_slices, topology
 
     pp = process.process
     w = pp.road_width
@@ -232,9 +237,10 @@ def split_layers(plan, process) -> list:
             split[first] = layer_regions(originals[first].polygon, pp.walls, w, process.fiber.walls)
     floors, roofs = solid_masks([l.polygon for l in originals], pp.floor_layers, pp.roof_layers)
     masks = fiber_masks(plan)
+    mask = fiber_layer_mask(process.fiber.layers, len(plan.layers))
     structured: dict[tuple, LayerRegions] = {}
     firsts: dict[tuple, int] = {}
-    regs, same = [], []
+    regs, same, roles = [], [], []
     for i, (lp, first) in enumerate(zip(plan.layers, plan.same_as)):
         keep, drop = masks[i]
         angle = infill_angle(i, pp.solid_infill_angle)
@@ -247,9 +253,16 @@ def split_layers(plan, process) -> list:
                    or drop is not None else None)
         same.append(firsts.setdefault(printed, i))
         regs.append(reg)
+        # a layer with solid roads or a fiber-region volume plans its own region: it shares only with twins
+        roles.append((mask[i], topology(originals[i].polygon), None if not (reg.solid or keep is not None
+                                                                             or drop is not None) else i))
         lp.walls = list(reg.walls) + list(reg.solid)
-        lp.layer = dataclasses.replace(lp.layer, polygon=reg.fiber_region)
-    plan.same_as = same
+    groups = group_slices([r.fiber_region for r in regs], pp.slice_tolerance, same, roles)
+    for lp, source, distance in zip(plan.layers, groups.source, groups.distance):
+        # the group's layers plan in their common region, which lies inside each one's fiber region
+        lp.layer = dataclasses.replace(lp.layer, polygon=groups.common[source])
+        lp.plan_distance = distance
+    plan.slice_as, plan.same_as = same, groups.source
     if any(keep is not None for keep, _ in masks) and not any(r.fiber_area > 0 for r in regs):
         plan.warnings.append("the --fiber-region volumes leave no room for fiber in any layer (are they in the "
                              "part's coordinates?): every layer prints plastic")

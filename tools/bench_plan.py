@@ -3,6 +3,7 @@
     python tools/bench_plan.py [--repeat 3] [--only plate,mbb]   # the targets table (issue 21)
     python tools/bench_plan.py --profile [--only plate,mbb]      # top functions per case (cProfile)
     python tools/bench_plan.py --tall                            # the tall part (minutes) and the slope table
+    python tools/bench_plan.py --tall --sizes 10,50 --slice-tolerance 0,0.05   # chosen sizes and tolerances
 
 Each case runs the CLI (``python -m cam.cli -q plan ... --out-dir TMP``) in a fresh process, as a new user
 would: *wall* is the whole command (imports, loading, planning, G-code, report, preview and HTML), the stage
@@ -55,21 +56,27 @@ def run_cli(args: list[str]) -> dict:
     """One ``fiberslice plan`` in a fresh process: wall s, the report's timings, totals, layers and peak RSS."""
     with tempfile.TemporaryDirectory() as out:
         argv = [sys.executable, "-m", "cam.cli", "-q", "plan", *args, "--out-dir", out]
-        before = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss
+        usage = resource.getrusage(resource.RUSAGE_CHILDREN)
+        before = usage.ru_maxrss
         t0 = time.perf_counter()
         proc = subprocess.run(argv, cwd=ROOT, capture_output=True, text=True)
         wall = time.perf_counter() - t0
+        after = resource.getrusage(resource.RUSAGE_CHILDREN)
+        cpu = (after.ru_utime + after.ru_stime) - (usage.ru_utime + usage.ru_stime)  # the CLI and its workers
         if proc.returncode != 0:
             raise SystemExit(f"{' '.join(argv)} failed ({proc.returncode}):\n{proc.stderr}")
         rss = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss  # KiB, the largest child so far
         report = json.loads(next(Path(out).glob("*.report.json")).read_text(encoding="utf-8"))
     t = dict(report["timings_s"])
     t["wall"] = wall
+    t["cpu"] = cpu
     t["other"] = wall - sum(t.get(s, 0.0) for s in STAGES)
     layers = report["layers"]
     distinct = len({L["same_slice_as"] for L in layers})
+    planned = len({(L.get("plan_source") or {}).get("layer", L["same_slice_as"]) for L in layers})
     warm = sum(1 for L in layers if ((L.get("planner") or {}).get("fit") or {}).get("warm_started"))
-    return {"t": t, "totals": report["totals"], "layers": len(layers), "distinct": distinct, "warm": warm,
+    return {"t": t, "totals": report["totals"], "layers": len(layers), "distinct": distinct, "planned": planned,
+            "warm": warm, "pattern": (report.get("alternation") or {}).get("chosen"),
             "rss_mb": rss / 1024.0 if rss > before else None}
 
 
@@ -143,7 +150,7 @@ def profile(names: list[str], top: int) -> None:
         print()
 
 
-def tall_parts(directory: Path) -> list[tuple[int, Path]]:
+def tall_parts(directory: Path, sizes=TALL_SLICES) -> list[tuple[int, Path]]:
     """The drafted boss stretched to :data:`TALL_HEIGHT` (z × 50/30: its 5° draft becomes about 3°) and cut at
     the heights giving :data:`TALL_SLICES` layers of :data:`TALL_LAYER` mm, as STL files in ``directory``."""
     import trimesh
@@ -152,7 +159,7 @@ def tall_parts(directory: Path) -> list[tuple[int, Path]]:
     mesh.apply_scale([1.0, 1.0, TALL_HEIGHT / float(mesh.bounds[1][2] - mesh.bounds[0][2])])
     lo, hi = mesh.bounds
     out = []
-    for n in TALL_SLICES:
+    for n in sizes:
         top = n * TALL_LAYER
         box = trimesh.creation.box(bounds=[[lo[0] - 1, lo[1] - 1, lo[2] - 1], [hi[0] + 1, hi[1] + 1, top]])
         path = directory / f"drafted_boss_{n}.stl"
@@ -161,26 +168,35 @@ def tall_parts(directory: Path) -> list[tuple[int, Path]]:
     return out
 
 
-def tall() -> bool:
-    """The slope table: the stretched drafted boss cut to 10, 50 and 200 layers, on 2 cores, end to end."""
-    print("| layers | distinct slices | wall s | s per distinct slice | warm-started fits | "
-          + " | ".join(STAGES) + " | other | peak RSS MB | f | strands (fiber) | void |")
-    print("|---|---|---|---|---|" + "---|" * len(STAGES) + "---|---|---|---|---|")
+def tall(sizes=TALL_SLICES, tolerances=(None,)) -> bool:
+    """The slope table: the stretched drafted boss cut to ``sizes`` layers, on 2 cores, end to end, at each
+    ``--slice-tolerance`` of ``tolerances`` (None: the profile's)."""
+    print("| layers | tolerance mm | distinct slices | planned slices | wall s | CPU s | s per distinct slice | "
+          "warm-started fits | " + " | ".join(STAGES) + " | other | peak RSS MB | pattern | f | fiber share | "
+          "fiber strands per layer | strands (fiber) | void | void before gap fill | plan distance max mm |")
+    print("|---|---|---|---|---|---|---|---|" + "---|" * len(STAGES) + "---|---|---|---|---|---|---|---|---|---|")
     per = []
     with tempfile.TemporaryDirectory() as tmp:
-        for n, path in tall_parts(Path(tmp)):
-            r = run_cli([str(path), "--field", "contour", "--jobs", "2", "--layer-height", str(TALL_LAYER)])
-            t, tot = r["t"], r["totals"]
-            per.append(t["wall"] / r["distinct"])
-            rss = "" if r["rss_mb"] is None else f"{r['rss_mb']:.0f}"
-            print(f"| {r['layers']} | {r['distinct']} | {t['wall']:.1f} | {per[-1]:.2f} | {r['warm']} | "
-                  + " | ".join(f"{t.get(s, 0.0):.1f}" for s in STAGES) + f" | {t['other']:.1f}"
-                  + f" | {rss} | {tot.get('alignment')} | {tot.get('strands')} ({tot.get('fiber_strands')}) | "
-                  f"{tot.get('void')} |")
+        for n, path in tall_parts(Path(tmp), sizes):
+            for tol in tolerances:
+                extra = [] if tol is None else ["--slice-tolerance", str(tol)]
+                r = run_cli([str(path), "--field", "contour", "--jobs", "2", "--layer-height", str(TALL_LAYER), *extra])
+                t, tot = r["t"], r["totals"]
+                per.append(t["wall"] / r["distinct"])
+                rss = "" if r["rss_mb"] is None else f"{r['rss_mb']:.0f}"
+                fs = tot.get("fiber_strands")
+                print(f"| {r['layers']} | {'profile' if tol is None else tol} | {r['distinct']} | {r['planned']} | "
+                      f"{t['wall']:.1f} | {t['cpu']:.1f} | {per[-1]:.2f} | {r['warm']} | "
+                      + " | ".join(f"{t.get(s, 0.0):.1f}" for s in STAGES) + f" | {t['other']:.1f}"
+                      + f" | {rss} | {','.join(r['pattern'] or [])} | {tot.get('alignment')} | {tot.get('fiber_share')} | "
+                      f"{'' if fs is None else round(fs / r['layers'], 2)} | {tot.get('strands')} ({fs}) | "
+                      f"{tot.get('void')} | {tot.get('void_planned')} | {tot.get('plan_distance_max_mm')} |", flush=True)
     print()
     print(f"`{TALL}` (walls drafted 5°, every layer a distinct slice) stretched to {TALL_HEIGHT:g} mm and cut at "
-          f"{', '.join(f'{n * TALL_LAYER:g}' for n in TALL_SLICES)} mm, layers of {TALL_LAYER} mm, `--field contour --jobs 2`. "
+          f"{', '.join(f'{n * TALL_LAYER:g}' for n in sizes)} mm, layers of {TALL_LAYER} mm, `--field contour --jobs 2`. "
           f"Per distinct slice: {', '.join(f'{p:.2f}' for p in per)} s (target ≤ {PER_SLICE_TARGET} s on 2 cores). "
+          "*Planned slices*: the plans laid (``--slice-tolerance``: near-identical slices share one, laid in their "
+          "common region); *CPU s*: user + sys of the CLI and its workers. "
           "Peak RSS: ru_maxrss of the largest child process so far (the CLI or one of its workers), empty when "
           "no run so far exceeded an earlier one. *Warm-started fits*: layers whose report says "
           "`planner.fit.warm_started` (started from the fit of the layer in `warm_started_from`).")
@@ -194,13 +210,19 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--profile", action="store_true", help="cProfile top functions per case instead")
     ap.add_argument("--top", type=int, default=15, help="rows per profile table")
     ap.add_argument("--tall", action="store_true", help="the tall part and the slope table (minutes)")
+    ap.add_argument("--sizes", default=",".join(map(str, TALL_SLICES)),
+                    help="--tall: layer counts, comma-separated (default %(default)s)")
+    ap.add_argument("--slice-tolerance", default=None,
+                    help="--tall: --slice-tolerance values, mm, comma-separated (default: the profile's)")
     args = ap.parse_args(argv)
     names = [n.strip() for n in args.only.split(",") if n.strip()]
     unknown = [n for n in names if n not in CASES]
     if unknown:
         ap.error(f"unknown case(s) {', '.join(unknown)}; known: {', '.join(CASES)}")
     if args.tall:
-        return 0 if tall() else 1
+        sizes = tuple(int(v) for v in args.sizes.split(","))
+        tols = (None,) if args.slice_tolerance is None else tuple(float(v) for v in args.slice_tolerance.split(","))
+        return 0 if tall(sizes, tols) else 1
     if args.profile:
         profile(names, args.top)
         return 0

@@ -166,7 +166,7 @@ def record_plastic_regions(plan: Plan, process) -> None:
         return
     w = process.process.road_width
     memo: dict = {}
-    for lp, first in zip(plan.layers, plan.same_as):
+    for lp, first in zip(plan.layers, plan.slice_as):
         fiber = [s.path() for s in lp.strands if s.kind == FIBER and len(s.points) > 1]
         planned = [s.path() for s in lp.planned if len(s.points) > 1]
         key = (first, tuple((s.kind, round(s.length, 6)) for s in lp.planned))

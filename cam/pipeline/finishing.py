@@ -44,7 +44,7 @@ def measure(plan: Plan, process, progress=None) -> None:
     below = None
     covs: dict[tuple, tuple] = {}  # identical slice and strands: identical coverage
     memo: dict = {}  # per strand and per pair of voids, for the layers that reuse another's roads
-    for lp, first in zip(plan.layers, plan.same_as):
+    for lp, first in zip(plan.layers, plan.slice_as):
         key = _share_key(lp, first)
         planned = lp.planned
         if key not in covs:
@@ -165,7 +165,7 @@ def run_gap_fill(plan: Plan, process, jobs=1, progress=None) -> None:
     w = pp.road_width
     opts = GapFillOptions(road_width=w, min_width=pp.gap_fill_min_width * w, max_width=pp.gap_fill_max_width * w)
     t0 = time.perf_counter()
-    keys = [_share_key(lp, first) for lp, first in zip(plan.layers, plan.same_as)]
+    keys = [_share_key(lp, first) for lp, first in zip(plan.layers, plan.slice_as)]
     distinct = sorted(set(keys))
     where = {k: keys.index(k) for k in distinct}
     tick = _ticker(progress, "gap fill", len(distinct), "layers")

@@ -35,6 +35,9 @@ class LayerPlan:
     timings: dict = field(default_factory=dict)
     reused_from: int | None = None
     fallbacks: list[dict] = field(default_factory=list)
+    #: mm, Hausdorff distance between this layer's fiber region and the region its plan was laid in
+    #: (``Plan.same_as``'s group's common region; 0 when it plans its own slice)
+    plan_distance: float = 0.0
 
     @property
     def planned(self) -> list[Strand]:
@@ -51,7 +54,12 @@ class Plan:
     Attributes:
         inputs: the loaded part and field.
         layers: per-layer results, bottom first.
-        same_as: for each layer, the first layer with an identical slice.
+        same_as: for each layer, the layer whose plan it prints: the first layer with an identical slice,
+            or with ``process.slice_tolerance`` > 0 the first of its group of near-identical slices
+            (:func:`cam.regions.split_layers`). Seeding, fitting and ordering run once per value.
+        slice_as: for each layer, the first layer with an identical slice (and fiber region): what
+            follows the layer's own outline (gap fill, metrics, the viewer's outlines) is shared by
+            these. None: ``same_as``.
         stages_run: names of the stages that ran.
         timings: seconds per stage, summed over layers.
         warnings: problems with the result the user must know about.
@@ -72,6 +80,11 @@ class Plan:
     totals: dict = field(default_factory=dict)
     continuation: dict = field(default_factory=dict)
     alternation: dict = field(default_factory=dict)
+    slice_as: list[int] | None = None
+
+    def __post_init__(self) -> None:
+        if self.slice_as is None:
+            self.slice_as = list(self.same_as)
 
     @property
     def has_toolpath(self) -> bool:
@@ -93,15 +106,18 @@ class Plan:
             },
             "field": None if self.inputs.field_source is None else Path(self.inputs.field_source).name,
             "layers": [
-                lp.layer.summary() | {"same_slice_as": s, "reused_from": lp.reused_from} | lp.metrics
+                lp.layer.summary() | {"same_slice_as": s, "plan_source": {"layer": p, "distance_mm": round(
+                    lp.plan_distance, 4)}, "reused_from": lp.reused_from} | lp.metrics
                 | ({"planner": lp.info} if lp.info else {})
                 | {"fallbacks": [dict(e) for e in lp.fallbacks]}
                 | {"timings_s": {k: round(v, 3) for k, v in sorted(lp.timings.items())}}
-                for lp, s in zip(self.layers, self.same_as)
+                for lp, s, p in zip(self.layers, self.slice_as, self.same_as)
             ],
             "totals": {
                 "layers": len(self.layers),
-                "distinct_slices": len(set(self.same_as)),
+                "distinct_slices": len(set(self.slice_as)),
+                "planned_slices": len(set(self.same_as)),
+                "plan_distance_max_mm": round(max((lp.plan_distance for lp in self.layers), default=0.0), 4),
                 "dropped_slivers": sum(lp.layer.dropped_slivers for lp in self.layers),
             } | self.totals,
             "continuation": dict(self.continuation),

@@ -216,7 +216,7 @@ def view_from_plan(plan, process, progress=None) -> dict:
     memo: dict = {}
     out_layers = []
     field = plan.inputs.field
-    for n, (lp, first) in enumerate(zip(layers, plan.same_as)):
+    for n, (lp, first) in enumerate(zip(layers, plan.slice_as)):
         layer = lp.layer
         if first not in outline_of:
             rings = []

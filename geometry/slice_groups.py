@@ -1,0 +1,118 @@
+"""Near-identical slices: runs of consecutive layers planned once, on their common region (issue 21).
+
+On a drafted or filleted part neighbouring layers differ by far less than a road (0.25 mm layers on a
+5° draft move the wall by 0.022 mm), so planning each from scratch buys nothing. :func:`group_slices`
+cuts the layers into groups of consecutive slices that lie within a tolerance of the group's *common
+region* (the intersection of their slices) and share its topology; the planner then lays one set of
+roads in the common region, which lies inside every layer of the group.
+
+The tolerance test is conservative: a slice joins when it and every earlier member lie inside the
+common region buffered by the tolerance (the buffer's arcs are inscribed polygons, so it is slightly
+smaller than the exact one). As the common region lies inside each member, this bounds the Hausdorff
+distance between each member and the common region by the tolerance. Lengths mm, areas mm².
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import shapely
+from shapely.geometry import MultiPolygon, Polygon
+
+from geometry.parts import iter_polygons
+
+#: A member may stick out of the buffered common region by slivers this thin (mm, area / perimeter):
+#: the rounding of an intersection whose edges coincide with the buffer's, not geometry.
+SLIVER_WIDTH = 1e-6
+
+
+@dataclass
+class SliceGroups:
+    """Which layer's plan each layer prints, and how far its slice is from that plan's region.
+
+    Attributes:
+        source: per layer, the first layer of its group (the layer whose plan it prints).
+        common: per group (keyed by its first layer), the common region: the intersection of its
+            members' slices, mm.
+        distance: per layer, the Hausdorff distance between its slice and its group's common region, mm
+            (0 for a group of identical slices).
+    """
+
+    source: list[int]
+    common: dict[int, object]
+    distance: list[float]
+
+
+def topology(geom) -> tuple[int, int]:
+    """(regions, holes) of a slice."""
+    polys = iter_polygons(geom) if not geom.is_empty else []
+    return len(polys), sum(len(p.interiors) for p in polys)
+
+
+def _polygons_only(geom, sliver_area: float):
+    """The polygons of an intersection (its touching edges and points dropped), tiny pieces left out."""
+    polys = [p for p in iter_polygons(shapely.make_valid(geom)) if p.area >= sliver_area] if not geom.is_empty else []
+    if not polys:
+        return Polygon()
+    return polys[0] if len(polys) == 1 else MultiPolygon(polys)
+
+
+def within(member, region, tolerance: float) -> bool:
+    """Whether ``member`` lies inside ``region`` buffered by ``tolerance`` mm (up to :data:`SLIVER_WIDTH`)."""
+    if member.is_empty:
+        return region.is_empty
+    out = member.difference(region.buffer(tolerance))
+    return out.is_empty or out.area <= SLIVER_WIDTH * max(1.0, member.length)
+
+
+def group_slices(slices: list, tolerance: float, same: list[int] | None = None, roles: list | None = None,
+                 sliver_area: float = 0.05) -> SliceGroups:
+    """Group consecutive near-identical slices.
+
+    Args:
+        slices: per layer, the region planned (shapely Polygon/MultiPolygon, mm), bottom first.
+        tolerance: mm; a slice joins the group below when it and every member lie within
+            ``tolerance`` of the group's common region grown by it. 0 (or less): only ``same``.
+        same: per layer, the first layer with an identical slice (:func:`geometry.slicing.identical_slices`);
+            an identical layer prints its twin's plan wherever the twin's group lies. None: every
+            layer distinct.
+        roles: per layer, a hashable role (a floor, a fiber layer); layers of different roles never
+            share a group. None: all alike.
+        sliver_area: mm²; pieces of an intersection smaller than this are not regions.
+
+    Returns:
+        :class:`SliceGroups`; with ``tolerance <= 0`` its source is ``same``.
+    """
+    n = len(slices)
+    same = list(range(n)) if same is None else list(same)
+    roles = [None] * n if roles is None else list(roles)
+    if tolerance <= 0:
+        return SliceGroups(same, {i: slices[i] for i in sorted(set(same))}, [0.0] * n)
+    source = list(range(n))
+    common: dict[int, object] = {}
+    members: dict[int, list[int]] = {}
+    head = None  # first layer of the group a new slice may join
+    for i in range(n):
+        if same[i] != i:  # an identical twin prints what its twin prints
+            source[i] = source[same[i]]
+            continue
+        poly = slices[i]
+        if head is not None and not poly.is_empty and roles[i] == roles[head] \
+                and topology(poly) == topology(slices[head]):
+            region = _polygons_only(common[head].intersection(poly), sliver_area)
+            if topology(region) == topology(poly) \
+                    and all(within(slices[m], region, tolerance) for m in members[head] + [i]):
+                common[head] = region
+                members[head].append(i)
+                source[i] = head
+                continue
+        head = None if poly.is_empty else i
+        common[i] = poly
+        members[i] = [i]
+    distance = [0.0 if source[i] == i and len(members.get(i, [i])) == 1 else
+                float(shapely.hausdorff_distance(slices[i], common[source[i]], densify=0.25))
+                if not slices[i].is_empty else 0.0 for i in range(n)]
+    return SliceGroups(source, common, distance)
+
+
+__all__ = ["SliceGroups", "group_slices", "topology", "within", "SLIVER_WIDTH"]
