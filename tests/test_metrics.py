@@ -597,6 +597,24 @@ def test_overlap_area_is_the_union_of_pairwise_intersections_in_the_slice():
     assert coverage(strands, box, W)["overlap"] * box.area == pytest.approx(want, rel=1e-10)
 
 
+def test_overlap_area_survives_a_failing_geos_noder(monkeypatch):
+    # GEOS's floating noder threw a TopologyException on one layer of the drafted boss planned with
+    # --slice-tolerance 0.1; the snap-rounded retry gives the same area to far better than the metric's 5 digits
+    rng = np.random.default_rng(7)
+    pieces, _ = _road_parts(random_strands(rng, 10), W, "flat")
+    box = shapely.box(-6, -6, 4, 4)
+    want = _overlap_area(pieces, box)
+    union_all = shapely.union_all
+
+    def failing(geoms, grid_size=None, **kw):
+        if grid_size is None:
+            raise shapely.errors.GEOSException("TopologyException: found non-noded intersection")
+        return union_all(geoms, grid_size=grid_size, **kw)
+
+    monkeypatch.setattr(shapely, "union_all", failing)
+    assert want > 1.0 and _overlap_area(pieces, box) == pytest.approx(want, rel=1e-6)
+
+
 def test_coverages_of_planned_and_filled_sets_are_each_sets_coverage():
     rng = np.random.default_rng(3)
     planned = random_strands(rng, 12)

@@ -330,7 +330,13 @@ def _overlap_area(pieces: list, polygon) -> float:
     meets[a[a != b]] = True
     shapes = inter[~meets]
     if meets.any():
-        shapes = np.concatenate([shapes, shapely.get_parts(shapely.union_all(inter[meets]))])
+        try:
+            merged = shapely.union_all(inter[meets])
+        except shapely.errors.GEOSException:
+            # GEOS's floating noder can fail on near-coincident slivers (a road set shared by near-identical
+            # slices met one); snap rounding to 1e-6 mm cannot, and moves the area by far less than it rounds
+            merged = shapely.union_all(inter[meets], grid_size=1e-6)
+        shapes = np.concatenate([shapes, shapely.get_parts(merged)])
     # Clip to the slice only what is not inside it (coverages prepares the slice for this test).
     inside = shapely.contains_properly(polygon, shapes)
     clipped = shapely.intersection(shapes[~inside], polygon)
