@@ -203,7 +203,7 @@ class ProcessSettings:
     roof_layers: int = _p(0, "", "solid plastic layers under air: the part of a slice within this many layers of air "
                           "above prints solid infill (role roof), fiber only in the rest; 0 = fiber everywhere (the "
                           "dual_head profile prints 2)", ge=0, le=50)
-    slice_tolerance: float = _p(0.0, "mm", "consecutive slices within this distance of their common region (same "
+    slice_tolerance: float = _p(0.1, "mm", "consecutive slices within this distance of their common region (same "
                                 "regions and holes, same role) share one plan laid in that region: fewer slices "
                                 "planned, against a band up to this wide along the walls left to the gap fill; "
                                 "0 = only identical slices share", ge=0, le=5)
