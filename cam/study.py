@@ -17,7 +17,6 @@ import csv
 import dataclasses
 import io
 import itertools
-import json
 import math
 import time
 from dataclasses import dataclass, field

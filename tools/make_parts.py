@@ -35,7 +35,6 @@ from build123d import (
     Box,
     Circle,
     Compound,
-    Part,
     Polygon,
     Pos,
     Rectangle,
