@@ -144,6 +144,44 @@ def test_analytic_gradients_match_finite_differences(opts):
     assert_gradients_match_central_differences(prob, x)
 
 
+@pytest.mark.parametrize("opts", GRADIENT_OPTIONS + [FitOptions(min_radius=4, constraint="offset")],
+                         ids=GRADIENT_IDS + ["offset"])
+def test_jacobian_written_in_place_has_the_dense_bincount_floats(opts):
+    """The constraint Jacobian is written block by block into the caller's array: every cell is written
+    (whatever the array held before) and each block has, bit for bit and signed zeros included, the floats of
+    the dense ``np.bincount`` the fitter built before (NLopt's path depends on every bit)."""
+    fs, field, poly = gradient_cases()
+    fs = with_spans(fs, {"a": SPANS_A, "b": SPANS_B})
+    prob = _Problem(fs, field, opts, poly)
+    x = prob.x0 + np.random.default_rng(2).normal(0.0, 0.01, prob.V)
+    m = prob.n_constraints()
+    c, J = np.zeros(m), np.full((m, prob.V), np.nan)
+    prob.constraints(c, x, J)
+    J2 = np.full((m, prob.V), 7.0)
+    prob.constraints(np.zeros(m), x, J2)
+    assert np.array_equal(J, J2) and np.array_equal(np.signbit(J), np.signbit(J2))
+    # Each block against the dense bincount of its values, for the values of this point and for random ones.
+    rng = np.random.default_rng(3)
+    seg = prob.fold_segs
+    for vals in (rng.normal(size=(seg.size, 8)), np.zeros((seg.size, 8))):
+        for negate in (False, True):
+            idx = prob.seg_vars[seg]
+            keep = idx >= 0
+            dense = np.bincount((np.arange(seg.size)[:, None] * prob.V + idx)[keep], vals[keep], seg.size * prob.V)
+            dense = (-dense if negate else dense).reshape(seg.size, prob.V)
+            out = np.full((seg.size, prob.V), np.nan)
+            prob._jac_into(out, f"test{negate}", vals, seg, np.arange(seg.size), negate=negate)
+            assert np.array_equal(out, dense) and np.array_equal(np.signbit(out), np.signbit(dense))
+    rows = prob.inst_grp
+    vals = rng.normal(size=(prob.I, 8))
+    idx = prob.seg_vars[prob.inst_seg]
+    keep = idx >= 0
+    dense = np.bincount((rows[:, None] * prob.V + idx)[keep], vals[keep], prob.n_grp * prob.V).reshape(-1, prob.V)
+    out = np.full(dense.shape, np.nan)
+    prob._jac_into(out, "test-groups", vals, prob.inst_seg, rows)  # several values per cell: summed in order
+    assert np.array_equal(out, dense)
+
+
 SPANS_A = {"-2": [[0.3, 2.6]], "-1": [[0.0, 1.4], [1.8, 3.0]], "0": [[0.0, 3.0]], "1": [[0.5, 2.2]],
            "2": [[1.1, 1.9]]}
 SPANS_B = {"1": [[0.2, 1.7]], "2": [[0.0, 2.0]]}

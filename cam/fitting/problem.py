@@ -136,6 +136,7 @@ class _Problem:
             self._setup_boundary(boundary)
         self._x = None
         self._cache = None
+        self._jac_cells: dict = {}  # see _cells
         self.n_eval = 0
         self.length_term = options.length_weight > 0 and not options.paper_exact and self.I > 0
         self.guards_dropped = 0
@@ -288,13 +289,30 @@ class _Problem:
         m = idx >= 0
         return np.bincount(idx[m], vals[m], self.V)
 
-    def _jac_x(self, seg, d, G, rows: np.ndarray, n_rows: int) -> np.ndarray:
-        """Dense Jacobian (n_rows, V); scalar r of ``rows`` gets the VJP of its G."""
-        vals = self._vjp(seg, d, G)
-        idx = self.seg_vars[seg]
-        m = idx >= 0
-        flat = np.bincount((rows[:, None] * self.V + idx)[m], vals[m], n_rows * self.V)
-        return flat.reshape(n_rows, self.V)
+    def _cells(self, key: str, seg: np.ndarray, rows: np.ndarray):
+        """The dense Jacobian cells that the VJP values of instances ``seg`` (scalar r of ``rows``) land in:
+        (mask of the values kept, each kept value's cell number, the cells' rows and columns). Fixed for a
+        problem (``seg_vars`` never changes), so found once per ``key``."""
+        cells = self._jac_cells.get(key)
+        if cells is None:
+            idx = self.seg_vars[seg]
+            m = idx >= 0
+            flat, inv = np.unique((rows[:, None] * self.V + idx)[m], return_inverse=True)
+            cells = self._jac_cells[key] = (m, inv.ravel(), flat // self.V, flat % self.V)
+        return cells
+
+    def _jac_into(self, out: np.ndarray, key: str, vals: np.ndarray, seg: np.ndarray, rows: np.ndarray,
+                  negate: bool = False) -> None:
+        """Write the dense Jacobian (n_rows, V) of VJP values ``vals`` (R, 8) into ``out``, in place.
+
+        The floats are those of one ``np.bincount`` over the whole dense matrix (each cell sums its values
+        from 0.0 in the same order; ``negate``: that matrix negated, empty cells −0.0), without allocating
+        it: a fresh (n_rows·V) array per evaluation, its pages faulted in, cost more than the fit's maths
+        on the larger sets."""
+        m, inv, r, c = self._cells(key, seg, rows)
+        s = np.bincount(inv, vals[m], r.size)
+        out.fill(-0.0 if negate else 0.0)
+        out[r, c] = -s if negate else s
 
     def evaluate(self, x: np.ndarray) -> dict:
         if self._x is not None and np.array_equal(x, self._x):
@@ -413,8 +431,9 @@ class _Problem:
 
     def constraints(self, result, x, grad):
         ev = self.evaluate(x)
-        parts, jacs = [], []
+        parts = []
         need = grad.size > 0
+        row = 0  # the next Jacobian row: each block is written into ``grad`` in place
         if self.opt.min_radius > 0:
             g = ev["g"]
             I, Tc = g.shape
@@ -425,8 +444,10 @@ class _Problem:
                     M = int(cm.sum())
                     Gs = (self.B1c[None, :, :, None] * ev["gd1"][:, :, None, :]
                           + self.B2c[None, :, :, None] * ev["gd2"][:, :, None, :])  # (I, Tc, 4, 2)
-                    jacs.append(self._jac_x(np.repeat(self.inst_seg, Tc)[cm], np.repeat(self.inst_d, Tc)[cm],
-                                            Gs.reshape(I * Tc, 4, 2)[cm], np.arange(M), M))
+                    seg = np.repeat(self.inst_seg, Tc)[cm]
+                    vals = self._vjp(seg, np.repeat(self.inst_d, Tc)[cm], Gs.reshape(I * Tc, 4, 2)[cm])
+                    self._jac_into(grad[row:row + M], "sample", vals, seg, np.arange(M))
+                    row += M
             else:
                 per_seg = self.aggregation in ("segment", "offset")
                 if self.aggregation == "segment":
@@ -447,42 +468,42 @@ class _Problem:
                 parts.append(val)
                 if need:
                     Gi = self._weighted_cp_grad(ev, w, slice(None))
-                    jacs.append(self._jac_x(self.inst_seg, self.inst_d, Gi, rows, n_g))
+                    vals = self._vjp(self.inst_seg, self.inst_d, Gi)
+                    self._jac_into(grad[row:row + n_g], self.aggregation, vals, self.inst_seg, rows)
+                    row += n_g
         if self.knot_vars.size:
             P = x[self.knot_vars]
             sd, gsd = self.grid(P)
             parts.append(sd - self.knot_limit)
             if need:
-                J = np.zeros((P.shape[0], self.V))
+                J = grad[row:row + P.shape[0]]
+                J.fill(0.0)
                 rr = np.arange(P.shape[0])
                 J[rr, self.knot_vars[:, 0]] = gsd[:, 0]
                 J[rr, self.knot_vars[:, 1]] = gsd[:, 1]
-                jacs.append(J)
+                row += P.shape[0]
         if self.fold_segs.size:
-            val, J = self._fold_rows(need)
+            val = self._fold_rows(grad[row:row + 2 * self.fold_segs.size] if need else None)
             parts.append(val)
-            if need:
-                jacs.append(J)
         result[:] = np.concatenate(parts) if parts else np.zeros(0)
-        if need:
-            grad[:] = np.concatenate(jacs, axis=0)
 
-    def _fold_rows(self, need: bool):
+    def _fold_rows(self, jac: np.ndarray | None) -> np.ndarray:
         """cos(max_polygon_turn) − cos(turn) ≤ 0 at both handle ends of every foldable segment.
 
         cos α = v̂·n_a and cos β = v̂·n_b, v the control polygon's middle leg; rows ordered
-        (α of each segment, then β of each). Uses the geometry of the last :meth:`evaluate`.
+        (α of each segment, then β of each), their Jacobian written into ``jac`` (2·segments, V) unless
+        None. Uses the geometry of the last :meth:`evaluate`.
         """
         g = self._geo
         seg = self.fold_segs
         v = g["v"][seg]
         vlen = np.sqrt(g["v2"][seg])[:, None]
         u = v / vlen
-        rows, jac = [], []
-        for n, nu, end in ((g["na"][seg], g["nua"][seg], "a"), (g["nb"][seg], g["nub"][seg], "b")):
+        rows = []
+        for half, (n, nu, end) in enumerate(((g["na"][seg], g["nua"][seg], "a"), (g["nb"][seg], g["nub"][seg], "b"))):
             c = np.sum(u * n, axis=1)
             rows.append(self.fold_cos - c)
-            if not need:
+            if jac is None:
                 continue
             # dc = w·dv + (v̂·n⊥)·dθ_end, with w = (n − c v̂)/|v| and v = Pb − d⁻_b n_b − Pa − d⁺_a n_a.
             w = (n - c[:, None] * u) / vlen
@@ -492,11 +513,9 @@ class _Problem:
             dthb = -g["dmb"][seg] * dot(w, g["nub"][seg]) + (own if end == "b" else 0.0)
             dc = np.stack([-w[:, 0], -w[:, 1], w[:, 0], w[:, 1], dtha, dthb,
                            -dot(w, g["na"][seg]), -dot(w, g["nb"][seg])], axis=1)
-            idx = self.seg_vars[seg]
-            m = idx >= 0
-            r = np.arange(seg.size)[:, None] * self.V + idx
-            jac.append(-np.bincount(r[m], dc[m], seg.size * self.V).reshape(seg.size, self.V))
-        return np.concatenate(rows), (np.concatenate(jac, axis=0) if need else None)
+            self._jac_into(jac[half * seg.size:(half + 1) * seg.size], "fold", dc, seg, np.arange(seg.size),
+                           negate=True)
+        return np.concatenate(rows)
 
     def max_violation(self, x) -> float:
         m = self.n_constraints()
