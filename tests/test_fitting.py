@@ -603,3 +603,21 @@ def test_warm_start_from_solution_converges_quickly():
     assert rep2.f_after >= rep1.f_after - 1e-6
     with pytest.raises(ValueError, match="family ids"):
         fit_families(arc_set(), field, FitOptions(), start=first)
+
+
+def test_distance_grid_is_shared_between_fits_of_one_slice():
+    """Two problems over the same slice and box share one grid, with the floats a grid built alone has; another
+    box or slice gets its own."""
+    from cam.fitting.measures import _GRIDS, _DistanceGrid, _distance_grid
+
+    fs, field, poly = gradient_cases()
+    a = _Problem(fs, field, FitOptions(min_radius=4), poly)
+    b = _Problem(fs, field, FitOptions(min_radius=3), poly)
+    assert a.grid is b.grid
+    (_wkb, bounds, step), = [k for k, g in _GRIDS.items() if g is a.grid]
+    alone = _DistanceGrid(poly, bounds, step)
+    assert np.array_equal(a.grid.values, alone.values)
+    with pytest.raises(ValueError):
+        a.grid.values[0, 0] = 1.0  # read only: a shared grid cannot be changed under another fit
+    assert _distance_grid(poly, (-5, -5, 40, 15), 0.45) is not a.grid
+    assert _Problem(fs, field, FitOptions(min_radius=4), poly.buffer(0.5)).grid is not a.grid

@@ -14,6 +14,25 @@ from geometry.bezier import Spline, bernstein
 from geometry.families import FamilySet, offset_spline
 
 
+#: Grids built lately, by (slice WKB, bounds, step): the configurations of one slice, and a warm start's
+#: second problem, fit over the same slice and mostly the same box, and a grid costs ~0.2 s of GEOS.
+_GRIDS: dict = {}
+_GRIDS_KEPT = 8
+
+
+def _distance_grid(geom, bounds, step: float) -> "_DistanceGrid":
+    """:class:`_DistanceGrid` of ``geom`` over ``bounds`` (mm), shared with earlier calls of the same
+    arguments (the grid is read only)."""
+    key = (shapely.to_wkb(geom), tuple(float(b) for b in bounds), float(step))
+    grid = _GRIDS.pop(key, None)
+    if grid is None:
+        grid = _DistanceGrid(geom, bounds, step)
+    _GRIDS[key] = grid  # most recent last
+    while len(_GRIDS) > _GRIDS_KEPT:
+        del _GRIDS[next(iter(_GRIDS))]
+    return grid
+
+
 class _DistanceGrid:
     """Signed distance (mm, negative inside) to a polygon's boundary, bilinear on a regular grid."""
 
@@ -30,6 +49,7 @@ class _DistanceGrid:
         d = shapely.distance(shapely.points(X.ravel(), Y.ravel()), geom.boundary).reshape(X.shape)
         inside = shapely.contains_xy(geom, X, Y)
         self.values = np.where(inside, -d, d)
+        self.values.setflags(write=False)  # shared by _distance_grid
         self.nx, self.ny = nx, ny
         self._flat = self.values.ravel()
 

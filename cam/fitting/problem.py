@@ -9,7 +9,7 @@ import math
 
 import numpy as np
 
-from cam.fitting.measures import _DistanceGrid, family_spans, _mid_params, _span_mask, _wrap
+from cam.fitting.measures import _distance_grid, family_spans, _mid_params, _span_mask, _wrap
 from cam.fitting.options import FitOptions
 from geometry.bezier import bernstein
 from geometry.families import FamilySet
@@ -169,7 +169,7 @@ class _Problem:
         pad = min(reach, 10.0) + 2.0 * spacing + 1.0
         lo = np.asarray(geom.bounds[:2]) - pad
         hi = np.asarray(geom.bounds[2:]) + pad
-        self.grid = _DistanceGrid(geom, (lo[0], lo[1], hi[0], hi[1]), step)
+        self.grid = _distance_grid(geom, (lo[0], lo[1], hi[0], hi[1]), step)
         if not self.inside:
             return
         # Free knot positions: (x, y) variable pairs (a knot's x and y are always free together).
