@@ -659,6 +659,32 @@ def test_field_aware_seeding_is_aligned(fixture_seeds):
     assert alignment(res.strands["branches"], fld) >= 0.95
 
 
+
+def test_branches_of_a_wide_part_with_a_field_is_the_field_configuration_renamed(fixture_seeds):
+    """Where every part is wide and there is a field, ``branches`` lays no stroke, so seeded with ``field`` it is
+    copied from it, renamed: exactly (family file, strand points and sources, quality) what it is seeded alone."""
+    from cam.seeding.configurations import _seeds_like_field
+    from geometry.family_file import familyset_to_dict
+
+    poly, fld = _field_for("plate_hole")
+    _p, both = fixture_seeds["plate_hole"]
+    assert _seeds_like_field([(None, None, None, True)], fld, SeedOptions())
+    assert not _seeds_like_field([(None, None, None, True)], None, SeedOptions())
+    assert not _seeds_like_field([(None, None, None, True), (None, None, None, False)], fld, SeedOptions())
+    alone = seed_layer(poly, fld, configurations=["branches"])
+    assert list(both.configurations) == list(CONFIGURATIONS)
+    a, b = familyset_to_dict(alone.configurations["branches"]), familyset_to_dict(both.configurations["branches"])
+    assert json.dumps(a) == json.dumps(b)
+    assert all(f["id"].startswith("b") for f in a["families"]) and a["families"]
+    sa, sb = alone.strands["branches"], both.strands["branches"]
+    assert len(sa) == len(sb) > 0
+    assert all(np.array_equal(x.points, y.points) and x.source == y.source for x, y in zip(sa, sb))
+    assert alone.quality["branches"] == both.quality["branches"]
+    # nothing shared with the field configuration it was copied from
+    fam_b, fam_f = both.configurations["branches"].families[0], both.configurations["field"].families[0]
+    assert fam_b.root.knots is not fam_f.root.knots and fam_b.tags["spans"] is not fam_f.tags["spans"]
+    assert sb[0].points is not both.strands["field"][0].points
+
 def test_deterministic():
     poly = _truss_junction()
     a = seed_layer(poly, None)

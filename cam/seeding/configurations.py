@@ -5,6 +5,7 @@ Units: mm and radians.
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 import math
 
@@ -153,6 +154,33 @@ def _run_configuration(name: str, parts_info, polygon, field, opts: SeedOptions,
     for f in fs.families:
         f.tags["configuration"] = name
     return fs, _family_strands(fs, None, True, cache)
+
+
+def _seeds_like_field(parts_info, field, opts: SeedOptions) -> bool:
+    """Whether ``branches`` would seed exactly what ``field`` seeds: every part is wide and there is a field
+    (so neither lays a stroke) and the field fill runs in both; only the family ids' first letter and the
+    ``configuration`` tags differ, as nothing else in a run depends on the configuration's name."""
+    return field is not None and opts.field_fill and all(wide for _p, _ma, _grp, wide in parts_info)
+
+
+def _renamed_configuration(fs: FamilySet, strands: list[Strand], name: str) -> tuple[FamilySet, list[Strand]]:
+    """A copy of a seeded configuration as configuration ``name`` seeds it: its families' ids (``"ff3"``,
+    ``"fv0"``: the configuration's initial, then the pass) and the strands' sources start with ``name``'s
+    initial, ``tags["configuration"]`` is ``name``; nothing is shared with ``fs``."""
+    def rid(fid: str) -> str:
+        return name[0] + fid[1:]
+
+    fams = []
+    for f in fs.families:
+        tags = copy.deepcopy(f.tags)
+        tags["configuration"] = name
+        fams.append(Family(f.root.copy(), f.spacing, f.offsets, rid(f.id), tags))
+    links = [KnotLink((rid(lk.a[0]), lk.a[1]), (rid(lk.b[0]), lk.b[1]), lk.reversed) for lk in fs.links]
+    tags = copy.deepcopy(fs.tags)
+    tags["configuration"] = name
+    out = [dataclasses.replace(st, points=st.points.copy(), connections=list(st.connections),
+                               source=rid(st.source)) for st in strands]
+    return FamilySet(fams, links, tags), out
 
 
 def _place_more(packer: _Packer, cand: _Candidate, placed: dict, opts: SeedOptions,

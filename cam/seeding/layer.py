@@ -11,7 +11,8 @@ from dataclasses import dataclass, field as dc_field
 import numpy as np
 from shapely.geometry import MultiPolygon, Polygon
 
-from cam.seeding.configurations import _configuration_names, _prepare_polygon, _run_configuration
+from cam.seeding.configurations import (_configuration_names, _prepare_polygon, _renamed_configuration,
+                                        _run_configuration, _seeds_like_field)
 from cam.seeding.options import NARROW_PART, SeedOptions
 from cam.seeding.quality import _counts, seed_quality
 from cam.seeding.roots import _cum
@@ -103,9 +104,16 @@ def seed_layer(polygon, field=None, options: SeedOptions | None = None, quality:
     seeded = polygon
     configs, strands, report = {}, {}, {}
     fit_memo: dict = {}  # stroke root fits, shared by the configurations (each fit is pure)
-    for name in names:
-        fs, st = _run_configuration(name, parts_info, polygon, field, opts, fit_memo)
+    # branches is field renamed where it would seed just the field fill (a wide part with a field): seeded
+    # once, it is a third of the plate's seeding
+    like_field = "field" in names and "branches" in names and _seeds_like_field(parts_info, field, opts)
+    for name in sorted(names, key=lambda c: c == "branches") if like_field else names:
+        if name == "branches" and like_field:
+            fs, st = _renamed_configuration(configs["field"], strands["field"], name)
+        else:
+            fs, st = _run_configuration(name, parts_info, polygon, field, opts, fit_memo)
         configs[name] = fs
         strands[name] = st
         report[name] = seed_quality(fs, seeded, w, st) if quality else _counts(fs, st)
+    configs, strands, report = ({c: d[c] for c in names} for d in (configs, strands, report))  # as documented
     return SeedResult(configs, ma_all, warnings, report, seeded, strands, opts)
