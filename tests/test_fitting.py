@@ -621,3 +621,39 @@ def test_distance_grid_is_shared_between_fits_of_one_slice():
         a.grid.values[0, 0] = 1.0  # read only: a shared grid cannot be changed under another fit
     assert _distance_grid(poly, (-5, -5, 40, 15), 0.45) is not a.grid
     assert _Problem(fs, field, FitOptions(min_radius=4), poly.buffer(0.5)).grid is not a.grid
+
+
+def test_a_set_fitted_again_under_other_ids_reuses_the_fit(monkeypatch):
+    """A family set that differs from one fitted lately only in its ids (the plates' ``branches`` and ``field``)
+    gets that fit renamed, without solving again: the floats a fresh fit of it gives, bit for bit."""
+    import cam.fitting.solvers as solvers
+
+    fs, field, poly = gradient_cases()
+    opts = FitOptions(min_radius=6.0, reachable_radius=False)
+    renamed = FamilySet([Family(f.root.copy(), f.spacing, f.offsets, "z" + f.id, dict(f.tags)) for f in fs.families],
+                        [KnotLink(("z" + lk.a[0], lk.a[1]), ("z" + lk.b[0], lk.b[1]), lk.reversed) for lk in fs.links],
+                        dict(fs.tags))
+    solvers._FITS.clear()
+    first, rep1 = fit_families(fs, field, opts, poly)
+    built = []
+    monkeypatch.setattr(solvers, "_Problem", lambda *a, **k: built.append(1) or _Problem(*a, **k))
+    again, rep2 = fit_families(renamed, field, opts, poly)
+    assert not built  # reused
+    solvers._FITS.clear()
+    fresh, rep3 = fit_families(renamed, field, opts, poly)
+    assert built  # solved
+    assert [f.id for f in again.families] == [f.id for f in fresh.families] == ["za", "zb"]
+    for a, b in zip(again.families, fresh.families):
+        for name in ("knots", "angles", "d_plus", "d_minus"):
+            assert np.array_equal(getattr(a.root, name), getattr(b.root, name))
+    d2, d3 = rep2.to_dict(), rep3.to_dict()
+    d2.pop("seconds"), d3.pop("seconds")
+    assert d2 == d3 and d2["min_radius"].keys() == {"za", "zb"}
+    assert rep1.iterations == rep3.iterations > 0
+    # another field, or a set that differs in one float, is fitted afresh
+    built.clear()
+    moved = renamed.copy()
+    moved.families[0].root.d_plus[1] += 1e-9
+    fit_families(moved, field, opts, poly)
+    fit_families(renamed, OrientationField.uniform(0.2), opts, poly)
+    assert len(built) == 2

@@ -5,12 +5,15 @@ back-off after a bad run, the search for the largest reachable radius of an infe
 
 from __future__ import annotations
 
+import copy
 import dataclasses
+import hashlib
 import math
 import time
 
 import nlopt
 import numpy as np
+import shapely
 
 from cam.fitting.measures import _DistanceGrid, alignment_eq5, _mid_params, _offset_mask, offset_min_radii
 from cam.fitting.options import (AUGLAG_FEASIBILITY, AUGLAG_INNER_EVALS, AUGLAG_MAX_OUTER, AUGLAG_RHO0, AUGLAG_RHO_MAX,
@@ -228,6 +231,42 @@ def _apply_start(fs: FamilySet, start: FamilySet) -> FamilySet:
     return out.synchronize()
 
 
+#: Fits done lately (:func:`_fit_key` -> field, final point, report): the plates' ``branches`` set is their
+#: ``field`` set under other ids (:mod:`cam.seeding`), and fitting it again gives the same floats.
+_FITS: dict = {}
+_FITS_KEPT = 4
+
+
+def _fit_key(fs: FamilySet, field, options: FitOptions, boundary, start: FamilySet | None) -> str | None:
+    """Everything a fit reads, family ids left out (families and links by position), as a hex digest; the
+    field by identity (the memo keeps it alive). None when ``start``'s ids differ from ``fs``'s (an error)."""
+    if start is not None and [f.id for f in start.families] != [f.id for f in fs.families]:
+        return None
+    pos = {f.id: i for i, f in enumerate(fs.families)}
+    h = hashlib.sha256()
+    for group in (fs,) if start is None else (fs, start):
+        for f in group.families:
+            r = f.root
+            for a in (r.knots, r.angles, r.d_plus, r.d_minus, r.fixed_tangent, r.fixed_knot):
+                h.update(np.ascontiguousarray(a).tobytes())
+            spans = f.tags.get("spans") if isinstance(f.tags, dict) else None
+            h.update(repr((r.closed, f.spacing, tuple(f.offsets), spans)).encode())
+        h.update(repr([(pos.get(lk.a[0], lk.a[0]), lk.a[1], pos.get(lk.b[0], lk.b[0]), lk.b[1], lk.reversed)
+                       for lk in group.links]).encode())
+    h.update(repr((id(field), options, None if boundary is None else shapely.to_wkb(boundary))).encode())
+    return h.hexdigest()
+
+
+def _renamed_report(rep: FitReport, old: list[str], new: list[str], seconds: float) -> FitReport:
+    """``rep`` of a fit whose families were ``old``, for the same fit of the families ``new`` (by position)."""
+    message = rep.message
+    for a, b in zip(old, new):
+        message = message.replace(f"family {a!r} ", f"family {b!r} ")
+    return dataclasses.replace(
+        rep, min_radius={b: rep.min_radius[a] for a, b in zip(old, new)}, message=message, seconds=seconds,
+        families=[dataclasses.replace(fr, id=b) for fr, b in zip(rep.families, new)])
+
+
 def fit_families(family_set: FamilySet, field, options: FitOptions | None = None, boundary=None, *,
                  start: FamilySet | None = None) -> tuple[FamilySet, FitReport]:
     """Fit every family of ``family_set`` to ``field`` (eq. 4): maximise alignment under r ≥ r_min.
@@ -250,6 +289,12 @@ def fit_families(family_set: FamilySet, field, options: FitOptions | None = None
     t0 = time.perf_counter()
     seed = family_set.copy().synchronize()
     fs = _apply_start(seed, start) if start is not None else seed
+    key = _fit_key(family_set, field, options, boundary, start)
+    hit = _FITS.get(key) if key is not None else None
+    if hit is not None:
+        _field, x, rep, old = hit
+        fitted = fs.with_variables(fs.variables(), x)
+        return fitted, _renamed_report(rep, old, [f.id for f in fs.families], time.perf_counter() - t0)
     n_rep = 64
     spans = options.use_spans
     f_before, fam_before = alignment_eq5(seed, field, options.samples_per_segment, per_family=True, use_spans=spans)
@@ -309,6 +354,10 @@ def fit_families(family_set: FamilySet, field, options: FitOptions | None = None
         outside_before=out_before, outside_after=outside(fitted), message="; ".join(messages), families=fams,
         warm_started=start is not None, n_variables=prob.V, n_constraints=prob.n_constraints(), backed_off=backed,
     )
+    if key is not None:
+        _FITS[key] = (field, np.array(x, dtype=float), copy.deepcopy(report), [f.id for f in fs.families])
+        while len(_FITS) > _FITS_KEPT:
+            del _FITS[next(iter(_FITS))]
     return fitted, report
 
 
