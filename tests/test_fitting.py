@@ -144,6 +144,44 @@ def test_analytic_gradients_match_finite_differences(opts):
     assert_gradients_match_central_differences(prob, x)
 
 
+@pytest.mark.parametrize("opts", GRADIENT_OPTIONS + [FitOptions(min_radius=4, constraint="offset")],
+                         ids=GRADIENT_IDS + ["offset"])
+def test_jacobian_written_in_place_has_the_dense_bincount_floats(opts):
+    """The constraint Jacobian is written block by block into the caller's array: every cell is written
+    (whatever the array held before) and each block has, bit for bit and signed zeros included, the floats of
+    the dense ``np.bincount`` the fitter built before (NLopt's path depends on every bit)."""
+    fs, field, poly = gradient_cases()
+    fs = with_spans(fs, {"a": SPANS_A, "b": SPANS_B})
+    prob = _Problem(fs, field, opts, poly)
+    x = prob.x0 + np.random.default_rng(2).normal(0.0, 0.01, prob.V)
+    m = prob.n_constraints()
+    c, J = np.zeros(m), np.full((m, prob.V), np.nan)
+    prob.constraints(c, x, J)
+    J2 = np.full((m, prob.V), 7.0)
+    prob.constraints(np.zeros(m), x, J2)
+    assert np.array_equal(J, J2) and np.array_equal(np.signbit(J), np.signbit(J2))
+    # Each block against the dense bincount of its values, for the values of this point and for random ones.
+    rng = np.random.default_rng(3)
+    seg = prob.fold_segs
+    for vals in (rng.normal(size=(seg.size, 8)), np.zeros((seg.size, 8))):
+        for negate in (False, True):
+            idx = prob.seg_vars[seg]
+            keep = idx >= 0
+            dense = np.bincount((np.arange(seg.size)[:, None] * prob.V + idx)[keep], vals[keep], seg.size * prob.V)
+            dense = (-dense if negate else dense).reshape(seg.size, prob.V)
+            out = np.full((seg.size, prob.V), np.nan)
+            prob._jac_into(out, f"test{negate}", vals, seg, np.arange(seg.size), negate=negate)
+            assert np.array_equal(out, dense) and np.array_equal(np.signbit(out), np.signbit(dense))
+    rows = prob.inst_grp
+    vals = rng.normal(size=(prob.I, 8))
+    idx = prob.seg_vars[prob.inst_seg]
+    keep = idx >= 0
+    dense = np.bincount((rows[:, None] * prob.V + idx)[keep], vals[keep], prob.n_grp * prob.V).reshape(-1, prob.V)
+    out = np.full(dense.shape, np.nan)
+    prob._jac_into(out, "test-groups", vals, prob.inst_seg, rows)  # several values per cell: summed in order
+    assert np.array_equal(out, dense)
+
+
 SPANS_A = {"-2": [[0.3, 2.6]], "-1": [[0.0, 1.4], [1.8, 3.0]], "0": [[0.0, 3.0]], "1": [[0.5, 2.2]],
            "2": [[1.1, 1.9]]}
 SPANS_B = {"1": [[0.2, 1.7]], "2": [[0.0, 2.0]]}
@@ -565,3 +603,57 @@ def test_warm_start_from_solution_converges_quickly():
     assert rep2.f_after >= rep1.f_after - 1e-6
     with pytest.raises(ValueError, match="family ids"):
         fit_families(arc_set(), field, FitOptions(), start=first)
+
+
+def test_distance_grid_is_shared_between_fits_of_one_slice():
+    """Two problems over the same slice and box share one grid, with the floats a grid built alone has; another
+    box or slice gets its own."""
+    from cam.fitting.measures import _GRIDS, _DistanceGrid, _distance_grid
+
+    fs, field, poly = gradient_cases()
+    a = _Problem(fs, field, FitOptions(min_radius=4), poly)
+    b = _Problem(fs, field, FitOptions(min_radius=3), poly)
+    assert a.grid is b.grid
+    (_wkb, bounds, step), = [k for k, g in _GRIDS.items() if g is a.grid]
+    alone = _DistanceGrid(poly, bounds, step)
+    assert np.array_equal(a.grid.values, alone.values)
+    with pytest.raises(ValueError):
+        a.grid.values[0, 0] = 1.0  # read only: a shared grid cannot be changed under another fit
+    assert _distance_grid(poly, (-5, -5, 40, 15), 0.45) is not a.grid
+    assert _Problem(fs, field, FitOptions(min_radius=4), poly.buffer(0.5)).grid is not a.grid
+
+
+def test_a_set_fitted_again_under_other_ids_reuses_the_fit(monkeypatch):
+    """A family set that differs from one fitted lately only in its ids (the plates' ``branches`` and ``field``)
+    gets that fit renamed, without solving again: the floats a fresh fit of it gives, bit for bit."""
+    import cam.fitting.solvers as solvers
+
+    fs, field, poly = gradient_cases()
+    opts = FitOptions(min_radius=6.0, reachable_radius=False)
+    renamed = FamilySet([Family(f.root.copy(), f.spacing, f.offsets, "z" + f.id, dict(f.tags)) for f in fs.families],
+                        [KnotLink(("z" + lk.a[0], lk.a[1]), ("z" + lk.b[0], lk.b[1]), lk.reversed) for lk in fs.links],
+                        dict(fs.tags))
+    solvers._FITS.clear()
+    first, rep1 = fit_families(fs, field, opts, poly)
+    built = []
+    monkeypatch.setattr(solvers, "_Problem", lambda *a, **k: built.append(1) or _Problem(*a, **k))
+    again, rep2 = fit_families(renamed, field, opts, poly)
+    assert not built  # reused
+    solvers._FITS.clear()
+    fresh, rep3 = fit_families(renamed, field, opts, poly)
+    assert built  # solved
+    assert [f.id for f in again.families] == [f.id for f in fresh.families] == ["za", "zb"]
+    for a, b in zip(again.families, fresh.families):
+        for name in ("knots", "angles", "d_plus", "d_minus"):
+            assert np.array_equal(getattr(a.root, name), getattr(b.root, name))
+    d2, d3 = rep2.to_dict(), rep3.to_dict()
+    d2.pop("seconds"), d3.pop("seconds")
+    assert d2 == d3 and d2["min_radius"].keys() == {"za", "zb"}
+    assert rep1.iterations == rep3.iterations > 0
+    # another field, or a set that differs in one float, is fitted afresh
+    built.clear()
+    moved = renamed.copy()
+    moved.families[0].root.d_plus[1] += 1e-9
+    fit_families(moved, field, opts, poly)
+    fit_families(renamed, OrientationField.uniform(0.2), opts, poly)
+    assert len(built) == 2
