@@ -59,9 +59,14 @@ def _polygons_only(geom, sliver_area: float):
 
 def within(member, region, tolerance: float) -> bool:
     """Whether ``member`` lies inside ``region`` buffered by ``tolerance`` mm (up to :data:`SLIVER_WIDTH`)."""
+    return _inside(member, region, region.buffer(tolerance))
+
+
+def _inside(member, region, grown) -> bool:
+    """:func:`within`, with ``grown`` the region already buffered (a group tests every member against it)."""
     if member.is_empty:
         return region.is_empty
-    out = member.difference(region.buffer(tolerance))
+    out = member.difference(grown)
     return out.is_empty or out.area <= SLIVER_WIDTH * max(1.0, member.length)
 
 
@@ -100,8 +105,8 @@ def group_slices(slices: list, tolerance: float, same: list[int] | None = None, 
         if head is not None and not poly.is_empty and roles[i] == roles[head] \
                 and topology(poly) == topology(slices[head]):
             region = _polygons_only(common[head].intersection(poly), sliver_area)
-            if topology(region) == topology(poly) \
-                    and all(within(slices[m], region, tolerance) for m in members[head] + [i]):
+            grown = region.buffer(tolerance) if topology(region) == topology(poly) else None
+            if grown is not None and all(_inside(slices[m], region, grown) for m in members[head] + [i]):
                 common[head] = region
                 members[head].append(i)
                 source[i] = head
