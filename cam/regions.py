@@ -211,7 +211,7 @@ def fiber_masks(plan) -> list[tuple]:
     return list(zip(union(getattr(inputs, "fiber_regions", ())), union(getattr(inputs, "no_fiber_regions", ()))))
 
 
-def split_layers(plan, process) -> list:
+def split_layers(plan, process, on_layer=None) -> list:
     """Before planning: give each layer of ``plan`` (a :class:`cam.pipeline.Plan`) its walls, floors, roofs and
     plastic regions, and plan in its fiber region, in place. Each ``LayerPlan.layer`` is replaced by a copy
     whose polygon is the region planned; identical slices share one split, and ``plan.slice_as`` becomes the
@@ -220,7 +220,8 @@ def split_layers(plan, process) -> list:
     intersection (:func:`geometry.slice_groups.group_slices`), with the same topology and role (fiber layer
     or not; no floor, roof or fiber-region volume), plan once in that intersection: ``plan.same_as`` is the
     first layer of each layer's group and ``LayerPlan.plan_distance`` its slice's distance from the region
-    planned (mm). Returns (original layer, its LayerRegions) per layer for :func:`finish_layers`."""
+    planned (mm); ``on_layer(i, source, distance)`` as each layer's group is known (progress). Returns
+    (original layer, its LayerRegions) per layer for :func:`finish_layers`."""
     import dataclasses
 
     import shapely
@@ -257,7 +258,7 @@ def split_layers(plan, process) -> list:
         roles.append((mask[i], topology(originals[i].polygon), None if not (reg.solid or keep is not None
                                                                              or drop is not None) else i))
         lp.walls = list(reg.walls) + list(reg.solid)
-    groups = group_slices([r.fiber_region for r in regs], pp.slice_tolerance, same, roles)
+    groups = group_slices([r.fiber_region for r in regs], pp.slice_tolerance, same, roles, on_layer=on_layer)
     for lp, source, distance in zip(plan.layers, groups.source, groups.distance):
         # the group's layers plan in their common region, which lies inside each one's fiber region
         lp.layer = dataclasses.replace(lp.layer, polygon=groups.common[source])

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import numpy as np
 import shapely
 from shapely.geometry import MultiPolygon, Polygon
 
@@ -24,6 +25,9 @@ from geometry.parts import iter_polygons
 #: A member may stick out of the buffered common region by slivers this thin (mm, area / perimeter):
 #: the rounding of an intersection whose edges coincide with the buffer's, not geometry.
 SLIVER_WIDTH = 1e-6
+#: Sampling step of a member's outline for its distance to the common region, mm: smaller reports the
+#: distance closer (never more than step/2 short), at more samples.
+DISTANCE_STEP = 0.25
 
 
 @dataclass
@@ -71,7 +75,7 @@ def _inside(member, region, grown) -> bool:
 
 
 def group_slices(slices: list, tolerance: float, same: list[int] | None = None, roles: list | None = None,
-                 sliver_area: float = 0.05) -> SliceGroups:
+                 sliver_area: float = 0.05, on_layer=None) -> SliceGroups:
     """Group consecutive near-identical slices.
 
     Args:
@@ -84,6 +88,9 @@ def group_slices(slices: list, tolerance: float, same: list[int] | None = None, 
         roles: per layer, a hashable role (a floor, a fiber layer); layers of different roles never
             share a group. None: all alike.
         sliver_area: mm²; pieces of an intersection smaller than this are not regions.
+        on_layer: progress, called twice per layer: ``on_layer(i, source, None)`` once layer i's group is
+            known, ``on_layer(i, source, distance)`` once its distance is (a machined part's slices can
+            take a tenth of a second each, twice).
 
     Returns:
         :class:`SliceGroups`; with ``tolerance <= 0`` its source is ``same``.
@@ -98,6 +105,8 @@ def group_slices(slices: list, tolerance: float, same: list[int] | None = None, 
     members: dict[int, list[int]] = {}
     head = None  # first layer of the group a new slice may join
     for i in range(n):
+        if on_layer is not None and i > 0:
+            on_layer(i - 1, source[i - 1], None)
         if same[i] != i:  # an identical twin prints what its twin prints
             source[i] = source[same[i]]
             continue
@@ -114,10 +123,37 @@ def group_slices(slices: list, tolerance: float, same: list[int] | None = None, 
         head = None if poly.is_empty else i
         common[i] = poly
         members[i] = [i]
-    distance = [0.0 if source[i] == i and len(members.get(i, [i])) == 1 else
-                float(shapely.hausdorff_distance(slices[i], common[source[i]], densify=0.25))
-                if not slices[i].is_empty else 0.0 for i in range(n)]
+    if on_layer is not None and n:
+        on_layer(n - 1, source[n - 1], None)
+    distance = []
+    for i in range(n):
+        alone = len(members.get(source[i], [source[i]])) == 1  # its own slice, or a twin of a lone slice
+        distance.append(0.0 if alone or slices[i].is_empty else outline_distance(slices[i], common[source[i]]))
+        if on_layer is not None:
+            on_layer(i, source[i], distance[-1])
     return SliceGroups(source, common, distance)
 
 
-__all__ = ["SliceGroups", "group_slices", "topology", "within", "SLIVER_WIDTH"]
+def outline_distance(member, region, step: float = DISTANCE_STEP) -> float:
+    """How far ``member`` reaches beyond a ``region`` inside it, mm: the farthest point of the member's
+    outline from the region, the outline sampled every ``step`` mm (so at most step/2 short).
+
+    As the region lies inside the member, this one direction is the Hausdorff distance wherever the
+    farthest point is on the outline, as it is when the region follows the member's walls and holes; the
+    grouping's own test (:func:`within`) bounds it by the tolerance everywhere. Each sample's nearest region
+    edge comes from an STR tree: shapely's ``hausdorff_distance`` compares every vertex of one outline with
+    every vertex of the other, minutes on a 250-layer machined part.
+    """
+    if member.is_empty or region.is_empty:
+        return 0.0
+    pts = shapely.points(shapely.get_coordinates(shapely.segmentize(member.boundary, step)))
+    edges = []
+    for ring in shapely.get_parts(region.boundary):
+        c = shapely.get_coordinates(ring)
+        edges.append(shapely.linestrings(np.stack([c[:-1], c[1:]], axis=1)))
+    edges = np.concatenate(edges)
+    _, d = shapely.STRtree(edges).query_nearest(pts, return_distance=True, all_matches=False)
+    return float(d.max()) if len(d) else 0.0
+
+
+__all__ = ["SliceGroups", "group_slices", "outline_distance", "topology", "within", "SLIVER_WIDTH", "DISTANCE_STEP"]

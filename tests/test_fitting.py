@@ -657,3 +657,24 @@ def test_a_set_fitted_again_under_other_ids_reuses_the_fit(monkeypatch):
     fit_families(moved, field, opts, poly)
     fit_families(renamed, OrientationField.uniform(0.2), opts, poly)
     assert len(built) == 2
+
+
+def test_a_reused_fit_names_its_infeasible_family_by_the_new_ids_even_when_they_swap():
+    """The message of a fit reused under other ids names the family by its new id, renamed in one pass:
+    with ids that swap (a -> b, b -> a) a rename one id after another would name the wrong family."""
+    import dataclasses
+
+    from cam.fitting.reports import FamilyFitReport, FitReport
+    from cam.fitting.solvers import _renamed_report
+
+    fams = [FamilyFitReport(id=i, f_before=0.9, f_after=0.95, min_radius_before=1.0, min_radius_after=r,
+                            tightest_offset=0, feasible=r >= 3.0, reachable_radius=None)
+            for i, r in (("a", 2.0), ("b", 5.0))]
+    base = {f.name: None for f in dataclasses.fields(FitReport) if f.default is dataclasses.MISSING
+            and f.default_factory is dataclasses.MISSING}
+    rep = FitReport(**{**base, "min_radius": {"a": 2.0, "b": 5.0}, "families": fams,
+                       "message": "family 'a' cannot keep a turning radius of 3 mm (largest 2 mm)"})
+    out = _renamed_report(rep, ["a", "b"], ["b", "a"], 0.0)
+    assert [(f.id, f.min_radius_after) for f in out.families] == [("b", 2.0), ("a", 5.0)]
+    assert out.message == "family 'b' cannot keep a turning radius of 3 mm (largest 2 mm)"
+    assert out.min_radius == {"b": 2.0, "a": 5.0}

@@ -29,6 +29,9 @@ def test_key_ignores_names_and_tags_but_not_geometry():
     assert ordering_key(FamilySet(fams, fs.links, fs.tags)) != ordering_key(fs)
     # the order of the families is the set's own (the graph is keyed by index): another order, another key
     assert ordering_key(FamilySet(fs.families[::-1], fs.links, fs.tags)) != ordering_key(fs)
+    # the ordering prints only the kept pieces (tags["spans"]): other spans, other strands, another key
+    spanned = [replace(f, tags={**f.tags, "spans": {"0": [[0.0, 0.5]]}}) if i == 0 else f for i, f in enumerate(fams)]
+    assert ordering_key(FamilySet(spanned, fs.links, fs.tags)) != ordering_key(FamilySet(fams, fs.links, fs.tags))
 
 
 def test_a_renamed_set_orders_to_the_same_strands_named_after_it():

@@ -9,6 +9,7 @@ import copy
 import dataclasses
 import hashlib
 import math
+import re
 import time
 
 import nlopt
@@ -259,9 +260,10 @@ def _fit_key(fs: FamilySet, field, options: FitOptions, boundary, start: FamilyS
 
 def _renamed_report(rep: FitReport, old: list[str], new: list[str], seconds: float) -> FitReport:
     """``rep`` of a fit whose families were ``old``, for the same fit of the families ``new`` (by position)."""
-    message = rep.message
-    for a, b in zip(old, new):
-        message = message.replace(f"family {a!r} ", f"family {b!r} ")
+    names = {a: b for a, b in zip(old, new)}
+    # one pass: ids may swap or chain (a -> b, b -> c), so replacing them one after another would rename twice
+    message = re.sub(r"family ('[^']*') ", lambda m: f"family {names.get(m.group(1)[1:-1], m.group(1)[1:-1])!r} ",
+                     rep.message)
     return dataclasses.replace(
         rep, min_radius={b: rep.min_radius[a] for a, b in zip(old, new)}, message=message, seconds=seconds,
         families=[dataclasses.replace(fr, id=b) for fr, b in zip(rep.families, new)])

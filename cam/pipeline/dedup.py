@@ -3,7 +3,8 @@
 Two configurations of one slice can seed the very same families under other ids (on the plate with a hole the
 ``branches`` configuration finds no branch and falls back to the field fill, as ``field`` does). Ordering
 (:mod:`cam.ordering`) and joining (:mod:`cam.joining`) read the families by their place in the set, never by
-their id or tags (graph nodes are keyed by family index), so such sets give the same strands; only each
+their id (graph nodes are keyed by family index), and of the tags only the kept pieces (``spans``), so such
+sets give the same strands; only each
 strand's ``source`` names the families. :func:`ordering_key` finds such sets, :func:`renamed` carries one
 set's strands over to the other's names.
 """
@@ -17,16 +18,17 @@ from dataclasses import replace
 
 
 def ordering_key(family_set) -> str:
-    """A hex key equal for family sets that differ only in their families' ids and in tags: the set's
-    JSON (:func:`geometry.family_file.familyset_to_dict`, full float precision) with every id replaced by
-    the family's index in the set."""
+    """A hex key equal for family sets that differ only in their families' ids and in tags other than
+    ``spans``: the set's JSON (:func:`geometry.family_file.familyset_to_dict`, full float precision) with
+    every id replaced by the family's index in the set."""
     from geometry.family_file import familyset_to_dict
 
     d = familyset_to_dict(family_set)
     d.pop("tags", None)
     index = {f.id: i for i, f in enumerate(family_set.families)}
     for f in d["families"]:
-        f.pop("tags", None)
+        # the pieces of each offset the ordering prints (cam.ordering.graph.offset_pieces) are in the spans tag
+        f["tags"] = {"spans": (f.get("tags") or {}).get("spans")}
         f["id"] = index[f["id"]]
     for lk in d["links"]:
         lk["a"][0], lk["b"][0] = index.get(lk["a"][0], lk["a"][0]), index.get(lk["b"][0], lk["b"][0])

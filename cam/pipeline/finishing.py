@@ -52,7 +52,8 @@ def measure(plan: Plan, process, progress=None) -> None:
             laid = planned + lp.walls  # everything but the gap fill
             # the gap fill measured the same roads' footprint when they were all it was given, in this order
             known = lp.laid_footprint
-            deposit = known[1] if known is not None and list(map(id, known[0])) == list(map(id, laid)) else None
+            deposit = known[1] if known is not None and known[2] == road_width \
+                and list(map(id, known[0])) == list(map(id, laid)) else None
             sets = coverages([laid, lp.strands] if lp.gap_fill else [laid], lp.layer.polygon, road_width,
                              deposits=[deposit, None])
             covs[key] = (sets[0], sets[-1])
@@ -183,7 +184,7 @@ def run_gap_fill(plan: Plan, process, jobs=1, progress=None) -> None:
     for i, (lp, key) in enumerate(zip(plan.layers, keys)):
         fill, seconds, footprint = results[key]
         if where[key] == i:
-            lp.laid_footprint = (list(lp.strands), footprint)
+            lp.laid_footprint = (list(lp.strands), footprint, w)
         before, carried = _split_carried(lp.strands)
         lp.strands = before + fill + carried
         lp.gap_fill = list(fill)

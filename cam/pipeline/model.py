@@ -35,8 +35,8 @@ class LayerPlan:
     timings: dict = field(default_factory=dict)
     reused_from: int | None = None
     fallbacks: list[dict] = field(default_factory=list)
-    #: (the roads the gap fill was given, their footprint at the process road width, mm²): measure
-    #: reuses it when the roads it measures before the gap fill are those, in that order
+    #: (the roads the gap fill was given, their footprint, mm², the road width it was built at, mm): measure
+    #: reuses it when it measures those roads, in that order, at that width
     laid_footprint: tuple | None = None
     #: mm, Hausdorff distance between this layer's fiber region and the region its plan was laid in
     #: (``Plan.same_as``'s group's common region; 0 when it plans its own slice)

@@ -9,6 +9,7 @@ from cam.pipeline.finishing import apply_short_strand_policy, measure, run_gap_f
 from cam.pipeline.loading import check_bed, run_slicing
 from cam.pipeline.model import Plan, fallback_warnings
 from cam.pipeline.options import Inputs, PlanOptions
+from cam.pipeline.progress import _ticker
 from cam.pipeline.splines import run_splines
 from geometry.slicing import SliceOptions
 
@@ -22,7 +23,12 @@ def plan(inputs: Inputs, slice_options: SliceOptions, process, options: PlanOpti
     result.options = options
     from cam.regions import finish_layers, split_layers
 
-    slices = split_layers(result, process)  # plan in each slice's fiber region, inside its walls
+    n = len(result.layers)
+    # near-identical slices share a plan (process.slice_tolerance): each layer's group, then its distance
+    tick = _ticker(progress, "group", 2 * n, "steps")
+    on_layer = None if tick is None else (lambda i, source, d: tick(i, n, (
+        "its own plan" if source == i else f"plans with layer {source + 1}") + ("" if d is None else f", {d:.3f} mm")))
+    slices = split_layers(result, process, on_layer)  # plan in each slice's fiber region, inside its walls
     if options.planner == "splines":
         run_splines(result, process, options, progress)
     else:
