@@ -565,6 +565,9 @@ def test_cache_key_tracks_slice_configuration_and_parameters():
     k = fit_cache_key(fs, rect, field, FitOptions())
     same = shapely.Polygon(list(rect.exterior.coords)[::-1])  # same square, other orientation and start
     assert fit_cache_key(fs.copy(), same, field, FitOptions()) == k
+    spanned = fs.copy()  # the fit reads the kept pieces (tags["spans"]): other spans, another fit
+    spanned.families[0].tags = {**spanned.families[0].tags, "spans": {"0": [[0.0, 0.5]]}}
+    assert fit_cache_key(spanned, rect, field, FitOptions()) != k
     assert fit_cache_key(fs, shapely.box(-1, -3, 31, 3.1), field, FitOptions()) != k
     assert fit_cache_key(fs, rect, field, FitOptions(min_radius=4.0)) != k
     assert fit_cache_key(fs, rect, OrientationField.uniform(0.3), FitOptions()) != k

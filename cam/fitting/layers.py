@@ -48,7 +48,8 @@ def fit_cache_key(family_set: FamilySet, boundary, field, options: FitOptions, s
     d = familyset_to_dict(family_set)
     d.pop("tags", None)
     for f in d.get("families", []):
-        f.pop("tags", None)
+        # of the tags the fit reads only the kept pieces of each offset (cam.fitting.measures, use_spans)
+        f["tags"] = {"spans": (f.get("tags") or {}).get("spans")}
     h.update(json.dumps(d, sort_keys=True).encode())
     if boundary is not None:
         g = shapely.normalize(shapely.set_precision(boundary, 1e-6))
