@@ -35,6 +35,7 @@ __all__ = [
     "FORMAT_NAME",
     "FORMAT_VERSION",
     "familyset_to_dict",
+    "familyset_content",
     "familyset_from_dict",
     "write_families",
     "read_families",
@@ -82,6 +83,21 @@ def familyset_to_dict(fs: FamilySet) -> dict:
         "links": [{"a": [lk.a[0], int(lk.a[1])], "b": [lk.b[0], int(lk.b[1])], "reversed": bool(lk.reversed)}
                   for lk in fs.links],
     }
+
+
+def familyset_content(fs: FamilySet, keep_tags: tuple[str, ...] = (), by_position: bool = False) -> dict:
+    """:func:`familyset_to_dict` as a comparison key: without the set's tags, each family's tags cut to
+    ``keep_tags`` (a missing one as None), and with ``by_position`` every family id (in links too)
+    replaced by the family's index in the set, so sets that differ only in their names compare equal."""
+    d = familyset_to_dict(fs)
+    d.pop("tags", None)
+    index = {f.id: i for i, f in enumerate(fs.families)} if by_position else {}
+    for f in d["families"]:
+        f["tags"] = {t: (f.get("tags") or {}).get(t) for t in keep_tags}
+        f["id"] = index.get(f["id"], f["id"])
+    for lk in d["links"]:
+        lk["a"][0], lk["b"][0] = index.get(lk["a"][0], lk["a"][0]), index.get(lk["b"][0], lk["b"][0])
+    return d
 
 
 class _Bad(Exception):

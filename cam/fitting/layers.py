@@ -42,15 +42,11 @@ def fit_cache_key(family_set: FamilySet, boundary, field, options: FitOptions, s
 
     Geometry is normalised and rounded to 1e-6 mm so equal slices from different layers get equal keys.
     """
-    from geometry.family_file import familyset_to_dict
+    from geometry.family_file import familyset_content, familyset_to_dict
 
     h = hashlib.sha256()
-    d = familyset_to_dict(family_set)
-    d.pop("tags", None)
-    for f in d.get("families", []):
-        # of the tags the fit reads only the kept pieces of each offset (cam.fitting.measures, use_spans)
-        f["tags"] = {"spans": (f.get("tags") or {}).get("spans")}
-    h.update(json.dumps(d, sort_keys=True).encode())
+    # of the tags the fit reads only the kept pieces of each offset (cam.fitting.measures, use_spans)
+    h.update(json.dumps(familyset_content(family_set, keep_tags=("spans",)), sort_keys=True).encode())
     if boundary is not None:
         g = shapely.normalize(shapely.set_precision(boundary, 1e-6))
         h.update(shapely.to_wkb(g))

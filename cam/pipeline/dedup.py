@@ -19,19 +19,12 @@ from dataclasses import replace
 
 def ordering_key(family_set) -> str:
     """A hex key equal for family sets that differ only in their families' ids and in tags other than
-    ``spans``: the set's JSON (:func:`geometry.family_file.familyset_to_dict`, full float precision) with
+    ``spans``: the set's JSON (:func:`geometry.family_file.familyset_content`, full float precision) with
     every id replaced by the family's index in the set."""
-    from geometry.family_file import familyset_to_dict
+    from geometry.family_file import familyset_content
 
-    d = familyset_to_dict(family_set)
-    d.pop("tags", None)
-    index = {f.id: i for i, f in enumerate(family_set.families)}
-    for f in d["families"]:
-        # the pieces of each offset the ordering prints (cam.ordering.graph.offset_pieces) are in the spans tag
-        f["tags"] = {"spans": (f.get("tags") or {}).get("spans")}
-        f["id"] = index[f["id"]]
-    for lk in d["links"]:
-        lk["a"][0], lk["b"][0] = index.get(lk["a"][0], lk["a"][0]), index.get(lk["b"][0], lk["b"][0])
+    # the pieces of each offset the ordering prints (cam.ordering.graph.offset_pieces) are in the spans tag
+    d = familyset_content(family_set, keep_tags=("spans",), by_position=True)
     return hashlib.sha256(json.dumps(d, sort_keys=True).encode()).hexdigest()
 
 
