@@ -16,11 +16,10 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-import numpy as np
 import shapely
 from shapely.geometry import MultiPolygon, Polygon
 
-from geometry.parts import iter_polygons
+from geometry.parts import boundary_segments, iter_polygons
 
 #: A member may stick out of the buffered common region by slivers this thin (mm, area / perimeter):
 #: the rounding of an intersection whose edges coincide with the buffer's, not geometry.
@@ -74,6 +73,18 @@ def _inside(member, region, grown) -> bool:
     return out.is_empty or out.area <= SLIVER_WIDTH * max(1.0, member.length)
 
 
+def _joined(common, poly, members: list, tolerance: float, sliver_area: float):
+    """The group's common region with ``poly`` joined, or None when ``poly`` may not join: another topology,
+    or it or an earlier member (``members``) not within ``tolerance`` of the new common region."""
+    if topology(poly) != topology(members[0]):
+        return None
+    region = _polygons_only(common.intersection(poly), sliver_area)
+    if topology(region) != topology(poly):
+        return None
+    grown = region.buffer(tolerance)
+    return region if all(_inside(m, region, grown) for m in members + [poly]) else None
+
+
 def group_slices(slices: list, tolerance: float, same: list[int] | None = None, roles: list | None = None,
                  sliver_area: float = 0.05, on_layer=None) -> SliceGroups:
     """Group consecutive near-identical slices.
@@ -105,26 +116,21 @@ def group_slices(slices: list, tolerance: float, same: list[int] | None = None, 
     members: dict[int, list[int]] = {}
     head = None  # first layer of the group a new slice may join
     for i in range(n):
-        if on_layer is not None and i > 0:
-            on_layer(i - 1, source[i - 1], None)
+        poly = slices[i]
         if same[i] != i:  # an identical twin prints what its twin prints
             source[i] = source[same[i]]
-            continue
-        poly = slices[i]
-        if head is not None and not poly.is_empty and roles[i] == roles[head] \
-                and topology(poly) == topology(slices[head]):
-            region = _polygons_only(common[head].intersection(poly), sliver_area)
-            grown = region.buffer(tolerance) if topology(region) == topology(poly) else None
-            if grown is not None and all(_inside(slices[m], region, grown) for m in members[head] + [i]):
-                common[head] = region
-                members[head].append(i)
-                source[i] = head
-                continue
-        head = None if poly.is_empty else i
-        common[i] = poly
-        members[i] = [i]
-    if on_layer is not None and n:
-        on_layer(n - 1, source[n - 1], None)
+        elif head is not None and not poly.is_empty and roles[i] == roles[head] \
+                and (region := _joined(common[head], poly, [slices[m] for m in members[head]], tolerance,
+                                       sliver_area)) is not None:
+            common[head] = region
+            members[head].append(i)
+            source[i] = head
+        else:
+            head = None if poly.is_empty else i
+            common[i] = poly
+            members[i] = [i]
+        if on_layer is not None:
+            on_layer(i, source[i], None)
     distance = []
     for i in range(n):
         alone = len(members.get(source[i], [source[i]])) == 1  # its own slice, or a twin of a lone slice
@@ -147,12 +153,8 @@ def outline_distance(member, region, step: float = DISTANCE_STEP) -> float:
     if member.is_empty or region.is_empty:
         return 0.0
     pts = shapely.points(shapely.get_coordinates(shapely.segmentize(member.boundary, step)))
-    edges = []
-    for ring in shapely.get_parts(region.boundary):
-        c = shapely.get_coordinates(ring)
-        edges.append(shapely.linestrings(np.stack([c[:-1], c[1:]], axis=1)))
-    edges = np.concatenate(edges)
-    _, d = shapely.STRtree(edges).query_nearest(pts, return_distance=True, all_matches=False)
+    edges = shapely.STRtree(shapely.linestrings(boundary_segments(region)[0]))
+    _, d = edges.query_nearest(pts, return_distance=True, all_matches=False)
     return float(d.max()) if len(d) else 0.0
 
 
